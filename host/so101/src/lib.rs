@@ -29,8 +29,8 @@ pub use description::{ARM_JOINTS, JOINT_NAMES};
 pub use ik::{Approach, IkOptions, IkSolution, ik};
 pub use kinematics::{frame_positions, tcp_approach, tcp_jacobian, tcp_pose, tcp_position};
 pub use limits::{
-    GRIPPER_JAW_LIMITS_RAD, HOME_RAD, JOINT_LIMITS_RAD, MAX_STEP_RAD, clamp_joints,
-    gripper_opening, jaw_rad_from_opening, limit_step,
+    GRIPPER_JAW_LIMITS_RAD, HOME_RAD, JOINT_LIMITS_RAD, MAX_ACTION_STEP_RAD, MAX_GRIPPER_STEP_RAD,
+    MAX_STEP_RAD, clamp_joints, gripper_opening, jaw_rad_from_opening, limit_step,
 };
 
 /// Joint positions of the five arm joints, radians, in [`JOINT_NAMES`] order.

@@ -17,9 +17,22 @@ pub const JOINT_LIMITS_RAD: [(f64, f64); ARM_JOINTS] = [
 /// The jaw joint's range, radians: (closed, open).
 pub const GRIPPER_JAW_LIMITS_RAD: (f64, f64) = (-0.174533, 1.74533);
 
-/// Largest change of any joint (jaw included) in one control step, radians. At the arena's 30 Hz
-/// control rate this is 1.5 rad/s, a comfortable speed for STS3215 servos.
+/// Largest change of an arm joint in one control step, radians. At the arena's 30 Hz control rate
+/// this is 1.5 rad/s, a comfortable speed for STS3215 servos.
 pub const MAX_STEP_RAD: f64 = 0.05;
+
+/// Largest change of the gripper jaw in one control step, radians (shut to open in 13 steps).
+pub const MAX_GRIPPER_STEP_RAD: f64 = 0.15;
+
+/// The per-step limit of each action entry: five arm joints, then the jaw.
+pub const MAX_ACTION_STEP_RAD: Action = [
+    MAX_STEP_RAD,
+    MAX_STEP_RAD,
+    MAX_STEP_RAD,
+    MAX_STEP_RAD,
+    MAX_STEP_RAD,
+    MAX_GRIPPER_STEP_RAD,
+];
 
 /// A resting pose: the TCP about 0.2 m ahead of the base and 0.14 m above the table, the tool
 /// pointing down and out (tilted about 0.8 rad from vertical).
@@ -84,12 +97,15 @@ mod tests {
     fn step_is_limited_and_clamped() {
         let current = [0.0; 6];
         let command = [1.0, -1.0, 0.01, 9.0, f64::NAN, 0.0];
-        let next = limit_step(&current, &command, 0.05);
+        let next = limit_step(&current, &command, &[0.05; 6]);
         assert_eq!(next, [0.05, -0.05, 0.01, 0.05, 0.0, 0.0]);
+        let exact = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
+        let close = exact.map(|v| v - 0.049);
+        assert_eq!(limit_step(&close, &exact, &MAX_ACTION_STEP_RAD), exact);
         let far = [0.0, 0.0, 0.0, 1.6, 0.0, 0.0];
         let mut q = current;
         for _ in 0..100 {
-            q = limit_step(&q, &[0.0, 0.0, 0.0, 9.0, 0.0, 0.0], 0.05);
+            q = limit_step(&q, &[0.0, 0.0, 0.0, 9.0, 0.0, 0.0], &MAX_ACTION_STEP_RAD);
         }
         assert_eq!(q[3], JOINT_LIMITS_RAD[3].1);
         assert!(far[3] < q[3]);
