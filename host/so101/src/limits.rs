@@ -60,9 +60,10 @@ pub fn clamp_joints(q: &Joints) -> Joints {
 }
 
 /// The position a joint-position servo reaches in one step: the commanded action clamped into
-/// the limits, then each joint's move from `current` clamped to `max_step_rad`. Non-finite command
-/// entries hold the current position.
-pub fn limit_step(current: &Action, command: &Action, max_step_rad: f64) -> Action {
+/// the limits, then each entry's move from `current` clamped to `max_step_rad` (see
+/// [`MAX_ACTION_STEP_RAD`]). A target within reach is reached exactly. Non-finite command entries
+/// hold the current position.
+pub fn limit_step(current: &Action, command: &Action, max_step_rad: &Action) -> Action {
     let mut out = *current;
     for i in 0..ARM_JOINTS + 1 {
         let (lo, hi) = if i < ARM_JOINTS {
@@ -75,7 +76,12 @@ pub fn limit_step(current: &Action, command: &Action, max_step_rad: f64) -> Acti
         } else {
             current[i]
         };
-        out[i] = current[i] + (target - current[i]).clamp(-max_step_rad, max_step_rad);
+        let delta = target - current[i];
+        out[i] = if delta.abs() <= max_step_rad[i] {
+            target
+        } else {
+            current[i] + delta.signum() * max_step_rad[i]
+        };
     }
     out
 }
