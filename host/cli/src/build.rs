@@ -1,0 +1,172 @@
+//! `hymes build <crate dir> -o <out.wasm>`: cargo for wasm32-wasip2, bounded in time, so nobody
+//! types target triples. The crate must be a `cdylib` depending on `hymes-sdk`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+
+/// The target programs are built for: cargo emits a component directly.
+pub const TARGET: &str = "wasm32-wasip2";
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The program crate (a folder with a Cargo.toml).
+    crate_dir: PathBuf,
+    /// Where to write the component.
+    #[arg(short, long)]
+    out: PathBuf,
+    /// Give up after this many seconds.
+    #[arg(long, default_value_t = 600)]
+    timeout_s: u64,
+}
+
+pub fn run(args: Args) -> Result<ExitCode> {
+    let built = build_component(&args.crate_dir, Duration::from_secs(args.timeout_s))?;
+    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("cannot create {}", parent.display()))?;
+    }
+    std::fs::copy(&built, &args.out)
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    let size = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
+    println!("built {} ({} KiB)", args.out.display(), size.div_ceil(1024));
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Build the crate at `crate_dir` for [`TARGET`] in release mode; return the component's path.
+pub fn build_component(crate_dir: &Path, timeout: Duration) -> Result<PathBuf> {
+    let manifest = crate_dir.join("Cargo.toml");
+    if !manifest.is_file() {
+        bail!(
+            "{} has no Cargo.toml: pass the folder of a program crate",
+            crate_dir.display()
+        );
+    }
+    let crate_dir = crate_dir
+        .canonicalize()
+        .with_context(|| format!("cannot resolve {}", crate_dir.display()))?;
+    let manifest = crate_dir.join("Cargo.toml");
+    // rustup picks the toolchain (rust-toolchain.toml) from the working directory.
+    ensure_target(&crate_dir)?;
+    let mut child = Command::new(cargo())
+        .current_dir(&crate_dir)
+        .args([
+            "build",
+            "--release",
+            "--target",
+            TARGET,
+            "--message-format=json-render-diagnostics",
+        ])
+        .arg("--manifest-path")
+        .arg(&manifest)
+        // Programs ship: no debug info in the component.
+        .env("CARGO_PROFILE_RELEASE_DEBUG", "false")
+        .env("CARGO_PROFILE_RELEASE_STRIP", "debuginfo")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("cannot run cargo")?;
+    let stdout = child.stdout.take().context("cargo has no stdout")?;
+    // Read cargo's messages on a thread so a full pipe never stalls the build.
+    let reader = std::thread::spawn(move || std::io::read_to_string(stdout));
+    let started = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().context("cannot wait for cargo")? {
+            break status;
+        }
+        if started.elapsed() > timeout {
+            // Best effort: the child may have exited in between.
+            let _ = child.kill();
+            let _ = child.wait();
+            bail!(
+                "building {} took longer than {}s",
+                crate_dir.display(),
+                timeout.as_secs()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let messages = reader
+        .join()
+        .map_err(|_| anyhow::anyhow!("cargo reader panicked"))??;
+    if !status.success() {
+        bail!("cargo could not build {} ({status})", crate_dir.display());
+    }
+    find_component(&messages).with_context(|| {
+        format!(
+            "{} built no cdylib: add `[lib] crate-type = [\"cdylib\"]`",
+            crate_dir.display()
+        )
+    })
+}
+
+/// The `.wasm` of the last cdylib artifact in cargo's JSON messages.
+fn find_component(messages: &str) -> Option<PathBuf> {
+    messages
+        .lines()
+        .filter_map(|line| serde_json::from_str::<serde_json::Value>(line).ok())
+        .filter(|m| m["reason"] == "compiler-artifact")
+        .filter(|m| {
+            m["target"]["kind"]
+                .as_array()
+                .is_some_and(|k| k.iter().any(|k| k == "cdylib"))
+        })
+        .filter_map(|m| {
+            m["filenames"]
+                .as_array()?
+                .iter()
+                .filter_map(|f| f.as_str())
+                .find(|f| f.ends_with(".wasm"))
+                .map(PathBuf::from)
+        })
+        .last()
+}
+
+fn cargo() -> String {
+    std::env::var("CARGO").unwrap_or_else(|_| "cargo".into())
+}
+
+/// Install the wasm32-wasip2 target through rustup when it is missing (a fresh machine).
+pub fn ensure_target(dir: &Path) -> Result<()> {
+    let sysroot = Command::new("rustc")
+        .current_dir(dir)
+        .args(["--print", "sysroot"])
+        .output();
+    let installed = sysroot
+        .ok()
+        .filter(|o| o.status.success())
+        .is_some_and(|o| {
+            let root = String::from_utf8_lossy(&o.stdout).trim().to_string();
+            Path::new(&root).join("lib/rustlib").join(TARGET).is_dir()
+        });
+    if installed {
+        return Ok(());
+    }
+    eprintln!("installing the {TARGET} target (once)...");
+    let status = Command::new("rustup")
+        .current_dir(dir)
+        .args(["target", "add", TARGET])
+        .status()
+        .context("the wasm32-wasip2 target is missing and rustup is not available to add it")?;
+    if !status.success() {
+        bail!("`rustup target add {TARGET}` failed ({status})");
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::find_component;
+
+    #[test]
+    fn finds_the_cdylib_among_cargo_messages() {
+        let messages = r#"{"reason":"compiler-artifact","target":{"kind":["lib"]},"filenames":["/t/libsdk.rlib"]}
+not json
+{"reason":"compiler-artifact","target":{"kind":["cdylib","rlib"]},"filenames":["/t/p.wasm","/t/libp.rlib"]}
+{"reason":"build-finished","success":true}"#;
+        assert_eq!(find_component(messages), Some("/t/p.wasm".into()));
+        assert_eq!(find_component("{\"reason\":\"build-finished\"}"), None);
+    }
+}

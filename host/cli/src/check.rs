@@ -1,0 +1,107 @@
+//! `hymes check <program.wasm>`: load a program in the sandbox, smoke-call each function once and
+//! print a short summary; for anything wrong, exit 1 with one line saying what.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use hymes_runtime::{CallStats, Limits, ProgramError, Sandbox};
+
+use crate::smoke;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The program component.
+    program: PathBuf,
+    /// Instruction for the smoke call of `init`.
+    #[arg(long, default_value = smoke::INSTRUCTION)]
+    instruction: String,
+    /// Fuel budget per call.
+    #[arg(long, default_value_t = Limits::default().fuel)]
+    fuel: u64,
+    /// Wall-clock deadline per call, milliseconds.
+    #[arg(long, default_value_t = Limits::default().deadline.as_millis() as u64)]
+    deadline_ms: u64,
+    /// Linear-memory cap, MiB.
+    #[arg(long, default_value_t = (Limits::default().memory_bytes >> 20) as u64)]
+    memory_mib: u64,
+}
+
+pub fn run(args: Args) -> Result<ExitCode> {
+    let bytes = std::fs::read(&args.program)
+        .with_context(|| format!("cannot read {}", args.program.display()))?;
+    let limits = Limits {
+        fuel: args.fuel,
+        deadline: Duration::from_millis(args.deadline_ms),
+        memory_bytes: usize::try_from(args.memory_mib.saturating_mul(1 << 20))
+            .unwrap_or(usize::MAX),
+        ..Limits::default()
+    };
+    let name = args.program.display();
+    match check(&bytes, limits, &args.instruction) {
+        Ok(report) => {
+            print!("{report}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(e) => {
+            println!("{name}: {e}");
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+/// Load and smoke-call; the summary on success.
+pub fn check(bytes: &[u8], limits: Limits, instruction: &str) -> Result<String, ProgramError> {
+    let sandbox = Sandbox::new(limits)?;
+    let mut program = sandbox.load(bytes)?;
+    let info = program.info().clone();
+    let mut out = String::new();
+    out.push_str(&format!("interface  hymes:program@{}\n", info.interface));
+    out.push_str(&format!("exports    {}\n", info.exports.join(", ")));
+    out.push_str(&format!(
+        "imports    {}\n",
+        if info.imports.is_empty() {
+            "none".into()
+        } else {
+            info.imports.join(", ")
+        }
+    ));
+    out.push_str(&format!(
+        "reward     {}\n",
+        if info.has_reward { "exported" } else { "none" }
+    ));
+
+    let obs = smoke::observation(0);
+    let memory = match program.init(instruction, &obs) {
+        Ok(m) => m,
+        Err(ProgramError::Refused { message, .. }) => {
+            out.push_str(&format!(
+                "smoke      init declined {instruction:?}: {message} (pass --instruction to smoke-test yours)\n"
+            ));
+            return Ok(out);
+        }
+        Err(e) => return Err(e),
+    };
+    let init = program.last_call().clone();
+    program.select(&memory, &obs, instruction)?;
+    let select = program.last_call().clone();
+    program.verify(&memory, &smoke::evidence(1))?;
+    let verify = program.last_call().clone();
+    program.update(&memory, true, &smoke::observation(1))?;
+    let update = program.last_call().clone();
+    out.push_str(&format!("plan       {} stages\n", memory.plan.len()));
+    for stats in [&init, &select, &verify, &update] {
+        out.push_str(&smoke_line(stats));
+    }
+    Ok(out)
+}
+
+fn smoke_line(stats: &CallStats) -> String {
+    format!(
+        "smoke      {:<7} fuel {:>9}  memory {:>6} KiB\n",
+        stats.function,
+        stats.fuel_used,
+        stats.memory_bytes.div_ceil(1024)
+    )
+}

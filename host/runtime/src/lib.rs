@@ -1,0 +1,47 @@
+//! # hymes-runtime: the sandboxed program host
+//!
+//! A hymes memory program is untrusted code written by a coding agent. It arrives as a WebAssembly
+//! component implementing `hymes:program` (see `wit/`), and this crate runs it so that it can do
+//! nothing but compute its answer: no files, sockets, clocks or entropy; a deterministic fuel
+//! budget, a wall-clock deadline, a memory cap and a stack cap on every call; every list and string
+//! it returns checked against caps; NaN and infinity refused.
+//!
+//! ```no_run
+//! use hymes_runtime::{Limits, Sandbox};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let sandbox = Sandbox::new(Limits::default())?;
+//! let mut program = sandbox.load(&std::fs::read("counting.wasm")?)?;
+//! # let observation: hymes_runtime::types::Observation = todo!();
+//! let memory = program.init("press the button twice", &observation)?;
+//! let constraint = program.select(&memory, &observation, "press the button twice")?;
+//! # Ok(()) }
+//! ```
+//!
+//! Memory lives on the host: calls take it in and hand it back, so a trap loses nothing and the
+//! next call (on a fresh store) carries on.
+
+mod bindings;
+mod error;
+mod guest_state;
+mod interface;
+mod limits;
+mod program;
+mod sandbox;
+mod validate;
+
+pub use error::ProgramError;
+pub use guest_state::{LogLevel, LogLine};
+pub use interface::{PACKAGE, ProgramInfo, SUPPORTED, Version, supported_list};
+pub use limits::Limits;
+pub use program::{CallStats, Program};
+pub use sandbox::Sandbox;
+pub use validate::MAX_VOTE_WINDOW;
+
+/// The interface types of the newest supported version, as the host uses them.
+pub mod types {
+    pub use crate::bindings::v0_1_0::hymes::program::types::*;
+}
+
+/// A panic hook in the SDK logs the panic message with this prefix at error level; the host reads
+/// it back into [`ProgramError::Panic`].
+pub const PANIC_LOG_PREFIX: &str = "panic: ";

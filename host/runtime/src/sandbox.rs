@@ -1,0 +1,225 @@
+//! The sandbox: one wasmtime engine configured for untrusted programs, and the linker that grants
+//! them nothing but `hymes:program/host`.
+//!
+//! | bound          | mechanism                                   | error                       |
+//! |----------------|---------------------------------------------|-----------------------------|
+//! | instructions   | fuel, reset before every call (deterministic) | [`ProgramError::OutOfFuel`]   |
+//! | wall clock     | epoch interruption, a 1 ms ticker thread     | [`ProgramError::Deadline`]    |
+//! | linear memory  | a [`wasmtime::ResourceLimiter`]              | [`ProgramError::MemoryLimit`] |
+//! | stack          | `Config::max_wasm_stack`                     | [`ProgramError::StackOverflow`] |
+//! | output size    | caps checked on every returned list/string   | [`ProgramError::InvalidOutput`] |
+//! | authority      | no WASI at all: an unknown import is refused | [`ProgramError::ForbiddenImport`] |
+//!
+//! Floats are NaN-canonicalised so a program computes the same bits on every machine.
+
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use wasmtime::component::{Component, HasSelf, Linker};
+use wasmtime::{Config, Engine};
+
+use crate::bindings::v0_1_0::MemoryProgram;
+use crate::guest_state::GuestState;
+use crate::interface::inspect;
+use crate::{Limits, Program, ProgramError};
+
+/// Epoch tick: the resolution of the wall-clock deadline.
+pub(crate) const EPOCH_TICK: Duration = Duration::from_millis(1);
+
+/// A configured engine and linker; load any number of programs from it.
+#[derive(Clone)]
+pub struct Sandbox {
+    engine: Engine,
+    linker: Linker<GuestState>,
+    limits: Limits,
+}
+
+impl std::fmt::Debug for Sandbox {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Sandbox")
+            .field("limits", &self.limits)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Sandbox {
+    /// A sandbox with these limits.
+    pub fn new(limits: Limits) -> Result<Sandbox, ProgramError> {
+        let mut config = Config::new();
+        config
+            .consume_fuel(true)
+            .epoch_interruption(true)
+            .max_wasm_stack(limits.stack_bytes)
+            .cranelift_nan_canonicalization(true)
+            .wasm_component_model(true);
+        let engine = Engine::new(&config).map_err(|e| ProgramError::Compile {
+            reason: format!("cannot configure the engine: {e}"),
+        })?;
+        start_epoch_ticker(&engine);
+
+        let mut linker = Linker::new(&engine);
+        MemoryProgram::add_to_linker::<GuestState, HasSelf<GuestState>>(&mut linker, |s| s)
+            .and_then(|()| add_deterministic_random(&mut linker))
+            .map_err(|e| ProgramError::Compile {
+                reason: format!("cannot link host functions: {e}"),
+            })?;
+        Ok(Sandbox {
+            engine,
+            linker,
+            limits,
+        })
+    }
+
+    /// The limits programs from this sandbox run under.
+    pub fn limits(&self) -> &Limits {
+        &self.limits
+    }
+
+    /// Compile, inspect and pre-instantiate a component from its bytes. Nothing of the program runs.
+    pub fn load(&self, bytes: &[u8]) -> Result<Program, ProgramError> {
+        if !bytes.starts_with(b"\0asm") {
+            return Err(ProgramError::Malformed {
+                reason: "not a WebAssembly binary (no \\0asm header)".into(),
+            });
+        }
+        if bytes.len() > self.limits.max_component_bytes {
+            return Err(ProgramError::Malformed {
+                reason: format!(
+                    "{} bytes, more than the {}-byte limit",
+                    bytes.len(),
+                    self.limits.max_component_bytes
+                ),
+            });
+        }
+        // A core module has layer 0 in bytes 6..8; a component has layer 1.
+        if bytes.get(6..8) == Some(&[0, 0]) {
+            return Err(ProgramError::Malformed {
+                reason: "this is a core WebAssembly module, not a component; build programs for \
+                         wasm32-wasip2 (`hymes build`)"
+                    .into(),
+            });
+        }
+        let component = self.compile(bytes)?;
+        let info = inspect(&self.engine, &component)?;
+        // Every import passed the allow-list; std's plumbing among them gets stubs that trap.
+        let mut linker = self.linker.clone();
+        linker
+            .define_unknown_imports_as_traps(&component)
+            .map_err(|e| ProgramError::Compile {
+                reason: format!("cannot link the program: {}", one_line(&e)),
+            })?;
+        let pre = linker
+            .instantiate_pre(&component)
+            .map_err(|e| ProgramError::Compile {
+                reason: format!("cannot link the program: {}", one_line(&e)),
+            })?;
+        Program::new(
+            self.engine.clone(),
+            pre,
+            component,
+            info,
+            self.limits.clone(),
+        )
+    }
+
+    /// Compile on a helper thread and give up waiting after the compile timeout. A compile that
+    /// overruns keeps its thread until it finishes; the command-line program exits instead.
+    fn compile(&self, bytes: &[u8]) -> Result<Component, ProgramError> {
+        let (tx, rx) = mpsc::channel();
+        let engine = self.engine.clone();
+        let owned = bytes.to_vec();
+        let started = Instant::now();
+        std::thread::Builder::new()
+            .name("hymes-compile".into())
+            .spawn(move || {
+                // The receiver may be gone after a timeout; nothing is lost then.
+                let _ = tx.send(Component::new(&engine, &owned));
+            })
+            .map_err(|e| ProgramError::Compile {
+                reason: format!("cannot start compiling: {e}"),
+            })?;
+        match rx.recv_timeout(self.limits.compile_timeout) {
+            Ok(Ok(component)) => Ok(component),
+            Ok(Err(e)) => Err(ProgramError::Malformed {
+                reason: one_line(&e),
+            }),
+            Err(_) => Err(ProgramError::Compile {
+                reason: format!(
+                    "compiling took longer than {:?} (gave up after {:?})",
+                    self.limits.compile_timeout,
+                    started.elapsed()
+                ),
+            }),
+        }
+    }
+}
+
+/// wasmtime errors carry a chain of causes; a user wants them on one line.
+pub(crate) fn one_line(e: &wasmtime::Error) -> String {
+    let mut text = String::new();
+    for (i, cause) in e.chain().enumerate() {
+        if i > 0 {
+            text.push_str(": ");
+        }
+        text.push_str(&cause.to_string());
+    }
+    text.replace('\n', " ")
+}
+
+/// Most bytes one `get-random-bytes` call may ask for.
+const MAX_RANDOM_BYTES: u64 = 1 << 20;
+
+/// `wasi:random` as a deterministic stream (see [`crate::interface::Grant::Deterministic`]).
+fn add_deterministic_random(linker: &mut Linker<GuestState>) -> wasmtime::Result<()> {
+    let version = "0.2.6";
+    for iface in crate::interface::RANDOM {
+        let mut instance = linker.instance(&format!("{iface}@{version}"))?;
+        match *iface {
+            "wasi:random/insecure-seed" => {
+                instance.func_wrap("insecure-seed", |mut store, (): ()| {
+                    let s = store.data_mut();
+                    Ok(((s.next_random(), s.next_random()),))
+                })?;
+            }
+            _ => {
+                let (bytes_fn, u64_fn) = if *iface == "wasi:random/random" {
+                    ("get-random-bytes", "get-random-u64")
+                } else {
+                    ("get-insecure-random-bytes", "get-insecure-random-u64")
+                };
+                instance.func_wrap(bytes_fn, |mut store, (len,): (u64,)| {
+                    if len > MAX_RANDOM_BYTES {
+                        wasmtime::bail!(
+                            "asked for {len} random bytes, more than {MAX_RANDOM_BYTES}"
+                        );
+                    }
+                    let s = store.data_mut();
+                    let bytes: Vec<u8> = (0..len).map(|_| s.next_random() as u8).collect();
+                    Ok((bytes,))
+                })?;
+                instance.func_wrap(u64_fn, |mut store, (): ()| {
+                    Ok((store.data_mut().next_random(),))
+                })?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Advance the engine's epoch every [`EPOCH_TICK`] until the engine is dropped.
+fn start_epoch_ticker(engine: &Engine) {
+    let weak = engine.weak();
+    let spawned = std::thread::Builder::new()
+        .name("hymes-epoch".into())
+        .spawn(move || {
+            while let Some(engine) = weak.upgrade() {
+                engine.increment_epoch();
+                drop(engine);
+                std::thread::sleep(EPOCH_TICK);
+            }
+        });
+    if let Err(e) = spawned {
+        // Without a ticker, deadlines never fire; fuel still bounds every call.
+        tracing::warn!("cannot start the epoch ticker, wall-clock deadlines are off: {e}");
+    }
+}

@@ -1,0 +1,77 @@
+//! # hymes-sdk: write a memory program in a page
+//!
+//! A hymes program is the paper's P = (C, V, U): it picks a differentiable constraint for the
+//! active stage (`select`), judges whether that stage is complete (`verify`) and updates the
+//! symbolic memory (`update`). The host owns the memory and the robot; the program is a pure
+//! function compiled to a WebAssembly component (`hymes build <crate dir> -o program.wasm`) and run in
+//! a sandbox with no files, sockets, clocks or entropy.
+//!
+//! This crate gives a program author:
+//! - the generated bindings of `hymes:program@0.1.0` and their types ([`Memory`], [`Observation`],
+//!   [`Stage`], [`Constraint`], ...);
+//! - the [`Program`] trait with sensible defaults and the [`export_program!`] macro;
+//! - a plan builder ([`stage`], [`Memory::new`]), memory accessors by name ([`Memory::counter`],
+//!   [`Memory::latch`], [`Memory::binding`], ...), constraint constructors ([`reach`], [`via`],
+//!   [`keep_above`], [`avoid`], [`gripper`]), proprioceptive checks and the k-of-w vote ([`vote`]);
+//! - small text helpers for reading counts from an instruction or a cue ([`parse_count`]).
+//!
+//! ## A complete program
+//!
+//! Press a button as many times as the instruction says, counting presses in memory:
+//!
+//! ```
+//! use hymes_sdk::*;
+//!
+//! struct PressN;
+//!
+//! impl Program for PressN {
+//!     fn init(instruction: String, _obs: Observation) -> Result<Memory, String> {
+//!         let n = parse_count(&instruction).ok_or("no count in the instruction")?;
+//!         let press = stage("press", "press the button")
+//!             .steer(reach("button").last())
+//!             .check(ee_below(0.03))
+//!             .ask("Is the button pressed down?");
+//!         let mut memory = Memory::new((0..n).map(|_| press.clone()));
+//!         memory.set_counter("target", i64::from(n));
+//!         Ok(memory)
+//!     }
+//!
+//!     fn update(mut memory: Memory, event: bool, _obs: Observation) -> Result<Memory, String> {
+//!         if event {
+//!             memory.increment("presses");
+//!             memory.advance();
+//!         }
+//!         Ok(memory)
+//!     }
+//! }
+//!
+//! export_program!(PressN);
+//! # fn main() {}
+//! ```
+//!
+//! `select` defaults to the active stage's constraint, `verify` to the stage's verification rule
+//! (its proprioceptive checks OR the VLM's verdict, paper eq. 10) and `reward` to "none supplied".
+
+pub mod bindings;
+mod constraint;
+mod log;
+mod memory;
+mod plan;
+mod program;
+mod text;
+mod verify;
+
+pub use bindings::hymes::program::host::Level;
+pub use bindings::hymes::program::types::{
+    Binding, Chunk, Constraint, Counter, Evidence, GripperState, Judgment, Keypoint, Latch, Memory,
+    Observation, Proprio, ProprioCheck, RewardValue, Sphere, Stage, StepRange, Steps, Target, Term,
+    TermKind, Trajectory, Value, Vec3, Verification, Via, VlmVerdict,
+};
+pub use constraint::{avoid, gripper, keep_above, reach, vec3, via};
+pub use log::{debug, error, info, warn};
+pub use plan::{StageBuilder, stage};
+pub use program::{__panic_hook, Program};
+pub use text::parse_count;
+pub use verify::{
+    check, ee_above, ee_below, ee_near, gripper_above, gripper_below, judge, keypoint, vote,
+};

@@ -1,0 +1,168 @@
+//! Verification helpers: proprioceptive checks, the per-query judgment d_r and the k-of-w vote.
+
+use crate::{Evidence, Judgment, Keypoint, Proprio, ProprioCheck, Target, Vec3, Verification, Via};
+
+/// Gripper opening at or below `max` (0 closed .. 1 open).
+pub fn gripper_below(max: f64) -> ProprioCheck {
+    ProprioCheck::GripperBelow(max)
+}
+
+/// Gripper opening at or above `min`.
+pub fn gripper_above(min: f64) -> ProprioCheck {
+    ProprioCheck::GripperAbove(min)
+}
+
+/// End effector within `radius_m` of `target`.
+pub fn ee_near(target: impl Into<Target>, radius_m: f64) -> ProprioCheck {
+    ProprioCheck::EeNear(Via {
+        target: target.into(),
+        radius_m,
+    })
+}
+
+/// End effector at or below `height_m`.
+pub fn ee_below(height_m: f64) -> ProprioCheck {
+    ProprioCheck::EeBelow(height_m)
+}
+
+/// End effector at or above `height_m`.
+pub fn ee_above(height_m: f64) -> ProprioCheck {
+    ProprioCheck::EeAbove(height_m)
+}
+
+/// The keypoint called `name`, if perception grounded one.
+pub fn keypoint<'a>(keypoints: &'a [Keypoint], name: &str) -> Option<&'a Keypoint> {
+    keypoints.iter().find(|k| k.name == name)
+}
+
+fn distance(a: &Vec3, b: &Vec3) -> f64 {
+    ((a.x - b.x).powi(2) + (a.y - b.y).powi(2) + (a.z - b.z).powi(2)).sqrt()
+}
+
+/// Evaluate one check on a proprioception sample. A check against an unknown keypoint fails.
+pub fn check(check: &ProprioCheck, proprio: &Proprio, keypoints: &[Keypoint]) -> bool {
+    let ee = &proprio.ee_position;
+    match check {
+        ProprioCheck::GripperBelow(max) => proprio.gripper <= *max,
+        ProprioCheck::GripperAbove(min) => proprio.gripper >= *min,
+        ProprioCheck::EeBelow(h) => ee.z <= *h,
+        ProprioCheck::EeAbove(h) => ee.z >= *h,
+        ProprioCheck::EeNear(via) => {
+            let target = match &via.target {
+                Target::Point(p) => Some(*p),
+                Target::Keypoint(name) => keypoint(keypoints, name).map(|k| k.position),
+            };
+            target.is_some_and(|t| distance(ee, &t) <= via.radius_m)
+        }
+    }
+}
+
+/// The standard judgment d_r = e_prop OR e_vlm (paper eq. 10). e_prop holds when the rule is
+/// non-empty and every check holds on the latest proprioception; e_vlm when the VLM said done.
+pub fn judge(verification: &Verification, evidence: &Evidence) -> Judgment {
+    let proprio = match evidence.proprio.last() {
+        Some(latest) if !verification.rule.is_empty() => verification
+            .rule
+            .iter()
+            .all(|c| check(c, latest, &evidence.keypoints)),
+        _ => false,
+    };
+    let vlm = evidence.vlm.as_ref().is_some_and(|v| v.done);
+    let reason = match (proprio, vlm) {
+        (true, true) => "proprioception and VLM agree",
+        (true, false) => "proprioceptive rule holds",
+        (false, true) => "VLM judged done",
+        (false, false) => "no evidence of completion",
+    };
+    Judgment {
+        done: proprio || vlm,
+        proprio,
+        reason: reason.into(),
+    }
+}
+
+/// The k-of-w vote (paper eq. 11): true when at least `k` of the last `w` judgments are true.
+/// With fewer than `w` judgments so far, the ones present are counted.
+pub fn vote(k: u32, w: u32, judgments: &[bool]) -> bool {
+    let start = judgments.len().saturating_sub(w as usize);
+    let yes = judgments[start..].iter().filter(|d| **d).count();
+    yes >= k as usize
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{VlmVerdict, vec3};
+
+    fn proprio(z: f64, gripper: f64) -> Proprio {
+        Proprio {
+            joints_rad: vec![0.0; 5],
+            ee_position: vec3(0.2, 0.0, z),
+            gripper,
+        }
+    }
+
+    #[test]
+    fn vote_counts_only_the_last_w() {
+        assert!(!vote(3, 5, &[true, true]));
+        assert!(vote(3, 5, &[true, false, true, false, true]));
+        // Three old yes votes slid out of the window.
+        assert!(!vote(
+            3,
+            5,
+            &[true, true, true, false, false, false, false, true]
+        ));
+        assert!(vote(1, 1, &[false, true]));
+        assert!(!vote(1, 1, &[true, false]));
+    }
+
+    #[test]
+    fn checks_read_proprioception_and_keypoints() {
+        let p = proprio(0.02, 0.1);
+        let kps = [Keypoint {
+            name: "button".into(),
+            position: vec3(0.21, 0.0, 0.02),
+            visible: true,
+            confidence: 1.0,
+        }];
+        assert!(check(&ee_below(0.03), &p, &kps));
+        assert!(!check(&ee_above(0.03), &p, &kps));
+        assert!(check(&gripper_below(0.2), &p, &kps));
+        assert!(!check(&gripper_above(0.2), &p, &kps));
+        assert!(check(&ee_near("button", 0.02), &p, &kps));
+        assert!(!check(&ee_near("button", 0.005), &p, &kps));
+        assert!(!check(&ee_near("missing", 1.0), &p, &kps));
+    }
+
+    #[test]
+    fn judgment_is_proprio_or_vlm() {
+        let v = Verification {
+            question: Some("done?".into()),
+            rule: vec![ee_below(0.03)],
+            k: 3,
+            w: 5,
+        };
+        let mut e = Evidence {
+            step: 4,
+            proprio: vec![proprio(0.1, 1.0)],
+            chunks: vec![],
+            keypoints: vec![],
+            vlm: None,
+        };
+        assert!(!judge(&v, &e).done);
+        e.vlm = Some(VlmVerdict {
+            question: "done?".into(),
+            done: true,
+            confidence: 0.9,
+        });
+        let j = judge(&v, &e);
+        assert!(j.done && !j.proprio);
+        e.vlm = None;
+        e.proprio.push(proprio(0.01, 1.0));
+        let j = judge(&v, &e);
+        assert!(j.done && j.proprio);
+        // An empty rule never counts as proprioceptive evidence.
+        let none = Verification { rule: vec![], ..v };
+        assert!(!judge(&none, &e).proprio);
+    }
+}
