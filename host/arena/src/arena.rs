@@ -1,0 +1,294 @@
+//! One episode of one task: the simulator loop, its three views and its metrics.
+
+use hymes_so101::{Action, GRIPPER_JAW_LIMITS_RAD};
+use nalgebra::Vector3;
+
+use crate::{
+    catalog::{ITEM_COUNT, Item, Kind},
+    observation::{
+        CUE_AT, GroundTruth, INSTRUCTION_AT, INSTRUCTION_DIM, ItemTruth, Keypoint, POLICY_OBS_DIM,
+        PolicyObservation, ProgramObservation, Proprio, SLOT_DIM, SLOTS_AT, hashed_normal,
+        instruction_embedding,
+    },
+    setup::{CUE_STEPS, Cue, Setup},
+    stage::{Progress, Stage},
+    tasks::Task,
+    world::{Support, World},
+};
+
+/// Control rate of the arena, Hz (LeRobot's SO-101 runs at 30 fps).
+pub const CONTROL_HZ: f64 = 30.0;
+
+/// An episode: `Arena::new(task, seed)`, then `step` until `is_done` (or the caller's own end).
+#[derive(Debug, Clone)]
+pub struct Arena {
+    task: Task,
+    seed: u64,
+    setup: Setup,
+    world: World,
+    progress: Progress,
+    step: u32,
+    last_seen: [Vector3<f64>; ITEM_COUNT],
+    keypoint_noise_m: f64,
+    instruction: [f32; INSTRUCTION_DIM],
+}
+
+impl Arena {
+    /// Lay out `task` for `seed`; the arm starts at home with the gripper open.
+    pub fn new(task: &Task, seed: u64) -> Self {
+        let setup = Setup::new(task, seed);
+        let mut world = World::new(GRIPPER_JAW_LIMITS_RAD.1);
+        for (item, xy, container) in &setup.placements {
+            world.place(*item, *xy, *container);
+        }
+        world.pour_targets = setup.pour_targets.clone();
+        let progress = Progress::new(setup.stages.clone(), setup.goal.clone());
+        Self {
+            instruction: instruction_embedding(&task.instruction),
+            task: task.clone(),
+            seed,
+            last_seen: world.pos,
+            setup,
+            world,
+            progress,
+            step: 0,
+            keypoint_noise_m: 0.0,
+        }
+    }
+
+    /// Perturb the program's keypoints with Gaussian noise of this standard deviation, metres.
+    pub fn with_keypoint_noise(mut self, sigma_m: f64) -> Self {
+        self.keypoint_noise_m = sigma_m.max(0.0);
+        self
+    }
+
+    /// Apply one joint-position action (five joints then the jaw, radians), velocity-limited.
+    pub fn step(&mut self, action: &Action) {
+        self.world.step(action);
+        self.step += 1;
+        for item in Item::ALL {
+            if self.world.visible(item) {
+                self.last_seen[item.slot()] = self.world.pos[item.slot()];
+            }
+        }
+        self.progress.update(&self.world, self.step);
+    }
+
+    /// Apply a chunk of actions in order.
+    pub fn step_chunk(&mut self, actions: &[Action]) {
+        for a in actions {
+            self.step(a);
+        }
+    }
+
+    pub fn task(&self) -> &Task {
+        &self.task
+    }
+
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// Control steps taken so far.
+    pub fn step_index(&self) -> u32 {
+        self.step
+    }
+
+    pub fn time_s(&self) -> f64 {
+        f64::from(self.step) / CONTROL_HZ
+    }
+
+    /// Whether the step limit is reached.
+    pub fn is_done(&self) -> bool {
+        self.step >= self.task.step_limit
+    }
+
+    /// Current joint positions (the action space): five joints then the jaw, radians.
+    pub fn joints(&self) -> Action {
+        self.world.q
+    }
+
+    /// The cue on the table now, if any.
+    pub fn cue(&self) -> Option<Cue> {
+        self.setup.cue.filter(|_| self.step < CUE_STEPS)
+    }
+
+    fn item_visible(&self, item: Item) -> bool {
+        match item {
+            Item::CueCard => self.world.present[item.slot()] && self.step < CUE_STEPS,
+            _ => self.world.visible(item),
+        }
+    }
+
+    /// The policy's Markovian observation under the task's instruction.
+    pub fn policy_observation(&self) -> PolicyObservation {
+        self.observe(&self.instruction)
+    }
+
+    /// The policy's observation under another instruction (a program's stage sub-instruction).
+    pub fn policy_observation_for(&self, instruction: &str) -> PolicyObservation {
+        self.observe(&instruction_embedding(instruction))
+    }
+
+    fn observe(&self, instruction: &[f32; INSTRUCTION_DIM]) -> PolicyObservation {
+        let w = &self.world;
+        let mut o = [0.0f32; POLICY_OBS_DIM];
+        for (k, v) in w.q[..5].iter().enumerate() {
+            o[k] = *v as f32;
+        }
+        o[5] = w.opening as f32;
+        for k in 0..3 {
+            o[6 + k] = w.tcp[k] as f32;
+        }
+        for item in Item::ALL {
+            if self.item_visible(item) {
+                let at = SLOTS_AT + item.slot() * SLOT_DIM;
+                let p = w.pos[item.slot()];
+                o[at..at + 4].copy_from_slice(&[p.x as f32, p.y as f32, p.z as f32, 1.0]);
+            }
+        }
+        match self.cue() {
+            Some(Cue::Colour(block)) => {
+                let k = [Item::RedBlock, Item::GreenBlock, Item::BlueBlock]
+                    .iter()
+                    .position(|b| *b == block);
+                if let Some(k) = k {
+                    o[CUE_AT + k] = 1.0;
+                }
+            }
+            Some(Cue::Count(n)) if (1..=4).contains(&n) => o[CUE_AT + 2 + n as usize] = 1.0,
+            _ => {}
+        }
+        o[INSTRUCTION_AT..].copy_from_slice(instruction);
+        o
+    }
+
+    fn proprio(&self) -> Proprio {
+        let q = self.world.q;
+        Proprio {
+            joints_rad: [q[0], q[1], q[2], q[3], q[4]],
+            ee_position_m: self.world.tcp.into(),
+            gripper: self.world.opening,
+        }
+    }
+
+    /// The program's observation: keypoints as perception grounds them, the cue text while shown.
+    pub fn program_observation(&self) -> ProgramObservation {
+        let keypoints = Item::ALL
+            .into_iter()
+            .filter(|i| self.world.present[i.slot()])
+            .map(|item| {
+                let visible = self.item_visible(item);
+                let base = if visible {
+                    self.world.pos[item.slot()]
+                } else {
+                    self.last_seen[item.slot()]
+                };
+                let mut p: [f64; 3] = base.into();
+                if self.keypoint_noise_m > 0.0 && visible {
+                    for (axis, v) in p.iter_mut().enumerate() {
+                        *v += self.keypoint_noise_m
+                            * hashed_normal(self.seed, self.step, item.slot(), axis);
+                    }
+                }
+                Keypoint {
+                    name: item.name().to_string(),
+                    position_m: p,
+                    visible,
+                    confidence: if visible { 1.0 } else { 0.5 },
+                }
+            })
+            .collect();
+        ProgramObservation {
+            step: self.step,
+            time_s: self.time_s(),
+            proprio: self.proprio(),
+            keypoints,
+            cue: self.cue().map(Cue::text),
+        }
+    }
+
+    /// The ground truth (stage checks, the simulated VLM, reports).
+    pub fn ground_truth(&self) -> GroundTruth {
+        let w = &self.world;
+        let items = Item::ALL
+            .into_iter()
+            .filter(|i| w.present[i.slot()])
+            .map(|item| {
+                let i = item.slot();
+                let support = if !item.is_object() {
+                    "fixture".to_string()
+                } else {
+                    match w.support[i] {
+                        Support::Table => "table".into(),
+                        Support::Held => "held".into(),
+                        Support::In(c) => format!("in {}", c.name()),
+                        Support::OnTop(c) => format!("on {}", c.name()),
+                    }
+                };
+                ItemTruth {
+                    name: item.name().into(),
+                    position_m: w.pos[i].into(),
+                    visible: self.item_visible(item),
+                    support,
+                    opening_m: matches!(item.kind(), Kind::Handle { .. }).then_some(w.rail_m[i]),
+                }
+            })
+            .collect();
+        GroundTruth {
+            step: self.step,
+            items,
+            held: w.held.map(|h| h.name().to_string()),
+            pours: w
+                .pour_targets
+                .iter()
+                .map(|t| (t.name().to_string(), w.pours[t.slot()]))
+                .collect(),
+            presses: w.presses,
+            cue: self.setup.cue.map(Cue::text),
+            stages: self
+                .stages()
+                .iter()
+                .zip(self.stage_progress())
+                .map(|(s, d)| (s.name.clone(), d))
+                .collect(),
+            goal_reached: self.goal_reached(),
+            hidden: self.setup.hidden.clone(),
+        }
+    }
+
+    /// The task's ordered stages for this episode.
+    pub fn stages(&self) -> &[Stage] {
+        &self.progress.stages
+    }
+
+    /// Per stage, in order: completed yet.
+    pub fn stage_progress(&self) -> Vec<bool> {
+        (0..self.progress.stages.len())
+            .map(|k| k < self.progress.completed())
+            .collect()
+    }
+
+    /// Cumulative success rate of this episode: completed stages / stages, 0..1.
+    pub fn csr(&self) -> f64 {
+        self.progress.csr()
+    }
+
+    /// Whether the final goal holds now.
+    pub fn goal_reached(&self) -> bool {
+        self.progress.goal_reached(&self.world)
+    }
+
+    /// Task success of this episode as 0 or 1 (averaged over episodes it is the TSR).
+    pub fn tsr(&self) -> f64 {
+        if self.goal_reached() { 1.0 } else { 0.0 }
+    }
+
+    pub(crate) fn world(&self) -> &World {
+        &self.world
+    }
+
+    pub(crate) fn setup(&self) -> &Setup {
+        &self.setup
+    }
+}

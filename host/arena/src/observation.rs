@@ -1,0 +1,178 @@
+//! The three views of the world: the policy's, the program's, the ground truth.
+//!
+//! The policy's observation is a fixed-size `f32` vector (a small MLP flow-matching policy trains
+//! on it). It is Markovian and honest: no step counter, no pour or press count, hidden objects are
+//! zeros with a 0 flag, the cue is there only while the card is.
+//!
+//! | entries | name | content |
+//! |---|---|---|
+//! | 0..5 | `joints_rad` | the five arm joints |
+//! | 5 | `gripper` | opening 0..1 (0 closed) |
+//! | 6..9 | `ee_position_m` | TCP x, y, z |
+//! | 9..121 | `slots` | per item of [`Item::ALL`](crate::Item::ALL) (28): x, y, z, visible (1/0); zeros when not seen |
+//! | 121..128 | `cue` | colour one-hot (red, green, blue), count one-hot (1..4); zeros without a card |
+//! | 128..144 | `instruction` | a 16-d embedding of the instruction text ([`instruction_embedding`]) |
+//!
+//! The program's observation mirrors the WIT `observation` record (hymes:program@0.1.0) as plain
+//! Rust structs; another crate converts. Keypoints are what perception would ground: positions with
+//! optional Gaussian noise, `visible` false with the last seen position when hidden.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::catalog::ITEM_COUNT;
+
+/// Length of [`POLICY_OBS_LAYOUT`]'s vector.
+pub const POLICY_OBS_DIM: usize = 144;
+/// Entries per item slot: x, y, z, visible.
+pub const SLOT_DIM: usize = 4;
+/// Length of the instruction embedding.
+pub const INSTRUCTION_DIM: usize = 16;
+
+/// The policy observation's layout: (name, first entry, length).
+pub const POLICY_OBS_LAYOUT: [(&str, usize, usize); 6] = [
+    ("joints_rad", 0, 5),
+    ("gripper", 5, 1),
+    ("ee_position_m", 6, 3),
+    ("slots", 9, ITEM_COUNT * SLOT_DIM),
+    ("cue", 9 + ITEM_COUNT * SLOT_DIM, 7),
+    ("instruction", 16 + ITEM_COUNT * SLOT_DIM, INSTRUCTION_DIM),
+];
+
+pub(crate) const SLOTS_AT: usize = 9;
+pub(crate) const CUE_AT: usize = 9 + ITEM_COUNT * SLOT_DIM;
+pub(crate) const INSTRUCTION_AT: usize = CUE_AT + 7;
+
+/// The policy's observation vector.
+pub type PolicyObservation = [f32; POLICY_OBS_DIM];
+
+fn splitmix(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// A fixed pseudo-random unit vector per instruction text (FNV-1a hash, then splitmix64): the same
+/// text always gives the same embedding, on every machine. Programs hand the policy stage
+/// sub-instructions ("pick butter"); each gets its own code.
+pub fn instruction_embedding(text: &str) -> [f32; INSTRUCTION_DIM] {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.trim().to_lowercase().bytes() {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    let mut v = [0.0f64; INSTRUCTION_DIM];
+    for x in &mut v {
+        *x = (splitmix(&mut h) >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+    }
+    let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
+    v.map(|x| (x / norm) as f32)
+}
+
+/// A standard normal draw from a hash of (seed, step, slot, axis): the same query gives the same
+/// noise, so observing twice changes nothing.
+pub(crate) fn hashed_normal(seed: u64, step: u32, slot: usize, axis: usize) -> f64 {
+    let mut s = seed ^ (u64::from(step) << 20) ^ ((slot as u64) << 8) ^ axis as u64;
+    let u1 = ((splitmix(&mut s) >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
+    let u2 = (splitmix(&mut s) >> 11) as f64 / (1u64 << 53) as f64;
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// The robot's own sensing (WIT `proprio`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Proprio {
+    pub joints_rad: [f64; 5],
+    pub ee_position_m: [f64; 3],
+    /// Opening 0..1, 0 closed.
+    pub gripper: f64,
+}
+
+/// A named scene point as perception grounds it (WIT `keypoint`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Keypoint {
+    pub name: String,
+    /// Position now when visible, else the last seen position.
+    pub position_m: [f64; 3],
+    pub visible: bool,
+    pub confidence: f32,
+}
+
+/// What the program sees at a control step (WIT `observation`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ProgramObservation {
+    pub step: u32,
+    pub time_s: f64,
+    pub proprio: Proprio,
+    /// In [`Item::ALL`](crate::Item::ALL) order, the items of this task's scene.
+    pub keypoints: Vec<Keypoint>,
+    /// The cue card's text while the card is on the table.
+    pub cue: Option<String>,
+}
+
+/// One item's true state.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ItemTruth {
+    pub name: String,
+    pub position_m: [f64; 3],
+    pub visible: bool,
+    /// "table", "held", "in <container>", "on <container>", or "fixture".
+    pub support: String,
+    /// Handles: how far open, metres.
+    pub opening_m: Option<f64>,
+}
+
+/// The ground truth: for stage checks, the simulated VLM and reports, never for the policy.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GroundTruth {
+    pub step: u32,
+    pub items: Vec<ItemTruth>,
+    pub held: Option<String>,
+    /// Pours counted over each pour target, by name.
+    pub pours: BTreeMap<String, u32>,
+    pub presses: u32,
+    pub cue: Option<String>,
+    /// (stage name, completed) in order.
+    pub stages: Vec<(String, bool)>,
+    pub goal_reached: bool,
+    /// The task state that must be remembered (e.g. "origin" -> "pad 2").
+    pub hidden: BTreeMap<String, String>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layout_tiles_the_vector() {
+        let mut next = 0;
+        for (_, start, len) in POLICY_OBS_LAYOUT {
+            assert_eq!(start, next);
+            next += len;
+        }
+        assert_eq!(next, POLICY_OBS_DIM);
+        assert_eq!(INSTRUCTION_AT + INSTRUCTION_DIM, POLICY_OBS_DIM);
+        assert_eq!(SLOTS_AT, POLICY_OBS_LAYOUT[3].1);
+    }
+
+    #[test]
+    fn embeddings_are_stable_unit_vectors_that_tell_texts_apart() {
+        let a = instruction_embedding("pick butter");
+        assert_eq!(a, instruction_embedding("  Pick Butter "));
+        let b = instruction_embedding("pick popcorn");
+        let norm: f32 = a.iter().map(|x| x * x).sum::<f32>().sqrt();
+        assert!((norm - 1.0).abs() < 1e-5);
+        assert_ne!(a, b);
+    }
+
+    #[test]
+    fn hashed_noise_is_repeatable_and_roughly_standard() {
+        assert_eq!(hashed_normal(1, 2, 3, 0), hashed_normal(1, 2, 3, 0));
+        let n = 4000;
+        let xs: Vec<f64> = (0..n).map(|i| hashed_normal(7, i, 0, 0)).collect();
+        let mean = xs.iter().sum::<f64>() / n as f64;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
+        assert!(mean.abs() < 0.1 && (var - 1.0).abs() < 0.1, "{mean} {var}");
+    }
+}

@@ -1,0 +1,300 @@
+//! The world state and its physics-lite: kinematic arm, grasp by capture, release into whatever lies
+//! below, pours, presses, handles on rails. No physics engine: every rule is a few lines a test can
+//! check and a learned policy can satisfy.
+//!
+//! | rule | condition | effect |
+//! |---|---|---|
+//! | grasp | the opening falls below `CLOSE_BELOW` with a graspable point within `CAPTURE_M` of the TCP | the item moves with the TCP |
+//! | release | the opening rises above `OPEN_ABOVE` | an object drops into the container below (if its door is open), else onto it or the table |
+//! | pour | a held pourable object turned more than `POUR_TILT_RAD` (wrist roll since the grasp) within `POUR_RADIUS_M` of a pour target, for `POUR_STEPS` steps | one pour counted; re-arms once turned back below `REARM_TILT_RAD` |
+//! | press | the TCP `PRESS_DEPTH_M` below the button top, within its radius | one press counted; re-arms once `REARM_LIFT_M` above the top |
+//! | rail | a held handle | its opening is the TCP's travel along the rail, clamped to 0..travel |
+//! | visibility | an object inside an occluding container, or inside one whose door is less than half open | hidden from the camera |
+
+use hymes_so101::{
+    Action, HOME_RAD, MAX_ACTION_STEP_RAD, gripper_opening, limit_step, tcp_position,
+};
+use nalgebra::Vector3;
+
+use crate::catalog::{ITEM_COUNT, Item, Kind};
+
+pub(crate) const CLOSE_BELOW: f64 = 0.35;
+pub(crate) const OPEN_ABOVE: f64 = 0.5;
+pub(crate) const CAPTURE_M: f64 = 0.025;
+pub(crate) const POUR_TILT_RAD: f64 = 1.0;
+pub(crate) const REARM_TILT_RAD: f64 = 0.35;
+pub(crate) const POUR_RADIUS_M: f64 = 0.06;
+pub(crate) const POUR_STEPS: u32 = 10;
+pub(crate) const PRESS_DEPTH_M: f64 = 0.01;
+pub(crate) const REARM_LIFT_M: f64 = 0.02;
+
+/// What holds an object up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Support {
+    Table,
+    /// Inside a container.
+    In(Item),
+    /// On top of a container whose door was shut.
+    OnTop(Item),
+    Held,
+}
+
+/// The full simulator state. Positions are metres in the robot base frame.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct World {
+    pub present: [bool; ITEM_COUNT],
+    /// Objects: grasp point. Containers and markers: centre of the footprint on the table.
+    /// Handles: the handle now. Buttons: centre of the top.
+    pub pos: [Vector3<f64>; ITEM_COUNT],
+    pub support: [Support; ITEM_COUNT],
+    /// Handles: the position when shut.
+    pub handle_closed: [Vector3<f64>; ITEM_COUNT],
+    /// Handles: how far open, metres.
+    pub rail_m: [f64; ITEM_COUNT],
+    /// Pours counted over each pour target.
+    pub pours: [u32; ITEM_COUNT],
+    pub pour_targets: Vec<Item>,
+    pub presses: u32,
+    pub held: Option<Item>,
+    grasp_offset: Vector3<f64>,
+    grasp_roll_rad: f64,
+    pour_timer: u32,
+    pour_armed: bool,
+    press_armed: bool,
+    /// Joint positions: five arm joints then the jaw, radians.
+    pub q: Action,
+    pub tcp: Vector3<f64>,
+    pub opening: f64,
+}
+
+impl World {
+    pub fn new(jaw_rad: f64) -> Self {
+        let q = [
+            HOME_RAD[0],
+            HOME_RAD[1],
+            HOME_RAD[2],
+            HOME_RAD[3],
+            HOME_RAD[4],
+            jaw_rad,
+        ];
+        Self {
+            present: [false; ITEM_COUNT],
+            pos: [Vector3::zeros(); ITEM_COUNT],
+            support: [Support::Table; ITEM_COUNT],
+            handle_closed: [Vector3::zeros(); ITEM_COUNT],
+            rail_m: [0.0; ITEM_COUNT],
+            pours: [0; ITEM_COUNT],
+            pour_targets: Vec::new(),
+            presses: 0,
+            held: None,
+            grasp_offset: Vector3::zeros(),
+            grasp_roll_rad: 0.0,
+            pour_timer: 0,
+            pour_armed: true,
+            press_armed: true,
+            tcp: tcp_position(&HOME_RAD),
+            opening: gripper_opening(jaw_rad),
+            q,
+        }
+    }
+
+    /// Put an item into the scene. Objects rest on the table (or in `container`) at `xy`.
+    pub fn place(&mut self, item: Item, xy: [f64; 2], container: Option<Item>) {
+        let i = item.slot();
+        self.present[i] = true;
+        match item.kind() {
+            Kind::Object { half_height_m, .. } => {
+                let floor = match container.map(Item::kind) {
+                    Some(Kind::Container { floor_m, .. }) => floor_m,
+                    _ => 0.0,
+                };
+                self.pos[i] = Vector3::new(xy[0], xy[1], floor + half_height_m);
+                self.support[i] = container.map_or(Support::Table, Support::In);
+            }
+            Kind::Button { top_m, .. } => self.pos[i] = Vector3::new(xy[0], xy[1], top_m),
+            Kind::Handle { .. } => {
+                self.pos[i] = Vector3::new(xy[0], xy[1], container_rim(container));
+                self.handle_closed[i] = self.pos[i];
+            }
+            Kind::Container { .. } | Kind::Marker => self.pos[i] = Vector3::new(xy[0], xy[1], 0.0),
+        }
+    }
+
+    /// Whether a container's door (if any) is at least half open.
+    pub fn door_open(&self, container: Item) -> bool {
+        match container.kind() {
+            Kind::Container {
+                door: Some(door), ..
+            } => match door.kind() {
+                Kind::Handle { travel_m, .. } => self.rail_m[door.slot()] >= 0.5 * travel_m,
+                _ => true,
+            },
+            _ => true,
+        }
+    }
+
+    /// Whether the camera (and a grasp) can reach the item.
+    pub fn visible(&self, item: Item) -> bool {
+        let i = item.slot();
+        if !self.present[i] {
+            return false;
+        }
+        match self.support[i] {
+            Support::In(c) if item.is_object() => match c.kind() {
+                Kind::Container { occluding, .. } => !occluding && self.door_open(c),
+                _ => true,
+            },
+            _ => true,
+        }
+    }
+
+    /// Whether a grasp can reach the object: not shut inside a container with a door.
+    pub fn reachable(&self, item: Item) -> bool {
+        match self.support[item.slot()] {
+            Support::In(c) => self.door_open(c),
+            _ => true,
+        }
+    }
+
+    /// Advance one control step under a joint-position command.
+    pub fn step(&mut self, command: &Action) {
+        self.q = limit_step(&self.q, command, &MAX_ACTION_STEP_RAD);
+        let arm = [self.q[0], self.q[1], self.q[2], self.q[3], self.q[4]];
+        self.tcp = tcp_position(&arm);
+        let previous = self.opening;
+        self.opening = gripper_opening(self.q[5]);
+        self.carry();
+        if self.held.is_none() && previous >= CLOSE_BELOW && self.opening < CLOSE_BELOW {
+            self.grasp();
+        } else if self.held.is_some() && self.opening > OPEN_ABOVE {
+            self.release();
+        }
+        self.pour();
+        self.press();
+    }
+
+    fn carry(&mut self) {
+        let Some(item) = self.held else { return };
+        let i = item.slot();
+        match item.kind() {
+            Kind::Handle { axis, travel_m } => {
+                let axis = Vector3::from(axis);
+                let along = (self.tcp - self.handle_closed[i])
+                    .dot(&axis)
+                    .clamp(0.0, travel_m);
+                self.rail_m[i] = along;
+                self.pos[i] = self.handle_closed[i] + axis * along;
+            }
+            _ => self.pos[i] = self.tcp + self.grasp_offset,
+        }
+    }
+
+    fn grasp(&mut self) {
+        let mut best: Option<(f64, Item)> = None;
+        for item in Item::ALL {
+            let graspable = match item.kind() {
+                Kind::Object { .. } => self.reachable(item),
+                Kind::Handle { .. } => true,
+                _ => false,
+            };
+            let d = (self.pos[item.slot()] - self.tcp).norm();
+            if self.present[item.slot()]
+                && graspable
+                && d < CAPTURE_M
+                && best.is_none_or(|b| d < b.0)
+            {
+                best = Some((d, item));
+            }
+        }
+        if let Some((_, item)) = best {
+            self.held = Some(item);
+            self.grasp_offset = self.pos[item.slot()] - self.tcp;
+            self.grasp_roll_rad = self.q[4];
+            self.support[item.slot()] = Support::Held;
+            self.pour_armed = true;
+            self.pour_timer = 0;
+        }
+    }
+
+    fn release(&mut self) {
+        let Some(item) = self.held.take() else { return };
+        let i = item.slot();
+        let Kind::Object { half_height_m, .. } = item.kind() else {
+            return;
+        };
+        let (x, y) = (self.pos[i].x, self.pos[i].y);
+        let below = Item::ALL.into_iter().find(|c| {
+            self.present[c.slot()]
+                && matches!(c.kind(), Kind::Container { half_extent_m, .. }
+                    if (x - self.pos[c.slot()].x).abs() <= half_extent_m[0]
+                        && (y - self.pos[c.slot()].y).abs() <= half_extent_m[1])
+        });
+        let (support, base) = match below.map(|c| (c, c.kind())) {
+            Some((c, Kind::Container { floor_m, rim_m, .. })) => {
+                if self.door_open(c) {
+                    (Support::In(c), floor_m)
+                } else {
+                    (Support::OnTop(c), rim_m)
+                }
+            }
+            _ => (Support::Table, 0.0),
+        };
+        self.support[i] = support;
+        self.pos[i] = Vector3::new(x, y, base + half_height_m);
+    }
+
+    fn pour(&mut self) {
+        let Some(item) = self.held else { return };
+        if !matches!(item.kind(), Kind::Object { pourable: true, .. }) {
+            return;
+        }
+        let tilt = (self.q[4] - self.grasp_roll_rad).abs();
+        if tilt < REARM_TILT_RAD {
+            self.pour_armed = true;
+            self.pour_timer = 0;
+            return;
+        }
+        let over = self.pour_targets.iter().copied().find(|t| {
+            let p = self.pos[t.slot()];
+            self.present[t.slot()]
+                && (p.xy() - self.tcp.xy()).norm() < POUR_RADIUS_M
+                && self.tcp.z > p.z
+        });
+        match over {
+            Some(target) if self.pour_armed && tilt > POUR_TILT_RAD => {
+                self.pour_timer += 1;
+                if self.pour_timer >= POUR_STEPS {
+                    self.pours[target.slot()] += 1;
+                    self.pour_armed = false;
+                    self.pour_timer = 0;
+                }
+            }
+            _ => self.pour_timer = 0,
+        }
+    }
+
+    fn press(&mut self) {
+        let b = Item::Button;
+        let Kind::Button { radius_m, top_m } = b.kind() else {
+            return;
+        };
+        if !self.present[b.slot()] {
+            return;
+        }
+        let centre = self.pos[b.slot()];
+        let within = (self.tcp.xy() - centre.xy()).norm() < radius_m;
+        if within && self.tcp.z < top_m - PRESS_DEPTH_M && self.press_armed {
+            self.presses += 1;
+            self.press_armed = false;
+        } else if self.tcp.z > top_m + REARM_LIFT_M {
+            self.press_armed = true;
+        }
+    }
+}
+
+fn container_rim(container: Option<Item>) -> f64 {
+    match container.map(Item::kind) {
+        Some(Kind::Container { rim_m, .. }) => rim_m,
+        _ => 0.03,
+    }
+}
