@@ -7,12 +7,24 @@
 //!   gradient back.
 //! - [`field`]: the velocity-field trait and the two time conventions of the field.
 //! - [`sampler`]: the guided sampler (eq. 8), the adaptive schedule (eq. 9) and VLS's options.
+//! - [`policy`]: the policy folder (`policy.toml` + ONNX graphs, see POLICY_FORMAT.md) and its
+//!   inference through ONNX Runtime (`ort`, loaded dynamically).
+//! - [`envelope`]: the safety envelope every chunk passes before a robot sees it.
+//! - [`so101`]: the SO-101 joint-position action space (hymes-so101's kinematics).
+//! - [`train`]: flow-matching training with candle (eq. 2) and ONNX export of the result.
+//! - [`toy`]: the bimodal toy demonstrations the steering tests and benchmarks use.
 
 pub mod adapter;
 pub mod constraint;
+pub mod envelope;
 pub mod field;
 mod normalization;
+pub mod policy;
+mod rng;
 pub mod sampler;
+pub mod so101;
+pub mod toy;
+pub mod train;
 mod trajectory;
 
 #[cfg(test)]
@@ -24,10 +36,15 @@ pub use adapter::{
 pub use constraint::{
     Constraint, ConstraintError, CustomReward, GripperState, RewardProvider, Steps, Term, TermKind,
 };
+pub use envelope::{Enveloped, HoldReason, SafetyEnvelope, Verdict};
 pub use field::{FieldError, TimeConvention, VelocityField};
 pub use normalization::Normalization;
+pub use policy::{Manifest, ManifestError, Policy, PolicyError, RuntimeError};
+pub use rng::Rng;
 pub use sampler::{
     AdaptiveSchedule, Episode, Guidance, GuidanceOptions, GuidedSampler, Objective, Sample,
     SampleError, ScheduleState,
 };
+pub use so101::{So101Kinematics, so101_adapter};
+pub use train::{TrainConfig, Trained, train, write_policy};
 pub use trajectory::{RewardValue, Trajectory, TrajectoryGrad};

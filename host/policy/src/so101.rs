@@ -1,0 +1,93 @@
+//! The SO-101 arm as an action space: joint positions (five arm joints, then the jaw, radians)
+//! through hymes-so101's forward kinematics and positional Jacobian.
+
+use nalgebra::{DMatrix, Vector3};
+
+use crate::adapter::{ActionAdapter, GripperChannel, JointPositions, Kinematics};
+
+/// hymes-so101's tool-centre-point kinematics.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct So101Kinematics;
+
+fn joints(q: &[f64]) -> hymes_so101::Joints {
+    let mut out = [0.0; hymes_so101::ARM_JOINTS];
+    for (o, v) in out.iter_mut().zip(q) {
+        *o = *v;
+    }
+    out
+}
+
+impl Kinematics for So101Kinematics {
+    fn joints(&self) -> usize {
+        hymes_so101::ARM_JOINTS
+    }
+
+    fn position(&self, q: &[f64]) -> Vector3<f64> {
+        hymes_so101::tcp_position(&joints(q))
+    }
+
+    fn jacobian(&self, q: &[f64]) -> DMatrix<f64> {
+        let j = hymes_so101::tcp_jacobian(&joints(q));
+        DMatrix::from_iterator(3, hymes_so101::ARM_JOINTS, j.iter().copied())
+    }
+}
+
+/// The SO-101 gripper column: the jaw angle (column 5), closed and open at the jaw's limits.
+pub fn so101_gripper() -> GripperChannel {
+    let (closed, open) = hymes_so101::GRIPPER_JAW_LIMITS_RAD;
+    GripperChannel {
+        index: hymes_so101::ARM_JOINTS,
+        closed,
+        open,
+    }
+}
+
+/// Joint-position actions of the SO-101 (six columns: five joints, jaw).
+pub fn so101_adapter() -> ActionAdapter {
+    ActionAdapter::JointPositions(JointPositions {
+        kinematics: Box::new(So101Kinematics),
+        gripper: Some(so101_gripper()),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::adapter::ChunkView;
+    use crate::constraint::{Constraint, GripperState, Steps, Term, TermKind};
+    use crate::testing::{assert_close, numeric_grad};
+
+    proptest! {
+        #[test]
+        fn so101_chain_matches_finite_differences(values in proptest::collection::vec(-1.0..1.0f64, 3 * 6)) {
+            let adapter = so101_adapter();
+            let c = Constraint::of([
+                Term::new(TermKind::Reach { target: Vector3::new(0.2, 0.05, 0.1) }, Steps::All),
+                Term::new(TermKind::KeepAbove { height_m: 0.3 }, Steps::Last),
+                Term::new(TermKind::Gripper(GripperState::Open), Steps::First(2)),
+            ]);
+            let r = |v: &[f64]| c.value(&adapter.trajectory(ChunkView { values: v, horizon: 3, dim: 6 }), None).expect("valid");
+            let chunk = ChunkView { values: &values[..], horizon: 3, dim: 6 };
+            let eval = c.evaluate(&adapter.trajectory(chunk), None).expect("valid");
+            let mut analytic = vec![0.0; values.len()];
+            adapter.pull_back(chunk, &eval.grad, &mut analytic);
+            assert_close(&analytic, &numeric_grad(&values, 1e-6, r), 1e-4);
+        }
+    }
+
+    #[test]
+    fn trajectory_is_hymes_so101_forward_kinematics() {
+        let q = hymes_so101::HOME_RAD;
+        let mut row = q.to_vec();
+        row.push(hymes_so101::GRIPPER_JAW_LIMITS_RAD.1);
+        let traj = so101_adapter().trajectory(ChunkView {
+            values: &row[..],
+            horizon: 1,
+            dim: 6,
+        });
+        assert_eq!(traj.ee[0], hymes_so101::tcp_position(&q));
+        assert!((traj.gripper[0] - 1.0).abs() < 1e-12);
+    }
+}

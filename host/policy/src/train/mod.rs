@@ -1,0 +1,298 @@
+//! Training in weight space: fit the velocity field with the flow-matching objective (eq. 2),
+//! seeded and reproducible, then export ONNX and write a policy folder.
+//!
+//! Each step draws a batch of (observation, chunk) examples, noise eps ~ N(0, I) and a time
+//! tau ~ U(0, 1), forms the noisy chunk by the policy's time convention and regresses the
+//! network on the convention's target velocity (paper: x = (1 - tau) eps + tau a, v* = a - eps).
+//! All randomness comes from one seeded [`Rng`]; AdamW on the CPU.
+
+pub mod demos;
+mod mlp;
+mod onnx;
+mod onnx_proto;
+mod plot;
+
+use std::path::Path;
+
+use candle_core::{Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+
+pub use demos::{DEMOS_FILE, DEMOS_FORMAT, Demos, DemosError, Example};
+pub use mlp::{Layer, Mlp, MlpShape};
+pub use onnx::export_velocity;
+
+use crate::field::TimeConvention;
+use crate::normalization::Normalization;
+use crate::policy::{
+    Actions, FORMAT, Manifest, Observation, Sampling, Stats, VelocityGraph, sha256_hex,
+};
+use crate::rng::Rng;
+
+/// Training settings.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainConfig {
+    pub seed: u64,
+    pub steps: usize,
+    pub batch: usize,
+    pub learning_rate: f64,
+    pub horizon: usize,
+    pub hidden: usize,
+    pub layers: usize,
+    pub frequencies: usize,
+    /// Euler steps the policy asks for at inference.
+    pub sampling_steps: usize,
+    pub time_convention: TimeConvention,
+    /// Show a progress bar on the terminal.
+    pub progress: bool,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            steps: 3000,
+            batch: 128,
+            learning_rate: 2e-3,
+            horizon: 8,
+            hidden: 128,
+            layers: 3,
+            frequencies: 6,
+            sampling_steps: 10,
+            time_convention: TimeConvention::NoiseAtZero,
+            progress: false,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(transparent)]
+    Demos(#[from] DemosError),
+    #[error("candle: {0}")]
+    Candle(#[from] candle_core::Error),
+    #[error("bad training setting: {0}")]
+    Config(String),
+    #[error("cannot write {path}: {message}")]
+    Write {
+        path: std::path::PathBuf,
+        message: String,
+    },
+}
+
+/// A trained network and what it was trained on.
+#[derive(Debug)]
+pub struct Trained {
+    pub mlp: Mlp,
+    pub losses: Vec<f32>,
+    pub actions: Normalization,
+    pub observations: Normalization,
+    pub config: TrainConfig,
+}
+
+/// Per-dimension mean and std (std floored so constant dimensions stay finite).
+fn statistics(rows: impl Iterator<Item = Vec<f64>>, dim: usize) -> Normalization {
+    let rows: Vec<Vec<f64>> = rows.collect();
+    let n = rows.len().max(1) as f64;
+    let mut mean = vec![0.0; dim];
+    for r in &rows {
+        for (m, v) in mean.iter_mut().zip(r) {
+            *m += v / n;
+        }
+    }
+    let mut var = vec![0.0; dim];
+    for r in &rows {
+        for ((s, v), m) in var.iter_mut().zip(r).zip(&mean) {
+            *s += (v - m) * (v - m) / n;
+        }
+    }
+    Normalization {
+        mean,
+        std: var.into_iter().map(|v| v.sqrt().max(1e-3)).collect(),
+    }
+}
+
+/// Fits a velocity field to `demos`.
+pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError> {
+    if config.steps == 0 || config.batch == 0 || config.horizon == 0 || config.sampling_steps == 0 {
+        return Err(TrainError::Config(
+            "steps, batch, horizon and sampling_steps must be positive".into(),
+        ));
+    }
+    demos.validate().map_err(TrainError::Config)?;
+    let examples = demos.examples(config.horizon);
+    let (h, d, o) = (config.horizon, demos.action_dim, demos.observation_dim);
+    let actions = statistics(
+        demos
+            .episodes
+            .iter()
+            .flat_map(|e| e.actions.iter().cloned()),
+        d,
+    );
+    let observations = statistics(
+        demos
+            .episodes
+            .iter()
+            .flat_map(|e| e.observations.iter().cloned()),
+        o,
+    );
+    let xs: Vec<Vec<f32>> = examples
+        .iter()
+        .map(|e| actions.normalize(&e.chunk))
+        .collect();
+    let cs: Vec<Vec<f32>> = examples
+        .iter()
+        .map(|e| observations.normalize(&e.observation))
+        .collect();
+
+    let mut rng = Rng::new(config.seed);
+    let shape = MlpShape {
+        horizon: h,
+        action_dim: d,
+        context_dim: o,
+        frequencies: config.frequencies,
+        hidden: config.hidden,
+        layers: config.layers,
+    };
+    let mlp = Mlp::new(shape, &mut rng)?;
+    let params = ParamsAdamW {
+        lr: config.learning_rate,
+        weight_decay: 0.0,
+        ..Default::default()
+    };
+    let mut opt = AdamW::new(mlp.vars(), params)?;
+    let bar = if config.progress {
+        indicatif::ProgressBar::new(config.steps as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} loss {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let (n, b, dev) = (h * d, config.batch, Device::Cpu);
+    let mut losses = Vec::with_capacity(config.steps);
+    let (mut x, mut target, mut ctx, mut tau) = (
+        vec![0f32; b * n],
+        vec![0f32; b * n],
+        vec![0f32; b * o],
+        vec![0f32; b],
+    );
+    for step in 0..config.steps {
+        for i in 0..b {
+            let k = rng.below(examples.len());
+            let t = rng.uniform() as f32;
+            tau[i] = t;
+            ctx[i * o..(i + 1) * o].copy_from_slice(&cs[k]);
+            for j in 0..n {
+                let eps = rng.normal() as f32;
+                x[i * n + j] = config.time_convention.interpolate(t, eps, xs[k][j]);
+                target[i * n + j] = config.time_convention.target(eps, xs[k][j]);
+            }
+        }
+        let v = mlp.forward(
+            &Tensor::from_slice(&x, (b, n), &dev)?,
+            &Tensor::from_slice(&tau, (b, 1), &dev)?,
+            &Tensor::from_slice(&ctx, (b, o), &dev)?,
+        )?;
+        let loss = (v - Tensor::from_slice(&target, (b, n), &dev)?)?
+            .sqr()?
+            .mean_all()?;
+        opt.backward_step(&loss)?;
+        let value = loss.to_scalar::<f32>()?;
+        losses.push(value);
+        if step % 25 == 0 {
+            bar.set_message(format!("{value:.4}"));
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(Trained {
+        mlp,
+        losses,
+        actions,
+        observations,
+        config: config.clone(),
+    })
+}
+
+/// File names a trained policy folder holds.
+pub const VELOCITY_FILE: &str = "velocity.onnx";
+pub const LOSS_FILE: &str = "loss.svg";
+pub const TRAIN_FILE: &str = "train.json";
+
+/// Writes the policy folder: `velocity.onnx`, `policy.toml`, `loss.svg` and `train.json` (the
+/// settings that reproduce it).
+pub fn write_policy(
+    trained: &Trained,
+    demos: &Demos,
+    name: &str,
+    dir: &Path,
+) -> Result<Manifest, TrainError> {
+    let write = |path: &Path, bytes: &[u8]| {
+        std::fs::write(path, bytes).map_err(|e| TrainError::Write {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+    };
+    std::fs::create_dir_all(dir).map_err(|e| TrainError::Write {
+        path: dir.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let graph = export_velocity(&trained.mlp)?;
+    write(&dir.join(VELOCITY_FILE), &graph)?;
+    let manifest = Manifest {
+        format: FORMAT.into(),
+        name: name.into(),
+        description: format!(
+            "MLP velocity field trained by hymes train: {} steps, seed {}",
+            trained.config.steps, trained.config.seed
+        ),
+        actions: Actions {
+            space: demos.action_space,
+            horizon: trained.config.horizon,
+            dim: demos.action_dim,
+            delta_scale_m: demos.delta_scale_m,
+            gripper: demos.gripper,
+        },
+        sampling: Sampling {
+            steps: trained.config.sampling_steps,
+            time_convention: trained.config.time_convention,
+        },
+        observation: Observation {
+            dim: demos.observation_dim,
+        },
+        normalization: Stats {
+            action_mean: trained.actions.mean.clone(),
+            action_std: trained.actions.std.clone(),
+            observation_mean: trained.observations.mean.clone(),
+            observation_std: trained.observations.std.clone(),
+        },
+        encoder: None,
+        velocity: VelocityGraph {
+            file: VELOCITY_FILE.into(),
+            sha256: sha256_hex(&graph),
+            x: onnx::X.into(),
+            time: onnx::TIME.into(),
+            context: onnx::CONTEXT.into(),
+            output: onnx::VELOCITY.into(),
+        },
+    };
+    write(
+        &dir.join(crate::policy::MANIFEST_FILE),
+        manifest.to_toml().as_bytes(),
+    )?;
+    let config = serde_json::to_string_pretty(&trained.config).unwrap_or_default();
+    write(&dir.join(TRAIN_FILE), config.as_bytes())?;
+    plot::loss_curve(&trained.losses, &dir.join(LOSS_FILE)).map_err(|message| {
+        TrainError::Write {
+            path: dir.join(LOSS_FILE),
+            message,
+        }
+    })?;
+    Ok(manifest)
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,99 @@
+use super::*;
+use crate::toy::bimodal_demos;
+
+fn small() -> TrainConfig {
+    TrainConfig {
+        seed: 9,
+        steps: 200,
+        batch: 32,
+        hidden: 32,
+        layers: 2,
+        horizon: 4,
+        ..TrainConfig::default()
+    }
+}
+
+#[test]
+fn same_seed_reproduces_losses_and_graph_bit_for_bit() {
+    let demos = bimodal_demos(2, 20);
+    let a = train(&demos, &small()).expect("train");
+    let b = train(&demos, &small()).expect("train");
+    assert_eq!(a.losses, b.losses);
+    assert_eq!(
+        export_velocity(&a.mlp).expect("export"),
+        export_velocity(&b.mlp).expect("export")
+    );
+    let c = train(
+        &demos,
+        &TrainConfig {
+            seed: 10,
+            ..small()
+        },
+    )
+    .expect("train");
+    assert_ne!(a.losses, c.losses);
+}
+
+#[test]
+fn loss_goes_down() {
+    let t = train(&bimodal_demos(2, 20), &small()).expect("train");
+    let mean = |s: &[f32]| s.iter().sum::<f32>() / s.len() as f32;
+    let (first, last) = (mean(&t.losses[..20]), mean(&t.losses[180..]));
+    assert!(last < 0.6 * first, "loss {first} -> {last}");
+}
+
+#[test]
+fn writes_a_loadable_manifest_and_a_loss_curve() {
+    let dir = std::env::temp_dir().join(format!("hymes-train-write-{}", std::process::id()));
+    let demos = bimodal_demos(2, 4);
+    let t = train(
+        &demos,
+        &TrainConfig {
+            steps: 5,
+            ..small()
+        },
+    )
+    .expect("train");
+    let written = write_policy(&t, &demos, "toy", &dir).expect("write");
+    assert_eq!(crate::policy::Manifest::load(&dir).expect("load"), written);
+    let svg = std::fs::read_to_string(dir.join(LOSS_FILE)).expect("svg");
+    assert!(svg.starts_with("<svg") && svg.contains("flow-matching loss"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_settings_and_demos_are_errors() {
+    let demos = bimodal_demos(2, 4);
+    assert!(matches!(
+        train(
+            &demos,
+            &TrainConfig {
+                steps: 0,
+                ..small()
+            }
+        ),
+        Err(TrainError::Config(_))
+    ));
+    let mut broken = demos.clone();
+    broken.episodes[1].actions[2] = vec![0.0; 2];
+    let err = train(&broken, &small()).expect_err("bad demos");
+    assert!(err.to_string().contains("episode 1 step 2"), "{err}");
+    broken = demos.clone();
+    broken.episodes[0].observations[0][0] = f64::NAN;
+    assert!(train(&broken, &small()).is_err());
+    broken = demos;
+    broken.format = "other".into();
+    assert!(train(&broken, &small()).is_err());
+}
+
+#[test]
+fn demos_folder_round_trips_and_reports_bad_json() {
+    let dir = std::env::temp_dir().join(format!("hymes-demos-{}", std::process::id()));
+    let demos = bimodal_demos(2, 3);
+    demos.save(&dir).expect("save");
+    assert_eq!(Demos::load(&dir).expect("load"), demos);
+    std::fs::write(dir.join(DEMOS_FILE), "{\"format\": ").expect("write");
+    assert!(matches!(Demos::load(&dir), Err(DemosError::Parse { .. })));
+    std::fs::remove_dir_all(&dir).ok();
+    assert!(matches!(Demos::load(&dir), Err(DemosError::Io { .. })));
+}
