@@ -1,1 +1,77 @@
-//! Workspace-level integration tests live in `tests/`.
+//! Test support shared by the workspace's integration tests: builds the hostile fixtures
+//! (`tests/fixtures`) and the example programs (`plugins/`) for wasm32-wasip2, once per test
+//! process, into `target/fixtures` (its own target dir, so it never waits on the outer cargo's lock).
+//!
+//! Support code for tests: a failed build panics with cargo's exit status; cargo's own output
+//! (inherited) says why.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+/// The workspace root.
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default()
+}
+
+/// Built components by name: `loop` for `tests/fixtures/loop`, `counting` for `plugins/counting`.
+#[derive(Debug)]
+pub struct Fixtures {
+    dir: PathBuf,
+}
+
+impl Fixtures {
+    /// Path of a built component.
+    pub fn path(&self, name: &str) -> PathBuf {
+        let file = match name {
+            "counting" => "hymes_plugin_counting".to_string(),
+            other => format!("hostile_{}", other.replace('-', "_")),
+        };
+        self.dir.join(format!("{file}.wasm"))
+    }
+
+    /// Bytes of a built component.
+    pub fn bytes(&self, name: &str) -> Vec<u8> {
+        let path = self.path(name);
+        std::fs::read(&path)
+            .unwrap_or_else(|e| panic!("cannot read fixture {}: {e}", path.display()))
+    }
+}
+
+/// Build every fixture (once per process) and return where they are.
+pub fn fixtures() -> &'static Fixtures {
+    static BUILT: OnceLock<Fixtures> = OnceLock::new();
+    BUILT.get_or_init(|| {
+        let root = workspace_root();
+        let target = root.join("target/fixtures");
+        cargo_wasm(
+            &root,
+            &["--manifest-path", "tests/fixtures/Cargo.toml"],
+            &target,
+        );
+        cargo_wasm(&root, &["-p", "hymes-plugin-counting"], &target);
+        Fixtures {
+            dir: target.join("wasm32-wasip2/release"),
+        }
+    })
+}
+
+fn cargo_wasm(root: &Path, args: &[&str], target: &Path) {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = Command::new(cargo)
+        .current_dir(root)
+        .args(["build", "--release", "--target", "wasm32-wasip2", "--quiet"])
+        .args(args)
+        .env("CARGO_TARGET_DIR", target)
+        .env("CARGO_PROFILE_RELEASE_DEBUG", "false")
+        .status()
+        .unwrap_or_else(|e| panic!("cannot run cargo: {e}"));
+    assert!(
+        status.success(),
+        "building fixtures {args:?} failed ({status}); is the wasm32-wasip2 target installed? \
+         (`rustup target add wasm32-wasip2`)"
+    );
+}

@@ -23,7 +23,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
-    let built = build_component(&args.crate_dir, Duration::from_secs(args.timeout_s))?;
+    let built = build_component(&args.crate_dir, None, Duration::from_secs(args.timeout_s))?;
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent)
             .with_context(|| format!("cannot create {}", parent.display()))?;
@@ -35,8 +35,29 @@ pub fn run(args: Args) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Build the crate at `crate_dir` for [`TARGET`] in release mode; return the component's path.
-pub fn build_component(crate_dir: &Path, timeout: Duration) -> Result<PathBuf> {
+/// Build the crate (or workspace) at `crate_dir` for [`TARGET`] in release mode, into `target_dir`
+/// when given (else cargo's default); return the path of the last component built.
+pub fn build_component(
+    crate_dir: &Path,
+    target_dir: Option<&Path>,
+    timeout: Duration,
+) -> Result<PathBuf> {
+    build_components(crate_dir, target_dir, timeout)?
+        .pop()
+        .with_context(|| {
+            format!(
+                "{} built no cdylib: add `[lib] crate-type = [\"cdylib\"]`",
+                crate_dir.display()
+            )
+        })
+}
+
+/// As [`build_component`], every component a workspace builds, in cargo's order.
+pub fn build_components(
+    crate_dir: &Path,
+    target_dir: Option<&Path>,
+    timeout: Duration,
+) -> Result<Vec<PathBuf>> {
     let manifest = crate_dir.join("Cargo.toml");
     if !manifest.is_file() {
         bail!(
@@ -64,6 +85,7 @@ pub fn build_component(crate_dir: &Path, timeout: Duration) -> Result<PathBuf> {
         // Programs ship: no debug info in the component.
         .env("CARGO_PROFILE_RELEASE_DEBUG", "false")
         .env("CARGO_PROFILE_RELEASE_STRIP", "debuginfo")
+        .envs(target_dir.map(|d| ("CARGO_TARGET_DIR", d.as_os_str())))
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
@@ -94,16 +116,11 @@ pub fn build_component(crate_dir: &Path, timeout: Duration) -> Result<PathBuf> {
     if !status.success() {
         bail!("cargo could not build {} ({status})", crate_dir.display());
     }
-    find_component(&messages).with_context(|| {
-        format!(
-            "{} built no cdylib: add `[lib] crate-type = [\"cdylib\"]`",
-            crate_dir.display()
-        )
-    })
+    Ok(find_components(&messages))
 }
 
-/// The `.wasm` of the last cdylib artifact in cargo's JSON messages.
-fn find_component(messages: &str) -> Option<PathBuf> {
+/// The `.wasm` files of the cdylib artifacts in cargo's JSON messages.
+fn find_components(messages: &str) -> Vec<PathBuf> {
     messages
         .lines()
         .filter_map(|line| serde_json::from_str::<serde_json::Value>(line).ok())
@@ -121,7 +138,7 @@ fn find_component(messages: &str) -> Option<PathBuf> {
                 .find(|f| f.ends_with(".wasm"))
                 .map(PathBuf::from)
         })
-        .last()
+        .collect()
 }
 
 fn cargo() -> String {
@@ -158,7 +175,7 @@ pub fn ensure_target(dir: &Path) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::find_component;
+    use super::find_components;
 
     #[test]
     fn finds_the_cdylib_among_cargo_messages() {
@@ -166,7 +183,10 @@ mod tests {
 not json
 {"reason":"compiler-artifact","target":{"kind":["cdylib","rlib"]},"filenames":["/t/p.wasm","/t/libp.rlib"]}
 {"reason":"build-finished","success":true}"#;
-        assert_eq!(find_component(messages), Some("/t/p.wasm".into()));
-        assert_eq!(find_component("{\"reason\":\"build-finished\"}"), None);
+        assert_eq!(
+            find_components(messages),
+            vec![std::path::PathBuf::from("/t/p.wasm")]
+        );
+        assert!(find_components("{\"reason\":\"build-finished\"}").is_empty());
     }
 }

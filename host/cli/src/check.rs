@@ -6,9 +6,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use hymes_runtime::{CallStats, Limits, ProgramError, Sandbox};
-
-use crate::smoke;
+use hymes_runtime::{CallStats, Limits, ProgramError, Sandbox, smoke};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

@@ -1,51 +1,5 @@
-//! `hymes`: build, check and run memory programs that steer robot policies.
-//!
-//! Thin over the libraries: each subcommand parses its arguments, calls into `hymes-runtime` (and
-//! the other host crates), and prints. Exit codes: 0 success, 1 the thing checked is bad, 2 the
-//! command could not run (bad arguments, unreadable file).
+//! The `hymes` binary; everything lives in the library (`src/lib.rs`).
 
-use std::process::ExitCode;
-
-use clap::{Parser, Subcommand};
-
-mod build;
-mod check;
-mod smoke;
-
-/// hymes: a sandboxed runtime for memory programs that steer frozen robot policies.
-#[derive(Debug, Parser)]
-#[command(name = "hymes", version, about, propagate_version = true)]
-struct Cli {
-    #[command(subcommand)]
-    command: Command,
-}
-
-#[derive(Debug, Subcommand)]
-enum Command {
-    /// Compile a program crate to a WebAssembly component.
-    Build(build::Args),
-    /// Load a program in the sandbox, smoke-call it and summarise it.
-    Check(check::Args),
-}
-
-fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("HYMES_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-    let cli = Cli::parse();
-    let result = match cli.command {
-        Command::Build(args) => build::run(args),
-        Command::Check(args) => check::run(args),
-    };
-    match result {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+fn main() -> std::process::ExitCode {
+    hymes::main()
 }

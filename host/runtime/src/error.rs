@@ -15,8 +15,8 @@ pub enum ProgramError {
     #[error("interface mismatch: the program implements {found}, this host supports {supported}")]
     InterfaceMismatch { found: String, supported: String },
     /// The component imports something the sandbox does not grant (files, sockets, clocks...).
-    #[error("forbidden import: the program imports `{import}`, which hymes does not grant")]
-    ForbiddenImport { import: String },
+    #[error("forbidden import: the program imports {}, which hymes does not grant", quoted(.imports))]
+    ForbiddenImport { imports: Vec<String> },
     /// The component could not be compiled or linked within its bounds.
     #[error("cannot compile the program: {reason}")]
     Compile { reason: String },
@@ -90,4 +90,12 @@ impl ProgramError {
             ProgramError::Missing { .. } => "missing",
         }
     }
+}
+
+fn quoted(names: &[String]) -> String {
+    names
+        .iter()
+        .map(|n| format!("`{n}`"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }

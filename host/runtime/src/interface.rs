@@ -125,12 +125,13 @@ pub fn inspect(engine: &Engine, component: &Component) -> Result<ProgramInfo, Pr
         });
     }
 
-    for import in &imports {
-        if grant(import, interface).is_none() {
-            return Err(ProgramError::ForbiddenImport {
-                import: import.clone(),
-            });
-        }
+    let forbidden: Vec<String> = imports
+        .iter()
+        .filter(|i| grant(i, interface).is_none())
+        .cloned()
+        .collect();
+    if !forbidden.is_empty() {
+        return Err(ProgramError::ForbiddenImport { imports: forbidden });
     }
 
     let reward_export = format!("{PACKAGE}/reward@{version_text}");

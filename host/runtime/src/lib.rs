@@ -27,6 +27,7 @@ mod interface;
 mod limits;
 mod program;
 mod sandbox;
+pub mod smoke;
 mod validate;
 
 pub use error::ProgramError;

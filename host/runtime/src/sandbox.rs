@@ -154,16 +154,19 @@ impl Sandbox {
     }
 }
 
-/// wasmtime errors carry a chain of causes; a user wants them on one line.
+/// wasmtime errors carry a chain of causes and a wasm backtrace; a user wants the causes on one
+/// line (the backtrace goes to the debug log).
 pub(crate) fn one_line(e: &wasmtime::Error) -> String {
-    let mut text = String::new();
-    for (i, cause) in e.chain().enumerate() {
-        if i > 0 {
-            text.push_str(": ");
+    let mut parts = Vec::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if text.starts_with("error while executing at wasm backtrace") {
+            tracing::debug!("{text}");
+            continue;
         }
-        text.push_str(&cause.to_string());
+        parts.push(text.replace('\n', " "));
     }
-    text.replace('\n', " ")
+    parts.join(": ")
 }
 
 /// Most bytes one `get-random-bytes` call may ask for.

@@ -1,7 +1,7 @@
 //! A synthetic tabletop scene for smoke calls: enough for a program to build a plan and answer
 //! each of its functions once, without a simulator.
 
-use hymes_runtime::types::{Evidence, Keypoint, Observation, Proprio, Vec3};
+use crate::types::{Evidence, Keypoint, Observation, Proprio, Vec3};
 
 /// Named points a tabletop program may refer to, at plausible positions in front of an SO-101.
 const KEYPOINTS: &[(&str, [f64; 3])] = &[
@@ -17,6 +17,7 @@ const KEYPOINTS: &[(&str, [f64; 3])] = &[
 /// The default smoke instruction.
 pub const INSTRUCTION: &str = "press the button twice";
 
+/// An observation of the synthetic scene at `step`.
 pub fn observation(step: u32) -> Observation {
     Observation {
         step,
@@ -51,6 +52,7 @@ fn proprio() -> Proprio {
     }
 }
 
+/// Evidence for a query at `step`: three samples of a resting arm, no VLM verdict.
 pub fn evidence(step: u32) -> Evidence {
     let obs = observation(step);
     Evidence {

@@ -1,0 +1,4 @@
+//! Workspace-level integration tests, one module per area (one binary, as wasmtime does).
+
+mod hostile;
+mod sandbox;
