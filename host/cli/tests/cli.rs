@@ -1,0 +1,99 @@
+//! The `hymes` binary as a user runs it: `build` then `check`, and `check` on every hostile input
+//! exits non-zero with one clear line, never a panic.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use hymes_tests::{fixtures, workspace_root};
+
+fn hymes(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_hymes"))
+        .args(args)
+        // Keep nested cargo builds off the outer cargo's target-dir lock.
+        .env("CARGO_TARGET_DIR", workspace_root().join("target/fixtures"))
+        .output()
+        .expect("run hymes")
+}
+
+fn check(path: &Path) -> (i32, String, String) {
+    let out = hymes(&["check", path.to_str().expect("utf-8 path")]);
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!stderr.contains("panicked"), "hymes panicked: {stderr}");
+    (out.status.code().unwrap_or(-1), stdout, stderr)
+}
+
+#[test]
+fn build_then_check_the_example_program() {
+    let out_dir = workspace_root().join("target/fixtures/cli");
+    std::fs::create_dir_all(&out_dir).unwrap();
+    let wasm = out_dir.join("counting.wasm");
+    let crate_dir = workspace_root().join("plugins/counting");
+    let out = hymes(&["build", crate_dir.to_str().unwrap(), "-o", wasm.to_str().unwrap()]);
+    assert!(out.status.success(), "build failed: {}", String::from_utf8_lossy(&out.stderr));
+    let (code, stdout, _) = check(&wasm);
+    assert_eq!(code, 0, "{stdout}");
+    assert!(stdout.contains("interface  hymes:program@0.1.0"), "{stdout}");
+    assert!(stdout.contains("plan       2 stages"), "{stdout}");
+    for function in ["init", "select", "verify", "update"] {
+        assert!(stdout.contains(&format!("smoke      {function}")), "{stdout}");
+    }
+}
+
+#[test]
+fn check_refuses_each_hostile_fixture_in_one_line() {
+    let cases = [
+        ("loop", "out of fuel: `init`"),
+        ("alloc-bomb", "memory limit: `init`"),
+        ("recursion", "stack overflow: `init`"),
+        ("panic", "guest panic in `init`: the plan is lost"),
+        ("huge-list", "memory limit: `init`"),
+        ("nan", "invalid output from `select`: constraint.terms[0].kind.y: NaN"),
+        ("wasi-fs", "forbidden import"),
+        ("wasi-sockets", "forbidden import"),
+        ("clock", "forbidden import"),
+        ("other-version", "interface mismatch: the program implements hymes:program@9.0.0"),
+    ];
+    for (name, expected) in cases {
+        let (code, stdout, _) = check(&fixtures().path(name));
+        assert_eq!(code, 1, "{name}: {stdout}");
+        assert_eq!(stdout.lines().count(), 1, "{name}: {stdout}");
+        assert!(stdout.contains(expected), "{name}: {stdout}");
+    }
+}
+
+#[test]
+fn check_refuses_random_truncated_and_core_bytes() {
+    let dir = workspace_root().join("target/fixtures/cli");
+    std::fs::create_dir_all(&dir).unwrap();
+    let good = std::fs::read(fixtures().path("counting")).unwrap();
+    let random: Vec<u8> = (0u32..5000).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+    let inputs: [(&str, Vec<u8>, &str); 4] = [
+        ("random.wasm", random, "no \\0asm header"),
+        ("truncated.wasm", good[..good.len() / 2].to_vec(), "malformed component"),
+        ("core.wasm", b"\0asm\x01\0\0\0".to_vec(), "core WebAssembly module"),
+        ("empty.wasm", Vec::new(), "malformed component"),
+    ];
+    for (file, bytes, expected) in inputs {
+        let path = dir.join(file);
+        std::fs::write(&path, bytes).unwrap();
+        let (code, stdout, _) = check(&path);
+        assert_eq!(code, 1, "{file}: {stdout}");
+        assert_eq!(stdout.lines().count(), 1, "{file}: {stdout}");
+        assert!(stdout.contains(expected), "{file}: {stdout}");
+    }
+}
+
+#[test]
+fn check_of_a_missing_file_cannot_run() {
+    let (code, _, stderr) = check(Path::new("no/such/program.wasm"));
+    assert_eq!(code, 2);
+    assert!(stderr.contains("cannot read no/such/program.wasm"), "{stderr}");
+}
+
+#[test]
+fn build_of_a_folder_without_a_crate_says_so() {
+    let out = hymes(&["build", "no/such/crate", "-o", "x.wasm"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("has no Cargo.toml"));
+}
