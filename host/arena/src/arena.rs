@@ -292,3 +292,115 @@ impl Arena {
         &self.setup
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{
+        expert::Expert,
+        observation::{POLICY_OBS_LAYOUT, SLOTS_AT},
+    };
+
+    fn slot(o: &PolicyObservation, item: Item) -> [f32; 4] {
+        let at = SLOTS_AT + item.slot() * SLOT_DIM;
+        [o[at], o[at + 1], o[at + 2], o[at + 3]]
+    }
+
+    #[test]
+    fn the_policy_sees_neither_hidden_objects_nor_a_removed_cue() {
+        let task = Task::by_id("transfer-pudding-butter-cabinet").expect("registered");
+        let arena = Arena::new(&task, 0);
+        let o = arena.policy_observation();
+        assert_eq!(slot(&o, Item::Butter), [0.0; 4], "inside cabinet 1");
+        assert_eq!(slot(&o, Item::Cabinet1)[3], 1.0);
+        assert_eq!(slot(&o, Item::Popcorn), [0.0; 4], "not in this scene");
+        let kp = arena.program_observation();
+        let butter = kp
+            .keypoints
+            .iter()
+            .find(|k| k.name == "butter")
+            .expect("a keypoint");
+        assert!(
+            !butter.visible && butter.confidence < 1.0,
+            "the program gets the last known position"
+        );
+
+        let task = Task::by_id("real-observe-pick").expect("registered");
+        let mut arena = Arena::new(&task, 0);
+        assert!(arena.program_observation().cue.is_some());
+        let cue_at = POLICY_OBS_LAYOUT[4].1;
+        assert_eq!(
+            arena.policy_observation()[cue_at..cue_at + 7]
+                .iter()
+                .sum::<f32>(),
+            1.0
+        );
+        let hold = arena.joints();
+        for _ in 0..CUE_STEPS {
+            arena.step(&hold);
+        }
+        assert_eq!(arena.program_observation().cue, None);
+        assert!(
+            arena.policy_observation()[cue_at..cue_at + 7]
+                .iter()
+                .all(|v| *v == 0.0)
+        );
+        assert_eq!(slot(&arena.policy_observation(), Item::CueCard), [0.0; 4]);
+    }
+
+    fn expert_actions(task: &Task, seed: u64) -> Vec<Action> {
+        let mut arena = Arena::new(task, seed);
+        let mut expert = Expert::new(&arena);
+        let mut out = Vec::new();
+        while !arena.is_done() && !expert.is_finished() {
+            let a = expert.act(&arena);
+            arena.step(&a);
+            out.push(a);
+        }
+        out
+    }
+
+    #[test]
+    fn pressing_too_often_completes_every_stage_but_fails_the_task() {
+        let base = Task::by_id("real-button-count").expect("registered");
+        let (two, three) = (base.with_count(2), base.with_count(3));
+        let mut arena = Arena::new(&two, 0);
+        arena.step_chunk(&expert_actions(&three, 0));
+        assert_eq!(arena.ground_truth().presses, 3);
+        assert_eq!(arena.csr(), 1.0);
+        assert!(!arena.goal_reached());
+        let mut exact = Arena::new(&two, 0);
+        exact.step_chunk(&expert_actions(&two, 0));
+        assert!(exact.goal_reached());
+    }
+
+    #[test]
+    fn the_policy_observation_does_not_count_pours() {
+        let task = Task::by_id("count-sauce-cookies-drainer").expect("registered");
+        let mut arena = Arena::new(&task, 0);
+        let mut expert = Expert::new(&arena);
+        let mut at_pose = Vec::new();
+        while !expert.is_finished() {
+            let a = expert.act(&arena);
+            arena.step(&a);
+            if arena.world().held == Some(Item::TomatoSauce)
+                && (arena.joints()[4] - hymes_so101::HOME_RAD[4]).abs() < 1e-12
+            {
+                at_pose.push((
+                    arena.ground_truth().pours["cookies"],
+                    arena.policy_observation(),
+                ));
+            }
+        }
+        let zero = at_pose.iter().find(|(n, _)| *n == 0).map(|(_, o)| o);
+        let two = at_pose.iter().find(|(n, _)| *n == 2).map(|(_, o)| o);
+        assert!(zero.is_some() && two.is_some());
+        let same = at_pose
+            .iter()
+            .any(|(n, o)| *n == 0 && at_pose.iter().any(|(m, p)| *m == 2 && o == p));
+        assert!(
+            same,
+            "some pose before the first pour looks exactly like one after the second"
+        );
+    }
+}

@@ -135,3 +135,62 @@ impl Progress {
         self.completed() == self.stages.len() && self.goal.iter().all(|c| c.holds(w))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sequence() -> Progress {
+        let (b, p, basket) = (Item::Butter, Item::Popcorn, Item::Basket);
+        Progress::new(
+            vec![
+                Stage::new("pick butter", Check::Holding(b)),
+                Stage::new("place butter in basket", Check::Inside(b, basket)),
+                Stage::new("pick popcorn", Check::Holding(p)),
+                Stage::new("place popcorn in basket", Check::Inside(p, basket)),
+            ],
+            vec![Check::Inside(b, basket), Check::Inside(p, basket)],
+        )
+    }
+
+    #[test]
+    fn stages_count_only_in_order() {
+        let mut w = World::new(0.0);
+        let mut progress = sequence();
+        // popcorn first: nothing counts, even once both are in the basket
+        w.held = Some(Item::Popcorn);
+        progress.update(&w, 1);
+        w.held = None;
+        w.support[Item::Popcorn.slot()] = Support::In(Item::Basket);
+        w.support[Item::Butter.slot()] = Support::In(Item::Basket);
+        progress.update(&w, 2);
+        assert_eq!(progress.completed(), 0);
+        assert!(!progress.goal_reached(&w));
+        assert_eq!(progress.csr(), 0.0);
+    }
+
+    #[test]
+    fn the_right_order_completes_and_reaches_the_goal() {
+        let mut w = World::new(0.0);
+        let mut progress = sequence();
+        w.held = Some(Item::Butter);
+        w.support[Item::Butter.slot()] = Support::Held;
+        progress.update(&w, 1);
+        w.held = None;
+        w.support[Item::Butter.slot()] = Support::In(Item::Basket);
+        progress.update(&w, 2);
+        assert_eq!(progress.completed(), 2);
+        assert_eq!(progress.csr(), 0.5);
+        w.held = Some(Item::Popcorn);
+        progress.update(&w, 3);
+        w.held = None;
+        w.support[Item::Popcorn.slot()] = Support::In(Item::Basket);
+        progress.update(&w, 4);
+        assert_eq!(progress.done_at, vec![1, 2, 3, 4]);
+        assert!(progress.goal_reached(&w));
+        // taking the butter out again undoes the goal but not the stages
+        w.support[Item::Butter.slot()] = Support::Table;
+        assert!(!progress.goal_reached(&w));
+        assert_eq!(progress.csr(), 1.0);
+    }
+}

@@ -298,3 +298,134 @@ fn container_rim(container: Option<Item>) -> f64 {
         _ => 0.03,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use hymes_so101::{GRIPPER_JAW_LIMITS_RAD, HOME_RAD, IkOptions, ik, jaw_rad_from_opening};
+
+    use super::*;
+
+    const OPEN: f64 = GRIPPER_JAW_LIMITS_RAD.1;
+    const SHUT: f64 = GRIPPER_JAW_LIMITS_RAD.0;
+
+    /// Drive the arm to put the TCP at `p` with the jaw at `jaw`, stepping until it arrives.
+    fn go(w: &mut World, p: [f64; 3], jaw: f64) {
+        let sol = ik(
+            &Vector3::from(p),
+            &HOME_RAD,
+            &IkOptions {
+                approach: None,
+                ..IkOptions::default()
+            },
+        );
+        assert!(sol.converged, "{p:?}");
+        let q = sol.joints_rad;
+        let target = [q[0], q[1], q[2], q[3], q[4], jaw];
+        for _ in 0..200 {
+            w.step(&target);
+        }
+    }
+
+    fn with_roll(w: &mut World, roll: f64) {
+        let mut t = w.q;
+        t[4] = roll;
+        for _ in 0..60 {
+            w.step(&t);
+        }
+    }
+
+    fn scene() -> World {
+        let mut w = World::new(OPEN);
+        w.place(Item::Butter, [0.22, 0.05], None);
+        w.place(Item::Basket, [0.22, -0.1], None);
+        w.place(Item::Microwave, [0.2, 0.1], None);
+        w.place(Item::MicrowaveDoor, [0.2, 0.145], Some(Item::Microwave));
+        w.place(Item::TomatoSauce, [0.18, -0.02], None);
+        w.place(Item::Cookies, [0.26, -0.02], None);
+        w.place(Item::Button, [0.26, 0.1], None);
+        w.pour_targets.push(Item::Cookies);
+        w
+    }
+
+    #[test]
+    fn closing_within_capture_grasps_and_release_drops_into_the_container_below() {
+        let mut w = scene();
+        go(&mut w, [0.22, 0.05 + CAPTURE_M * 1.5, 0.015], OPEN);
+        go(&mut w, [0.22, 0.05 + CAPTURE_M * 1.5, 0.015], SHUT);
+        assert_eq!(w.held, None, "out of the capture radius");
+        go(&mut w, [0.22, 0.05, 0.015], OPEN);
+        go(&mut w, [0.22, 0.05, 0.015], SHUT);
+        assert_eq!(w.held, Some(Item::Butter));
+        go(&mut w, [0.22, -0.1, 0.09], SHUT);
+        assert!(
+            (w.pos[Item::Butter.slot()] - w.tcp).norm() < 1e-3,
+            "carried"
+        );
+        go(&mut w, [0.22, -0.1, 0.09], jaw_rad_from_opening(0.8));
+        assert_eq!(w.held, None);
+        assert_eq!(w.support[Item::Butter.slot()], Support::In(Item::Basket));
+        assert!(!w.visible(Item::Butter), "the basket hides it");
+        assert!(w.reachable(Item::Butter));
+    }
+
+    #[test]
+    fn a_shut_door_keeps_things_out_and_a_pulled_handle_opens_it() {
+        let mut w = scene();
+        go(&mut w, [0.22, 0.05, 0.015], OPEN);
+        go(&mut w, [0.22, 0.05, 0.015], SHUT);
+        go(&mut w, [0.2, 0.1, 0.12], SHUT);
+        go(&mut w, [0.2, 0.1, 0.12], OPEN);
+        assert_eq!(
+            w.support[Item::Butter.slot()],
+            Support::OnTop(Item::Microwave)
+        );
+        // grasp the handle and pull it along +y
+        go(&mut w, [0.2, 0.145, 0.07], OPEN);
+        go(&mut w, [0.2, 0.145, 0.07], SHUT);
+        assert_eq!(w.held, Some(Item::MicrowaveDoor));
+        go(&mut w, [0.2, 0.25, 0.07], SHUT);
+        assert!(
+            (w.rail_m[Item::MicrowaveDoor.slot()] - 0.08).abs() < 1e-9,
+            "clamped at its travel"
+        );
+        assert!(w.door_open(Item::Microwave));
+    }
+
+    #[test]
+    fn pours_count_once_per_tilt_and_only_over_a_target() {
+        let mut w = scene();
+        go(&mut w, [0.18, -0.02, 0.04], OPEN);
+        go(&mut w, [0.18, -0.02, 0.04], SHUT);
+        assert_eq!(w.held, Some(Item::TomatoSauce));
+        // tilted away from the cookies: nothing
+        go(&mut w, [0.18, -0.12, 0.12], SHUT);
+        with_roll(&mut w, 1.3);
+        assert_eq!(w.pours[Item::Cookies.slot()], 0);
+        with_roll(&mut w, 0.0);
+        go(&mut w, [0.26, -0.02, 0.12], SHUT);
+        let roll = w.q[4];
+        with_roll(&mut w, roll + 1.3);
+        assert_eq!(
+            w.pours[Item::Cookies.slot()],
+            1,
+            "one pour however long it is held"
+        );
+        with_roll(&mut w, roll);
+        with_roll(&mut w, roll + 1.3);
+        assert_eq!(w.pours[Item::Cookies.slot()], 2, "re-armed by turning back");
+    }
+
+    #[test]
+    fn presses_count_on_the_way_down_and_rearm_once_lifted() {
+        let mut w = scene();
+        go(&mut w, [0.26, 0.1, 0.06], SHUT);
+        go(&mut w, [0.26, 0.1, 0.01], SHUT);
+        assert_eq!(w.presses, 1);
+        go(&mut w, [0.26, 0.1, 0.04], SHUT);
+        go(&mut w, [0.26, 0.1, 0.01], SHUT);
+        assert_eq!(w.presses, 1, "not lifted far enough to re-arm");
+        go(&mut w, [0.26, 0.1, 0.07], SHUT);
+        go(&mut w, [0.26, 0.1, 0.01], SHUT);
+        assert_eq!(w.presses, 2);
+    }
+}
