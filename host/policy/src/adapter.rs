@@ -10,7 +10,7 @@
 //!
 //! The gripper channel, when present, maps linearly to an opening in 0..1 (0 closed, 1 open).
 
-use nalgebra::{DMatrix, Vector3};
+use nalgebra::Vector3;
 
 use crate::trajectory::{Trajectory, TrajectoryGrad};
 
@@ -68,14 +68,17 @@ impl GripperChannel {
     }
 }
 
+/// Most joints a [`Kinematics`] may have.
+pub const MAX_JOINTS: usize = 16;
+
 /// Forward kinematics of an arm: tool-centre-point position and its positional Jacobian.
 pub trait Kinematics: std::fmt::Debug + Send + Sync {
-    /// Number of joints read from the start of each action row.
+    /// Number of joints read from the start of each action row, at most [`MAX_JOINTS`].
     fn joints(&self) -> usize;
     /// TCP position, metres, for joint positions `q` (radians).
     fn position(&self, q: &[f64]) -> Vector3<f64>;
-    /// d position / d q, 3 x joints.
-    fn jacobian(&self, q: &[f64]) -> DMatrix<f64>;
+    /// d position / d q: one column (3-vector) per joint, written into `columns`.
+    fn jacobian(&self, q: &[f64], columns: &mut [Vector3<f64>]);
 }
 
 /// End-effector deltas, LIBERO style: position = start + cumulative sum of a[:, 0..3] * scale.
@@ -148,14 +151,14 @@ impl ActionAdapter {
             }
             ActionAdapter::EeAbsolute(_) => (0..h).map(|t| chunk.xyz(t, 0)).collect(),
             ActionAdapter::JointPositions(j) => {
-                let n = j.kinematics.joints();
-                let mut q = vec![0.0; n];
+                let n = j.kinematics.joints().min(MAX_JOINTS);
+                let mut q = [0.0; MAX_JOINTS];
                 (0..h)
                     .map(|t| {
-                        for (k, qk) in q.iter_mut().enumerate() {
+                        for (k, qk) in q.iter_mut().enumerate().take(n) {
                             *qk = chunk.at(t, k);
                         }
-                        j.kinematics.position(&q)
+                        j.kinematics.position(&q[..n])
                     })
                     .collect()
             }
@@ -194,15 +197,16 @@ impl ActionAdapter {
                 }
             }
             ActionAdapter::JointPositions(j) => {
-                let n = j.kinematics.joints();
-                let mut q = vec![0.0; n];
+                let n = j.kinematics.joints().min(MAX_JOINTS);
+                let mut q = [0.0; MAX_JOINTS];
+                let mut columns = [Vector3::zeros(); MAX_JOINTS];
                 for t in 0..h {
-                    for (k, qk) in q.iter_mut().enumerate() {
+                    for (k, qk) in q.iter_mut().enumerate().take(n) {
                         *qk = chunk.at(t, k);
                     }
-                    let dq = j.kinematics.jacobian(&q).transpose() * grad.ee[t];
-                    for k in 0..n {
-                        out[t * dim + k] = dq[k];
+                    j.kinematics.jacobian(&q[..n], &mut columns[..n]);
+                    for (k, col) in columns.iter().enumerate().take(n) {
+                        out[t * dim + k] = col.dot(&grad.ee[t]);
                     }
                 }
             }

@@ -1,7 +1,7 @@
 //! The SO-101 arm as an action space: joint positions (five arm joints, then the jaw, radians)
 //! through hymes-so101's forward kinematics and positional Jacobian.
 
-use nalgebra::{DMatrix, Vector3};
+use nalgebra::Vector3;
 
 use crate::adapter::{ActionAdapter, GripperChannel, JointPositions, Kinematics};
 
@@ -26,9 +26,11 @@ impl Kinematics for So101Kinematics {
         hymes_so101::tcp_position(&joints(q))
     }
 
-    fn jacobian(&self, q: &[f64]) -> DMatrix<f64> {
+    fn jacobian(&self, q: &[f64], columns: &mut [Vector3<f64>]) {
         let j = hymes_so101::tcp_jacobian(&joints(q));
-        DMatrix::from_iterator(3, hymes_so101::ARM_JOINTS, j.iter().copied())
+        for (i, c) in columns.iter_mut().enumerate().take(hymes_so101::ARM_JOINTS) {
+            *c = j.column(i).into_owned();
+        }
     }
 }
 

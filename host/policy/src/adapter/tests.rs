@@ -1,4 +1,4 @@
-use nalgebra::{DMatrix, Vector3};
+use nalgebra::Vector3;
 use proptest::prelude::*;
 
 use super::*;
@@ -18,28 +18,17 @@ impl Kinematics for ToyArm {
         let z = 0.3 * q[1].sin() + 0.2 * (q[1] + q[2]).sin();
         Vector3::new(r * q[0].cos(), r * q[0].sin(), z)
     }
-    fn jacobian(&self, q: &[f64]) -> DMatrix<f64> {
+    fn jacobian(&self, q: &[f64], columns: &mut [Vector3<f64>]) {
         let r = 0.3 * q[1].cos() + 0.2 * (q[1] + q[2]).cos();
         let dr1 = -0.3 * q[1].sin() - 0.2 * (q[1] + q[2]).sin();
         let dr2 = -0.2 * (q[1] + q[2]).sin();
         let dz1 = 0.3 * q[1].cos() + 0.2 * (q[1] + q[2]).cos();
         let dz2 = 0.2 * (q[1] + q[2]).cos();
         let (c, s) = (q[0].cos(), q[0].sin());
-        DMatrix::from_row_slice(
-            3,
-            3,
-            &[
-                -r * s,
-                dr1 * c,
-                dr2 * c,
-                r * c,
-                dr1 * s,
-                dr2 * s,
-                0.0,
-                dz1,
-                dz2,
-            ],
-        )
+        // Rows x, y, z of the Jacobian: [-r s, dr1 c, dr2 c], [r c, dr1 s, dr2 s], [0, dz1, dz2].
+        columns[0] = Vector3::new(-r * s, r * c, 0.0);
+        columns[1] = Vector3::new(dr1 * c, dr1 * s, dz1);
+        columns[2] = Vector3::new(dr2 * c, dr2 * s, dz2);
     }
 }
 

@@ -1,0 +1,157 @@
+//! One chunk's sampling through ONNX Runtime, unguided vs guided with the same model and inputs,
+//! and the velocity-field call itself. Run: `cargo bench -p hymes-policy --bench sampling`
+//! (after scripts/setup-onnxruntime). Figures: host/policy/BENCHMARKS.md.
+//!
+//! The model is arena-sized: chunks of horizon 8, a 144-number observation, an MLP of 3 x 128
+//! (random weights: timing does not depend on them), 10 Euler steps. Two action spaces:
+//! `so101` (6 joint positions; guidance goes through the SO-101 kinematics and Jacobian at every
+//! step) and `ee-delta` (7 numbers, LIBERO style, VLS options). Guided runs steer with
+//! reach + keep-above + gripper terms.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use hymes_policy::policy::{ActionSpace, Gripper, Policy};
+use hymes_policy::train::{DEMOS_FORMAT, Demos, Mlp, MlpShape, TrainConfig, Trained, write_policy};
+use hymes_policy::{
+    Constraint, Episode, GripperState, Guidance, GuidanceOptions, GuidedSampler, Normalization,
+    Objective, Rng, Steps, Term, TermKind, VelocityField,
+};
+use nalgebra::Vector3;
+
+const HORIZON: usize = 8;
+const OBS: usize = 144;
+
+fn policy(space: ActionSpace, dim: usize) -> Policy {
+    let dir = std::env::temp_dir().join(format!(
+        "hymes-bench-policy-{space:?}-{}",
+        std::process::id()
+    ));
+    let shape = MlpShape {
+        horizon: HORIZON,
+        action_dim: dim,
+        context_dim: OBS,
+        frequencies: 6,
+        hidden: 128,
+        layers: 3,
+    };
+    let mut rng = Rng::new(1);
+    let mlp = Mlp::new(shape, &mut rng).expect("mlp");
+    let mut actions = Normalization::identity(dim);
+    actions.std = vec![0.3; dim];
+    let trained = Trained {
+        mlp,
+        losses: vec![1.0, 0.5],
+        actions,
+        observations: Normalization::identity(OBS),
+        config: TrainConfig {
+            horizon: HORIZON,
+            ..TrainConfig::default()
+        },
+    };
+    let demos = Demos {
+        format: DEMOS_FORMAT.into(),
+        action_space: space,
+        action_dim: dim,
+        observation_dim: OBS,
+        delta_scale_m: None,
+        gripper: (space == ActionSpace::EeDelta).then_some(Gripper {
+            index: 6,
+            closed: 1.0,
+            open: -1.0,
+        }),
+        episodes: vec![],
+    };
+    write_policy(&trained, &demos, "bench", &dir).expect("write policy");
+    Policy::load(&dir).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn bench(c: &mut Criterion) {
+    for (label, space, dim) in [
+        ("so101", ActionSpace::JointPositions, 6),
+        ("ee-delta", ActionSpace::EeDelta, 7),
+    ] {
+        let mut policy = policy(space, dim);
+        let m = policy.manifest.clone();
+        let norm = m.action_normalization();
+        let adapter = m.adapter(Vector3::new(0.2, 0.0, 0.15));
+        let constraint = Constraint::of([
+            Term::new(
+                TermKind::Reach {
+                    target: Vector3::new(0.25, 0.1, 0.05),
+                },
+                Steps::Last,
+            ),
+            Term::new(TermKind::KeepAbove { height_m: 0.03 }, Steps::All),
+            Term::new(TermKind::Gripper(GripperState::Open), Steps::All).weighted(0.1),
+        ]);
+        let objective = Objective {
+            constraint: &constraint,
+            adapter: &adapter,
+            normalization: &norm,
+        };
+        let mut rng = Rng::new(2);
+        let context = policy.encode(&vec![0.1; OBS]).expect("encode");
+        let noise = rng.normals(HORIZON * dim);
+        let mut sampler = GuidedSampler::new(m.sampling.steps, m.sampling.time_convention);
+
+        let mut group = c.benchmark_group(format!("sample_chunk/{label}"));
+        group.bench_function("unguided", |b| {
+            b.iter(|| {
+                let mut episodes = [Episode {
+                    context: &context,
+                    noise: &noise,
+                    guidance: None,
+                    provider: None,
+                }];
+                sampler.sample(&mut policy, &mut episodes).expect("sample")
+            })
+        });
+        group.bench_function("guided", |b| {
+            b.iter(|| {
+                let guidance = Guidance {
+                    objective,
+                    lambda: 1.0,
+                    options: GuidanceOptions::vls(),
+                };
+                let mut episodes = [Episode {
+                    context: &context,
+                    noise: &noise,
+                    guidance: Some(guidance),
+                    provider: None,
+                }];
+                sampler.sample(&mut policy, &mut episodes).expect("sample")
+            })
+        });
+        group.finish();
+
+        let x = rng.normals(HORIZON * dim);
+        let mut grad = vec![0.0; x.len()];
+        c.bench_function(&format!("guidance_gradient/{label}"), |b| {
+            b.iter(|| {
+                objective
+                    .evaluate(&x, HORIZON, &mut grad, None)
+                    .expect("evaluate")
+            })
+        });
+
+        if space == ActionSpace::JointPositions {
+            let mut group = c.benchmark_group("velocity_call");
+            for batch in [1usize, 8] {
+                let x = rng.normals(batch * HORIZON * dim);
+                let time = vec![0.5; batch];
+                let ctx: Vec<f32> = context.iter().copied().cycle().take(batch * OBS).collect();
+                let mut out = vec![0.0; x.len()];
+                group.bench_function(format!("batch{batch}"), |b| {
+                    b.iter(|| {
+                        policy
+                            .velocity(&x, &time, &ctx, &mut out)
+                            .expect("velocity")
+                    })
+                });
+            }
+            group.finish();
+        }
+    }
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
