@@ -52,6 +52,12 @@
 //! `select` defaults to the active stage's constraint, `verify` to the stage's verification rule
 //! (its proprioceptive checks OR the VLM's verdict, paper eq. 10) and `reward` to "none supplied".
 
+/// The program's allocator: the host lowers every string and list of the memory into the guest at
+/// every call, so allocation speed is call latency.
+#[cfg(all(not(target_feature = "atomics"), target_family = "wasm"))]
+#[global_allocator]
+static ALLOCATOR: talc::wasm::WasmDynamicTalc = talc::wasm::new_wasm_dynamic_allocator();
+
 pub mod bindings;
 mod constraint;
 mod log;

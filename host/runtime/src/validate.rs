@@ -264,20 +264,38 @@ mod tests {
     };
 
     fn limits() -> Limits {
-        Limits { max_list_len: 8, max_string_len: 16, ..Limits::default() }
+        Limits {
+            max_list_len: 8,
+            max_string_len: 16,
+            ..Limits::default()
+        }
     }
 
     fn stage(k: u32, w: u32) -> Stage {
         Stage {
             name: "s".into(),
             instruction: "do".into(),
-            constraint: Constraint { terms: vec![], custom: None },
-            verify: Verification { question: None, rule: vec![], k, w },
+            constraint: Constraint {
+                terms: vec![],
+                custom: None,
+            },
+            verify: Verification {
+                question: None,
+                rule: vec![],
+                k,
+                w,
+            },
         }
     }
 
     fn memory() -> Memory {
-        Memory { plan: vec![stage(3, 5)], active: 0, bindings: vec![], counters: vec![], latches: vec![] }
+        Memory {
+            plan: vec![stage(3, 5)],
+            active: 0,
+            bindings: vec![],
+            counters: vec![],
+            latches: vec![],
+        }
     }
 
     fn field_of(e: ProgramError) -> (String, String) {
@@ -294,20 +312,32 @@ mod tests {
     #[test]
     fn sound_memory_passes() {
         Check::new("init", &limits()).memory(&memory()).unwrap();
-        let done = Memory { active: 1, ..memory() };
+        let done = Memory {
+            active: 1,
+            ..memory()
+        };
         Check::new("init", &limits()).memory(&done).unwrap();
     }
 
     #[test]
     fn active_stage_out_of_range_is_refused() {
-        let (field, reason) = memory_error(&Memory { active: 2, ..memory() });
-        assert_eq!((field.as_str(), reason.as_str()), ("memory.active", "stage 2 of a 1-stage plan"));
+        let (field, reason) = memory_error(&Memory {
+            active: 2,
+            ..memory()
+        });
+        assert_eq!(
+            (field.as_str(), reason.as_str()),
+            ("memory.active", "stage 2 of a 1-stage plan")
+        );
     }
 
     #[test]
     fn impossible_votes_are_refused() {
         for (k, w) in [(0, 5), (6, 5), (1, 0), (3, MAX_VOTE_WINDOW + 1)] {
-            let m = Memory { plan: vec![stage(k, w)], ..memory() };
+            let m = Memory {
+                plan: vec![stage(k, w)],
+                ..memory()
+            };
             let (field, _) = memory_error(&m);
             assert_eq!(field, "memory.plan[0].verify", "k {k} w {w}");
         }
@@ -315,12 +345,36 @@ mod tests {
 
     #[test]
     fn duplicate_names_and_oversized_lists_are_refused() {
-        let c = |name: &str| Counter { name: name.into(), value: 1 };
-        let m = Memory { counters: vec![c("a"), c("b"), c("a")], ..memory() };
-        assert_eq!(memory_error(&m), ("memory.counters[2].name".into(), "duplicate name \"a\"".into()));
-        let m = Memory { counters: (0..9).map(|i| c(&i.to_string())).collect(), ..memory() };
-        assert_eq!(memory_error(&m), ("memory.counters".into(), "9 entries, more than the cap of 8".into()));
-        let m = Memory { counters: vec![c("a name far longer than sixteen bytes")], ..memory() };
+        let c = |name: &str| Counter {
+            name: name.into(),
+            value: 1,
+        };
+        let m = Memory {
+            counters: vec![c("a"), c("b"), c("a")],
+            ..memory()
+        };
+        assert_eq!(
+            memory_error(&m),
+            (
+                "memory.counters[2].name".into(),
+                "duplicate name \"a\"".into()
+            )
+        );
+        let m = Memory {
+            counters: (0..9).map(|i| c(&i.to_string())).collect(),
+            ..memory()
+        };
+        assert_eq!(
+            memory_error(&m),
+            (
+                "memory.counters".into(),
+                "9 entries, more than the cap of 8".into()
+            )
+        );
+        let m = Memory {
+            counters: vec![c("a name far longer than sixteen bytes")],
+            ..memory()
+        };
         assert_eq!(memory_error(&m).0, "memory.counters[0].name");
     }
 
@@ -329,7 +383,11 @@ mod tests {
             .iter()
             .map(|n| Keypoint {
                 name: (*n).into(),
-                position: Vec3 { x: 0.0, y: 0.0, z: 0.0 },
+                position: Vec3 {
+                    x: 0.0,
+                    y: 0.0,
+                    z: 0.0,
+                },
                 visible: true,
                 confidence: 1.0,
             })
@@ -337,48 +395,115 @@ mod tests {
     }
 
     fn term(kind: TermKind, weight: f64, steps: Steps) -> Constraint {
-        Constraint { terms: vec![Term { kind, weight, steps }], custom: None }
+        Constraint {
+            terms: vec![Term {
+                kind,
+                weight,
+                steps,
+            }],
+            custom: None,
+        }
     }
 
     fn constraint_error(c: &Constraint) -> (String, String) {
-        field_of(Check::new("select", &limits()).constraint(c, "constraint", Some(&keypoints())).unwrap_err())
+        field_of(
+            Check::new("select", &limits())
+                .constraint(c, "constraint", Some(&keypoints()))
+                .unwrap_err(),
+        )
     }
 
     #[test]
     fn unknown_keypoint_is_refused_listing_the_known_ones() {
-        let c = term(TermKind::Reach(Target::Keypoint("plate 3".into())), 1.0, Steps::Last);
+        let c = term(
+            TermKind::Reach(Target::Keypoint("plate 3".into())),
+            1.0,
+            Steps::Last,
+        );
         assert_eq!(
             constraint_error(&c),
-            ("constraint.terms[0].kind".into(), "unknown keypoint \"plate 3\" (known: butter, plate 2)".into())
+            (
+                "constraint.terms[0].kind".into(),
+                "unknown keypoint \"plate 3\" (known: butter, plate 2)".into()
+            )
         );
-        let ok = term(TermKind::Reach(Target::Keypoint("plate 2".into())), 1.0, Steps::Last);
-        Check::new("select", &limits()).constraint(&ok, "constraint", Some(&keypoints())).unwrap();
+        let ok = term(
+            TermKind::Reach(Target::Keypoint("plate 2".into())),
+            1.0,
+            Steps::Last,
+        );
+        Check::new("select", &limits())
+            .constraint(&ok, "constraint", Some(&keypoints()))
+            .unwrap();
     }
 
     #[test]
     fn bad_weights_radii_and_ranges_are_refused() {
-        let reach = TermKind::Reach(Target::Point(Vec3 { x: 0.1, y: 0.0, z: 0.1 }));
+        let reach = TermKind::Reach(Target::Point(Vec3 {
+            x: 0.1,
+            y: 0.0,
+            z: 0.1,
+        }));
         let c = term(reach.clone(), -1.0, Steps::All);
-        assert_eq!(constraint_error(&c), ("constraint.terms[0].weight".into(), "-1 is negative".into()));
+        assert_eq!(
+            constraint_error(&c),
+            ("constraint.terms[0].weight".into(), "-1 is negative".into())
+        );
         let c = term(reach, 1.0, Steps::Range(StepRange { start: 4, end: 4 }));
-        assert_eq!(constraint_error(&c), ("constraint.terms[0].steps".into(), "empty range 4..4".into()));
-        let via = TermKind::ViaPoint(Via { target: Target::Keypoint("butter".into()), radius_m: f64::NAN });
-        assert_eq!(constraint_error(&term(via, 1.0, Steps::All)).0, "constraint.terms[0].kind.radius-m");
+        assert_eq!(
+            constraint_error(&c),
+            (
+                "constraint.terms[0].steps".into(),
+                "empty range 4..4".into()
+            )
+        );
+        let via = TermKind::ViaPoint(Via {
+            target: Target::Keypoint("butter".into()),
+            radius_m: f64::NAN,
+        });
+        assert_eq!(
+            constraint_error(&term(via, 1.0, Steps::All)).0,
+            "constraint.terms[0].kind.radius-m"
+        );
         let c = Constraint {
             terms: vec![],
-            custom: Some(ProgramReward { key: "k".into(), params: vec![1.0, f64::NEG_INFINITY], weight: 1.0 }),
+            custom: Some(ProgramReward {
+                key: "k".into(),
+                params: vec![1.0, f64::NEG_INFINITY],
+                weight: 1.0,
+            }),
         };
         assert_eq!(constraint_error(&c).0, "constraint.custom.params[1]");
     }
 
     #[test]
     fn reward_gradients_must_match_the_trajectory() {
-        let zero = Vec3 { x: 0.0, y: 0.0, z: 0.0 };
-        let r = RewardValue { value: 1.0, grad_ee: vec![zero; 3], grad_gripper: vec![0.0; 3] };
+        let zero = Vec3 {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+        };
+        let r = RewardValue {
+            value: 1.0,
+            grad_ee: vec![zero; 3],
+            grad_gripper: vec![0.0; 3],
+        };
         Check::new("reward", &limits()).reward(&r, 3).unwrap();
         let e = field_of(Check::new("reward", &limits()).reward(&r, 4).unwrap_err());
-        assert_eq!(e, ("reward.grad-ee".into(), "3 entries for a 4-step trajectory".into()));
-        let r = RewardValue { value: f64::NAN, ..r };
-        assert_eq!(field_of(Check::new("reward", &limits()).reward(&r, 3).unwrap_err()).0, "reward.value");
+        assert_eq!(
+            e,
+            (
+                "reward.grad-ee".into(),
+                "3 entries for a 4-step trajectory".into()
+            )
+        );
+        let r = RewardValue {
+            value: f64::NAN,
+            ..r
+        };
+        assert_eq!(
+            field_of(Check::new("reward", &limits()).reward(&r, 3).unwrap_err()).0,
+            "reward.value"
+        );
     }
 }

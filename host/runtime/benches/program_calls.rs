@@ -1,0 +1,184 @@
+//! One control step's program calls (select + verify + update) on the example counting program,
+//! with a realistic memory (8 stages, 16 bindings, 16 counters, 16 latches) and observation
+//! (16 keypoints). Run: `cargo bench -p hymes-runtime --bench program_calls`.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use hymes_runtime::types::{
+    Binding, Constraint, Counter, Evidence, Keypoint, Latch, Memory, Observation, Proprio,
+    ProprioCheck, Stage, Steps, Target, Term, TermKind, Value, Vec3, Verification, Via,
+};
+use hymes_runtime::{Limits, Sandbox};
+
+fn v(x: f64, y: f64, z: f64) -> Vec3 {
+    Vec3 { x, y, z }
+}
+
+fn keypoints() -> Vec<Keypoint> {
+    (0..16)
+        .map(|i| Keypoint {
+            name: if i == 0 {
+                "button".into()
+            } else {
+                format!("object {i}")
+            },
+            position: v(
+                0.15 + 0.01 * f64::from(i),
+                -0.1 + 0.012 * f64::from(i),
+                0.02,
+            ),
+            visible: i % 3 != 0,
+            confidence: 0.9,
+        })
+        .collect()
+}
+
+fn memory() -> Memory {
+    let stage = |i: u32| Stage {
+        name: format!("press {}", i + 1),
+        instruction: "press the button".into(),
+        constraint: Constraint {
+            terms: vec![
+                Term {
+                    kind: TermKind::Reach(Target::Keypoint("button".into())),
+                    weight: 1.0,
+                    steps: Steps::Last,
+                },
+                Term {
+                    kind: TermKind::KeepAbove(0.01),
+                    weight: 0.2,
+                    steps: Steps::All,
+                },
+            ],
+            custom: None,
+        },
+        verify: Verification {
+            question: Some("Is the button pressed down right now?".into()),
+            rule: vec![
+                ProprioCheck::EeBelow(0.035),
+                ProprioCheck::EeNear(Via {
+                    target: Target::Keypoint("button".into()),
+                    radius_m: 0.04,
+                }),
+            ],
+            k: 3,
+            w: 5,
+        },
+    };
+    Memory {
+        plan: (0..8).map(stage).collect(),
+        active: 3,
+        bindings: (0..16)
+            .map(|i| Binding {
+                name: format!("binding {i}"),
+                value: Value::Point(v(0.1, 0.0, f64::from(i))),
+            })
+            .collect(),
+        counters: (0..16)
+            .map(|i| Counter {
+                name: format!("counter {i}"),
+                value: i,
+            })
+            .collect(),
+        latches: (0..16)
+            .map(|i| Latch {
+                name: format!("latch {i}"),
+                value: i % 2 == 0,
+            })
+            .collect(),
+    }
+}
+
+fn proprio() -> Proprio {
+    Proprio {
+        joints_rad: vec![0.1, -0.4, 0.8, 0.3, 0.0],
+        ee_position: v(0.2, 0.02, 0.1),
+        gripper: 0.2,
+    }
+}
+
+fn observation() -> Observation {
+    Observation {
+        step: 40,
+        time_s: 4.0,
+        proprio: proprio(),
+        keypoints: keypoints(),
+        cue: None,
+    }
+}
+
+fn evidence() -> Evidence {
+    Evidence {
+        step: 40,
+        proprio: vec![proprio(); 5],
+        chunks: vec![],
+        keypoints: keypoints(),
+        vlm: None,
+    }
+}
+
+fn bench(c: &mut Criterion) {
+    let bytes = std::fs::read(hymes_tests::fixtures().path("counting")).expect("counting fixture");
+    let sandbox = Sandbox::new(Limits::default()).expect("sandbox");
+    let mut program = sandbox.load(&bytes).expect("load");
+    let (memory, obs, evidence) = (memory(), observation(), evidence());
+    let instruction = "press the button eight times";
+
+    // Fuel is deterministic: print it once beside the timings.
+    program.select(&memory, &obs, instruction).expect("select");
+    let select_fuel = program.last_call().fuel_used;
+    program.verify(&memory, &evidence).expect("verify");
+    let verify_fuel = program.last_call().fuel_used;
+    program.update(&memory, false, &obs).expect("update");
+    let update_fuel = program.last_call().fuel_used;
+    eprintln!("fuel per call: select {select_fuel}, verify {verify_fuel}, update {update_fuel}");
+    let mut group = c.benchmark_group("program_calls");
+    group.bench_function("select", |b| {
+        b.iter(|| {
+            program
+                .select(black_box(&memory), black_box(&obs), instruction)
+                .expect("select")
+        })
+    });
+    group.bench_function("verify", |b| {
+        b.iter(|| {
+            program
+                .verify(black_box(&memory), black_box(&evidence))
+                .expect("verify")
+        })
+    });
+    group.bench_function("update", |b| {
+        b.iter(|| {
+            program
+                .update(black_box(&memory), false, black_box(&obs))
+                .expect("update")
+        })
+    });
+    group.bench_function("step (select + verify + update)", |b| {
+        b.iter(|| {
+            program.select(&memory, &obs, instruction).expect("select");
+            program.verify(&memory, &evidence).expect("verify");
+            program.update(&memory, false, &obs).expect("update")
+        })
+    });
+    let fresh = Limits {
+        fresh_store_per_call: true,
+        ..Limits::default()
+    };
+    let mut isolated = Sandbox::new(fresh)
+        .expect("sandbox")
+        .load(&bytes)
+        .expect("load");
+    group.bench_function("select, fresh store per call", |b| {
+        b.iter(|| {
+            isolated
+                .select(black_box(&memory), black_box(&obs), instruction)
+                .expect("select")
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
