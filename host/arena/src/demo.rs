@@ -324,6 +324,11 @@ impl Iterator for DemoReader {
     }
 }
 
+/// The file name of a demo episode: `<task id>-<seed>.jsonl`.
+pub fn demo_file_name(task: &Task, seed: u64) -> String {
+    format!("{}-{seed}.jsonl", task.id)
+}
+
 /// Run the expert on `task`'s demo configuration with `seed` and write the episode to `path`.
 /// Returns the summary (the file is written whatever the outcome; callers keep successes).
 pub fn record_demo(task: &Task, seed: u64, path: &Path) -> Result<DemoSummary, DemoError> {

@@ -205,7 +205,9 @@ impl Expert {
                     p.place(xy, floor, rim - floor + 0.03, half_height(*f));
                 }
                 p.pick(pos(*bottle), 0.05);
-                let over = pos(*target) + Vector3::new(0.0, 0.0, 0.11);
+                let t = pos(*target);
+                let base = if target.is_object() { t.z } else { 0.0 };
+                let over = Vector3::new(t.x, t.y, base + 0.11);
                 let pose = p.to(over, false);
                 let mut tipped = pose;
                 tipped[4] += POUR_ROLL_RAD;
@@ -357,6 +359,33 @@ pub fn run_expert(arena: &mut Arena, expert: &mut Expert) {
         if expert.is_finished() {
             settle -= 1;
         }
+    }
+}
+
+/// Mean CSR and TSR of the expert over a task's evaluation episodes (seeds 0..episodes).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExpertScore {
+    pub episodes: u32,
+    pub csr: f64,
+    pub tsr: f64,
+}
+
+/// Run the expert on every evaluation episode of `task`; `on_episode` is called after each.
+pub fn score_expert(task: &crate::tasks::Task, mut on_episode: impl FnMut()) -> ExpertScore {
+    let (mut csr, mut tsr) = (0.0, 0.0);
+    for seed in 0..u64::from(task.episodes) {
+        let mut arena = Arena::new(task, seed);
+        let mut expert = Expert::new(&arena);
+        run_expert(&mut arena, &mut expert);
+        csr += arena.csr();
+        tsr += arena.tsr();
+        on_episode();
+    }
+    let n = f64::from(task.episodes.max(1));
+    ExpertScore {
+        episodes: task.episodes,
+        csr: csr / n,
+        tsr: tsr / n,
     }
 }
 

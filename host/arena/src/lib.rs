@@ -28,12 +28,12 @@ mod world;
 
 pub use arena::{Arena, CONTROL_HZ};
 pub use catalog::Item;
-pub use expert::{EXPERT_NOISE_M, Expert, run_expert};
+pub use expert::{EXPERT_NOISE_M, Expert, ExpertScore, run_expert, score_expert};
 pub use observation::{
     GroundTruth, INSTRUCTION_DIM, ItemTruth, Keypoint, POLICY_OBS_DIM, POLICY_OBS_LAYOUT,
     PolicyObservation, ProgramObservation, Proprio, SLOT_DIM, instruction_embedding,
 };
-pub use render::{FRAME_SIZE, RgbImage};
+pub use render::{FRAME_SIZE, RenderError, RgbImage};
 pub use setup::{CUE_STEPS, Cue};
 pub use stage::{Check, Stage};
 pub use tasks::{Category, Task, TaskKind, registry};

@@ -89,7 +89,8 @@ pub struct Proprio {
     pub gripper: f64,
 }
 
-/// A named scene point as perception grounds it (WIT `keypoint`).
+/// A named scene point as perception grounds it (WIT `keypoint`): an object's grasp point, a
+/// container's opening (centre at rim height), a handle, a button's top, a pad's centre.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Keypoint {
     pub name: String,

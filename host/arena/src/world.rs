@@ -43,8 +43,8 @@ pub enum Support {
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct World {
     pub present: [bool; ITEM_COUNT],
-    /// Objects: grasp point. Containers and markers: centre of the footprint on the table.
-    /// Handles: the handle now. Buttons: centre of the top.
+    /// Objects: grasp point. Containers: centre of the opening at rim height. Markers: centre on
+    /// the table. Handles: the handle now. Buttons: centre of the top.
     pub pos: [Vector3<f64>; ITEM_COUNT],
     pub support: [Support; ITEM_COUNT],
     /// Handles: the position when shut.
@@ -116,7 +116,8 @@ impl World {
                 self.pos[i] = Vector3::new(xy[0], xy[1], container_rim(container));
                 self.handle_closed[i] = self.pos[i];
             }
-            Kind::Container { .. } | Kind::Marker => self.pos[i] = Vector3::new(xy[0], xy[1], 0.0),
+            Kind::Container { rim_m, .. } => self.pos[i] = Vector3::new(xy[0], xy[1], rim_m),
+            Kind::Marker => self.pos[i] = Vector3::new(xy[0], xy[1], 0.0),
         }
     }
 

@@ -8,6 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod arena_cmd;
 pub mod build;
 pub mod check;
 
@@ -25,6 +26,12 @@ enum Command {
     Build(build::Args),
     /// Load a program in the sandbox, smoke-call it and summarise it.
     Check(check::Args),
+    /// List the arena's tasks.
+    Tasks(arena_cmd::TasksArgs),
+    /// Run the scripted experts and report CSR/TSR per task.
+    Expert(arena_cmd::ExpertArgs),
+    /// Record the experts' demonstrations.
+    Demos(arena_cmd::DemosArgs),
 }
 
 /// Run the command line; the binary's `main`.
@@ -40,6 +47,9 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Build(args) => build::run(args),
         Command::Check(args) => check::run(args),
+        Command::Tasks(args) => arena_cmd::tasks(args),
+        Command::Expert(args) => arena_cmd::expert(args),
+        Command::Demos(args) => arena_cmd::demos(args),
     };
     match result {
         Ok(code) => code,
