@@ -1,4 +1,7 @@
 //! Workspace-level integration tests, one module per area (one binary, as wasmtime does).
 
+// Test code: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used)]
+
 mod hostile;
 mod sandbox;

@@ -1,6 +1,8 @@
 //! The `hymes` binary as a user runs it: `build` then `check`, and `check` on every hostile input
 //! exits non-zero with one clear line, never a panic.
 
+#![allow(clippy::unwrap_used)]
+
 use std::path::Path;
 use std::process::{Command, Output};
 
