@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use hymes_runtime::{CallStats, Limits, ProgramError, Sandbox, smoke};
+use hymes_runtime::{CallStats, Grant, Limits, ProgramError, ProgramInfo, Sandbox, grant, smoke};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -57,14 +57,7 @@ pub fn check(bytes: &[u8], limits: Limits, instruction: &str) -> Result<String, 
     let mut out = String::new();
     out.push_str(&format!("interface  hymes:program@{}\n", info.interface));
     out.push_str(&format!("exports    {}\n", info.exports.join(", ")));
-    out.push_str(&format!(
-        "imports    {}\n",
-        if info.imports.is_empty() {
-            "none".into()
-        } else {
-            info.imports.join(", ")
-        }
-    ));
+    out.push_str(&format!("imports    {}\n", imports_summary(&info)));
     out.push_str(&format!(
         "reward     {}\n",
         if info.has_reward { "exported" } else { "none" }
@@ -93,6 +86,32 @@ pub fn check(bytes: &[u8], limits: Limits, instruction: &str) -> Result<String, 
         out.push_str(&smoke_line(stats));
     }
     Ok(out)
+}
+
+/// Granted imports by name; std's plumbing (trap stubs) and virtualised randomness as counts.
+fn imports_summary(info: &ProgramInfo) -> String {
+    let mut hymes = Vec::new();
+    let (mut stubs, mut random) = (0, 0);
+    for import in &info.imports {
+        match grant(import, info.interface) {
+            Some(Grant::Hymes) => hymes.push(import.as_str()),
+            Some(Grant::TrapStub) => stubs += 1,
+            Some(Grant::Deterministic) => random += 1,
+            None => {}
+        }
+    }
+    let mut parts = vec![if hymes.is_empty() {
+        "none of hymes".to_string()
+    } else {
+        hymes.join(", ")
+    }];
+    if stubs > 0 {
+        parts.push(format!("{stubs} wasi std plumbing (trap stubs)"));
+    }
+    if random > 0 {
+        parts.push(format!("{random} wasi:random (deterministic)"));
+    }
+    parts.join("; ")
 }
 
 fn smoke_line(stats: &CallStats) -> String {

@@ -32,7 +32,7 @@ mod validate;
 
 pub use error::ProgramError;
 pub use guest_state::{LogLevel, LogLine};
-pub use interface::{PACKAGE, ProgramInfo, SUPPORTED, Version, supported_list};
+pub use interface::{Grant, PACKAGE, ProgramInfo, SUPPORTED, Version, grant, supported_list};
 pub use limits::Limits;
 pub use program::{CallStats, Program};
 pub use sandbox::Sandbox;
