@@ -300,10 +300,18 @@ fn truncated_component_is_refused() {
 
 #[test]
 fn oversized_file_is_refused_before_compiling() {
-    let limits = Limits { max_component_bytes: 1024, ..Limits::default() };
-    let e = Sandbox::new(limits).unwrap().load(&fixtures().bytes("counting")).unwrap_err();
+    let limits = Limits {
+        max_component_bytes: 1024,
+        ..Limits::default()
+    };
+    let e = Sandbox::new(limits)
+        .unwrap()
+        .load(&fixtures().bytes("counting"))
+        .unwrap_err();
     match e {
-        ProgramError::Malformed { reason } => assert!(reason.contains("more than the 1024-byte limit"), "{reason}"),
+        ProgramError::Malformed { reason } => {
+            assert!(reason.contains("more than the 1024-byte limit"), "{reason}")
+        }
         other => panic!("expected malformed, got {other:?}"),
     }
 }

@@ -76,15 +76,28 @@ impl CounterValue for hymes_runtime::types::Memory {
 fn program_reward_is_called_and_checked() {
     use hymes_runtime::types::{Trajectory, Vec3};
     let trajectory = Trajectory {
-        ee: vec![Vec3 { x: 0.2, y: 0.0, z: 0.1 }; 3],
+        ee: vec![
+            Vec3 {
+                x: 0.2,
+                y: 0.0,
+                z: 0.1
+            };
+            3
+        ],
         gripper: vec![1.0; 3],
     };
-    let mut p = Sandbox::new(Limits::default()).unwrap().load(&fixtures().bytes("huge-list")).unwrap();
+    let mut p = Sandbox::new(Limits::default())
+        .unwrap()
+        .load(&fixtures().bytes("huge-list"))
+        .unwrap();
     assert!(p.has_reward());
     let r = p.reward("r", &[1.0], &trajectory).unwrap();
     assert_eq!(r.grad_ee.len(), 3);
     // The SDK's default reward declines, and the host says so.
-    let mut counting = Sandbox::new(Limits::default()).unwrap().load(&fixtures().bytes("counting")).unwrap();
+    let mut counting = Sandbox::new(Limits::default())
+        .unwrap()
+        .load(&fixtures().bytes("counting"))
+        .unwrap();
     let e = counting.reward("pour", &[], &trajectory).unwrap_err();
     assert_eq!(e.kind(), "refused");
     assert!(e.to_string().contains("supplies no reward"), "{e}");

@@ -31,14 +31,29 @@ fn build_then_check_the_example_program() {
     std::fs::create_dir_all(&out_dir).unwrap();
     let wasm = out_dir.join("counting.wasm");
     let crate_dir = workspace_root().join("plugins/counting");
-    let out = hymes(&["build", crate_dir.to_str().unwrap(), "-o", wasm.to_str().unwrap()]);
-    assert!(out.status.success(), "build failed: {}", String::from_utf8_lossy(&out.stderr));
+    let out = hymes(&[
+        "build",
+        crate_dir.to_str().unwrap(),
+        "-o",
+        wasm.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "build failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let (code, stdout, _) = check(&wasm);
     assert_eq!(code, 0, "{stdout}");
-    assert!(stdout.contains("interface  hymes:program@0.1.0"), "{stdout}");
+    assert!(
+        stdout.contains("interface  hymes:program@0.1.0"),
+        "{stdout}"
+    );
     assert!(stdout.contains("plan       2 stages"), "{stdout}");
     for function in ["init", "select", "verify", "update"] {
-        assert!(stdout.contains(&format!("smoke      {function}")), "{stdout}");
+        assert!(
+            stdout.contains(&format!("smoke      {function}")),
+            "{stdout}"
+        );
     }
 }
 
@@ -50,11 +65,17 @@ fn check_refuses_each_hostile_fixture_in_one_line() {
         ("recursion", "stack overflow: `init`"),
         ("panic", "guest panic in `init`: the plan is lost"),
         ("huge-list", "memory limit: `init`"),
-        ("nan", "invalid output from `select`: constraint.terms[0].kind.y: NaN"),
+        (
+            "nan",
+            "invalid output from `select`: constraint.terms[0].kind.y: NaN",
+        ),
         ("wasi-fs", "forbidden import"),
         ("wasi-sockets", "forbidden import"),
         ("clock", "forbidden import"),
-        ("other-version", "interface mismatch: the program implements hymes:program@9.0.0"),
+        (
+            "other-version",
+            "interface mismatch: the program implements hymes:program@9.0.0",
+        ),
     ];
     for (name, expected) in cases {
         let (code, stdout, _) = check(&fixtures().path(name));
@@ -69,11 +90,21 @@ fn check_refuses_random_truncated_and_core_bytes() {
     let dir = workspace_root().join("target/fixtures/cli");
     std::fs::create_dir_all(&dir).unwrap();
     let good = std::fs::read(fixtures().path("counting")).unwrap();
-    let random: Vec<u8> = (0u32..5000).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+    let random: Vec<u8> = (0u32..5000)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+        .collect();
     let inputs: [(&str, Vec<u8>, &str); 4] = [
         ("random.wasm", random, "no \\0asm header"),
-        ("truncated.wasm", good[..good.len() / 2].to_vec(), "malformed component"),
-        ("core.wasm", b"\0asm\x01\0\0\0".to_vec(), "core WebAssembly module"),
+        (
+            "truncated.wasm",
+            good[..good.len() / 2].to_vec(),
+            "malformed component",
+        ),
+        (
+            "core.wasm",
+            b"\0asm\x01\0\0\0".to_vec(),
+            "core WebAssembly module",
+        ),
         ("empty.wasm", Vec::new(), "malformed component"),
     ];
     for (file, bytes, expected) in inputs {
@@ -90,7 +121,10 @@ fn check_refuses_random_truncated_and_core_bytes() {
 fn check_of_a_missing_file_cannot_run() {
     let (code, _, stderr) = check(Path::new("no/such/program.wasm"));
     assert_eq!(code, 2);
-    assert!(stderr.contains("cannot read no/such/program.wasm"), "{stderr}");
+    assert!(
+        stderr.contains("cannot read no/such/program.wasm"),
+        "{stderr}"
+    );
 }
 
 #[test]

@@ -79,8 +79,10 @@ impl Program {
             supported: crate::interface::supported_list(),
         })?;
         let reward_index = if info.has_reward {
-            let iface =
-                component.get_export_index(None, format!("{PACKAGE}/reward@{}", info.interface).as_str());
+            let iface = component.get_export_index(
+                None,
+                format!("{PACKAGE}/reward@{}", info.interface).as_str(),
+            );
             iface.and_then(|i| component.get_export_index(Some(&i), "reward"))
         } else {
             None
