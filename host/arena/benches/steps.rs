@@ -1,7 +1,9 @@
 //! Simulator steps per second: `cargo bench -p hymes-arena --bench steps`.
 //!
-//! One iteration is one control step of an expert episode (the expert's action is precomputed, so
-//! the time is the simulator's: velocity limit, forward kinematics, interaction rules, stage checks).
+//! `step/*`: one element is one control step of an expert episode (the expert's actions are
+//! precomputed, so the time is the simulator's: velocity limit, forward kinematics, interaction
+//! rules, stage checks). `step+observe/*` adds the policy's and the program's observation at every
+//! step, as the steering loop does. `render` is one 224x224 frame.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use hymes_arena::{Arena, Expert, Task};
@@ -34,6 +36,23 @@ fn steps(c: &mut Criterion) {
                 arena.csr()
             });
         });
+        group.bench_function(format!("step+observe/{id}"), |b| {
+            b.iter(|| {
+                let mut arena = Arena::new(&task, 0);
+                let mut sum = 0.0f32;
+                for a in &actions {
+                    arena.step(a);
+                    sum += arena.policy_observation()[0];
+                    sum += arena.program_observation().keypoints.len() as f32;
+                }
+                sum
+            });
+        });
+    }
+    if let Some(task) = Task::by_id("real-observe-pick") {
+        let arena = Arena::new(&task, 0);
+        group.throughput(Throughput::Elements(1));
+        group.bench_function("render", |b| b.iter(|| arena.render().rgb.len()));
     }
     group.finish();
 }

@@ -395,6 +395,43 @@ mod tests {
     use crate::tasks::registry;
 
     #[test]
+    fn experts_solve_configurations_beyond_the_demonstrations() {
+        let mut tasks = Vec::new();
+        for id in [
+            "count-sauce-cookies-drainer",
+            "count-butter-pour-drainer",
+            "real-button-count",
+        ] {
+            let task = crate::tasks::Task::by_id(id).expect("registered");
+            tasks.extend([task.with_count(3), task.with_count(4)]);
+        }
+        for id in [
+            "transfer-pudding-butter-cabinet",
+            "sequence-butter-popcorn-basket",
+        ] {
+            let task = crate::tasks::Task::by_id(id).expect("registered");
+            tasks.push(task.with_objects(&[
+                Item::ChocolatePudding,
+                Item::Butter,
+                Item::CreamCheese,
+            ]));
+        }
+        for task in tasks {
+            for seed in 0..5 {
+                let mut arena = Arena::new(&task, seed);
+                let mut expert = Expert::new(&arena);
+                run_expert(&mut arena, &mut expert);
+                assert!(
+                    arena.goal_reached(),
+                    "{} seed {seed}: {:?}",
+                    task.id,
+                    arena.ground_truth().stages
+                );
+            }
+        }
+    }
+
+    #[test]
     fn experts_solve_every_task_over_the_papers_episodes() {
         let mut report = Vec::new();
         for task in registry() {

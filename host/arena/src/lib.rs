@@ -13,7 +13,27 @@
 //! - [`demo`]: the on-disk demonstration format (JSON lines), its writer and reader.
 //!
 //! Units: metres, radians, seconds, in the robot base frame (x forward, y left, z up). Actions are
-//! joint positions: the SO-101's five arm joints then the gripper jaw, radians (hymes-so101).
+//! joint positions: the SO-101's five arm joints then the gripper jaw, radians (hymes-so101), sent
+//! at [`CONTROL_HZ`] and velocity-limited per step.
+//!
+//! ```no_run
+//! use hymes_arena::{Arena, Expert, Task};
+//! let task = Task::by_id("count-sauce-cookies-drainer").expect("registered");
+//! let mut arena = Arena::new(&task, 0);
+//! let mut expert = Expert::new(&arena);
+//! while !arena.is_done() && !expert.is_finished() {
+//!     let _policy_input = arena.policy_observation(); // [f32; POLICY_OBS_DIM]
+//!     let _program_input = arena.program_observation(); // maps onto the WIT observation
+//!     let action = expert.act(&arena);
+//!     arena.step(&action);
+//! }
+//! assert!(arena.goal_reached());
+//! ```
+//!
+//! Measured (`cargo bench -p hymes-arena --bench steps`, one core of the 2-core development
+//! machine): about 7 million simulator steps/s (`step/*`), about 4 million with both observations
+//! built at every step (`step+observe/*`), a 224x224 frame in about 115 microseconds (`render`).
+//! The experts reach TSR 1.0 on all 15 tasks over the paper's episodes (`hymes expert --task all`).
 
 mod arena;
 pub mod catalog;
