@@ -362,10 +362,11 @@ pub fn registry() -> Vec<Task> {
             microwave(Cookies, Popcorn),
         ),
         Task::new("real-observe-pick", Real, 10, TaskKind::ObservePick),
+        // the paper ran 15 button trials (35 real trials in all); the protocol is 10 each
         Task::new(
             "real-button-count",
             Real,
-            15,
+            10,
             TaskKind::PressCount { min: 1, max: 3 },
         ),
         Task::new("real-put-back", Real, 10, TaskKind::PutBack),
@@ -391,7 +392,7 @@ mod tests {
             .filter(|t| t.category == Category::Real)
             .map(|t| t.episodes)
             .sum();
-        assert_eq!(real, 35);
+        assert_eq!(real, 30);
         let mut ids: Vec<&str> = tasks.iter().map(|t| t.id.as_str()).collect();
         ids.sort_unstable();
         ids.dedup();
