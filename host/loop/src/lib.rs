@@ -1,0 +1,18 @@
+//! # hymes-loop: the closed HyMeS loop
+//!
+//! Per control step (paper eqs. 3-6): select (C) -> guided sampling -> safety envelope -> execute
+//! -> PACE evidence -> verify (V) -> vote -> update (U). This crate holds the pieces of that loop
+//! that are the host's own:
+//!
+//! - [`Vote`] and [`Pace`]: Proprioception-And-Completion-driven stagE-switching. Each periodic
+//!   query yields a judgment d_r = e_prop OR e_vlm (eq. 10); the stage event fires when at least k
+//!   of the last w judgments agree (eq. 11); the vote resets when the stage advances.
+//! - [`Vlm`] backends: [`SimulatedVlm`] reads the arena's ground truth through a seeded error model
+//!   (false positives, false negatives, latency). Answers arrive later than questions: the control
+//!   loop never waits for a VLM.
+
+mod pace;
+mod vlm;
+
+pub use pace::{Evidence as PaceEvidence, Pace, PaceConfig, PaceDecision, Sources, Vote};
+pub use vlm::{SimulatedVlm, Vlm, VlmAnswer, VlmErrorModel, VlmQuery};
