@@ -121,7 +121,7 @@ impl Pace {
 
     /// Whether a completion query is due at `step`.
     pub fn due(&self, step: u32) -> bool {
-        step % self.config.query_every.max(1) == 0
+        step.is_multiple_of(self.config.query_every.max(1))
     }
 
     /// Which sources count.
