@@ -291,6 +291,15 @@ impl Arena {
     pub(crate) fn setup(&self) -> &Setup {
         &self.setup
     }
+
+    /// Tests: an arena whose privileged plan data (not its world) is altered, to build experts that
+    /// remember wrongly.
+    #[cfg(test)]
+    pub(crate) fn misremembered(&self, alter: impl FnOnce(&mut Task, &mut Setup)) -> Arena {
+        let mut copy = self.clone();
+        alter(&mut copy.task, &mut copy.setup);
+        copy
+    }
 }
 
 #[cfg(test)]

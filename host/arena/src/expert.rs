@@ -394,6 +394,92 @@ mod tests {
     use super::*;
     use crate::tasks::registry;
 
+    /// Run an expert planned on a wrongly remembered copy of the episode on the real episode.
+    fn misremembering(
+        id: &str,
+        alter: impl FnOnce(&mut crate::tasks::Task, &mut crate::setup::Setup),
+    ) -> Arena {
+        let task = crate::tasks::Task::by_id(id).expect("registered");
+        let mut arena = Arena::new(&task, 1);
+        let wrong = arena.misremembered(alter);
+        let mut expert = Expert::new(&wrong);
+        run_expert(&mut arena, &mut expert);
+        arena
+    }
+
+    #[test]
+    fn experts_that_remember_wrongly_fail_the_stage_checks() {
+        let other = |xy: [f64; 2], choices: &[[f64; 2]]| {
+            choices
+                .iter()
+                .copied()
+                .find(|c| (c[0] - xy[0]).abs() + (c[1] - xy[1]).abs() > 0.01)
+                .unwrap_or(xy)
+        };
+        let cases: Vec<(&str, Arena)> = vec![
+            (
+                "a transfer that redoes its first object",
+                misremembering("transfer-pudding-butter-cabinet", |t, _| {
+                    if let TaskKind::Transfer { objects, .. } = &mut t.kind {
+                        objects[1] = objects[0];
+                    }
+                }),
+            ),
+            (
+                "a sequence in the wrong order",
+                misremembering("sequence-butter-popcorn-basket", |t, s| {
+                    if let TaskKind::Transfer { objects, .. } = &mut t.kind {
+                        objects.reverse();
+                    }
+                    s.drops.reverse();
+                }),
+            ),
+            (
+                "one pour too many",
+                misremembering("count-sauce-cookies-drainer", |t, _| {
+                    if let TaskKind::Pour { pours, .. } = &mut t.kind {
+                        *pours += 1;
+                    }
+                }),
+            ),
+            (
+                "one pour too few",
+                misremembering("count-butter-pour-drainer", |t, _| {
+                    if let TaskKind::Pour { pours, .. } = &mut t.kind {
+                        *pours -= 1;
+                    }
+                }),
+            ),
+            (
+                "the wrong original spot",
+                misremembering("occlusion-cookies-chocolate-microwave", |_, s| {
+                    s.origin = other(s.origin, &[[0.18, 0.06], [0.245, 0.06], [0.21, 0.13]]);
+                }),
+            ),
+            (
+                "the wrong colour",
+                misremembering("real-observe-pick", |_, s| {
+                    s.target = [Item::RedBlock, Item::GreenBlock, Item::BlueBlock]
+                        .into_iter()
+                        .find(|b| Some(*b) != s.target);
+                }),
+            ),
+            (
+                "the wrong pad",
+                misremembering("real-put-back", |_, s| {
+                    s.origin = other(s.origin, &[[0.18, 0.10], [0.19, 0.0], [0.18, -0.10]]);
+                }),
+            ),
+        ];
+        for (what, arena) in cases {
+            assert!(
+                !arena.goal_reached(),
+                "{what}: {:?}",
+                arena.ground_truth().stages
+            );
+        }
+    }
+
     #[test]
     fn experts_solve_configurations_beyond_the_demonstrations() {
         let mut tasks = Vec::new();
