@@ -24,6 +24,10 @@ pub struct Args {
     /// Linear-memory cap, MiB.
     #[arg(long, default_value_t = (Limits::default().memory_bytes >> 20) as u64)]
     memory_mib: u64,
+    /// Directory of trusted public keys: refuse an unsigned, tampered or untrusted artifact
+    /// before loading it.
+    #[arg(long)]
+    trust: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
@@ -37,6 +41,12 @@ pub fn run(args: Args) -> Result<ExitCode> {
         ..Limits::default()
     };
     let name = args.program.display();
+    if let Some(dir) = &args.trust
+        && let Err(e) = crate::artifact_cmd::admit(&bytes, dir)?
+    {
+        println!("{name}: {e}");
+        return Ok(ExitCode::from(1));
+    }
     match check(&bytes, limits, &args.instruction) {
         Ok(report) => {
             print!("{report}");

@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 pub mod arena_cmd;
+pub mod artifact_cmd;
 pub mod build;
 pub mod check;
 
@@ -32,6 +33,16 @@ enum Command {
     Expert(arena_cmd::ExpertArgs),
     /// Record the experts' demonstrations.
     Demos(arena_cmd::DemosArgs),
+    /// Pack a program component and a manifest into an artifact.
+    Pack(artifact_cmd::PackArgs),
+    /// Show an artifact's manifest, digest, interface, exports, imports and signatures.
+    Inspect(artifact_cmd::InspectArgs),
+    /// Make an ed25519 key pair for signing artifacts.
+    Keygen(artifact_cmd::KeygenArgs),
+    /// Add a signature to an artifact.
+    Sign(artifact_cmd::SignArgs),
+    /// Exit 0 only if the artifact is intact and signed by a trusted key.
+    Verify(artifact_cmd::VerifyArgs),
 }
 
 /// Run the command line; the binary's `main`.
@@ -50,6 +61,11 @@ pub fn main() -> ExitCode {
         Command::Tasks(args) => arena_cmd::tasks(args),
         Command::Expert(args) => arena_cmd::expert(args),
         Command::Demos(args) => arena_cmd::demos(args),
+        Command::Pack(args) => artifact_cmd::pack(args),
+        Command::Inspect(args) => artifact_cmd::inspect(args),
+        Command::Keygen(args) => artifact_cmd::keygen(args),
+        Command::Sign(args) => artifact_cmd::sign(args),
+        Command::Verify(args) => artifact_cmd::verify(args),
     };
     match result {
         Ok(code) => code,

@@ -49,6 +49,14 @@ pub const SUPPORTED: &[Version] = &[Version {
     patch: 0,
 }];
 
+/// Whether a component implementing `version` runs on a host supporting `supported`: its
+/// major.minor must be one of the list's (patches are compatible). [`SUPPORTED`] is the usual list.
+pub fn is_supported_by(version: Version, supported: &[Version]) -> bool {
+    supported
+        .iter()
+        .any(|s| s.major == version.major && s.minor == version.minor)
+}
+
 /// "hymes:program@0.1.x" for messages.
 pub fn supported_list() -> String {
     SUPPORTED
@@ -115,10 +123,7 @@ pub fn inspect(engine: &Engine, component: &Component) -> Result<ProgramInfo, Pr
             found: format!("{PACKAGE}@{version_text} (not a MAJOR.MINOR.PATCH version)"),
             supported: supported_list(),
         })?;
-    if !SUPPORTED
-        .iter()
-        .any(|s| s.major == interface.major && s.minor == interface.minor)
-    {
+    if !is_supported_by(interface, SUPPORTED) {
         return Err(ProgramError::InterfaceMismatch {
             found: format!("{PACKAGE}@{interface}"),
             supported: supported_list(),
@@ -231,6 +236,27 @@ mod tests {
             split_version("hymes:program/program@0.1.0"),
             ("hymes:program/program", Some("0.1.0"))
         );
+    }
+
+    #[test]
+    fn support_is_by_major_and_minor() {
+        let v = |major, minor, patch| Version {
+            major,
+            minor,
+            patch,
+        };
+        let list = [v(0, 1, 0), v(0, 2, 0), v(1, 0, 0)];
+        assert!(is_supported_by(v(0, 1, 7), &list));
+        assert!(is_supported_by(v(0, 2, 0), &list));
+        assert!(is_supported_by(v(1, 0, 3), &list));
+        assert!(!is_supported_by(v(0, 3, 0), &list), "a newer minor");
+        assert!(!is_supported_by(v(1, 1, 0), &list), "a newer minor");
+        assert!(!is_supported_by(v(2, 0, 0), &list), "an unknown major");
+        assert!(
+            !is_supported_by(v(0, 0, 9), &list),
+            "an older, unlisted minor"
+        );
+        assert!(is_supported_by(SUPPORTED[0], SUPPORTED));
     }
 
     #[test]

@@ -32,7 +32,9 @@ mod validate;
 
 pub use error::ProgramError;
 pub use guest_state::{LogLevel, LogLine};
-pub use interface::{Grant, PACKAGE, ProgramInfo, SUPPORTED, Version, grant, supported_list};
+pub use interface::{
+    Grant, PACKAGE, ProgramInfo, SUPPORTED, Version, grant, is_supported_by, supported_list,
+};
 pub use limits::Limits;
 pub use program::{CallStats, Program};
 pub use sandbox::Sandbox;

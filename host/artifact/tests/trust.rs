@@ -1,0 +1,224 @@
+//! Packing and signing the example program, then every way an artifact is refused: each with its
+//! reason. Keys come from fixed seeds so that failures are reproducible.
+
+#![allow(clippy::unwrap_used)]
+
+use hymes_artifact::{
+    Artifact, ArtifactError, Manifest, SecretKey, TrustError, TrustPolicy, pack, sign,
+};
+use hymes_runtime::{Limits, Sandbox, Version};
+use hymes_tests::fixtures;
+
+const MANIFEST: &str = include_str!("../m.example.toml");
+
+fn key(seed: u8) -> SecretKey {
+    SecretKey::from_seed([seed; 32])
+}
+
+fn packed() -> Vec<u8> {
+    let manifest = Manifest::from_toml(MANIFEST).unwrap();
+    pack(&fixtures().bytes("counting"), &manifest).unwrap().0
+}
+
+fn trusting(seed: u8) -> TrustPolicy {
+    TrustPolicy::new([key(seed).public()])
+}
+
+fn refusal(policy: &TrustPolicy, bytes: &[u8]) -> TrustError {
+    policy.check(bytes).unwrap_err()
+}
+
+/// A custom section by hand (for contents shorter than 128 bytes: one-byte LEB128 sizes).
+fn custom(name: &str, data: &[u8]) -> Vec<u8> {
+    let size = 1 + name.len() + data.len();
+    assert!(size < 128);
+    [
+        &[0, size as u8, name.len() as u8][..],
+        name.as_bytes(),
+        data,
+    ]
+    .concat()
+}
+
+fn replace(bytes: &[u8], from: &[u8], to: &[u8]) -> Vec<u8> {
+    assert_eq!(from.len(), to.len());
+    let at = bytes.windows(from.len()).position(|w| w == from).unwrap();
+    let mut out = bytes.to_vec();
+    out[at..at + to.len()].copy_from_slice(to);
+    out
+}
+
+#[test]
+fn packed_and_signed_artifacts_still_load_and_keep_their_digest() {
+    let sandbox = Sandbox::new(Limits::default()).unwrap();
+    let packed = packed();
+    let signed = sign(&packed, &key(1)).unwrap();
+    sandbox.load(&packed).unwrap();
+    sandbox.load(&signed).unwrap();
+    let (a, b) = (
+        Artifact::read(&packed).unwrap(),
+        Artifact::read(&signed).unwrap(),
+    );
+    assert_eq!(a.digest, b.digest, "signatures are outside the digest");
+    assert_eq!(b.manifest.unwrap().name, "press-n");
+    assert_eq!(b.signatures.len(), 1);
+
+    let verified = trusting(1).check(&signed).unwrap();
+    assert_eq!(verified.digest, a.digest);
+    assert_eq!(verified.signed_by, [key(1).public().key_id()]);
+
+    let twice = sign(&sign(&signed, &key(2)).unwrap(), &key(1)).unwrap();
+    assert_eq!(
+        Artifact::read(&twice).unwrap().signatures.len(),
+        2,
+        "re-signing replaces"
+    );
+    trusting(2).check(&twice).unwrap();
+}
+
+#[test]
+fn a_flipped_byte_in_the_code_is_tampering() {
+    let signed = sign(&packed(), &key(1)).unwrap();
+    let mut bad = signed.clone();
+    // The middle of the file is inside the core module, which the top-level walk steps over.
+    bad[signed.len() / 2] ^= 0x01;
+    let e = refusal(&trusting(1), &bad);
+    assert_eq!(e.kind(), "tampered", "{e}");
+    assert!(
+        e.to_string()
+            .starts_with("tampered: none of the 1 signature(s) verifies"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_flipped_byte_in_the_manifest_is_tampering() {
+    let signed = sign(&packed(), &key(1)).unwrap();
+    let bad = replace(&signed, b"\"press-n\"", b"\"press-m\"");
+    assert_eq!(
+        Artifact::read(&bad).unwrap().manifest.unwrap().name,
+        "press-m"
+    );
+    assert_eq!(refusal(&trusting(1), &bad).kind(), "tampered");
+}
+
+#[test]
+fn stripped_or_empty_signatures_are_unsigned() {
+    let packed = packed();
+    assert_eq!(refusal(&trusting(1), &packed), TrustError::Unsigned);
+    let empty = [&packed[..], &custom("hymes:signatures", b"[]")].concat();
+    assert_eq!(refusal(&trusting(1), &empty), TrustError::Unsigned);
+    let e = refusal(&trusting(1), &packed).to_string();
+    assert!(e.starts_with("unsigned:"), "{e}");
+}
+
+#[test]
+fn a_foreign_signature_under_a_trusted_key_is_tampering() {
+    let packed = packed();
+    let mine = Artifact::read(&sign(&packed, &key(1)).unwrap())
+        .unwrap()
+        .signatures[0]
+        .clone();
+    let theirs = Artifact::read(&sign(&packed, &key(2)).unwrap())
+        .unwrap()
+        .signatures[0]
+        .clone();
+    let signed = sign(&packed, &key(1)).unwrap();
+    let forged = replace(
+        &signed,
+        mine.signature.as_bytes(),
+        theirs.signature.as_bytes(),
+    );
+    assert_eq!(refusal(&trusting(1), &forged).kind(), "tampered");
+}
+
+#[test]
+fn a_valid_signature_by_an_untrusted_key_is_untrusted() {
+    let signed = sign(&packed(), &key(2)).unwrap();
+    let e = refusal(&trusting(1), &signed);
+    assert_eq!(
+        e,
+        TrustError::Untrusted {
+            key_ids: vec![key(2).public().key_id()]
+        }
+    );
+    assert!(e.to_string().contains(&key(2).public().key_id()), "{e}");
+}
+
+#[test]
+fn pack_refuses_a_manifest_with_another_interface_naming_both() {
+    let text = MANIFEST.replace("interface = \"0.1.0\"", "interface = \"0.1.1\"");
+    let manifest = Manifest::from_toml(&text).unwrap();
+    let e = pack(&fixtures().bytes("counting"), &manifest).unwrap_err();
+    assert_eq!(
+        e,
+        ArtifactError::InterfaceMismatch {
+            manifest: "0.1.1".into(),
+            component: "0.1.0".into()
+        }
+    );
+    assert!(e.to_string().contains("hymes:program@0.1.1"), "{e}");
+    assert!(e.to_string().contains("hymes:program@0.1.0"), "{e}");
+}
+
+#[test]
+fn the_trust_path_applies_the_interface_rule_to_a_synthetic_host() {
+    let signed = sign(&packed(), &key(1)).unwrap();
+    let v = |major, minor| Version {
+        major,
+        minor,
+        patch: 0,
+    };
+    // An older supported version runs on a host that also knows a newer one.
+    trusting(1)
+        .with_supported(&[v(0, 1), v(0, 2)])
+        .check(&signed)
+        .unwrap();
+    let e = refusal(&trusting(1).with_supported(&[v(0, 0)]), &signed).to_string();
+    assert!(
+        e.contains("hymes:program@0.1.0, newer than this host's hymes:program@0.0.x"),
+        "{e}"
+    );
+    let e = refusal(&trusting(1).with_supported(&[v(1, 0)]), &signed).to_string();
+    assert!(e.contains("hymes:program@0.1.0, an unknown major"), "{e}");
+    assert!(e.contains("hymes:program@1.0.x"), "{e}");
+}
+
+#[test]
+fn garbage_truncated_and_malformed_artifacts_are_refused_with_their_reason() {
+    let signed = sign(&packed(), &key(1)).unwrap();
+    let policy = trusting(1);
+    let cases: [(Vec<u8>, &str); 6] = [
+        (b"garbage, not wasm".to_vec(), "not a WebAssembly file"),
+        (Vec::new(), "not a WebAssembly file"),
+        (signed[..signed.len() - 10].to_vec(), "truncated"),
+        (signed[..signed.len() / 2].to_vec(), "truncated"),
+        (b"\0asm\x01\0\0\0".to_vec(), "core WebAssembly module"),
+        (
+            [&signed[..], &custom("hymes:manifest", b"{}")].concat(),
+            "duplicate `hymes:manifest` sections",
+        ),
+    ];
+    for (bytes, expected) in cases {
+        let e = refusal(&policy, &bytes);
+        assert_eq!(e.kind(), "malformed", "{e}");
+        assert!(e.to_string().contains(expected), "{expected}: {e}");
+    }
+    let junk = [
+        &fixtures().bytes("counting")[..],
+        &custom("hymes:manifest", b"{not json"),
+    ]
+    .concat();
+    assert!(matches!(
+        Artifact::read(&junk),
+        Err(ArtifactError::ManifestNotJson { .. })
+    ));
+    assert!(matches!(
+        sign(&junk, &key(1)),
+        Err(ArtifactError::ManifestNotJson { .. })
+    ));
+    assert!(matches!(
+        sign(&fixtures().bytes("counting"), &key(1)),
+        Err(ArtifactError::NoManifest)
+    ));
+}

@@ -1,0 +1,267 @@
+//! The artifact commands as a CI job runs them: keygen, pack, sign, verify, `check --trust`, each
+//! refusal with its exit code and line, and the golden output of `inspect`.
+//!
+//! The golden file is `tests/snapshots/inspect.txt`; after an intended change of `inspect`'s
+//! output, bless it with `HYMES_BLESS=1 cargo test -p hymes --test artifact` and review the diff.
+
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use hymes_tests::{fixtures, workspace_root};
+
+/// A fixed signing key (the key file format is one documented line), so the golden is stable.
+const TEST_KEY: &str =
+    "hymes-ed25519-secret 0101010101010101010101010101010101010101010101010101010101010101\n";
+
+struct Run {
+    code: i32,
+    stdout: String,
+    stderr: String,
+}
+
+fn hymes(args: &[&Path]) -> Run {
+    let out = Command::new(env!("CARGO_BIN_EXE_hymes"))
+        .args(args)
+        .env("CARGO_TARGET_DIR", workspace_root().join("target/fixtures"))
+        .output()
+        .expect("run hymes");
+    let run = Run {
+        code: out.status.code().unwrap_or(-1),
+        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
+        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+    };
+    assert!(
+        !run.stderr.contains("panicked"),
+        "hymes panicked: {}",
+        run.stderr
+    );
+    run
+}
+
+/// A fresh scratch folder per test.
+fn scratch(test: &str) -> PathBuf {
+    let dir = workspace_root()
+        .join("target/fixtures/cli-artifact")
+        .join(test);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Pack the example program with the documented example manifest.
+fn pack(dir: &Path) -> PathBuf {
+    let manifest = workspace_root().join("host/artifact/m.example.toml");
+    let out = dir.join("a.wasm");
+    let run = hymes(&[
+        "pack".as_ref(),
+        &fixtures().path("counting"),
+        "--manifest".as_ref(),
+        &manifest,
+        "-o".as_ref(),
+        &out,
+    ]);
+    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+    out
+}
+
+fn keygen(dir: &Path) -> (PathBuf, PathBuf) {
+    let run = hymes(&["keygen".as_ref(), "-o".as_ref(), dir]);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    let key = files
+        .iter()
+        .find(|p| p.extension().unwrap() == "key")
+        .unwrap();
+    let public = files
+        .iter()
+        .find(|p| p.extension().unwrap() == "pub")
+        .unwrap();
+    (key.clone(), public.clone())
+}
+
+fn sign(artifact: &Path, key: &Path, out: &Path) {
+    let run = hymes(&[
+        "sign".as_ref(),
+        artifact,
+        "--key".as_ref(),
+        key,
+        "-o".as_ref(),
+        out,
+    ]);
+    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+}
+
+#[test]
+fn keygen_pack_sign_verify_and_check_with_trust() {
+    let dir = scratch("flow");
+    let keys = dir.join("keys");
+    let (key, public) = keygen(&keys);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(&key).unwrap().permissions().mode();
+        assert_eq!(mode & 0o777, 0o600);
+    }
+    let trust = dir.join("trust");
+    std::fs::create_dir_all(&trust).unwrap();
+    std::fs::copy(&public, trust.join(public.file_name().unwrap())).unwrap();
+
+    let artifact = pack(&dir);
+    let signed = dir.join("signed.wasm");
+    sign(&artifact, &key, &signed);
+
+    let run = hymes(&["verify".as_ref(), &signed, "--trust".as_ref(), &trust]);
+    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+    assert!(
+        run.stdout.starts_with("ok: press-n 1.2.0 sha256:"),
+        "{}",
+        run.stdout
+    );
+
+    let run = hymes(&["check".as_ref(), &signed, "--trust".as_ref(), &trust]);
+    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+    assert!(
+        run.stdout.contains("interface  hymes:program@0.1.0"),
+        "{}",
+        run.stdout
+    );
+
+    // Unsigned: refused before loading, by check and by verify.
+    for command in ["check", "verify"] {
+        let run = hymes(&[command.as_ref(), &artifact, "--trust".as_ref(), &trust]);
+        assert_eq!(run.code, 1, "{command}: {}", run.stdout);
+        assert_eq!(run.stdout.lines().count(), 1, "{}", run.stdout);
+        assert!(run.stdout.contains(": unsigned: "), "{}", run.stdout);
+    }
+
+    // Signed by a key the trust directory does not hold.
+    let (other, _) = keygen(&dir.join("other-keys"));
+    let stranger = dir.join("stranger.wasm");
+    sign(&artifact, &other, &stranger);
+    let run = hymes(&["verify".as_ref(), &stranger, "--trust".as_ref(), &trust]);
+    assert_eq!(run.code, 1);
+    assert!(
+        run.stdout.contains(": untrusted: signed only by key(s) "),
+        "{}",
+        run.stdout
+    );
+
+    // A flipped byte in the code.
+    let mut bytes = std::fs::read(&signed).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x80;
+    let tampered = dir.join("tampered.wasm");
+    std::fs::write(&tampered, bytes).unwrap();
+    let run = hymes(&["check".as_ref(), &tampered, "--trust".as_ref(), &trust]);
+    assert_eq!(run.code, 1);
+    assert!(
+        run.stdout
+            .contains(": tampered: none of the 1 signature(s)"),
+        "{}",
+        run.stdout
+    );
+
+    // Garbage, and an input that cannot be read.
+    let garbage = dir.join("garbage.wasm");
+    std::fs::write(&garbage, b"definitely not wasm").unwrap();
+    let run = hymes(&["verify".as_ref(), &garbage, "--trust".as_ref(), &trust]);
+    assert_eq!(run.code, 1);
+    assert!(
+        run.stdout.contains("malformed: not a WebAssembly file"),
+        "{}",
+        run.stdout
+    );
+    let run = hymes(&[
+        "verify".as_ref(),
+        &dir.join("missing.wasm"),
+        "--trust".as_ref(),
+        &trust,
+    ]);
+    assert_eq!(run.code, 2);
+    assert!(run.stderr.contains("cannot read"), "{}", run.stderr);
+    let run = hymes(&[
+        "verify".as_ref(),
+        &signed,
+        "--trust".as_ref(),
+        &dir.join("no-keys"),
+    ]);
+    assert_eq!(run.code, 2, "{}", run.stderr);
+}
+
+#[test]
+fn pack_refuses_a_manifest_naming_another_interface() {
+    let dir = scratch("wrong-interface");
+    let text = std::fs::read_to_string(workspace_root().join("host/artifact/m.example.toml"))
+        .unwrap()
+        .replace("interface = \"0.1.0\"", "interface = \"0.2.0\"");
+    let manifest = dir.join("m.toml");
+    std::fs::write(&manifest, text).unwrap();
+    let out = dir.join("a.wasm");
+    let run = hymes(&[
+        "pack".as_ref(),
+        &fixtures().path("counting"),
+        "--manifest".as_ref(),
+        &manifest,
+        "-o".as_ref(),
+        &out,
+    ]);
+    assert_eq!(run.code, 1, "{}", run.stdout);
+    assert!(
+        run.stdout.contains(
+            "interface mismatch: the manifest says hymes:program@0.2.0, the component exports \
+             hymes:program@0.1.0"
+        ),
+        "{}",
+        run.stdout
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn inspect_output_matches_the_golden_file() {
+    let dir = scratch("golden");
+    let key = dir.join("test.key");
+    std::fs::write(&key, TEST_KEY).unwrap();
+    let signed = dir.join("signed.wasm");
+    sign(&pack(&dir), &key, &signed);
+    let run = hymes(&["inspect".as_ref(), &signed]);
+    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+
+    // The digest depends on the compiled code (the toolchain); check its form, keep it out.
+    let mut lines = Vec::new();
+    for line in run.stdout.lines() {
+        match line.strip_prefix("digest     sha256:") {
+            Some(hex) => {
+                assert_eq!(hex.len(), 64, "{line}");
+                assert!(hex.bytes().all(|b| b.is_ascii_hexdigit()), "{line}");
+                lines.push("digest     sha256:<redacted>".to_string());
+            }
+            None => lines.push(line.to_string()),
+        }
+    }
+    let actual = lines.join("\n") + "\n";
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/snapshots/inspect.txt");
+    if std::env::var_os("HYMES_BLESS").is_some() {
+        std::fs::create_dir_all(golden.parent().unwrap()).unwrap();
+        std::fs::write(&golden, &actual).unwrap();
+    }
+    let expected = std::fs::read_to_string(&golden).unwrap_or_default();
+    assert_eq!(
+        actual, expected,
+        "inspect output changed; if intended, bless it with HYMES_BLESS=1"
+    );
+
+    let run = hymes(&["inspect".as_ref(), &signed, "--json".as_ref()]);
+    assert_eq!(run.code, 0);
+    let json: serde_json::Value = serde_json::from_str(&run.stdout).unwrap();
+    assert_eq!(json["manifest"]["name"], "press-n");
+    assert_eq!(json["component"]["interface"], "0.1.0");
+    assert_eq!(json["signatures"][0]["verifies"], true);
+    assert!(json["digest"].as_str().unwrap().starts_with("sha256:"));
+}
