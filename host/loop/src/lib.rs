@@ -10,7 +10,9 @@
 //! - [`Vlm`] backends: [`SimulatedVlm`] reads the arena's ground truth through a seeded error model
 //!   (false positives, false negatives, latency). Answers arrive later than questions: the control
 //!   loop never waits for a VLM.
+//! - [`convert`]: the arena's views as the interface's types.
 
+pub mod convert;
 mod pace;
 mod vlm;
 
