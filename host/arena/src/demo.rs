@@ -12,7 +12,10 @@
 //! `obs` is the policy observation before the step (layout in the header, see
 //! [`POLICY_OBS_LAYOUT`]), `action` the joint-position command then sent (five joints then the jaw,
 //! radians), `stage` the index of the stage active at that moment (the sub-instruction a program
-//! would give). A file without its end line was cut short and reads as an error.
+//! would give; it equals the number of stages once all are done). The observation's instruction
+//! entries hold the task instruction's embedding; a trainer conditioning on stage sub-instructions
+//! swaps them for `instruction_embedding(&header.stages[stage])` ([`crate::instruction_embedding`]).
+//! A file without its end line was cut short and reads as an error.
 //!
 //! Demonstrations come from the experts on [`Task::demo_variant`] configurations and seeds from
 //! [`DEMO_SEED_BASE`] on, never the evaluation's seeds or its memory configurations.

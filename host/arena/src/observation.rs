@@ -118,7 +118,7 @@ pub struct ItemTruth {
     pub name: String,
     pub position_m: [f64; 3],
     pub visible: bool,
-    /// "table", "held", "in <container>", "on <container>", or "fixture".
+    /// `table`, `held`, `in <container>`, `on <container>` (a shut door), or `fixture`.
     pub support: String,
     /// Handles: how far open, metres.
     pub opening_m: Option<f64>,
