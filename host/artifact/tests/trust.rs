@@ -222,3 +222,36 @@ fn garbage_truncated_and_malformed_artifacts_are_refused_with_their_reason() {
         Err(ArtifactError::NoManifest)
     ));
 }
+
+#[test]
+fn no_single_flipped_byte_is_ever_admitted_and_none_panics() {
+    let signed = sign(&packed(), &key(1)).unwrap();
+    let policy = trusting(1);
+    // The manifest and the signatures sit in the last few hundred bytes: every byte there, and
+    // a spread of bytes through the code.
+    let tail = signed.len().saturating_sub(1200);
+    let positions = (0..tail).step_by(211).chain(tail..signed.len());
+    let mut kinds = std::collections::BTreeSet::new();
+    for at in positions {
+        for mask in [0x01, 0x80] {
+            let mut bad = signed.clone();
+            bad[at] ^= mask;
+            let e = policy
+                .check(&bad)
+                .expect_err(&format!("byte {at} ^ {mask:#x} admitted"));
+            kinds.insert(e.kind());
+            let _ = Artifact::read(&bad);
+        }
+    }
+    for len in (0..signed.len())
+        .step_by(997)
+        .chain(signed.len() - 400..signed.len())
+    {
+        let e = policy.check(&signed[..len]).unwrap_err();
+        kinds.insert(e.kind());
+    }
+    // All three ways of being refused show up in the sweep.
+    for kind in ["malformed", "tampered", "unsigned"] {
+        assert!(kinds.contains(kind), "{kinds:?}");
+    }
+}
