@@ -3,5 +3,6 @@
 // Test code: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used)]
 
+mod arena_programs;
 mod hostile;
 mod sandbox;
