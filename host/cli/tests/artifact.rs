@@ -265,3 +265,61 @@ fn inspect_output_matches_the_golden_file() {
     assert_eq!(json["signatures"][0]["verifies"], true);
     assert!(json["digest"].as_str().unwrap().starts_with("sha256:"));
 }
+
+#[test]
+fn inspect_and_sign_say_what_is_not_an_artifact() {
+    let dir = scratch("not-an-artifact");
+    let plain = fixtures().path("counting");
+    let run = hymes(&["inspect".as_ref(), &plain]);
+    assert_eq!(run.code, 0, "{}", run.stdout);
+    assert!(
+        run.stdout.starts_with("manifest   none (not packed)\n"),
+        "{}",
+        run.stdout
+    );
+    assert!(run.stdout.contains("signatures 0\n"), "{}", run.stdout);
+
+    let key = dir.join("test.key");
+    std::fs::write(&key, TEST_KEY).unwrap();
+    let out = dir.join("signed.wasm");
+    let run = hymes(&[
+        "sign".as_ref(),
+        &plain,
+        "--key".as_ref(),
+        &key,
+        "-o".as_ref(),
+        &out,
+    ]);
+    assert_eq!(run.code, 1, "{}", run.stdout);
+    assert!(
+        run.stdout.contains("no `hymes:manifest` section"),
+        "{}",
+        run.stdout
+    );
+
+    let garbage = dir.join("garbage.wasm");
+    std::fs::write(&garbage, b"\0asm\x0d\x00\x01\x00\x00\x05").unwrap();
+    let run = hymes(&["inspect".as_ref(), &garbage]);
+    assert_eq!(run.code, 1, "{}", run.stdout);
+    assert!(run.stdout.contains("truncated"), "{}", run.stdout);
+
+    let run = hymes(&[
+        "sign".as_ref(),
+        &plain,
+        "--key".as_ref(),
+        &garbage,
+        "-o".as_ref(),
+        &out,
+    ]);
+    assert_eq!(
+        run.code, 2,
+        "a key that is not one cannot run: {}",
+        run.stderr
+    );
+    assert!(
+        run.stderr
+            .contains("expected one line `hymes-ed25519-secret"),
+        "{}",
+        run.stderr
+    );
+}
