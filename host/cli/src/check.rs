@@ -41,11 +41,18 @@ pub fn run(args: Args) -> Result<ExitCode> {
         ..Limits::default()
     };
     let name = args.program.display();
-    if let Some(dir) = &args.trust
-        && let Err(e) = crate::artifact_cmd::admit(&bytes, dir)?
-    {
-        println!("{name}: {e}");
-        return Ok(ExitCode::from(1));
+    if let Some(dir) = &args.trust {
+        match crate::artifact_cmd::admit(&bytes, dir)? {
+            Ok(v) => println!(
+                "trusted    {} signed by {}",
+                v.digest,
+                v.signed_by.join(", ")
+            ),
+            Err(e) => {
+                println!("{name}: {e}");
+                return Ok(ExitCode::from(1));
+            }
+        }
     }
     match check(&bytes, limits, &args.instruction) {
         Ok(report) => {

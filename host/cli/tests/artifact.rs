@@ -127,6 +127,11 @@ fn keygen_pack_sign_verify_and_check_with_trust() {
     let run = hymes(&["check".as_ref(), &signed, "--trust".as_ref(), &trust]);
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
     assert!(
+        run.stdout.starts_with("trusted    sha256:"),
+        "{}",
+        run.stdout
+    );
+    assert!(
         run.stdout.contains("interface  hymes:program@0.1.0"),
         "{}",
         run.stdout
