@@ -262,6 +262,11 @@ impl Arena {
         &self.progress.stages
     }
 
+    /// The first stage not yet completed (`None` once every stage is).
+    pub fn active_stage(&self) -> Option<&Stage> {
+        self.progress.stages.get(self.progress.completed())
+    }
+
     /// Per stage, in order: completed yet.
     pub fn stage_progress(&self) -> Vec<bool> {
         (0..self.progress.stages.len())
@@ -319,6 +324,10 @@ mod tests {
     fn the_policy_sees_neither_hidden_objects_nor_a_removed_cue() {
         let task = Task::by_id("transfer-pudding-butter-cabinet").expect("registered");
         let arena = Arena::new(&task, 0);
+        assert_eq!(
+            arena.active_stage().map(|s| s.name.as_str()),
+            Some("pick chocolate pudding")
+        );
         let o = arena.policy_observation();
         assert_eq!(slot(&o, Item::Butter), [0.0; 4], "inside cabinet 1");
         assert_eq!(slot(&o, Item::Cabinet1)[3], 1.0);
