@@ -148,6 +148,24 @@ mod tests {
     }
 
     #[test]
+    fn a_section_of_our_name_inside_a_nested_module_is_not_ours() {
+        let mut module = b"\0asm\x01\x00\x00\x00".to_vec();
+        append_custom(&mut module, MANIFEST_SECTION, b"{}");
+        let mut bytes = EMPTY.to_vec();
+        bytes.push(1); // a core module section
+        bytes.push(u8::try_from(module.len()).unwrap());
+        bytes.extend_from_slice(&module);
+        let layout = Layout::read(&bytes).unwrap();
+        assert!(layout.manifest.is_none());
+        // The same module cut short is a truncated file, not a wild read.
+        let cut = &bytes[..bytes.len() - 2];
+        assert!(matches!(
+            Layout::read(cut),
+            Err(ArtifactError::Truncated { offset: 8 })
+        ));
+    }
+
+    #[test]
     fn bad_inputs_are_typed() {
         assert!(matches!(Layout::read(b""), Err(ArtifactError::NotWasm)));
         assert!(matches!(
