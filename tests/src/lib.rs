@@ -52,7 +52,7 @@ pub fn fixtures() -> &'static Fixtures {
             &["--manifest-path", "tests/fixtures/Cargo.toml"],
             &target,
         );
-        cargo_wasm(&root, &["-p", "hymes-plugin-counting"], &target);
+        cargo_wasm(&root, &["--manifest-path", "plugins/Cargo.toml"], &target);
         Fixtures {
             dir: target.join("wasm32-wasip2/release"),
         }
