@@ -13,6 +13,11 @@
 //! - [`so101`]: the SO-101 joint-position action space (hymes-so101's kinematics).
 //! - [`train`]: flow-matching training with candle (eq. 2) and ONNX export of the result.
 //! - [`toy`]: the bimodal toy demonstrations the steering tests and benchmarks use.
+//!
+//! ONNX Runtime 1.31 is loaded at run time (`ort` with `load-dynamic`): from `ORT_DYLIB_PATH`, or
+//! from `target/onnxruntime`, where `scripts/setup-onnxruntime` installs the PyPI wheel's library
+//! (looked up above the executable and the current directory). Tests that run graphs need it.
+//! The committed arena policy is in `assets/arena-policy` (see its README.md).
 
 pub mod adapter;
 pub mod constraint;

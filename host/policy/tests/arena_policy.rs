@@ -1,0 +1,315 @@
+//! The arena policy (issue 4 parts 6 and 7): trained by `hymes train` on the arena experts'
+//! demonstrations and committed in assets/arena-policy. Run scripts/setup-onnxruntime first.
+//!
+//! - unsteered, it performs the motor skill where nothing is aliased (single-object pick-and-place);
+//! - at an aliased decision point (both objects hidden on plate 1 at the home pose: the same
+//!   observation before the first transfer and after it), its unguided choices split between the
+//!   objects, and guidance toward the remembered one (eq. 8 with eq. 9's schedule) picks it.
+
+use std::path::{Path, PathBuf};
+
+use hymes_arena::demo::{DEMO_SEED_BASE, DemoReader, record_demo};
+use hymes_arena::tasks::Task;
+use hymes_arena::{Arena, Item};
+use hymes_policy::policy::{ActionSpace, Policy};
+use hymes_policy::train::demos::Episode as DemoEpisode;
+use hymes_policy::train::{DEMOS_FORMAT, Demos, TrainConfig, train, write_policy};
+use hymes_policy::{
+    AdaptiveSchedule, Constraint, Episode, Guidance, GuidanceOptions, GuidedSampler, Objective,
+    Rng, ScheduleState, Steps, Term, TermKind, so101_adapter,
+};
+use nalgebra::Vector3;
+
+/// The single-object pick-and-place: butter from plate 1 to plate 2.
+fn pick_place() -> Task {
+    Task::by_id("transfer-butter-cheese-plate")
+        .expect("task")
+        .with_objects(&[Item::Butter])
+}
+
+/// Butter and cream cheese from plate 1 to plate 2: aliased between the two transfers.
+fn two_objects() -> Task {
+    Task::by_id("transfer-butter-cheese-plate").expect("task")
+}
+
+/// Records the experts' successful episodes as `hymes demos` does (same seeds, same file names).
+fn record(task: &Task, episodes: u64, dir: &Path) -> Vec<PathBuf> {
+    std::fs::create_dir_all(dir).expect("dir");
+    (0..episodes)
+        .filter_map(|i| {
+            let seed = DEMO_SEED_BASE + i;
+            let path = dir.join(format!("{}-{seed}.jsonl", task.id));
+            let summary = record_demo(task, seed, &path).expect("record");
+            (summary.tsr >= 1.0).then_some(path)
+        })
+        .collect()
+}
+
+fn to_demos(files: &[PathBuf]) -> Demos {
+    let episodes = files
+        .iter()
+        .map(|f| {
+            let steps: Vec<_> = DemoReader::open(f)
+                .expect("open")
+                .map(|s| s.expect("step"))
+                .collect();
+            DemoEpisode {
+                observations: steps
+                    .iter()
+                    .map(|s| s.obs.iter().map(|v| f64::from(*v)).collect())
+                    .collect(),
+                actions: steps.iter().map(|s| s.action.clone()).collect(),
+            }
+        })
+        .collect();
+    Demos {
+        format: DEMOS_FORMAT.into(),
+        action_space: ActionSpace::JointPositions,
+        action_dim: 6,
+        observation_dim: 144,
+        delta_scale_m: None,
+        gripper: None,
+        episodes,
+    }
+}
+
+/// Steering toward a remembered point: a reach term under eq. 9's schedule.
+#[derive(Debug, Clone, Copy)]
+struct Steer {
+    target: Vector3<f64>,
+    steps: Steps,
+    schedule: AdaptiveSchedule,
+    options: GuidanceOptions,
+}
+
+/// Closed-loop rollout: sample a chunk, execute its first 4 actions, repeat, at most `chunks` times
+/// or until `stop` says so. Returns the arena.
+fn rollout(
+    policy: &mut Policy,
+    mut arena: Arena,
+    noise_seed: u64,
+    steer: Option<Steer>,
+    chunks: usize,
+    stop: impl Fn(&Arena) -> bool,
+) -> Arena {
+    let m = policy.manifest.clone();
+    let norm = m.action_normalization();
+    let adapter = so101_adapter();
+    let mut sampler = GuidedSampler::new(m.sampling.steps, m.sampling.time_convention);
+    let mut rng = Rng::new(noise_seed);
+    let mut state = ScheduleState::default();
+    let constraint =
+        steer.map(|s| Constraint::of([Term::new(TermKind::Reach { target: s.target }, s.steps)]));
+    let objective = constraint.as_ref().map(|c| Objective {
+        constraint: c,
+        adapter: &adapter,
+        normalization: &norm,
+    });
+    let mut residual = None;
+    for _ in 0..chunks {
+        if arena.is_done() || stop(&arena) {
+            break;
+        }
+        let obs: Vec<f64> = arena
+            .policy_observation()
+            .iter()
+            .map(|v| f64::from(*v))
+            .collect();
+        let context = policy.encode(&obs).expect("encode");
+        let noise = rng.normals(m.actions.horizon * m.actions.dim);
+        let guidance = match (objective, steer) {
+            (Some(objective), Some(s)) => {
+                // c_t: the residual of the last executed chunk; at stage entry, of the pose held.
+                let c = *residual.get_or_insert_with(|| {
+                    let q = arena.joints();
+                    let held: Vec<f64> = q
+                        .iter()
+                        .copied()
+                        .cycle()
+                        .take(m.actions.horizon * 6)
+                        .collect();
+                    -objective
+                        .value(&norm.normalize(&held), m.actions.horizon, None)
+                        .expect("value")
+                });
+                Some(Guidance {
+                    objective,
+                    lambda: state.lambda(&s.schedule, 0, c),
+                    options: s.options,
+                })
+            }
+            _ => None,
+        };
+        let mut episodes = [Episode {
+            context: &context,
+            noise: &noise,
+            guidance,
+            provider: None,
+        }];
+        let sample = sampler
+            .sample(policy, &mut episodes)
+            .expect("sample")
+            .remove(0);
+        if let Some(r) = sample.reward {
+            residual = Some(-r);
+        }
+        for row in norm.denormalize(&sample.chunk).chunks(6).take(4) {
+            let mut a = [0.0; 6];
+            a.copy_from_slice(row);
+            arena.step(&a);
+        }
+    }
+    arena
+}
+
+fn held(arena: &Arena) -> Option<String> {
+    arena.ground_truth().held
+}
+
+fn position(arena: &Arena, name: &str) -> Vector3<f64> {
+    let truth = arena.ground_truth();
+    let item = truth.items.iter().find(|i| i.name == name).expect("item");
+    Vector3::from(item.position_m)
+}
+
+fn first_pick(
+    policy: &mut Policy,
+    seed: u64,
+    noise_seed: u64,
+    steer: Option<Steer>,
+) -> Option<String> {
+    let arena = rollout(
+        policy,
+        Arena::new(&two_objects(), seed),
+        noise_seed,
+        steer,
+        80,
+        |a| held(a).is_some(),
+    );
+    held(&arena)
+}
+
+/// Where the committed policy lives.
+fn assets() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/arena-policy")
+}
+
+/// The demonstrations, in this order: the experts' successful episodes of the single-object
+/// variant (30, recorded with hymes-arena's `record_demo`; the registry has no id for it), then of
+/// the two-object transfer (`hymes demos --task transfer-butter-cheese-plate --episodes 60`).
+/// `hymes train --demos <single> --demos <two>` reads the folders in that order.
+fn arena_demos(dir: &Path) -> Demos {
+    let mut files = record(&pick_place(), 30, &dir.join("single"));
+    files.extend(record(&two_objects(), 60, &dir.join("two")));
+    to_demos(&files)
+}
+
+/// The training settings: `hymes train --seed 0 --steps 4000 --batch 256 --hidden 256 --layers 3
+/// --horizon 8` (the rest at their defaults).
+fn arena_config() -> TrainConfig {
+    TrainConfig {
+        seed: 0,
+        steps: 4000,
+        batch: 256,
+        hidden: 256,
+        layers: 3,
+        horizon: 8,
+        ..TrainConfig::default()
+    }
+}
+
+/// Retrains the arena policy from fresh demonstrations and checks it is the committed one, byte
+/// for byte; with HYMES_BLESS=1 it writes assets/arena-policy instead. Minutes of CPU:
+/// `cargo test -p hymes-policy --release --test arena_policy -- --ignored`.
+#[test]
+#[ignore]
+fn arena_policy_reproduces() {
+    let dir = std::env::temp_dir().join(format!("hymes-arena-reproduce-{}", std::process::id()));
+    let demos = arena_demos(&dir.join("demos"));
+    let trained = train(&demos, &arena_config()).expect("train");
+    let bless = std::env::var_os("HYMES_BLESS").is_some_and(|v| v == "1");
+    let out = if bless { assets() } else { dir.join("policy") };
+    let written = write_policy(&trained, &demos, "arena-policy", &out).expect("write");
+    if !bless {
+        let committed = hymes_policy::Manifest::load(&assets()).expect("committed policy");
+        assert_eq!(
+            written, committed,
+            "retrained policy differs from assets/arena-policy"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+fn committed() -> Policy {
+    Policy::load(&assets()).unwrap_or_else(|e| panic!("{e}"))
+}
+
+#[test]
+fn unsteered_policy_performs_single_object_pick_and_place() {
+    let mut policy = committed();
+    let task = pick_place();
+    let seeds = 0..10u64;
+    let n = seeds.end - seeds.start;
+    let tsr: f64 = seeds
+        .map(|seed| {
+            rollout(
+                &mut policy,
+                Arena::new(&task, seed),
+                500 + seed,
+                None,
+                150,
+                |_| false,
+            )
+            .tsr()
+        })
+        .sum::<f64>()
+        / n as f64;
+    assert!(
+        tsr >= 0.8,
+        "unsteered TSR on single-object pick-and-place: {tsr}"
+    );
+}
+
+/// The eq. 9 schedule the steering test uses: full strength at stage entry, halved at 40 % of the
+/// residual removed, gone near the object so the policy's own grasp takes over.
+const SCHEDULE: AdaptiveSchedule = AdaptiveSchedule {
+    lambda0: 700.0,
+    beta: 15.0,
+    p_mid: 0.4,
+};
+
+#[test]
+fn aliased_decision_unguided_splits_guided_picks_the_remembered_object() {
+    let mut policy = committed();
+    let samples = 30;
+    let arena = Arena::new(&two_objects(), 0);
+    let above = Vector3::new(0.0, 0.0, 0.04);
+    let picks = |policy: &mut Policy, steer: Option<Steer>| -> Vec<Option<String>> {
+        (0..samples)
+            .map(|k| first_pick(policy, 0, 100 + k, steer))
+            .collect()
+    };
+    let count = |picks: &[Option<String>], name: &str| {
+        picks.iter().filter(|p| p.as_deref() == Some(name)).count()
+    };
+    let unguided = picks(&mut policy, None);
+    let (b, c) = (count(&unguided, "butter"), count(&unguided, "cream cheese"));
+    assert!(
+        b >= 5 && c >= 5,
+        "unguided picks should split: butter {b}, cream cheese {c} of {samples}"
+    );
+    for name in ["butter", "cream cheese"] {
+        let steer = Steer {
+            target: position(&arena, name) + above,
+            steps: Steps::All,
+            schedule: SCHEDULE,
+            options: GuidanceOptions::default(),
+        };
+        let guided = picks(&mut policy, Some(steer));
+        let hit = count(&guided, name);
+        assert!(
+            hit * 10 >= samples as usize * 9,
+            "guided toward {name}: picked it {hit} of {samples} (unguided: butter {b}, cream cheese {c})"
+        );
+    }
+}
