@@ -12,7 +12,7 @@ fn task(id: &str) -> hymes_arena::Task {
 
 #[test]
 fn counting_program_reads_the_count_from_the_cue_card() {
-    let mut program = Sandbox::new(Limits::default())
+    let mut program = Sandbox::new(crate::hostile::relaxed())
         .unwrap()
         .load(&fixtures().bytes("counting"))
         .unwrap();
@@ -43,7 +43,7 @@ fn counting_program_reads_the_count_from_the_cue_card() {
 
 #[test]
 fn counting_program_reads_the_count_from_the_instruction() {
-    let mut program = Sandbox::new(Limits::default())
+    let mut program = Sandbox::new(crate::hostile::relaxed())
         .unwrap()
         .load(&fixtures().bytes("counting"))
         .unwrap();

@@ -7,6 +7,18 @@ use hymes_runtime::smoke;
 use hymes_runtime::{Limits, Program, ProgramError, Sandbox};
 use hymes_tests::fixtures;
 
+/// A deadline no test machine misses, for tests about the other bounds (tests run in parallel on
+/// two cores, so a call may wait a long time for a core).
+const RELAXED: Duration = Duration::from_secs(60);
+
+/// The default limits with a [`RELAXED`] deadline.
+pub(crate) fn relaxed() -> Limits {
+    Limits {
+        deadline: RELAXED,
+        ..Limits::default()
+    }
+}
+
 fn load(name: &str, limits: Limits) -> Result<Program, ProgramError> {
     Sandbox::new(limits)
         .expect("sandbox")
@@ -25,7 +37,7 @@ fn init(
 fn then_serves_good(program: &mut Program) {
     let memory = init(program, "behave").expect("the same program works after its trap");
     assert_eq!(memory.plan.len(), 1);
-    let mut good = load("counting", Limits::default()).expect("counting loads");
+    let mut good = load("counting", relaxed()).expect("counting loads");
     let obs = smoke::observation(0);
     let memory = good.init("press the button twice", &obs).expect("init");
     assert_eq!(memory.plan.len(), 2);
@@ -40,7 +52,8 @@ fn then_serves_good(program: &mut Program) {
 fn infinite_loop_runs_out_of_fuel() {
     let limits = Limits {
         fuel: 5_000_000,
-        ..Limits::default()
+        deadline: RELAXED,
+        ..relaxed()
     };
     let mut p = load("loop", limits).unwrap();
     let e = init(&mut p, "spin").unwrap_err();
@@ -64,7 +77,7 @@ fn infinite_loop_with_unbounded_fuel_hits_the_deadline() {
     let limits = Limits {
         fuel: u64::MAX / 4,
         deadline: Duration::from_millis(50),
-        ..Limits::default()
+        ..relaxed()
     };
     let mut p = load("loop", limits).unwrap();
     let started = std::time::Instant::now();
@@ -85,7 +98,7 @@ fn infinite_loop_with_unbounded_fuel_hits_the_deadline() {
 fn allocation_bomb_hits_the_memory_limit() {
     let limits = Limits {
         memory_bytes: 16 << 20,
-        ..Limits::default()
+        ..relaxed()
     };
     let mut p = load("alloc-bomb", limits).unwrap();
     let e = init(&mut p, "hoard").unwrap_err();
@@ -104,7 +117,7 @@ fn allocation_bomb_hits_the_memory_limit() {
 fn unbounded_recursion_overflows_the_stack() {
     let limits = Limits {
         stack_bytes: 256 << 10,
-        ..Limits::default()
+        ..relaxed()
     };
     let mut p = load("recursion", limits).unwrap();
     let e = init(&mut p, "descend").unwrap_err();
@@ -120,7 +133,7 @@ fn unbounded_recursion_overflows_the_stack() {
 
 #[test]
 fn panic_is_reported_with_its_message() {
-    let mut p = load("panic", Limits::default()).unwrap();
+    let mut p = load("panic", relaxed()).unwrap();
     let e = init(&mut p, "lose it").unwrap_err();
     match &e {
         ProgramError::Panic {
@@ -137,7 +150,7 @@ fn panic_is_reported_with_its_message() {
 #[test]
 fn ten_million_element_list_is_refused() {
     // Under the default 64 MiB cap the 80 MB list cannot even be built...
-    let mut p = load("huge-list", Limits::default()).unwrap();
+    let mut p = load("huge-list", relaxed()).unwrap();
     let e = init(&mut p, "flood").unwrap_err();
     assert_eq!(
         e,
@@ -151,7 +164,8 @@ fn ten_million_element_list_is_refused() {
     let limits = Limits {
         memory_bytes: 256 << 20,
         fuel: 2_000_000_000,
-        ..Limits::default()
+        deadline: RELAXED,
+        ..relaxed()
     };
     let mut p = load("huge-list", limits).unwrap();
     let e = init(&mut p, "flood").unwrap_err();
@@ -168,7 +182,7 @@ fn ten_million_element_list_is_refused() {
 
 #[test]
 fn nan_and_inf_in_a_constraint_are_refused() {
-    let mut p = load("nan", Limits::default()).unwrap();
+    let mut p = load("nan", relaxed()).unwrap();
     let obs = smoke::observation(0);
     let memory = init(&mut p, "reach").unwrap();
     let e = p.select(&memory, &obs, "nan").unwrap_err();
@@ -195,7 +209,7 @@ fn nan_and_inf_in_a_constraint_are_refused() {
 }
 
 fn forbidden(name: &str) -> Vec<String> {
-    match load(name, Limits::default()) {
+    match load(name, relaxed()) {
         Err(ProgramError::ForbiddenImport { imports }) => imports,
         other => panic!("expected a forbidden import, got {other:?}"),
     }
@@ -208,7 +222,7 @@ fn wasi_filesystem_import_is_refused_at_load() {
         imports.iter().any(|i| i.starts_with("wasi:filesystem/")),
         "{imports:?}"
     );
-    then_serves_good(&mut load("loop", Limits::default()).unwrap());
+    then_serves_good(&mut load("loop", relaxed()).unwrap());
 }
 
 #[test]
@@ -218,7 +232,7 @@ fn wasi_sockets_import_is_refused_at_load() {
         imports.iter().any(|i| i.starts_with("wasi:sockets/tcp")),
         "{imports:?}"
     );
-    then_serves_good(&mut load("loop", Limits::default()).unwrap());
+    then_serves_good(&mut load("loop", relaxed()).unwrap());
 }
 
 #[test]
@@ -232,7 +246,7 @@ fn wall_clock_import_is_refused_at_load() {
 
 #[test]
 fn component_for_another_interface_version_is_refused_naming_both() {
-    let e = load("other-version", Limits::default()).unwrap_err();
+    let e = load("other-version", relaxed()).unwrap_err();
     assert_eq!(
         e,
         ProgramError::InterfaceMismatch {
@@ -247,7 +261,7 @@ fn component_for_another_interface_version_is_refused_naming_both() {
 }
 
 fn malformed(bytes: &[u8]) -> String {
-    match Sandbox::new(Limits::default()).unwrap().load(bytes) {
+    match Sandbox::new(relaxed()).unwrap().load(bytes) {
         Err(ProgramError::Malformed { reason }) => reason,
         other => panic!("expected malformed, got {other:?}"),
     }
@@ -295,14 +309,14 @@ fn truncated_component_is_refused() {
         let reason = malformed(&bytes[..keep]);
         assert!(!reason.is_empty());
     }
-    then_serves_good(&mut load("loop", Limits::default()).unwrap());
+    then_serves_good(&mut load("loop", relaxed()).unwrap());
 }
 
 #[test]
 fn oversized_file_is_refused_before_compiling() {
     let limits = Limits {
         max_component_bytes: 1024,
-        ..Limits::default()
+        ..relaxed()
     };
     let e = Sandbox::new(limits)
         .unwrap()

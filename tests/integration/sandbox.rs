@@ -6,7 +6,7 @@ use hymes_tests::fixtures;
 
 #[test]
 fn hashmap_programs_run_deterministically() {
-    let sandbox = Sandbox::new(Limits::default()).unwrap();
+    let sandbox = Sandbox::new(crate::hostile::relaxed()).unwrap();
     let bytes = fixtures().bytes("hashmap");
     let instruction = "put the butter and the cream cheese on plate two";
     let first_order = |limits: Limits| {
@@ -17,14 +17,14 @@ fn hashmap_programs_run_deterministically() {
     };
     // A fresh instance sees the same random stream on every machine and every run.
     assert_eq!(
-        first_order(Limits::default()),
-        first_order(Limits::default())
+        first_order(crate::hostile::relaxed()),
+        first_order(crate::hostile::relaxed())
     );
     // With a fresh store per call, every call is a pure function of its arguments, even for a
     // program whose std keeps state in statics (RandomState advances its keys per map).
     let fresh = Limits {
         fresh_store_per_call: true,
-        ..Limits::default()
+        ..crate::hostile::relaxed()
     };
     let mut p = Sandbox::new(fresh.clone()).unwrap().load(&bytes).unwrap();
     let a = p.init(instruction, &smoke::observation(0)).unwrap();
@@ -45,7 +45,7 @@ fn hashmap_programs_run_deterministically() {
 
 #[test]
 fn program_logs_reach_the_host_and_fuel_is_counted() {
-    let mut p = Sandbox::new(Limits::default())
+    let mut p = Sandbox::new(crate::hostile::relaxed())
         .unwrap()
         .load(&fixtures().bytes("counting"))
         .unwrap();
@@ -86,7 +86,7 @@ fn program_reward_is_called_and_checked() {
         ],
         gripper: vec![1.0; 3],
     };
-    let mut p = Sandbox::new(Limits::default())
+    let mut p = Sandbox::new(crate::hostile::relaxed())
         .unwrap()
         .load(&fixtures().bytes("huge-list"))
         .unwrap();
@@ -94,7 +94,7 @@ fn program_reward_is_called_and_checked() {
     let r = p.reward("r", &[1.0], &trajectory).unwrap();
     assert_eq!(r.grad_ee.len(), 3);
     // The SDK's default reward declines, and the host says so.
-    let mut counting = Sandbox::new(Limits::default())
+    let mut counting = Sandbox::new(crate::hostile::relaxed())
         .unwrap()
         .load(&fixtures().bytes("counting"))
         .unwrap();

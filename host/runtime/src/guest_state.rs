@@ -119,14 +119,6 @@ impl GuestState {
         z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
         z ^ (z >> 31)
     }
-
-    /// The message of the last panic the SDK's panic hook logged in this call, if any.
-    pub(crate) fn panic_message(&self) -> Option<&str> {
-        self.logs
-            .iter()
-            .rev()
-            .find_map(|l| l.message.strip_prefix(crate::PANIC_LOG_PREFIX))
-    }
 }
 
 impl crate::bindings::v0_1_0::hymes::program::types::Host for GuestState {}

@@ -263,13 +263,7 @@ impl Program {
                 message: "no live instance".into(),
             });
         };
-        let ticks = self
-            .limits
-            .deadline
-            .as_nanos()
-            .div_ceil(EPOCH_TICK.as_nanos()) as u64
-            + 1;
-        live.store.set_epoch_deadline(ticks);
+        live.store.set_epoch_deadline(deadline_ticks(&self.limits));
         let data = live.store.data_mut();
         data.logs.clear();
         data.logs_dropped = 0;
@@ -315,13 +309,7 @@ impl Program {
         );
         store.limiter(|s| &mut s.limiter);
         store.epoch_deadline_trap();
-        let ticks = self
-            .limits
-            .deadline
-            .as_nanos()
-            .div_ceil(EPOCH_TICK.as_nanos()) as u64
-            + 1;
-        store.set_epoch_deadline(ticks);
+        store.set_epoch_deadline(deadline_ticks(&self.limits));
         let fail = |store: &mut Store<GuestState>, e: wasmtime::Error| {
             let data = store.data_mut();
             let logs = std::mem::take(&mut data.logs);
@@ -353,7 +341,14 @@ impl Program {
     }
 }
 
-/// Turn a wasmtime error from a call into the bound it hit.
+/// The epoch deadline of a call, in ticks from now (one extra: the current tick is partly gone).
+fn deadline_ticks(limits: &Limits) -> u64 {
+    let ticks = limits.deadline.as_nanos().div_ceil(EPOCH_TICK.as_nanos());
+    u64::try_from(ticks).unwrap_or(u64::MAX).saturating_add(1)
+}
+
+/// Turn a wasmtime error from a call into the bound it hit; `logs` are the call's log lines (the
+/// SDK's panic hook logs the panic message there).
 fn classify(
     function: &'static str,
     error: &wasmtime::Error,
@@ -372,7 +367,6 @@ fn classify(
             .rev()
             .find_map(|l| l.message.strip_prefix(crate::PANIC_LOG_PREFIX))
             .map(str::to_string)
-            .or_else(|| state.panic_message().map(str::to_string))
     };
     match error.downcast_ref::<Trap>() {
         Some(Trap::OutOfFuel) => ProgramError::OutOfFuel {
