@@ -3,7 +3,7 @@
 
 use hymes_arena::{Arena, registry};
 use hymes_loop::convert;
-use hymes_runtime::{Limits, Sandbox};
+use hymes_runtime::Sandbox;
 use hymes_tests::fixtures;
 
 fn task(id: &str) -> hymes_arena::Task {
