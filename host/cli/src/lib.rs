@@ -12,6 +12,7 @@ pub mod arena_cmd;
 pub mod artifact_cmd;
 pub mod build;
 pub mod check;
+pub mod train_cmd;
 
 /// hymes: a sandboxed runtime for memory programs that steer frozen robot policies.
 #[derive(Debug, Parser)]
@@ -43,6 +44,8 @@ enum Command {
     Sign(artifact_cmd::SignArgs),
     /// Exit 0 only if the artifact is intact and signed by a trusted key.
     Verify(artifact_cmd::VerifyArgs),
+    /// Train a flow-matching policy on demonstrations and export it as a policy folder.
+    Train(train_cmd::Args),
 }
 
 /// Run the command line; the binary's `main`.
@@ -66,6 +69,7 @@ pub fn main() -> ExitCode {
         Command::Keygen(args) => artifact_cmd::keygen(args),
         Command::Sign(args) => artifact_cmd::sign(args),
         Command::Verify(args) => artifact_cmd::verify(args),
+        Command::Train(args) => train_cmd::run(args),
     };
     match result {
         Ok(code) => code,
