@@ -9,12 +9,15 @@
 //!   of the last w judgments agree (eq. 11); the vote resets when the stage advances.
 //! - [`Vlm`] backends: [`SimulatedVlm`] reads the arena's ground truth through a seeded error model
 //!   (false positives, false negatives, latency). Answers arrive later than questions: the control
-//!   loop never waits for a VLM.
+//!   loop never waits for a VLM. [`OpenAiVlm`] asks an OpenAI-compatible chat-completions server
+//!   (vLLM, llama.cpp, Ollama) on a worker thread.
 //! - [`convert`]: the arena's views as the interface's types.
 
 pub mod convert;
+mod openai;
 mod pace;
 mod vlm;
 
+pub use openai::{OpenAiConfig, OpenAiVlm, parse_verdict, request_body};
 pub use pace::{Evidence as PaceEvidence, Pace, PaceConfig, PaceDecision, Sources, Vote};
 pub use vlm::{SimulatedVlm, Vlm, VlmAnswer, VlmErrorModel, VlmQuery};

@@ -13,6 +13,8 @@ pub struct VlmQuery {
     pub stage: u32,
     /// The stage's question, e.g. "Is the butter on plate 2?".
     pub question: String,
+    /// Up to five recent frames, oldest first, PNG-encoded (a simulated VLM ignores them).
+    pub frames: Vec<Vec<u8>>,
     /// Ground truth, for a simulated VLM only; a real backend ignores it.
     pub truth: Option<bool>,
 }
@@ -116,6 +118,7 @@ mod tests {
             step,
             stage: 0,
             question: "done?".into(),
+            frames: vec![],
             truth: Some(truth),
         }
     }
@@ -180,6 +183,7 @@ mod tests {
             step: 0,
             stage: 0,
             question: "?".into(),
+            frames: vec![],
             truth: None,
         });
         assert_eq!(vlm.poll(0)[0].done, None);
