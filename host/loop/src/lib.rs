@@ -11,13 +11,16 @@
 //!   (false positives, false negatives, latency). Answers arrive later than questions: the control
 //!   loop never waits for a VLM. [`OpenAiVlm`] asks an OpenAI-compatible chat-completions server
 //!   (vLLM, llama.cpp, Ollama) on a worker thread.
-//! - [`convert`]: the arena's views as the interface's types.
+//! - [`convert`]: the arena's views as the interface's types; [`ground`]: a program's symbolic
+//!   constraint as the policy crate's numeric one (keypoints resolved to positions).
 
 pub mod convert;
+mod ground;
 mod openai;
 mod pace;
 mod vlm;
 
+pub use ground::{GroundError, ground};
 pub use openai::{OpenAiConfig, OpenAiVlm, parse_verdict, request_body};
 pub use pace::{Evidence as PaceEvidence, Pace, PaceConfig, PaceDecision, Sources, Vote};
 pub use vlm::{SimulatedVlm, Vlm, VlmAnswer, VlmErrorModel, VlmQuery};
