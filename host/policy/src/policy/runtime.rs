@@ -85,3 +85,31 @@ fn init() -> Result<ort::environment::Environment, RuntimeError> {
         .build()
         .map_err(|e| RuntimeError::Environment(e.to_string()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn missing_library_says_how_to_get_it() {
+        let err = RuntimeError::NotFound {
+            searched: vec![PathBuf::from("a").join(SETUP_RELATIVE_PATH)],
+        };
+        let text = err.to_string();
+        assert!(
+            text.contains("scripts/setup-onnxruntime") && text.contains("ORT_DYLIB_PATH"),
+            "{text}"
+        );
+        assert!(text.contains(ORT_VERSION), "{text}");
+    }
+
+    #[test]
+    fn the_setup_location_is_found_from_this_test_binary() {
+        // The test binary lives under <workspace>/target; scripts/setup-onnxruntime installs
+        // into <workspace>/target/onnxruntime (scripts/test runs it first).
+        if std::env::var_os("ORT_DYLIB_PATH").is_none() {
+            let path = locate_library().unwrap_or_else(|e| panic!("{e}"));
+            assert!(path.ends_with(SETUP_RELATIVE_PATH), "{}", path.display());
+        }
+    }
+}
