@@ -3,8 +3,6 @@
 
 use hymes_arena::{Arena, registry};
 use hymes_loop::convert;
-use hymes_runtime::Sandbox;
-use hymes_tests::fixtures;
 
 fn task(id: &str) -> hymes_arena::Task {
     registry().into_iter().find(|t| t.id == id).unwrap()
@@ -12,10 +10,7 @@ fn task(id: &str) -> hymes_arena::Task {
 
 #[test]
 fn counting_program_reads_the_count_from_the_cue_card() {
-    let mut program = Sandbox::new(crate::hostile::relaxed())
-        .unwrap()
-        .load(&fixtures().bytes("counting"))
-        .unwrap();
+    let mut program = crate::hostile::load("counting", crate::hostile::relaxed()).unwrap();
     let task = task("real-button-count");
     let mut counts = Vec::new();
     for seed in 0..10 {
@@ -43,10 +38,7 @@ fn counting_program_reads_the_count_from_the_cue_card() {
 
 #[test]
 fn counting_program_reads_the_count_from_the_instruction() {
-    let mut program = Sandbox::new(crate::hostile::relaxed())
-        .unwrap()
-        .load(&fixtures().bytes("counting"))
-        .unwrap();
+    let mut program = crate::hostile::load("counting", crate::hostile::relaxed()).unwrap();
     let task = task("count-sauce-cookies-drainer");
     let arena = Arena::new(&task, 0);
     let obs = convert::observation(&arena.program_observation());

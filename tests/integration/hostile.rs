@@ -19,7 +19,8 @@ pub(crate) fn relaxed() -> Limits {
     }
 }
 
-fn load(name: &str, limits: Limits) -> Result<Program, ProgramError> {
+/// Load fixture `name` in a sandbox with `limits`.
+pub(crate) fn load(name: &str, limits: Limits) -> Result<Program, ProgramError> {
     Sandbox::new(limits)
         .expect("sandbox")
         .load(&fixtures().bytes(name))

@@ -45,10 +45,7 @@ fn hashmap_programs_run_deterministically() {
 
 #[test]
 fn program_logs_reach_the_host_and_fuel_is_counted() {
-    let mut p = Sandbox::new(crate::hostile::relaxed())
-        .unwrap()
-        .load(&fixtures().bytes("counting"))
-        .unwrap();
+    let mut p = crate::hostile::load("counting", crate::hostile::relaxed()).unwrap();
     let obs = smoke::observation(0);
     let memory = p.init("press the button twice", &obs).unwrap();
     assert!(p.last_call().fuel_used > 0);
@@ -86,18 +83,12 @@ fn program_reward_is_called_and_checked() {
         ],
         gripper: vec![1.0; 3],
     };
-    let mut p = Sandbox::new(crate::hostile::relaxed())
-        .unwrap()
-        .load(&fixtures().bytes("huge-list"))
-        .unwrap();
+    let mut p = crate::hostile::load("huge-list", crate::hostile::relaxed()).unwrap();
     assert!(p.has_reward());
     let r = p.reward("r", &[1.0], &trajectory).unwrap();
     assert_eq!(r.grad_ee.len(), 3);
     // The SDK's default reward declines, and the host says so.
-    let mut counting = Sandbox::new(crate::hostile::relaxed())
-        .unwrap()
-        .load(&fixtures().bytes("counting"))
-        .unwrap();
+    let mut counting = crate::hostile::load("counting", crate::hostile::relaxed()).unwrap();
     let e = counting.reward("pour", &[], &trajectory).unwrap_err();
     assert_eq!(e.kind(), "refused");
     assert!(e.to_string().contains("supplies no reward"), "{e}");
