@@ -41,13 +41,14 @@ pub struct Enveloped {
 }
 
 impl SafetyEnvelope {
-    /// The SO-101's joint limits (five joints, then the jaw) and hymes-so101's step limit.
+    /// The SO-101's joint limits (five joints, then the jaw) and hymes-so101's per-entry step
+    /// limits (the jaw moves faster than the arm joints, as in the arena).
     pub fn so101() -> Self {
         let mut lower: Vec<f64> = hymes_so101::JOINT_LIMITS_RAD.iter().map(|l| l.0).collect();
         let mut upper: Vec<f64> = hymes_so101::JOINT_LIMITS_RAD.iter().map(|l| l.1).collect();
         lower.push(hymes_so101::GRIPPER_JAW_LIMITS_RAD.0);
         upper.push(hymes_so101::GRIPPER_JAW_LIMITS_RAD.1);
-        let max_step = vec![hymes_so101::MAX_STEP_RAD; lower.len()];
+        let max_step = hymes_so101::MAX_ACTION_STEP_RAD.to_vec();
         Self {
             lower,
             upper,
@@ -203,8 +204,15 @@ mod tests {
         let home: Vec<f64> = hymes_so101::HOME_RAD.iter().copied().chain([0.5]).collect();
         let far: Vec<f64> = home.iter().map(|v| v + 1.0).collect();
         let out = env.apply(&home, &far);
-        for (o, h) in out.chunk.iter().zip(&home) {
-            assert!((o - h - hymes_so101::MAX_STEP_RAD).abs() < 1e-12);
+        for ((o, h), step) in out
+            .chunk
+            .iter()
+            .zip(&home)
+            .zip(hymes_so101::MAX_ACTION_STEP_RAD)
+        {
+            assert!((o - h - step).abs() < 1e-12);
         }
+        // The jaw's step is its own, larger one.
+        assert!((out.chunk[5] - home[5] - hymes_so101::MAX_GRIPPER_STEP_RAD).abs() < 1e-12);
     }
 }
