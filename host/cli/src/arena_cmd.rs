@@ -42,6 +42,27 @@ pub struct DemosArgs {
     /// Episodes per task.
     #[arg(long, default_value_t = 10)]
     episodes: u32,
+    /// For transfer tasks: move these objects instead (comma-separated names, e.g. `butter` for
+    /// the single-object variant the arena policy is trained on).
+    #[arg(long, value_delimiter = ',')]
+    objects: Vec<String>,
+}
+
+/// The catalogue items called `names`.
+fn items(names: &[String]) -> Result<Vec<hymes_arena::Item>> {
+    names
+        .iter()
+        .map(|name| {
+            hymes_arena::Item::ALL
+                .into_iter()
+                .find(|i| i.name() == name.trim())
+                .with_context(|| {
+                    let known: Vec<&str> =
+                        hymes_arena::Item::ALL.iter().map(|i| i.name()).collect();
+                    format!("no object called {name:?} (known: {})", known.join(", "))
+                })
+        })
+        .collect()
 }
 
 #[derive(Debug, Serialize)]
@@ -168,7 +189,17 @@ pub fn expert(args: ExpertArgs) -> Result<ExitCode> {
 }
 
 pub fn demos(args: DemosArgs) -> Result<ExitCode> {
-    let tasks = select(&args.task)?;
+    let mut tasks = select(&args.task)?;
+    if !args.objects.is_empty() {
+        let objects = items(&args.objects)?;
+        if let Some(t) = tasks
+            .iter()
+            .find(|t| !matches!(t.kind, hymes_arena::TaskKind::Transfer { .. }))
+        {
+            bail!("--objects applies to transfer tasks; {} is not one", t.id);
+        }
+        tasks = tasks.iter().map(|t| t.with_objects(&objects)).collect();
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let progress = bar(tasks.len() as u64 * u64::from(args.episodes), "demos");

@@ -107,3 +107,44 @@ fn demos_are_written_and_read_back() {
         assert!(reader.count() > 10);
     }
 }
+
+#[test]
+fn demos_of_a_transfer_with_other_objects() {
+    let dir = scratch("demos-objects");
+    let out = dir.to_str().expect("utf-8 path");
+    let task = "transfer-butter-cheese-plate";
+    let args = [
+        "demos",
+        "--out",
+        out,
+        "--task",
+        task,
+        "--episodes",
+        "1",
+        "--objects",
+        "butter",
+    ];
+    let (code, stdout) = hymes(&args);
+    assert_eq!(code, 0, "{stdout}");
+    let file = dir.join("transfer-butter-cheese-plate-1obj-1000000.jsonl");
+    let reader = hymes_arena::demo::DemoReader::open(&file).expect("opens");
+    // Pick and place one object: two stages.
+    assert_eq!(reader.header().stages.len(), 2);
+
+    let (code, _) = hymes(&[
+        "demos",
+        "--out",
+        out,
+        "--task",
+        task,
+        "--objects",
+        "cheddar",
+    ]);
+    assert_eq!(code, 2, "an unknown object cannot run");
+    let pour = "count-sauce-cookies-drainer";
+    let (code, _) = hymes(&["demos", "--out", out, "--task", pour, "--objects", "butter"]);
+    assert_eq!(
+        code, 2,
+        "--objects on a task that is not a transfer cannot run"
+    );
+}
