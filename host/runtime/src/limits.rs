@@ -20,8 +20,9 @@ pub struct Limits {
     pub max_string_len: usize,
     /// Most log lines one call may write; the rest are counted and dropped.
     pub max_log_lines: usize,
-    /// Wall-clock bound on compiling a component, checked after compilation (the child-process
-    /// bound for untrusted candidates lives in the command-line program).
+    /// Wall-clock bound on compiling a component: compilation runs on a helper thread and `load`
+    /// gives up waiting after this long (the thread finishes on its own; a command-line program
+    /// exits instead). A child-process bound for validating many candidates is not built yet.
     pub compile_timeout: Duration,
     /// Largest component file accepted, bytes.
     pub max_component_bytes: usize,
