@@ -18,6 +18,7 @@ pub mod convert;
 mod ground;
 mod openai;
 mod pace;
+pub mod record;
 mod vlm;
 
 pub use ground::{GroundError, ground};

@@ -90,7 +90,7 @@ pub struct Evidence {
 }
 
 /// What one query decided.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PaceDecision {
     /// d_r under the configured sources.
     pub judgment: bool,

@@ -20,7 +20,7 @@ pub struct VlmQuery {
 }
 
 /// An answer, delivered at some step after the query.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct VlmAnswer {
     pub asked_step: u32,
     pub answered_step: u32,

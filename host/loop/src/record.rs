@@ -1,0 +1,178 @@
+//! What the loop records: one [`RunMeta`] per run, then per episode an [`EpisodeMeta`], one
+//! [`StepRecord`] per control step and an [`EpisodeOutcome`]. The trace writer turns these into
+//! MCAP messages; replay reads them back. Everything here is plain data (serde), so a trace is
+//! readable without the program or the policy that produced it.
+
+use hymes_runtime::types::{Constraint, Evidence, Judgment, Memory, Observation};
+use serde::{Deserialize, Serialize};
+
+use crate::pace::{PaceConfig, PaceDecision};
+use crate::vlm::{VlmAnswer, VlmErrorModel};
+
+/// Whether the program steered the policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// The same policy, unsteered, no program.
+    Baseline,
+    /// The program's memory, constraints and PACE verification (HyMeS).
+    Hymes,
+}
+
+impl Mode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Baseline => "baseline",
+            Mode::Hymes => "hymes",
+        }
+    }
+}
+
+/// Identity of the artifacts a run used.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Identity {
+    /// A display name (program crate or file name, policy name).
+    pub name: String,
+    /// sha256 of the bytes that ran (the component; the policy manifest's content digest).
+    pub digest: String,
+}
+
+/// Settings of the loop that shape every episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LoopSettings {
+    /// Arena steps executed from each sampled chunk.
+    pub execute_steps: usize,
+    /// Eq. 9: lambda_0, beta, p_mid.
+    pub lambda0: f64,
+    pub beta: f64,
+    pub p_mid: f64,
+    pub pace: PaceConfig,
+    /// A VLM question every this many control steps (while the stage has one).
+    pub vlm_every: u32,
+    pub vlm: VlmErrorModel,
+    /// Gaussian noise on keypoint positions, metres (perception error).
+    pub keypoint_noise_m: f64,
+}
+
+/// The run's header.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunMeta {
+    pub hymes_version: String,
+    pub mode: Mode,
+    pub policy: Identity,
+    pub program: Option<Identity>,
+    pub settings: LoopSettings,
+}
+
+/// One episode's header.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeMeta {
+    /// Position in the run, from 0.
+    pub index: u32,
+    pub task: String,
+    pub category: String,
+    pub instruction: String,
+    pub seed: u64,
+    pub mode: Mode,
+    /// The arena's ordered stage names (ground truth).
+    pub stages: Vec<String>,
+    /// o_1, as the program saw it at init.
+    pub first_observation: Observation,
+    /// s_1 = Init(l, o_1); none for the baseline or when init failed.
+    pub initial_memory: Option<Memory>,
+}
+
+/// One PACE query: the evidence the program judged, its judgment, the VLM traffic and the vote.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct QueryRecord {
+    /// Exactly what `verify` received.
+    pub evidence: Evidence,
+    /// What `verify` returned.
+    pub judgment: Judgment,
+    /// The question sent to the VLM at this step, if one was.
+    pub vlm_asked: Option<String>,
+    /// Every VLM answer that arrived at this step (the one for the active stage, if any, is in
+    /// `evidence.vlm`).
+    pub vlm_answers: Vec<VlmAnswer>,
+    pub decision: PaceDecision,
+}
+
+/// One control step: select, sample, envelope, execute, verify, vote, update.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    /// Control step, from 0.
+    pub control_step: u32,
+    /// Arena step after execution, and its time.
+    pub arena_step: u32,
+    pub time_s: f64,
+    /// The executed commands, rows of six (five joints then the jaw), after the safety envelope.
+    pub executed: Vec<f64>,
+    /// The whole sampled chunk before the envelope (denormalised).
+    pub sampled: Vec<f64>,
+    /// What the envelope did ("passed", "clamped N", "held: reason").
+    pub envelope: String,
+    /// Joint positions (five joints then the jaw) after execution.
+    pub joints: Vec<f64>,
+    /// TCP position after execution, metres, and the gripper opening 0..1.
+    pub ee_position: [f64; 3],
+    pub gripper: f64,
+    /// s_t: the memory select and verify saw.
+    pub memory: Option<Memory>,
+    /// R_t as the program selected it.
+    pub constraint: Option<Constraint>,
+    /// R_t of the executed sample (None when nothing steered) and lambda_t.
+    pub constraint_value: Option<f64>,
+    pub lambda: Option<f64>,
+    /// The PACE query of this step.
+    pub query: Option<QueryRecord>,
+    /// e_t.
+    pub event: bool,
+    /// s_{t+1}.
+    pub memory_after: Option<Memory>,
+    /// o_{t+1}: what update saw, and what the next step's select sees.
+    pub observation: Observation,
+    /// The arena's stage verdicts after execution, in order.
+    pub truth: Vec<(String, bool)>,
+    /// A PNG frame of the scene after execution, when the run records frames.
+    pub frame: Option<Vec<u8>>,
+}
+
+/// Why an episode ended early.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Failure {
+    /// Control step at which it happened.
+    pub control_step: u32,
+    /// Machine-readable kind: a [`hymes_runtime::ProgramError::kind`], or `policy`, `ground`.
+    pub kind: String,
+    pub message: String,
+}
+
+/// How an episode ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeOutcome {
+    pub index: u32,
+    pub task: String,
+    pub category: String,
+    pub seed: u64,
+    pub mode: Mode,
+    /// Completed stages / stages, 0..1.
+    pub csr: f64,
+    /// 1 when the goal holds at the end, else 0.
+    pub tsr: f64,
+    pub stages: Vec<(String, bool)>,
+    pub control_steps: u32,
+    pub arena_steps: u32,
+    /// Why it stopped: `goal`, `plan done`, `step limit`, `failure`.
+    pub ended: String,
+    pub failure: Option<Failure>,
+    /// Stage transitions the program made: (control step, stage left).
+    pub transitions: Vec<(u32, String)>,
+    /// Largest fuel of one program call and the program's memory, bytes.
+    pub fuel_peak: u64,
+    pub memory_peak: usize,
+    /// Chunks the envelope held (NaN or bad shape) or clamped.
+    pub held_chunks: u32,
+    pub clamped_chunks: u32,
+    /// sha256 over the episode's step records (serde JSON, in order): equal digests, equal episodes.
+    pub digest: String,
+}
