@@ -13,7 +13,15 @@
 //! - a plan builder ([`stage`], [`Memory::new`]), memory accessors by name ([`Memory::counter`],
 //!   [`Memory::latch`], [`Memory::binding`], ...), constraint constructors ([`reach`], [`via`],
 //!   [`keep_above`], [`avoid`], [`gripper`]), proprioceptive checks and the k-of-w vote ([`vote`]);
-//! - small text helpers for reading counts from an instruction or a cue ([`parse_count`]).
+//! - small text helpers for reading counts from an instruction or a cue ([`parse_count`]) and
+//!   for cutting an instruction into its parts ([`between`], [`split_list`], [`mentions`]);
+//! - scene helpers ([`Observation::position`], [`Vec3::raised`], [`nearest`]), last-seen
+//!   bindings ([`Memory::remember_position`], [`Memory::locate`]) and re-arming latches
+//!   ([`Memory::armed`], [`Memory::disarm`], [`Memory::rearm_when`]);
+//! - the stage vocabulary of tabletop memory tasks ([`Skill`]: "pick butter", "place butter in
+//!   plate 2", "pour 1", ...), a stage builder for it ([`skill_stage`]), the steering term the arena
+//!   policy follows ([`reach_above`]) and evidence rules ([`holding`], [`released_in`],
+//!   [`resting_near`], [`pressed`], [`tipped`], [`travel`]).
 //!
 //! ## A complete program
 //!
@@ -64,6 +72,8 @@ mod log;
 mod memory;
 mod plan;
 mod program;
+mod scene;
+mod skills;
 mod text;
 mod verify;
 
@@ -75,9 +85,16 @@ pub use bindings::hymes::program::types::{
 };
 pub use constraint::{avoid, gripper, keep_above, reach, vec3, via};
 pub use log::{debug, error, info, warn};
-pub use plan::{StageBuilder, stage};
+pub use memory::SEEN_PREFIX;
+pub use plan::{DEFAULT_K, DEFAULT_W, StageBuilder, stage};
 pub use program::{__panic_hook, Program};
-pub use text::parse_count;
+pub use scene::{WRIST_ROLL, nearest};
+pub use skills::{
+    GRIPPER_RELEASED, GRIPPER_SHUT, Skill, holding, pressed, reach_above, released_in,
+    resting_near, skill_stage, tipped, travel,
+};
+pub use text::{after, between, mentions, parse_count, split_list, strip_article};
 pub use verify::{
-    check, ee_above, ee_below, ee_near, gripper_above, gripper_below, judge, keypoint, vote,
+    check, ee_above, ee_below, ee_near, gripper_above, gripper_below, judge, judge_rule, keypoint,
+    vote,
 };

@@ -2,8 +2,20 @@
 //!
 //! Missing names read as "nothing yet": counter 0, latch false, binding `None`. Writers insert or
 //! overwrite, keeping each list in insertion order so traces read naturally.
+//!
+//! Two patterns on top of them:
+//! - last-seen positions: [`Memory::remember_position`] binds `seen <name>` to where perception put
+//!   a keypoint (at `init`, before it is hidden or moved), [`Memory::refresh_seen`] keeps the binding
+//!   current while the point is visible, and [`Memory::locate`] answers "where is it now, as far as
+//!   we know";
+//! - re-arming latches: [`Memory::armed`], [`Memory::disarm`], [`Memory::rearm_when`]: an event
+//!   counts once, then not again until a condition re-arms it (a press until the finger lifts, a
+//!   pour until the bottle is turned back).
 
-use crate::{Binding, Counter, Latch, Memory, Stage, Value, Vec3};
+use crate::{Binding, Counter, Latch, Memory, Observation, Stage, Value, Vec3};
+
+/// Prefix of the bindings [`Memory::remember_position`] writes: `seen butter`.
+pub const SEEN_PREFIX: &str = "seen ";
 
 impl Memory {
     /// The active stage, or `None` once the plan is complete.
@@ -112,9 +124,165 @@ impl Memory {
     }
 }
 
+impl Memory {
+    /// The active stage's name, or `None` once the plan is complete.
+    pub fn stage_name(&self) -> Option<&str> {
+        self.stage().map(|s| s.name.as_str())
+    }
+
+    /// Bind `name` to a point.
+    pub fn bind_point(&mut self, name: &str, point: Vec3) {
+        self.bind(name, Value::Point(point));
+    }
+
+    /// Bind `name` to text.
+    pub fn bind_text(&mut self, name: &str, text: &str) {
+        self.bind(name, Value::Text(text.into()));
+    }
+
+    /// Bind `name` to a number.
+    pub fn bind_number(&mut self, name: &str, number: f64) {
+        self.bind(name, Value::Number(number));
+    }
+
+    /// Bind `seen <name>` to where `observation` puts keypoint `name` (its position when visible,
+    /// else the last known one perception reports) and return it; `None`, binding nothing, when
+    /// there is no such keypoint. Call it at `init` for everything that will be hidden or moved.
+    pub fn remember_position(&mut self, observation: &Observation, name: &str) -> Option<Vec3> {
+        let point = observation.position(name)?;
+        self.bind_point(&format!("{SEEN_PREFIX}{name}"), point);
+        Some(point)
+    }
+
+    /// Re-bind `seen <name>` for each of `names` that `observation` shows as visible; hidden
+    /// ones keep the position they were last seen at.
+    pub fn refresh_seen<'a>(
+        &mut self,
+        observation: &Observation,
+        names: impl IntoIterator<Item = &'a str>,
+    ) {
+        for name in names {
+            if observation.sees(name) {
+                self.remember_position(observation, name);
+            }
+        }
+    }
+
+    /// The position bound by [`Memory::remember_position`] for `name`.
+    pub fn seen(&self, name: &str) -> Option<Vec3> {
+        self.point(&format!("{SEEN_PREFIX}{name}"))
+    }
+
+    /// Where `name` is, as far as this memory knows: its position now when `observation` sees it,
+    /// else the remembered `seen <name>`, else the last known position perception reports.
+    pub fn locate(&self, observation: &Observation, name: &str) -> Option<Vec3> {
+        match observation.keypoint(name) {
+            Some(k) if k.visible => Some(k.position),
+            k => self.seen(name).or(k.map(|k| k.position)),
+        }
+    }
+
+    /// Whether the re-arming latch `name` is armed; an unset latch is armed.
+    pub fn armed(&self, name: &str) -> bool {
+        self.latches
+            .iter()
+            .find(|l| l.name == name)
+            .is_none_or(|l| l.value)
+    }
+
+    /// Disarm latch `name`: [`Memory::armed`] is false until it is re-armed.
+    pub fn disarm(&mut self, name: &str) {
+        self.set_latch(name, false);
+    }
+
+    /// Re-arm latch `name`.
+    pub fn rearm(&mut self, name: &str) {
+        self.set_latch(name, true);
+    }
+
+    /// Re-arm latch `name` when `condition` holds (a disarmed latch stays so otherwise).
+    pub fn rearm_when(&mut self, name: &str, condition: bool) {
+        if condition {
+            self.rearm(name);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use crate::{Memory, Value, stage, vec3};
+    use crate::{Keypoint, Memory, Observation, Proprio, Value, stage, vec3};
+
+    fn observation(butter_visible: bool, x: f64) -> Observation {
+        Observation {
+            step: 0,
+            time_s: 0.0,
+            proprio: Proprio {
+                joints_rad: vec![0.0; 5],
+                ee_position: vec3(0.2, 0.0, 0.14),
+                gripper: 1.0,
+            },
+            keypoints: vec![Keypoint {
+                name: "butter".into(),
+                position: vec3(x, 0.1, 0.02),
+                visible: butter_visible,
+                confidence: 1.0,
+            }],
+            cue: None,
+        }
+    }
+
+    #[test]
+    fn last_seen_positions_are_remembered_and_located() {
+        let mut m = Memory::new([stage("a", "a")]);
+        assert_eq!(
+            m.remember_position(&observation(false, 0.2), "butter"),
+            Some(vec3(0.2, 0.1, 0.02))
+        );
+        assert_eq!(
+            m.remember_position(&observation(false, 0.2), "toaster"),
+            None
+        );
+        assert_eq!(m.seen("butter"), Some(vec3(0.2, 0.1, 0.02)));
+        assert_eq!(m.point("seen butter"), m.seen("butter"));
+        // Hidden: the remembered position wins over what perception reports now.
+        assert_eq!(
+            m.locate(&observation(false, 0.3), "butter"),
+            Some(vec3(0.2, 0.1, 0.02))
+        );
+        // Visible: where it is now; a refresh then remembers that.
+        assert_eq!(
+            m.locate(&observation(true, 0.3), "butter"),
+            Some(vec3(0.3, 0.1, 0.02))
+        );
+        m.refresh_seen(&observation(false, 0.4), ["butter"]);
+        assert_eq!(m.seen("butter"), Some(vec3(0.2, 0.1, 0.02)));
+        m.refresh_seen(&observation(true, 0.4), ["butter"]);
+        assert_eq!(m.seen("butter"), Some(vec3(0.4, 0.1, 0.02)));
+        // Never remembered: perception's last known position.
+        let fresh = Memory::new([stage("a", "a")]);
+        assert_eq!(
+            fresh.locate(&observation(false, 0.5), "butter"),
+            Some(vec3(0.5, 0.1, 0.02))
+        );
+        assert_eq!(fresh.locate(&observation(false, 0.5), "toaster"), None);
+    }
+
+    #[test]
+    fn re_arming_latches_start_armed() {
+        let mut m = Memory::new([stage("press 1", "press")]);
+        assert_eq!(m.stage_name(), Some("press 1"));
+        assert!(m.armed("press"));
+        m.disarm("press");
+        assert!(!m.armed("press"));
+        m.rearm_when("press", false);
+        assert!(!m.armed("press"));
+        m.rearm_when("press", true);
+        assert!(m.armed("press"));
+        m.bind_text("cue", "2");
+        m.bind_number("pours", 3.0);
+        assert_eq!(m.text("cue"), Some("2"));
+        assert_eq!(m.number("pours"), Some(3.0));
+    }
 
     #[test]
     fn accessors_default_then_overwrite() {

@@ -49,6 +49,13 @@ impl StageBuilder {
         self
     }
 
+    /// No question for the VLM: the stage is judged on proprioception and keypoints only (a
+    /// transient event such as a press, which a late VLM answer cannot time).
+    pub fn without_question(mut self) -> Self {
+        self.stage.verify.question = None;
+        self
+    }
+
     /// The vote: the stage completes when k of the last w judgments say done.
     pub fn vote(mut self, k: u32, w: u32) -> Self {
         self.stage.verify.k = k;
@@ -99,6 +106,8 @@ mod tests {
         assert_eq!(s.verify.rule, vec![ProprioCheck::EeBelow(0.03)]);
         assert_eq!(s.verify.question.as_deref(), Some("Is it pressed?"));
         assert_eq!((s.verify.k, s.verify.w), (2, 4));
+        let quiet: Stage = stage("press", "press").ask("?").without_question().into();
+        assert_eq!(quiet.verify.question, None);
         let m = Memory::new([stage("a", "a"), stage("b", "b")]);
         assert_eq!(m.plan.len(), 2);
         assert_eq!(m.active, 0);

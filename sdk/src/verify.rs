@@ -81,6 +81,23 @@ pub fn judge(verification: &Verification, evidence: &Evidence) -> Judgment {
     }
 }
 
+/// The judgment d_r = e_prop OR e_vlm for a rule the program evaluated itself: `rule` is e_prop,
+/// the VLM's verdict in `evidence` (if any) is e_vlm; `what` names the rule in the reason.
+pub fn judge_rule(rule: bool, evidence: &Evidence, what: &str) -> Judgment {
+    let vlm = evidence.vlm.as_ref().is_some_and(|v| v.done);
+    let reason = match (rule, vlm) {
+        (true, true) => format!("{what}; the VLM agrees"),
+        (true, false) => what.to_string(),
+        (false, true) => "VLM judged done".to_string(),
+        (false, false) => format!("not yet: {what}"),
+    };
+    Judgment {
+        done: rule || vlm,
+        proprio: rule,
+        reason,
+    }
+}
+
 /// The k-of-w vote (paper eq. 11): true when at least `k` of the last `w` judgments are true.
 /// With fewer than `w` judgments so far, the ones present are counted.
 pub fn vote(k: u32, w: u32, judgments: &[bool]) -> bool {
@@ -161,6 +178,10 @@ mod tests {
         e.proprio.push(proprio(0.01, 1.0));
         let j = judge(&v, &e);
         assert!(j.done && j.proprio);
+        let own = judge_rule(false, &e, "bottle tipped");
+        assert!(!own.done && !own.proprio && own.reason == "not yet: bottle tipped");
+        let own = judge_rule(true, &e, "bottle tipped");
+        assert!(own.done && own.proprio);
         // An empty rule never counts as proprioceptive evidence.
         let none = Verification { rule: vec![], ..v };
         assert!(!judge(&none, &e).proprio);
