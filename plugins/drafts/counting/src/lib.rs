@@ -1,0 +1,291 @@
+//! # Counting: pour, or press a button, N times
+//!
+//! The memory program for the arena's counting tasks and the button task:
+//!
+//! - "pour the tomato sauce over the cookies twice, then put the tomato sauce in the bowl drainer"
+//! - "put the butter in the frypan, pour the tomato sauce over it twice, then put the tomato sauce
+//!   in the bowl drainer"
+//! - "press the button as many times as the card shows" (the count is on a cue card that is gone
+//!   after the first steps: `init` reads it and binds it)
+//!
+//! What must be remembered: how many pours or presses are done (the policy's observation is the
+//! same before the first and after the last), and the count itself when only the card showed it.
+//! Each pour and press is counted once by a re-arming latch: a pour re-arms when the bottle is
+//! turned back, a press when the fingertip has lifted.
+
+use hymes_sdk::*;
+
+struct Counting;
+
+/// Steering target height above a keypoint, metres.
+const ABOVE_M: f64 = 0.04;
+/// Pour pose: this far above the pour target's keypoint, metres.
+const POUR_ABOVE_M: f64 = 0.09;
+/// A tipped bottle counts as over the target within this distance in the table plane, metres.
+const POUR_RADIUS_M: f64 = 0.055;
+/// Wrist roll away from the grasp roll that counts as tipped, radians.
+const TIPPED_RAD: f64 = 1.0;
+/// Wrist roll back within this of the grasp roll re-arms the pour, radians.
+const UPRIGHT_RAD: f64 = 0.35;
+/// A press: the fingertip this far below the button top, within this radius of it, metres.
+const PRESS_DEPTH_M: f64 = 0.01;
+const PRESS_RADIUS_M: f64 = 0.02;
+/// The fingertip this far above the button top re-arms the press, metres.
+const PRESS_REARM_M: f64 = 0.02;
+/// After the last press, wait this far above the button, metres.
+const RETREAT_M: f64 = 0.10;
+const GRASP_RADIUS_M: f64 = 0.035;
+const LIFTED_M: f64 = 0.02;
+const CONTAINER_HALF_M: f64 = 0.045;
+const MAX_COUNT: u32 = 16;
+
+fn check_count(count: u32) -> Result<u32, String> {
+    if count == 0 || count > MAX_COUNT {
+        return Err(format!("count {count} is outside 1..={MAX_COUNT}"));
+    }
+    Ok(count)
+}
+
+fn known(obs: &Observation, name: &str) -> Result<String, String> {
+    match obs.keypoint(name) {
+        Some(_) => Ok(name.to_string()),
+        None => Err(format!("perception grounds no {name:?}")),
+    }
+}
+
+fn pour_plan(instruction: &str, obs: &Observation) -> Result<Memory, String> {
+    let text = instruction.trim().trim_end_matches('.');
+    // "put the butter in the frypan, " before the pour clause.
+    let first = match text.find("pour ") {
+        Some(at) if at > 0 => {
+            let pre = &text[..at];
+            match (between(pre, "put ", " in "), between(pre, " in ", ",")) {
+                (Some(object), Some(container)) => Some((
+                    known(obs, strip_article(object))?,
+                    known(obs, strip_article(container))?,
+                )),
+                _ => None,
+            }
+        }
+        _ => None,
+    };
+    let bottle = between(text, "pour ", " over ")
+        .map(strip_article)
+        .ok_or_else(|| format!("no \"pour ... over\" in {instruction:?}"))?;
+    let bottle = known(obs, bottle)?;
+    let over_clause = between(text, " over ", ", then")
+        .or_else(|| after(text, " over "))
+        .unwrap_or_default();
+    let count = parse_count(over_clause)
+        .or_else(|| obs.cue.as_deref().and_then(parse_count))
+        .ok_or_else(|| format!("no pour count in {instruction:?} nor on a cue card"))?;
+    let count = check_count(count)?;
+    let over = if strip_article(over_clause).starts_with("it") {
+        first
+            .as_ref()
+            .map(|(_, container)| container.clone())
+            .ok_or("\"over it\" without a container named before")?
+    } else {
+        mentions(over_clause, obs.names())
+            .into_iter()
+            .next()
+            .ok_or_else(|| format!("no pour target in {over_clause:?}"))?
+    };
+    let finally = between(text, "then put ", "")
+        .and_then(|rest| after(rest, " in "))
+        .map(strip_article)
+        .ok_or_else(|| format!("no final \"then put ... in ...\" in {instruction:?}"))?;
+    let finally = known(obs, finally)?;
+
+    let mut plan: Vec<Stage> = Vec::new();
+    if let Some((object, container)) = &first {
+        plan.push(
+            skill_stage(&Skill::Pick {
+                object: object.clone(),
+            })
+            .build(),
+        );
+        plan.push(
+            skill_stage(&Skill::PlaceIn {
+                object: object.clone(),
+                container: container.clone(),
+            })
+            .build(),
+        );
+    }
+    plan.push(
+        skill_stage(&Skill::Pick {
+            object: bottle.clone(),
+        })
+        .build(),
+    );
+    for n in 1..=count {
+        plan.push(skill_stage(&Skill::Pour { n }).vote(3, 3).build());
+    }
+    plan.push(
+        skill_stage(&Skill::PlaceIn {
+            object: bottle.clone(),
+            container: finally.clone(),
+        })
+        .build(),
+    );
+    let mut memory = Memory::new(plan);
+    memory.bind_number("pours", f64::from(count));
+    memory.bind_text("bottle", &bottle);
+    memory.bind_text("over", &over);
+    memory.bind_text("finally", &finally);
+    if let Some((object, _)) = &first {
+        memory.remember_position(obs, object);
+    }
+    memory.remember_position(obs, &bottle);
+    memory.set_counter("pours done", 0);
+    Ok(memory)
+}
+
+fn press_plan(instruction: &str, obs: &Observation) -> Result<Memory, String> {
+    let count = parse_count(instruction)
+        .or_else(|| obs.cue.as_deref().and_then(parse_count))
+        .ok_or_else(|| format!("no count in {instruction:?} nor on a cue card"))?;
+    let count = check_count(count)?;
+    let button = mentions(instruction, obs.names())
+        .into_iter()
+        .find(|name| name.contains("button"))
+        .map_or_else(|| known(obs, "button"), Ok)?;
+    let plan: Vec<Stage> = (1..=count)
+        .map(|n| {
+            skill_stage(&Skill::Press { n })
+                .without_question()
+                .vote(1, 1)
+                .build()
+        })
+        .collect();
+    let mut memory = Memory::new(plan);
+    if let Some(cue) = &obs.cue {
+        memory.bind_text("cue", cue.trim());
+    }
+    memory.bind_number("presses", f64::from(count));
+    memory.bind_text("button", &button);
+    memory.set_counter("presses done", 0);
+    Ok(memory)
+}
+
+/// The pour target's keypoint now.
+fn over_point(memory: &Memory, keypoints: &[Keypoint]) -> Option<Vec3> {
+    let over = memory.text("over")?;
+    keypoint(keypoints, over).map(|k| k.position)
+}
+
+fn button_point(memory: &Memory, keypoints: &[Keypoint]) -> Option<Vec3> {
+    let button = memory.text("button")?;
+    keypoint(keypoints, button).map(|k| k.position)
+}
+
+impl Program for Counting {
+    fn init(instruction: String, obs: Observation) -> Result<Memory, String> {
+        if instruction.to_ascii_lowercase().contains("pour ") {
+            pour_plan(&instruction, &obs)
+        } else {
+            press_plan(&instruction, &obs)
+        }
+    }
+
+    fn select(
+        memory: Memory,
+        obs: Observation,
+        _instruction: String,
+    ) -> Result<Constraint, String> {
+        let term = match memory.skill() {
+            Some(Skill::Pick { object }) => memory
+                .locate(&obs, &object)
+                .map(|p| reach_above(p, ABOVE_M)),
+            Some(Skill::PlaceIn { container, .. }) => memory
+                .locate(&obs, &container)
+                .map(|p| reach_above(p, ABOVE_M)),
+            Some(Skill::Pour { .. }) => {
+                over_point(&memory, &obs.keypoints).map(|p| reach_above(p, POUR_ABOVE_M))
+            }
+            Some(Skill::Press { .. }) => {
+                button_point(&memory, &obs.keypoints).map(|p| reach_above(p, ABOVE_M))
+            }
+            // Every press done: hold off above the button so that no extra press happens.
+            None => button_point(&memory, &obs.keypoints).map(|p| reach_above(p, RETREAT_M)),
+            Some(_) => None,
+        };
+        Ok(term.map_or_else(Constraint::none, Constraint::from))
+    }
+
+    fn verify(memory: Memory, evidence: Evidence) -> Result<Judgment, String> {
+        Ok(match memory.skill() {
+            Some(Skill::Pick { object }) => {
+                let rule = memory.seen(&object).is_some_and(|rest| {
+                    holding(&evidence, &object, &rest, LIFTED_M, GRASP_RADIUS_M)
+                });
+                judge_rule(rule, &evidence, &format!("holding the {object}"))
+            }
+            Some(Skill::PlaceIn { object, container }) => {
+                let rule = evidence.keypoint(&container).is_some_and(|c| {
+                    released_in(&evidence, &object, &c.position, CONTAINER_HALF_M)
+                });
+                judge_rule(
+                    rule,
+                    &evidence,
+                    &format!("the {object} let go over the {container}"),
+                )
+            }
+            Some(Skill::Pour { n }) => {
+                let roll = memory.number("grasp roll").unwrap_or(0.0);
+                let rule = memory.armed("pour")
+                    && over_point(&memory, &evidence.keypoints).is_some_and(|over| {
+                        tipped(&evidence, roll, TIPPED_RAD, &over, POUR_RADIUS_M)
+                    });
+                judge_rule(
+                    rule,
+                    &evidence,
+                    &format!("bottle tipped over the target (pour {n})"),
+                )
+            }
+            Some(Skill::Press { n }) => {
+                let rule = memory.armed("press")
+                    && button_point(&memory, &evidence.keypoints)
+                        .is_some_and(|top| pressed(&evidence, &top, PRESS_DEPTH_M, PRESS_RADIUS_M));
+                judge_rule(rule, &evidence, &format!("button pressed (press {n})"))
+            }
+            Some(_) => judge_rule(false, &evidence, "a stage this program does not know"),
+            None => judge_rule(true, &evidence, "plan complete"),
+        })
+    }
+
+    fn update(mut memory: Memory, event: bool, obs: Observation) -> Result<Memory, String> {
+        // Re-arm the latches from what the arm does now.
+        let roll = memory.number("grasp roll").unwrap_or(0.0);
+        memory.rearm_when(
+            "pour",
+            (obs.proprio.wrist_roll() - roll).abs() < UPRIGHT_RAD,
+        );
+        if let Some(top) = button_point(&memory, &obs.keypoints) {
+            memory.rearm_when("press", obs.proprio.ee_position.z > top.z + PRESS_REARM_M);
+        }
+        if event {
+            match memory.skill() {
+                Some(Skill::Pick { object }) if memory.text("bottle") == Some(object.as_str()) => {
+                    memory.bind_number("grasp roll", obs.proprio.wrist_roll());
+                }
+                Some(Skill::Pour { .. }) => {
+                    let done = memory.increment("pours done");
+                    memory.disarm("pour");
+                    info(&format!("pour {done} done"));
+                }
+                Some(Skill::Press { .. }) => {
+                    let done = memory.increment("presses done");
+                    memory.disarm("press");
+                    info(&format!("press {done} done"));
+                }
+                _ => {}
+            }
+            memory.advance();
+        }
+        Ok(memory)
+    }
+}
+
+export_program!(Counting);
