@@ -19,9 +19,17 @@ mod ground;
 mod openai;
 mod pace;
 pub mod record;
+mod replay;
+pub mod trace;
 mod vlm;
 
 pub use ground::{GroundError, ground};
 pub use openai::{OpenAiConfig, OpenAiVlm, parse_verdict, request_body};
 pub use pace::{Evidence as PaceEvidence, Pace, PaceConfig, PaceDecision, Sources, Vote};
+pub use replay::{
+    ActiveStage, Divergence, ReplayError, ReplayReport, Start, Transition, replay, replay_from,
+};
+pub use trace::{
+    RecordedEpisode, Recovered, Trace, TraceError, TraceReader, TraceSummary, TraceWriter,
+};
 pub use vlm::{SimulatedVlm, Vlm, VlmAnswer, VlmErrorModel, VlmQuery};

@@ -1,0 +1,126 @@
+//! Traces: one MCAP file per run that Foxglove opens and [`crate::replay`] reads back.
+//!
+//! ```text
+//! magic | header | metadata hymes.run (RunMeta)
+//!       | metadata hymes.episode 0 | chunk: /hymes/episode start, per step: robot, camera, hymes.* views, /hymes/step | chunk ... | flush
+//!       | metadata hymes.episode 1 | ...                                                                                       | flush
+//!       | data end | summary (schemas, channels, statistics, chunk and metadata indexes) | footer | magic
+//! ```
+//!
+//! Episodes are consecutive segments in log time: an episode starts one second after the previous
+//! one's last message, and a message's log time is that start plus the step's `time_s`. Every
+//! payload carries its `episode` (and per-step payloads their `step`), so a panel filtered on one
+//! episode needs no time arithmetic. The writer finishes a chunk and flushes the file at each
+//! episode boundary: a crash loses at most the episode in progress, and
+//! [`TraceReader::recover`] reads everything before it.
+//!
+//! | topic | schema | per |
+//! | --- | --- | --- |
+//! | `/robot/joint_state` | `foxglove.JointStates` (one `foxglove.JointState` per SO-101 joint and the jaw) | step |
+//! | `/robot/tcp` | `foxglove.PoseInFrame` (frame `base`, identity orientation) | step |
+//! | `/camera/scene` | `foxglove.CompressedImage` (PNG, base64) | step with a frame |
+//! | `/hymes/chunk` | `hymes.Chunk`: sampled, executed, envelope | step |
+//! | `/hymes/memory` | `hymes.Memory`: s_t and s_{t+1} | step |
+//! | `/hymes/constraint` | `hymes.Constraint`: R_t, its value, lambda_t | step |
+//! | `/hymes/pace` | `hymes.Pace`: the [`QueryRecord`](crate::record::QueryRecord) | step with a query |
+//! | `/hymes/event` | `hymes.Event`: the stage left | step where e_t fired |
+//! | `/hymes/truth` | `hymes.Truth`: the arena's stage verdicts | step |
+//! | `/hymes/episode` | `hymes.Episode`: EpisodeMeta at start, EpisodeOutcome at end | episode |
+//! | `/hymes/step` | `hymes.Step`: the whole [`StepRecord`](crate::record::StepRecord) but its frame | step |
+//!
+//! Schemas are JSON Schema (`jsonschema`, no `$ref`), messages JSON, times `{sec, nsec}`. Replay
+//! reads `/hymes/episode` and `/hymes/step`, and takes each step's frame back from
+//! `/camera/scene` (the PNG is stored once, as Foxglove wants it). Top-level numbers of
+//! `/hymes/step` keep non-finite values as the strings `NaN`, `inf`, `-inf` (a sampled chunk the
+//! envelope held for NaN must read back as it was).
+
+use std::path::{Path, PathBuf};
+
+mod read;
+mod schema;
+#[cfg(test)]
+pub(crate) mod tests;
+mod write;
+
+pub use read::{Recovered, Trace, TraceReader};
+pub use write::{TraceSummary, TraceWriter};
+
+use crate::record::{EpisodeMeta, EpisodeOutcome, StepRecord};
+
+/// Version of the layout above, in the run header's `format` entry; a reader refuses others.
+pub const TRACE_FORMAT: &str = "1";
+
+/// One episode as a trace holds it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordedEpisode {
+    pub meta: EpisodeMeta,
+    pub steps: Vec<StepRecord>,
+    /// None when the episode was cut (a crash, or a run that stopped mid-episode).
+    pub outcome: Option<EpisodeOutcome>,
+}
+
+/// What went wrong writing or reading a trace; each variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum TraceError {
+    #[error("{}: cannot {action}: {source}", .path.display())]
+    Io {
+        path: PathBuf,
+        action: &'static str,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{}: cannot write {what}: {source}", .path.display())]
+    Write {
+        path: PathBuf,
+        what: String,
+        #[source]
+        source: mcap::McapError,
+    },
+    /// The writer was called out of order (a step outside an episode, two episodes open...).
+    #[error("{}: {reason}", .path.display())]
+    Usage { path: PathBuf, reason: String },
+    #[error("{}: not an MCAP file: {reason}", .path.display())]
+    NotMcap { path: PathBuf, reason: String },
+    #[error(
+        "{}: truncated: {reason} (a crash cuts a trace short; recovery reads what came before)",
+        .path.display()
+    )]
+    Truncated { path: PathBuf, reason: String },
+    #[error("{}: corrupt MCAP: {reason}", .path.display())]
+    Corrupt { path: PathBuf, reason: String },
+    /// A sound MCAP that is not a hymes trace (no run header, another trace format).
+    #[error("{}: not a hymes trace: {reason}", .path.display())]
+    NotATrace { path: PathBuf, reason: String },
+    #[error("{}: metadata `{name}`: {reason}", .path.display())]
+    BadMetadata {
+        path: PathBuf,
+        name: String,
+        reason: String,
+    },
+    /// A message that is not what its topic's schema says, or that arrives out of order.
+    #[error("{}: {topic} message {index}: {reason}", .path.display())]
+    BadMessage {
+        path: PathBuf,
+        topic: String,
+        /// Position among the messages of this topic, from 0.
+        index: u64,
+        reason: String,
+    },
+}
+
+impl TraceError {
+    /// The file involved.
+    pub fn path(&self) -> &Path {
+        match self {
+            TraceError::Io { path, .. }
+            | TraceError::Write { path, .. }
+            | TraceError::Usage { path, .. }
+            | TraceError::NotMcap { path, .. }
+            | TraceError::Truncated { path, .. }
+            | TraceError::Corrupt { path, .. }
+            | TraceError::NotATrace { path, .. }
+            | TraceError::BadMetadata { path, .. }
+            | TraceError::BadMessage { path, .. } => path,
+        }
+    }
+}

@@ -1,0 +1,683 @@
+//! Round trips, Foxglove's shapes, and every kind of bad file. The record builders are shared
+//! with the replay tests.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use hymes_runtime::types::{
+    Chunk, Constraint, Evidence, GripperState, Judgment, Keypoint, Memory, Observation, Proprio,
+    Stage, Steps, Target, Term, TermKind, Vec3, Verification, VlmVerdict,
+};
+use serde_json::Value;
+
+use super::*;
+use crate::pace::{PaceConfig, PaceDecision};
+use crate::record::{Identity, LoopSettings, Mode, QueryRecord, RunMeta};
+use crate::vlm::{VlmAnswer, VlmErrorModel};
+
+/// A fresh scratch directory for one test.
+pub(crate) fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("hymes-trace-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("scratch dir");
+    dir
+}
+
+pub(crate) fn run_meta() -> RunMeta {
+    RunMeta {
+        hymes_version: "0.1.0".into(),
+        mode: Mode::Hymes,
+        policy: Identity {
+            name: "arena-policy".into(),
+            digest: "ab".repeat(32),
+        },
+        program: Some(Identity {
+            name: "counting.wasm".into(),
+            digest: "cd".repeat(32),
+        }),
+        settings: LoopSettings {
+            execute_steps: 5,
+            lambda0: 1.0,
+            beta: 10.0,
+            p_mid: 0.5,
+            pace: PaceConfig::default(),
+            vlm_every: 3,
+            vlm: VlmErrorModel::default(),
+            keypoint_noise_m: 0.0,
+        },
+    }
+}
+
+fn v(x: f64, y: f64, z: f64) -> Vec3 {
+    Vec3 { x, y, z }
+}
+
+pub(crate) fn observation(step: u32, ee_z: f64) -> Observation {
+    Observation {
+        step,
+        time_s: f64::from(step) * 0.1,
+        proprio: Proprio {
+            joints_rad: vec![0.1, -0.2, 0.3, 0.4, 0.05],
+            ee_position: v(0.22, 0.06, ee_z),
+            gripper: 0.1,
+        },
+        keypoints: vec![Keypoint {
+            name: "button".into(),
+            position: v(0.22, 0.06, 0.02),
+            visible: true,
+            confidence: 0.9,
+        }],
+        cue: (step == 0).then(|| "press 2 times".into()),
+    }
+}
+
+fn stage(name: &str) -> Stage {
+    Stage {
+        name: name.into(),
+        instruction: "press the button".into(),
+        constraint: Constraint {
+            terms: vec![
+                Term {
+                    kind: TermKind::Reach(Target::Keypoint("button".into())),
+                    weight: 1.0,
+                    steps: Steps::Last,
+                },
+                Term {
+                    kind: TermKind::Gripper(GripperState::Closed),
+                    weight: 0.1,
+                    steps: Steps::All,
+                },
+            ],
+            custom: None,
+        },
+        verify: Verification {
+            question: Some("Is the button pressed down right now?".into()),
+            rule: Vec::new(),
+            k: 2,
+            w: 3,
+        },
+    }
+}
+
+pub(crate) fn memory(active: u32) -> Memory {
+    Memory {
+        plan: vec![stage("press 1"), stage("press 2")],
+        active,
+        bindings: Vec::new(),
+        counters: Vec::new(),
+        latches: Vec::new(),
+    }
+}
+
+pub(crate) fn episode_meta(index: u32) -> EpisodeMeta {
+    EpisodeMeta {
+        index,
+        task: "real-button-count".into(),
+        category: "counting".into(),
+        instruction: "press the button twice".into(),
+        seed: u64::from(index) + 7,
+        mode: Mode::Hymes,
+        stages: vec!["press 1".into(), "press 2".into()],
+        first_observation: observation(0, 0.15),
+        initial_memory: Some(memory(0)),
+    }
+}
+
+/// Evidence at `step`: the latest proprioception at height `ee_z`, one executed chunk, and a VLM
+/// verdict when `vlm` is set.
+pub(crate) fn evidence(step: u32, ee_z: f64, vlm: Option<(&str, bool)>) -> Evidence {
+    let obs = observation(step, ee_z);
+    Evidence {
+        step,
+        proprio: vec![obs.proprio.clone(); 3],
+        chunks: vec![Chunk {
+            horizon: 2,
+            dim: 6,
+            values: vec![0.25; 12],
+        }],
+        keypoints: obs.keypoints,
+        vlm: vlm.map(|(question, done)| VlmVerdict {
+            question: question.into(),
+            done,
+            confidence: 1.0,
+        }),
+    }
+}
+
+/// A step with a query, moving `before` to `after` (an event when they differ).
+pub(crate) fn step(control_step: u32, before: &Memory, after: &Memory, ee_z: f64) -> StepRecord {
+    let event = before.active != after.active;
+    StepRecord {
+        control_step,
+        arena_step: (control_step + 1) * 5,
+        time_s: f64::from(control_step + 1) * 0.1,
+        executed: vec![0.1; 6 * 5],
+        sampled: (0..6 * 50).map(|i| f64::from(i) * 1e-3).collect(),
+        envelope: "passed".into(),
+        joints: vec![0.1, -0.2, 0.3, 0.4, 0.05, 0.7],
+        ee_position: [0.22, 0.06, ee_z],
+        gripper: 0.1,
+        memory: Some(before.clone()),
+        constraint: Some(before.plan[0].constraint.clone()),
+        constraint_value: Some(-0.012_345_678_9),
+        lambda: Some(0.3),
+        query: Some(QueryRecord {
+            evidence: evidence(control_step, ee_z, None),
+            judgment: Judgment {
+                done: event,
+                proprio: event,
+                reason: "rule".into(),
+            },
+            vlm_asked: Some("Is the button pressed down right now?".into()),
+            vlm_answers: vec![VlmAnswer {
+                asked_step: control_step,
+                answered_step: control_step + 10,
+                stage: before.active,
+                question: "Is the button pressed down right now?".into(),
+                done: None,
+                note: "simulated".into(),
+            }],
+            decision: PaceDecision {
+                judgment: event,
+                event,
+                yes: u32::from(event),
+                k: 1,
+                w: 1,
+            },
+        }),
+        event,
+        memory_after: Some(after.clone()),
+        observation: observation(control_step + 1, ee_z),
+        truth: vec![("press 1".into(), event), ("press 2".into(), false)],
+        frame: control_step
+            .is_multiple_of(2)
+            .then(|| vec![0x89, b'P', b'N', b'G', 0, 1, 2, 255]),
+    }
+}
+
+pub(crate) fn outcome(index: u32, steps: &[StepRecord]) -> EpisodeOutcome {
+    EpisodeOutcome {
+        index,
+        task: "real-button-count".into(),
+        category: "counting".into(),
+        seed: u64::from(index) + 7,
+        mode: Mode::Hymes,
+        csr: 0.5,
+        tsr: 0.0,
+        stages: vec![("press 1".into(), true), ("press 2".into(), false)],
+        control_steps: steps.len() as u32,
+        arena_steps: steps.len() as u32 * 5,
+        ended: "step limit".into(),
+        failure: None,
+        transitions: vec![(1, "press 1".into())],
+        fuel_peak: 12345,
+        memory_peak: 1 << 20,
+        held_chunks: 0,
+        clamped_chunks: 1,
+        digest: "ef".repeat(32),
+    }
+}
+
+/// Steps 0..n of an episode that leaves stage 0 at step 1.
+pub(crate) fn steps(n: u32) -> Vec<StepRecord> {
+    (0..n)
+        .map(|i| {
+            let before = memory(u32::from(i > 1));
+            let after = memory(u32::from(i >= 1));
+            step(i, &before, &after, 0.1 - f64::from(i) * 0.01)
+        })
+        .collect()
+}
+
+/// Write `episodes` (each with an outcome unless cut) to `path`.
+pub(crate) fn write(path: &Path, episodes: &[RecordedEpisode]) -> TraceSummary {
+    let mut w = TraceWriter::create(path, &run_meta()).expect("create");
+    for e in episodes {
+        w.begin_episode(&e.meta).expect("begin");
+        for s in &e.steps {
+            w.step(s).expect("step");
+        }
+        if let Some(o) = &e.outcome {
+            w.end_episode(o).expect("end");
+        }
+    }
+    w.finish().expect("finish")
+}
+
+fn episode(index: u32, n: u32) -> RecordedEpisode {
+    let steps = steps(n);
+    RecordedEpisode {
+        meta: episode_meta(index),
+        outcome: Some(outcome(index, &steps)),
+        steps,
+    }
+}
+
+#[test]
+fn records_read_back_equal() {
+    let dir = scratch("round-trip");
+    let path = dir.join("run.mcap");
+    let episodes = vec![episode(0, 6), episode(1, 3)];
+    let summary = write(&path, &episodes);
+    assert_eq!(summary.episodes, 2);
+    assert_eq!(summary.steps, 9);
+    assert!(summary.bytes > 0);
+    let trace = TraceReader::open(&path).expect("read");
+    assert_eq!(trace.run, run_meta());
+    assert_eq!(trace.episodes, episodes);
+    let recovered = TraceReader::recover(&path).expect("recover");
+    assert!(recovered.damage.is_none());
+    assert_eq!(recovered.trace, trace);
+}
+
+#[test]
+fn non_finite_numbers_read_back_as_they_were() {
+    let dir = scratch("nan");
+    let path = dir.join("run.mcap");
+    let mut e = episode(0, 1);
+    e.steps[0].sampled = vec![f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1.5];
+    e.steps[0].constraint_value = Some(f64::NAN);
+    e.steps[0].envelope = "held: NaN in the chunk".into();
+    write(&path, std::slice::from_ref(&e));
+    let trace = TraceReader::open(&path).expect("read");
+    let s = &trace.episodes[0].steps[0];
+    assert!(s.sampled[0].is_nan());
+    assert_eq!(s.sampled[1..], [f64::INFINITY, f64::NEG_INFINITY, 1.5]);
+    assert!(s.constraint_value.is_some_and(f64::is_nan));
+}
+
+#[test]
+fn an_episode_cut_short_has_no_outcome() {
+    let dir = scratch("cut");
+    let path = dir.join("run.mcap");
+    let mut cut = episode(1, 2);
+    cut.outcome = None;
+    write(&path, &[episode(0, 2), cut.clone()]);
+    let trace = TraceReader::open(&path).expect("read");
+    assert_eq!(trace.episodes.len(), 2);
+    assert!(trace.episodes[0].outcome.is_some());
+    assert_eq!(trace.episodes[1], cut);
+}
+
+/// Messages of a finished trace: (topic, schema name, schema, encoding, log time, payload).
+fn messages(path: &Path) -> Vec<(String, String, Value, u64, Value)> {
+    let bytes = std::fs::read(path).expect("read");
+    mcap::MessageStream::new(&bytes)
+        .expect("stream")
+        .map(|m| {
+            let m = m.expect("message");
+            let schema = m.channel.schema.as_ref().expect("schema");
+            assert_eq!(schema.encoding, "jsonschema");
+            assert_eq!(m.channel.message_encoding, "json");
+            (
+                m.channel.topic.clone(),
+                schema.name.clone(),
+                serde_json::from_slice(&schema.data).expect("schema is JSON"),
+                m.log_time,
+                serde_json::from_slice(&m.data).expect("payload is JSON"),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn foxglove_sees_its_own_schemas() {
+    let dir = scratch("foxglove");
+    let path = dir.join("run.mcap");
+    let episodes = vec![episode(0, 4), episode(1, 2)];
+    write(&path, &episodes);
+    let all = messages(&path);
+    for (topic, name, schema, time, payload) in &all {
+        assert!(!schema.to_string().contains("$ref"), "{topic}: {schema}");
+        assert_eq!(schema["title"], name.as_str());
+        let ts = &payload["timestamp"];
+        let ns =
+            ts["sec"].as_u64().expect("sec") * 1_000_000_000 + ts["nsec"].as_u64().expect("nsec");
+        assert_eq!(ns, *time, "{topic}");
+        assert!(payload["episode"].is_u64(), "{topic} carries its episode");
+    }
+    let topic = |t: &'static str| all.iter().filter(move |m| m.0 == t);
+    let joints = topic("/robot/joint_state").next().expect("joint state");
+    assert_eq!(joints.1, "foxglove.JointStates");
+    let names: Vec<&str> = joints.4["joints"]
+        .as_array()
+        .expect("joints")
+        .iter()
+        .map(|j| j["name"].as_str().expect("name"))
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "shoulder_pan",
+            "shoulder_lift",
+            "elbow_flex",
+            "wrist_flex",
+            "wrist_roll",
+            "gripper"
+        ]
+    );
+    let tcp = topic("/robot/tcp").next().expect("tcp");
+    assert_eq!(tcp.1, "foxglove.PoseInFrame");
+    assert_eq!(tcp.4["frame_id"], "base");
+    assert_eq!(tcp.4["pose"]["orientation"]["w"], 1.0);
+    assert_eq!(
+        tcp.4["pose"]["position"]["z"],
+        episodes[0].steps[0].ee_position[2]
+    );
+    let image = topic("/camera/scene").next().expect("image");
+    assert_eq!(image.1, "foxglove.CompressedImage");
+    assert_eq!(image.4["format"], "png");
+    use base64::Engine as _;
+    let png = base64::engine::general_purpose::STANDARD
+        .decode(image.4["data"].as_str().expect("data"))
+        .expect("base64");
+    assert_eq!(Some(png), episodes[0].steps[0].frame);
+    // Frames only where a step has one; events only where e_t fired, naming the stage left.
+    assert_eq!(topic("/camera/scene").count(), 3);
+    let events: Vec<_> = topic("/hymes/event").collect();
+    assert_eq!(events.len(), 2);
+    assert_eq!(events[0].4["stage_left"], "press 1");
+    assert_eq!(events[0].4["stage_entered"], "press 2");
+    // Episodes are consecutive in log time, a second apart.
+    let span = |i: u64| {
+        let times: Vec<u64> = all
+            .iter()
+            .filter(|m| m.4["episode"] == i)
+            .map(|m| m.3)
+            .collect();
+        (times.iter().min().copied(), times.iter().max().copied())
+    };
+    let ((Some(s0), Some(e0)), (Some(s1), _)) = (span(0), span(1)) else {
+        panic!("both episodes have messages");
+    };
+    assert_eq!(s0, 0);
+    assert_eq!(s1, e0 + 1_000_000_000);
+    let mut last = 0;
+    for m in &all {
+        assert!(m.3 >= last, "log time never goes back");
+        last = m.3;
+    }
+    // The run header and one metadata record per episode.
+    let bytes = std::fs::read(&path).expect("read");
+    let summary = mcap::Summary::read(&bytes)
+        .expect("summary")
+        .expect("has one");
+    let names: Vec<&str> = summary
+        .metadata_indexes
+        .iter()
+        .map(|m| m.name.as_str())
+        .collect();
+    assert_eq!(names, ["hymes.run", "hymes.episode", "hymes.episode"]);
+}
+
+#[test]
+fn the_writer_refuses_calls_out_of_order() {
+    let dir = scratch("order");
+    let mut w = TraceWriter::create(dir.join("run.mcap"), &run_meta()).expect("create");
+    let s = steps(1).remove(0);
+    let e = w.step(&s).unwrap_err();
+    assert!(matches!(e, TraceError::Usage { .. }), "{e}");
+    assert!(e.to_string().contains("run.mcap"), "{e}");
+    assert!(matches!(
+        w.end_episode(&outcome(0, &[])),
+        Err(TraceError::Usage { .. })
+    ));
+    w.begin_episode(&episode_meta(0)).expect("begin");
+    assert!(matches!(
+        w.begin_episode(&episode_meta(1)),
+        Err(TraceError::Usage { .. })
+    ));
+    assert!(matches!(
+        w.end_episode(&outcome(3, &[])),
+        Err(TraceError::Usage { .. })
+    ));
+    w.step(&s).expect("a step in the open episode");
+    w.end_episode(&outcome(0, &[s])).expect("end");
+    w.finish().expect("finish");
+}
+
+#[test]
+fn a_file_that_cannot_be_created_names_it() {
+    let dir = scratch("create");
+    let path = dir.join("missing/run.mcap");
+    let e = TraceWriter::create(&path, &run_meta()).unwrap_err();
+    assert!(matches!(e, TraceError::Io { .. }), "{e}");
+    assert!(e.to_string().contains("missing/run.mcap"), "{e}");
+}
+
+#[test]
+fn a_trace_cut_by_a_crash_recovers_the_episodes_before_it() {
+    let dir = scratch("crash");
+    let path = dir.join("run.mcap");
+    let first = episode(0, 4);
+    let second = episode(1, 4);
+    let mut w = TraceWriter::create(&path, &run_meta()).expect("create");
+    w.begin_episode(&first.meta).expect("begin");
+    for s in &first.steps {
+        w.step(s).expect("step");
+    }
+    w.end_episode(first.outcome.as_ref().expect("outcome"))
+        .expect("end");
+    w.begin_episode(&second.meta).expect("begin");
+    // Flushed at the episode boundary: this much is on disk whatever happens next.
+    let flushed = std::fs::metadata(&path).expect("len").len();
+    for s in &second.steps {
+        w.step(s).expect("step");
+    }
+    w.finish().expect("finish");
+    let whole = std::fs::read(&path).expect("read");
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &whole[..flushed as usize + 20]).expect("write");
+
+    let e = TraceReader::open(&cut).unwrap_err();
+    assert!(matches!(e, TraceError::Truncated { .. }), "{e}");
+    assert!(e.to_string().contains("cut.mcap"), "{e}");
+    let recovered = TraceReader::recover(&cut).expect("recover");
+    assert!(matches!(
+        recovered.damage,
+        Some(TraceError::Truncated { .. })
+    ));
+    let episodes = &recovered.trace.episodes;
+    assert_eq!(episodes.len(), 2);
+    assert_eq!(episodes[0], first);
+    assert_eq!(episodes[1].meta, second.meta);
+    assert!(episodes[1].steps.is_empty() && episodes[1].outcome.is_none());
+}
+
+#[test]
+fn every_truncation_is_an_error_and_never_a_panic() {
+    let dir = scratch("truncations");
+    let path = dir.join("run.mcap");
+    write(&path, &[episode(0, 3), episode(1, 2)]);
+    let whole = std::fs::read(&path).expect("read");
+    let cut = dir.join("cut.mcap");
+    for len in (0..whole.len()).step_by(41).chain([whole.len() - 1]) {
+        std::fs::write(&cut, &whole[..len]).expect("write");
+        let e = TraceReader::open(&cut).unwrap_err();
+        assert!(
+            matches!(e, TraceError::Truncated { .. } | TraceError::NotMcap { .. }),
+            "cut at {len}: {e}"
+        );
+        // Whatever is recovered is a prefix of what was written.
+        if let Ok(r) = TraceReader::recover(&cut) {
+            assert!(r.damage.is_some(), "cut at {len}");
+            assert!(r.trace.episodes.len() <= 2);
+        }
+    }
+}
+
+#[test]
+fn every_flipped_byte_is_an_error_and_never_a_panic() {
+    let dir = scratch("flips");
+    let path = dir.join("run.mcap");
+    write(&path, &[episode(0, 3), episode(1, 2)]);
+    let whole = std::fs::read(&path).expect("read");
+    let bad = dir.join("bad.mcap");
+    let mut corrupt = 0;
+    for at in (0..whole.len()).step_by(13) {
+        let mut bytes = whole.clone();
+        bytes[at] ^= 0x5a;
+        std::fs::write(&bad, &bytes).expect("write");
+        let e = TraceReader::open(&bad).unwrap_err();
+        assert!(e.to_string().contains("bad.mcap"), "{e}");
+        if matches!(e, TraceError::Corrupt { .. }) {
+            corrupt += 1;
+        }
+        let _ = TraceReader::recover(&bad);
+    }
+    assert!(corrupt > 0, "some flips land in CRC-checked chunks");
+}
+
+#[test]
+fn files_that_are_not_mcap_are_named_so() {
+    let dir = scratch("not-mcap");
+    for (name, bytes) in [
+        ("empty.mcap", Vec::new()),
+        ("text.mcap", b"hello, this is not a trace\n".repeat(10)),
+        (
+            "image.png",
+            vec![0x89, b'P', b'N', b'G', 13, 10, 26, 10, 0, 0, 0, 13],
+        ),
+    ] {
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).expect("write");
+        let e = TraceReader::open(&path).unwrap_err();
+        assert!(matches!(e, TraceError::NotMcap { .. }), "{name}: {e}");
+        assert!(e.to_string().contains(name), "{e}");
+    }
+    let e = TraceReader::open(dir.join("absent.mcap")).unwrap_err();
+    assert!(matches!(e, TraceError::Io { .. }), "{e}");
+}
+
+/// An MCAP written by hand: a run header (when `run` is set), then `(topic, payload)` messages.
+fn handmade(path: &Path, run: Option<BTreeMap<String, String>>, messages: &[(&str, &[u8])]) {
+    let file = std::io::BufWriter::new(std::fs::File::create(path).expect("create"));
+    let mut w = mcap::Writer::new(file).expect("writer");
+    if let Some(metadata) = run {
+        w.write_metadata(&mcap::records::Metadata {
+            name: "hymes.run".into(),
+            metadata,
+        })
+        .expect("metadata");
+    }
+    let mut channels = BTreeMap::new();
+    for (i, (topic, data)) in messages.iter().enumerate() {
+        let id = *channels.entry(*topic).or_insert_with(|| {
+            let schema = w.add_schema("x", "jsonschema", b"{}").expect("schema");
+            w.add_channel(schema, topic, "json", &BTreeMap::new())
+                .expect("channel")
+        });
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: i as u32,
+            log_time: i as u64,
+            publish_time: i as u64,
+        };
+        w.write_to_known_channel(&header, data).expect("message");
+    }
+    w.finish().expect("finish");
+}
+
+fn run_header(format: &str) -> BTreeMap<String, String> {
+    BTreeMap::from([
+        ("format".to_string(), format.to_string()),
+        (
+            "json".to_string(),
+            serde_json::to_string(&run_meta()).expect("json"),
+        ),
+    ])
+}
+
+fn start_message(index: u32) -> Vec<u8> {
+    serde_json::to_vec(&serde_json::json!({
+        "episode": index,
+        "kind": "start",
+        "meta": episode_meta(index),
+    }))
+    .expect("json")
+}
+
+#[test]
+fn a_foreign_mcap_is_not_a_trace() {
+    let dir = scratch("foreign");
+    let path = dir.join("other.mcap");
+    handmade(&path, None, &[("/imu", b"{\"x\": 1}")]);
+    let e = TraceReader::open(&path).unwrap_err();
+    assert!(matches!(e, TraceError::NotATrace { .. }), "{e}");
+    assert!(e.to_string().contains("hymes.run"), "{e}");
+    // Another trace format is refused by name.
+    handmade(&path, Some(run_header("9")), &[]);
+    let e = TraceReader::open(&path).unwrap_err();
+    assert!(e.to_string().contains("format \"9\""), "{e}");
+    // A run header that is not one.
+    let mut header = run_header(TRACE_FORMAT);
+    header.insert("json".into(), "{\"mode\": 3}".into());
+    handmade(&path, Some(header), &[]);
+    let e = TraceReader::open(&path).unwrap_err();
+    assert!(matches!(e, TraceError::BadMetadata { .. }), "{e}");
+}
+
+#[test]
+fn a_message_that_does_not_fit_its_schema_names_topic_and_index() {
+    let dir = scratch("bad-message");
+    let path = dir.join("bad.mcap");
+    let start = start_message(0);
+    type Case<'a> = (&'a str, Vec<(&'a str, &'a [u8])>, &'a str, u64);
+    let cases: [Case<'_>; 5] = [
+        (
+            "not JSON",
+            vec![("/hymes/episode", &start), ("/hymes/step", b"{not json")],
+            "/hymes/step",
+            0,
+        ),
+        (
+            "a step without its fields",
+            vec![
+                ("/hymes/episode", &start),
+                (
+                    "/hymes/step",
+                    b"{\"episode\": 0, \"control_step\": \"one\"}",
+                ),
+            ],
+            "/hymes/step",
+            0,
+        ),
+        (
+            "a start without its meta",
+            vec![("/hymes/episode", b"{\"episode\": 0, \"kind\": \"start\"}")],
+            "/hymes/episode",
+            0,
+        ),
+        (
+            "an image that is not base64",
+            vec![
+                ("/hymes/episode", &start),
+                (
+                    "/camera/scene",
+                    b"{\"episode\": 0, \"step\": 0, \"data\": \"***\"}",
+                ),
+            ],
+            "/camera/scene",
+            0,
+        ),
+        (
+            "a view of an episode that never started",
+            vec![
+                ("/hymes/episode", &start),
+                ("/robot/tcp", b"{\"episode\": 0}"),
+                ("/robot/tcp", b"{\"episode\": 4}"),
+            ],
+            "/robot/tcp",
+            1,
+        ),
+    ];
+    for (what, messages, topic, index) in cases {
+        handmade(&path, Some(run_header(TRACE_FORMAT)), &messages);
+        match TraceReader::open(&path) {
+            Err(TraceError::BadMessage {
+                topic: t, index: i, ..
+            }) if t == topic && i == index => {}
+            other => panic!("{what}: expected a bad {topic} message {index}, got {other:?}"),
+        }
+    }
+}
