@@ -3,6 +3,7 @@
 
 use std::time::Duration;
 
+use hymes_runtime::types::VlmVerdict;
 use hymes_runtime::{Limits, Program, Sandbox};
 
 use super::*;
@@ -28,18 +29,20 @@ fn relaxed() -> Limits {
     }
 }
 
-/// Heights of the fingertip, one per control step: hover, press, lift, press, lift.
+/// Heights of the fingertip over the button (its top at 0.02 m), one per control step: hover,
+/// press, lift, press, lift.
 fn heights() -> Vec<f64> {
     let mut z = vec![0.12];
-    z.extend([0.02; 5]);
+    z.extend([0.0; 5]);
     z.extend([0.12; 3]);
-    z.extend([0.02; 5]);
+    z.extend([0.0; 5]);
     z.extend([0.12; 2]);
     z
 }
 
-/// Run `program` the way the loop does (query every step, the VLM says done while pressed),
-/// recording each step, until its plan is done or the heights run out.
+/// Run `program` the way the loop does (a query every step; when the stage asks the VLM, it
+/// answers done while pressed), recording each step, until its plan is done or the heights run
+/// out.
 fn record(program: &mut Program, run: &RunMeta) -> RecordedEpisode {
     let mut meta: EpisodeMeta = episode_meta(0);
     let first = program
@@ -54,7 +57,8 @@ fn record(program: &mut Program, run: &RunMeta) -> RecordedEpisode {
         let Some(stage) = memory.plan.get(memory.active as usize).cloned() else {
             break;
         };
-        let evidence = evidence(i, z, Some((QUESTION, z < 0.05)));
+        let verdict = stage.verify.question.as_deref().map(|q| (q, z < 0.01));
+        let evidence = evidence(i, z, verdict);
         let judgment = program.verify(&memory, &evidence).expect("verify");
         let decision = pace.judge(
             memory.active,
@@ -121,10 +125,24 @@ fn the_same_program_reproduces_the_recorded_transitions() {
 #[test]
 fn a_program_that_never_advances_differs_at_the_first_recorded_event() {
     let run = run_meta();
-    let episode = record(&mut load("counting", relaxed()), &run);
-    let first_event = episode.steps.iter().find(|s| s.event).expect("an event");
-    // The fixture's one stage has no rule and no question: the recorded VLM verdicts (done while
-    // pressed) answered another question and must not move it.
+    let mut episode = record(&mut load("counting", relaxed()), &run);
+    let first_event = episode
+        .steps
+        .iter()
+        .find(|s| s.event)
+        .expect("an event")
+        .clone();
+    // The fixture's one stage has no rule and no question: VLM verdicts saying done answered
+    // another question and must not move it.
+    for s in &mut episode.steps {
+        if let Some(q) = s.query.as_mut() {
+            q.evidence.vlm = Some(VlmVerdict {
+                question: QUESTION.into(),
+                done: true,
+                confidence: 1.0,
+            });
+        }
+    }
     let mut other = load("hashmap", relaxed());
     let report = replay(&mut other, &run, &episode);
     assert_eq!(report.start, Start::Init);
