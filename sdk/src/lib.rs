@@ -21,7 +21,7 @@
 //! - the stage vocabulary of tabletop memory tasks ([`Skill`]: "pick butter", "place butter in
 //!   plate 2", "pour 1", ...), a stage builder for it ([`skill_stage`]), the steering term the arena
 //!   policy follows ([`reach_above`]) and evidence rules ([`holding`], [`released_in`],
-//!   [`resting_near`], [`pressed`], [`tipped`], [`travel`]).
+//!   [`resting_near`], [`pressed`], [`tipped`], [`travel`], [`let_go_elsewhere`]).
 //!
 //! ## A complete program
 //!
@@ -90,8 +90,8 @@ pub use plan::{DEFAULT_K, DEFAULT_W, StageBuilder, stage};
 pub use program::{__panic_hook, Program};
 pub use scene::{WRIST_ROLL, nearest};
 pub use skills::{
-    GRIPPER_RELEASED, GRIPPER_SHUT, Skill, holding, pressed, reach_above, released_in,
-    resting_near, skill_stage, tipped, travel,
+    GRIPPER_RELEASED, GRIPPER_SHUT, Skill, holding, let_go_elsewhere, pressed, reach_above,
+    released_in, resting_near, skill_stage, tipped, travel,
 };
 pub use text::{after, between, mentions, parse_count, split_list, strip_article};
 pub use verify::{

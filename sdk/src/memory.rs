@@ -35,6 +35,12 @@ impl Memory {
         }
     }
 
+    /// Go back to the previous stage (no further than the first): a stage whose result was undone,
+    /// such as an object dropped before it reached its container, must be done again.
+    pub fn retreat(&mut self) {
+        self.active = self.active.saturating_sub(1).min(self.plan.len() as u32);
+    }
+
     /// Counter `name`, 0 when unset.
     pub fn counter(&self, name: &str) -> i64 {
         self.counters
@@ -154,6 +160,17 @@ impl Memory {
         Some(point)
     }
 
+    /// Re-bind `seen <name>` after the object was let go somewhere unplanned: where `observation`
+    /// puts it now, but no higher than it was remembered (an object that fell out of sight keeps
+    /// the position it was last seen at, in the air above where it landed). Returns the point.
+    pub fn remember_landing(&mut self, observation: &Observation, name: &str) -> Option<Vec3> {
+        let now = observation.position(name)?;
+        let z = self.seen(name).map_or(now.z, |before| before.z.min(now.z));
+        let point = Vec3 { z, ..now };
+        self.bind_point(&format!("{SEEN_PREFIX}{name}"), point);
+        Some(point)
+    }
+
     /// Re-bind `seen <name>` for each of `names` that `observation` shows as visible; hidden
     /// ones keep the position they were last seen at.
     pub fn refresh_seen<'a>(
@@ -258,6 +275,11 @@ mod tests {
         assert_eq!(m.seen("butter"), Some(vec3(0.2, 0.1, 0.02)));
         m.refresh_seen(&observation(true, 0.4), ["butter"]);
         assert_eq!(m.seen("butter"), Some(vec3(0.4, 0.1, 0.02)));
+        // A landing keeps the lower of the two heights.
+        assert_eq!(
+            m.remember_landing(&observation(false, 0.6), "butter"),
+            Some(vec3(0.6, 0.1, 0.02))
+        );
         // Never remembered: perception's last known position.
         let fresh = Memory::new([stage("a", "a")]);
         assert_eq!(
@@ -316,5 +338,9 @@ mod tests {
         assert!(m.stage().is_none());
         m.advance();
         assert_eq!(m.active, 1);
+        m.retreat();
+        assert_eq!(m.stage_name(), Some("a"));
+        m.retreat();
+        assert_eq!(m.active, 0);
     }
 }

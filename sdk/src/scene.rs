@@ -40,6 +40,15 @@ impl Observation {
         self.keypoint(name).is_some_and(|k| k.visible)
     }
 
+    /// Whether the gripper is shut (at or below [`crate::GRIPPER_SHUT`]) with `object`'s keypoint
+    /// visible within `radius_m` of the end effector: the object is in the gripper now.
+    pub fn gripping(&self, object: &str, radius_m: f64) -> bool {
+        self.proprio.gripper <= crate::GRIPPER_SHUT
+            && self.keypoint(object).is_some_and(|k| {
+                k.visible && k.position.distance(&self.proprio.ee_position) <= radius_m
+            })
+    }
+
     /// The names of every keypoint, in the host's order.
     pub fn names(&self) -> impl Iterator<Item = &str> {
         self.keypoints.iter().map(|k| k.name.as_str())
@@ -130,6 +139,11 @@ mod tests {
         assert!(!obs.sees("butter") && obs.sees("pad 1") && !obs.sees("toaster"));
         assert_eq!(obs.names().count(), 3);
         assert_eq!(obs.proprio.wrist_roll(), 1.25);
+        assert!(!obs.gripping("pad 2", 0.5), "the gripper is open");
+        let mut shut = obs.clone();
+        shut.proprio.gripper = 0.1;
+        assert!(shut.gripping("pad 2", 0.11) && !shut.gripping("pad 2", 0.05));
+        assert!(!shut.gripping("butter", 0.5), "hidden");
         let near = nearest(&obs.keypoints, &vec3(0.19, 0.02, 0.0), |k| {
             k.name.starts_with("pad")
         });

@@ -15,7 +15,7 @@
 //! [`reach_above`] is the steering term the arena policy follows best: a reach target some
 //! centimetres above a keypoint, over every chunk step.
 
-use crate::{Evidence, Memory, StageBuilder, Term, Vec3, reach, stage};
+use crate::{Evidence, Memory, Observation, StageBuilder, Term, Vec3, reach, stage};
 
 /// Gripper opening (0 closed .. 1 open) at or below which the jaw counts as shut. The arena grasps
 /// what lies within reach when the opening falls below 0.35.
@@ -183,6 +183,24 @@ impl Memory {
     pub fn skill(&self) -> Option<Skill> {
         self.stage_name().map(Skill::parse)
     }
+
+    /// Go back to the previous stage when it picks `object` ("pick X" or "pick X again"), so that
+    /// an object let go in the wrong place is picked again; returns whether it went back. Any
+    /// other previous stage (a pour before the bottle is put away) is not undone.
+    pub fn repick(&mut self, object: &str) -> bool {
+        let previous = (self.active as usize)
+            .checked_sub(1)
+            .and_then(|i| self.plan.get(i))
+            .map(|s| Skill::parse(&s.name));
+        let picks = matches!(
+            previous,
+            Some(Skill::Pick { object: o } | Skill::PickAgain { object: o }) if o == object
+        );
+        if picks {
+            self.retreat();
+        }
+        picks
+    }
 }
 
 /// A stage for `skill`: its name, the same text as the policy's sub-instruction (the arena's demos
@@ -282,6 +300,25 @@ pub fn tipped(
                 && p.ee_position.distance_xy(over) <= radius_m
                 && p.ee_position.z > over.z
         })
+}
+
+/// `observation` shows `object` let go somewhere other than `place`: the gripper at or above
+/// [`GRIPPER_RELEASED`], the object's keypoint further than `held_radius_m` from the end effector
+/// and further than `radius_m` from `place` in the table plane. A place stage seeing this has
+/// failed: the object must be picked again ([`Memory::retreat`]).
+pub fn let_go_elsewhere(
+    observation: &Observation,
+    object: &str,
+    place: &Vec3,
+    radius_m: f64,
+    held_radius_m: f64,
+) -> bool {
+    let p = &observation.proprio;
+    observation.keypoint(object).is_some_and(|k| {
+        p.gripper >= GRIPPER_RELEASED
+            && k.position.distance(&p.ee_position) > held_radius_m
+            && k.position.distance_xy(place) > radius_m
+    })
 }
 
 /// How far a handle at `position` has travelled from `closed` along the unit `axis`, metres.
@@ -491,6 +528,34 @@ mod tests {
             &vec3(0.1, 0.1, 0.0),
             0.055
         ));
+        let obs = Observation {
+            step: 3,
+            time_s: 0.1,
+            proprio: sample(vec3(0.2, 0.0, 0.12), 0.9, 0.0),
+            keypoints: down.keypoints.clone(),
+            cue: None,
+        };
+        let mut obs = obs;
+        obs.keypoints.push(Keypoint {
+            name: "butter".into(),
+            position: vec3(0.2, 0.05, 0.015),
+            visible: true,
+            confidence: 1.0,
+        });
+        let basket = vec3(0.21, -0.1, 0.06);
+        assert!(let_go_elsewhere(&obs, "butter", &basket, 0.06, 0.035));
+        assert!(!let_go_elsewhere(
+            &obs,
+            "butter",
+            &vec3(0.2, 0.06, 0.06),
+            0.06,
+            0.035
+        ));
+        obs.proprio.gripper = 0.1;
+        assert!(
+            !let_go_elsewhere(&obs, "butter", &basket, 0.06, 0.035),
+            "still shut"
+        );
         let closed = vec3(0.22, -0.065, 0.07);
         let axis = vec3(0.0, 1.0, 0.0);
         assert!((travel(&vec3(0.22, 0.0, 0.07), &closed, &axis) - 0.065).abs() < 1e-12);

@@ -12,6 +12,7 @@ pub mod arena_cmd;
 pub mod artifact_cmd;
 pub mod build;
 pub mod check;
+pub mod replay_cmd;
 pub mod train_cmd;
 
 /// hymes: a sandboxed runtime for memory programs that steer frozen robot policies.
@@ -46,6 +47,8 @@ enum Command {
     Verify(artifact_cmd::VerifyArgs),
     /// Train a flow-matching policy on demonstrations and export it as a policy folder.
     Train(train_cmd::Args),
+    /// Re-run a program's verify and update on a trace's recorded evidence.
+    Replay(replay_cmd::Args),
 }
 
 /// Run the command line; the binary's `main`.
@@ -70,6 +73,7 @@ pub fn main() -> ExitCode {
         Command::Sign(args) => artifact_cmd::sign(args),
         Command::Verify(args) => artifact_cmd::verify(args),
         Command::Train(args) => train_cmd::run(args),
+        Command::Replay(args) => replay_cmd::run(args),
     };
     match result {
         Ok(code) => code,
