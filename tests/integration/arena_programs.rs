@@ -44,7 +44,15 @@ fn counting_program_reads_the_count_from_the_instruction() {
     let obs = convert::observation(&arena.program_observation());
     let memory = program.init(&task.instruction, &obs).unwrap();
     let names: Vec<&str> = memory.plan.iter().map(|s| s.name.as_str()).collect();
-    assert_eq!(names, ["pick bottle", "pour 1", "pour 2", "place bottle"]);
+    assert_eq!(
+        names,
+        [
+            "pick tomato sauce",
+            "pour 1",
+            "pour 2",
+            "place tomato sauce in bowl drainer"
+        ]
+    );
     program.select(&memory, &obs, &task.instruction).unwrap();
 }
 
