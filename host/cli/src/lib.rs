@@ -11,8 +11,10 @@ use clap::{Parser, Subcommand};
 pub mod arena_cmd;
 pub mod artifact_cmd;
 pub mod build;
+pub mod chart;
 pub mod check;
 pub mod replay_cmd;
+pub mod run_cmd;
 pub mod train_cmd;
 
 /// hymes: a sandboxed runtime for memory programs that steer frozen robot policies.
@@ -47,6 +49,10 @@ enum Command {
     Verify(artifact_cmd::VerifyArgs),
     /// Train a flow-matching policy on demonstrations and export it as a policy folder.
     Train(train_cmd::Args),
+    /// Run one task's episodes: the policy steered by a program (HyMeS) or unsteered.
+    Run(run_cmd::RunArgs),
+    /// The whole arena, baseline vs HyMeS with the same weights: the paper's Table 1.
+    Bench(run_cmd::BenchArgs),
     /// Re-run a program's verify and update on a trace's recorded evidence.
     Replay(replay_cmd::Args),
 }
@@ -73,6 +79,8 @@ pub fn main() -> ExitCode {
         Command::Sign(args) => artifact_cmd::sign(args),
         Command::Verify(args) => artifact_cmd::verify(args),
         Command::Train(args) => train_cmd::run(args),
+        Command::Run(args) => run_cmd::run(args),
+        Command::Bench(args) => run_cmd::bench(args),
         Command::Replay(args) => replay_cmd::run(args),
     };
     match result {

@@ -15,6 +15,7 @@
 //!   constraint as the policy crate's numeric one (keypoints resolved to positions).
 
 pub mod convert;
+pub mod episode;
 mod ground;
 mod openai;
 mod pace;
@@ -23,6 +24,7 @@ mod replay;
 pub mod trace;
 mod vlm;
 
+pub use episode::{Actor, Finished, Job, LoopConfig, LoopError, RunSetup, VlmBackend, jobs, run};
 pub use ground::{GroundError, ground};
 pub use openai::{OpenAiConfig, OpenAiVlm, parse_verdict, request_body};
 pub use pace::{Evidence as PaceEvidence, Pace, PaceConfig, PaceDecision, Sources, Vote};

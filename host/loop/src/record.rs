@@ -173,6 +173,7 @@ pub struct EpisodeOutcome {
     /// Chunks the envelope held (NaN or bad shape) or clamped.
     pub held_chunks: u32,
     pub clamped_chunks: u32,
-    /// sha256 over the episode's step records (serde JSON, in order): equal digests, equal episodes.
+    /// sha256 over what the episode did, step by step: the executed commands (f64 bits), the
+    /// events and the active stage after each update. Equal digests: the same episode.
     pub digest: String,
 }

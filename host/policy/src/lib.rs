@@ -53,3 +53,8 @@ pub use sampler::{
 pub use so101::{So101Kinematics, so101_adapter};
 pub use train::{TrainConfig, Trained, train, write_policy};
 pub use trajectory::{RewardValue, Trajectory, TrajectoryGrad};
+
+/// The committed arena policy's folder (`assets/arena-policy` of this crate's source tree).
+pub fn arena_policy_dir() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/arena-policy")
+}

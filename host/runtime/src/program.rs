@@ -98,6 +98,21 @@ impl Program {
         })
     }
 
+    /// A fresh instance of the same compiled program: shares the compiled code, has its own
+    /// store (so its own guest memory, statics included). Cheap: nothing is compiled. The loop
+    /// gives each episode its own instance, so no episode can see another's leftovers.
+    pub fn instance(&self) -> Program {
+        Program {
+            engine: self.engine.clone(),
+            pre: self.pre.clone(),
+            reward_index: self.reward_index,
+            info: self.info.clone(),
+            limits: self.limits.clone(),
+            live: None,
+            last: CallStats::default(),
+        }
+    }
+
     /// What the component declares.
     pub fn info(&self) -> &ProgramInfo {
         &self.info

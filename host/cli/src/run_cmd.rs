@@ -1,0 +1,884 @@
+//! `hymes run` and `hymes bench`: the closed HyMeS loop on the built-in arena.
+//!
+//! `run` plays one task's episodes, with a program (the task's bundled one unless `--program`
+//! names another) or `--baseline` (the same policy, unsteered). `bench` plays every task both
+//! ways with the same weights and prints the paper's Table 1; `--ablation` prints Table 3 and
+//! `--generalisation` the configurations absent from the demonstrations.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use hymes_arena::{Item, Task, TaskKind, registry};
+use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
+use hymes_loop::{Actor, Finished, LoopConfig, PaceConfig, RunSetup, Sources, jobs};
+use hymes_runtime::{Limits, Program, Sandbox};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+/// Where the bundled programs are built.
+const PROGRAMS_TARGET: &str = "target/programs";
+
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// The task id (`hymes tasks` lists them).
+    #[arg(long)]
+    task: String,
+    /// The program component to run; default: the task's bundled program from plugins/.
+    #[arg(long, conflicts_with = "baseline")]
+    program: Option<PathBuf>,
+    /// Run the same policy unsteered, with no program.
+    #[arg(long)]
+    baseline: bool,
+    /// Episodes (default: the task's protocol count).
+    #[arg(long)]
+    episodes: Option<u32>,
+    /// First seed; episode k uses seed S + k.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Write an MCAP trace of every episode.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Render a scene frame into the trace every N control steps.
+    #[arg(long, requires = "record", default_value_t = 10)]
+    frame_every: u32,
+    /// Write the outcomes as JSON.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// Options `run` and `bench` share.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Common {
+    /// The policy folder (default: the committed arena policy).
+    #[arg(long)]
+    policy: Option<PathBuf>,
+    /// Refuse a program that is not an intact artifact signed by a key in this folder.
+    #[arg(long)]
+    trust: Option<PathBuf>,
+    /// Which PACE evidence counts.
+    #[arg(long, value_enum, default_value_t = PaceSources::Both)]
+    pace: PaceSources,
+    /// Let the arena's scripted expert move the arm instead of the policy (tests programs).
+    #[arg(long)]
+    expert: bool,
+    /// Worker threads (default: one per core).
+    #[arg(long, default_value_t = 0)]
+    workers: usize,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PaceSources {
+    Both,
+    ProprioOnly,
+    VisionOnly,
+}
+
+impl From<PaceSources> for Sources {
+    fn from(s: PaceSources) -> Sources {
+        match s {
+            PaceSources::Both => Sources::Both,
+            PaceSources::ProprioOnly => Sources::ProprioOnly,
+            PaceSources::VisionOnly => Sources::VisionOnly,
+        }
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Write the table as JSON.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Draw the table as a bar chart (SVG); default: next to the report, else target/bench.svg.
+    #[arg(long)]
+    chart: Option<PathBuf>,
+    /// First seed of every task.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Episodes per task (default: the paper's protocol per task).
+    #[arg(long)]
+    episodes: Option<u32>,
+    /// Only these tasks (comma-separated ids).
+    #[arg(long, value_delimiter = ',')]
+    tasks: Vec<String>,
+    /// The paper's Table 3: one-shot vs refined program, vision-only vs proprio-only vs both.
+    #[arg(long)]
+    ablation: bool,
+    /// Configurations absent from the demonstrations: counts 3 and 4, three-object transfers.
+    #[arg(long)]
+    generalisation: bool,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// The program family that serves a task (a crate in plugins/).
+pub fn family(task: &Task) -> &'static str {
+    match task.kind {
+        TaskKind::Transfer { .. } => "transfer",
+        TaskKind::Pour { .. } | TaskKind::PressCount { .. } => "counting",
+        TaskKind::Microwave { .. } => "microwave",
+        TaskKind::ObservePick => "observe-pick",
+        TaskKind::PutBack => "put-back",
+    }
+}
+
+/// The source tree's plugins/ folder: ./plugins when run from the repository, else the one this
+/// binary was built from.
+pub fn plugins_dir() -> Result<PathBuf> {
+    let here = Path::new("plugins");
+    if here.join("Cargo.toml").is_file() {
+        return Ok(here.to_path_buf());
+    }
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../plugins");
+    if built.join("Cargo.toml").is_file() {
+        return Ok(built);
+    }
+    bail!("cannot find the bundled programs (plugins/): run from the repository or pass --program")
+}
+
+/// Builds the plugins workspace (cargo skips what is up to date) and returns each program's
+/// component by family (`transfer`, `counting-draft`, ...).
+pub fn build_bundled() -> Result<BTreeMap<String, PathBuf>> {
+    let dir = plugins_dir()?;
+    let target = dir.join("..").join(PROGRAMS_TARGET);
+    let built = crate::build::build_components(&dir, Some(&target), Duration::from_secs(900))
+        .context("cannot build the bundled programs")?;
+    let mut out = BTreeMap::new();
+    for path in built {
+        let stem = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or_default()
+            .to_string();
+        if let Some(name) = stem.strip_prefix("hymes_plugin_") {
+            out.insert(name.replace('_', "-"), path);
+        }
+    }
+    Ok(out)
+}
+
+/// A loaded program and its identity.
+pub struct Loaded {
+    pub program: Program,
+    pub identity: Identity,
+}
+
+impl std::fmt::Debug for Loaded {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Loaded")
+            .field("identity", &self.identity)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Reads, admits (under `trust`) and loads a program component.
+pub fn load_program(path: &Path, trust: Option<&Path>) -> Result<Loaded> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    if let Some(dir) = trust
+        && let Err(e) = crate::artifact_cmd::admit(&bytes, dir)?
+    {
+        bail!("{}: refused by the trust policy: {e}", path.display());
+    }
+    let program = Sandbox::new(Limits::default())
+        .and_then(|s| s.load(&bytes))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    Ok(Loaded {
+        program,
+        identity: Identity {
+            name,
+            digest: hymes_policy::policy::sha256_hex(&bytes),
+        },
+    })
+}
+
+fn policy_identity(dir: &Path) -> Result<Identity> {
+    let manifest = hymes_policy::Manifest::load(dir)
+        .map_err(|e| anyhow::anyhow!("cannot load the policy {}: {e}", dir.display()))?;
+    Ok(Identity {
+        name: manifest.name.clone(),
+        digest: hymes_policy::policy::sha256_hex(manifest.to_toml().as_bytes()),
+    })
+}
+
+fn config(common: &Common, record: bool, frame_every: Option<u32>) -> LoopConfig {
+    LoopConfig {
+        pace: PaceConfig {
+            sources: common.pace.into(),
+            ..PaceConfig::default()
+        },
+        workers: common.workers,
+        record_steps: record,
+        frame_every,
+        ..LoopConfig::default()
+    }
+}
+
+fn progress(total: usize, quiet: bool, label: &str) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix:>10} [{bar:30}] {pos}/{len} episodes {elapsed} {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar.set_prefix(label.to_string());
+    bar
+}
+
+/// CSR and TSR of a set of episodes, as fractions.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct Score {
+    pub csr: f64,
+    pub tsr: f64,
+}
+
+fn score<'a>(outcomes: impl IntoIterator<Item = &'a EpisodeOutcome>) -> Score {
+    let (mut n, mut csr, mut tsr) = (0.0, 0.0, 0.0);
+    for o in outcomes {
+        n += 1.0;
+        csr += o.csr;
+        tsr += o.tsr;
+    }
+    if n == 0.0 {
+        return Score::default();
+    }
+    Score {
+        csr: csr / n,
+        tsr: tsr / n,
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct RunReport<'a> {
+    task: &'a str,
+    mode: Mode,
+    program: Option<&'a Identity>,
+    policy: &'a Identity,
+    episodes: usize,
+    csr: f64,
+    tsr: f64,
+    failures: usize,
+    outcomes: &'a [EpisodeOutcome],
+}
+
+pub fn run(args: RunArgs) -> Result<ExitCode> {
+    let Some(task) = Task::by_id(&args.task) else {
+        bail!("no task {:?}: `hymes tasks` lists them", args.task);
+    };
+    let policy_dir = args
+        .common
+        .policy
+        .clone()
+        .unwrap_or_else(hymes_policy::arena_policy_dir);
+    let policy = policy_identity(&policy_dir)?;
+    let mode = if args.baseline {
+        Mode::Baseline
+    } else {
+        Mode::Hymes
+    };
+    let loaded = match (mode, &args.program) {
+        (Mode::Baseline, _) => None,
+        (_, Some(path)) => Some(load_program(path, args.common.trust.as_deref())?),
+        (_, None) => {
+            let built = build_bundled()?;
+            let path = built
+                .get(family(&task))
+                .with_context(|| format!("plugins/ has no `{}` program", family(&task)))?;
+            Some(load_program(path, args.common.trust.as_deref())?)
+        }
+    };
+    let config = config(
+        &args.common,
+        args.record.is_some(),
+        args.record.as_ref().map(|_| args.frame_every),
+    );
+    let meta = RunMeta {
+        hymes_version: env!("CARGO_PKG_VERSION").into(),
+        mode,
+        policy: policy.clone(),
+        program: loaded.as_ref().map(|l| l.identity.clone()),
+        settings: config.settings(),
+    };
+    let mut writer = match &args.record {
+        Some(path) => Some(
+            hymes_loop::TraceWriter::create(path, &meta)
+                .with_context(|| format!("cannot record to {}", path.display()))?,
+        ),
+        None => None,
+    };
+    let jobs = jobs(std::slice::from_ref(&task), args.episodes, args.seed);
+    let bar = progress(jobs.len(), args.common.quiet, mode.as_str());
+    let setup = RunSetup {
+        policy_dir: &policy_dir,
+        program: loaded.as_ref().map(|l| &l.program),
+        mode,
+        actor: if args.common.expert {
+            Actor::Expert
+        } else {
+            Actor::Policy
+        },
+        config: &config,
+    };
+    let started = Instant::now();
+    let mut pending: BTreeMap<u32, Finished> = BTreeMap::new();
+    let mut next = 0u32;
+    let mut write_error = None;
+    let outcomes = hymes_loop::run(setup, &jobs, |finished| {
+        bar.inc(1);
+        let Some(w) = writer.as_mut() else { return };
+        // Episodes are written in job order, each as one segment.
+        pending.insert(finished.outcome.index, finished.clone());
+        while let Some(f) = pending.remove(&next) {
+            next += 1;
+            if write_error.is_some() {
+                continue;
+            }
+            let written = w.begin_episode(&f.meta).and_then(|()| {
+                f.steps.iter().try_for_each(|s| w.step(s))?;
+                w.end_episode(&f.outcome)
+            });
+            if let Err(e) = written {
+                write_error = Some(e);
+            }
+        }
+    })?;
+    bar.finish_and_clear();
+    if let Some(e) = write_error {
+        return Err(e).context("writing the trace failed");
+    }
+    if let Some(w) = writer {
+        w.finish().context("cannot finish the trace")?;
+    }
+    let s = score(&outcomes);
+    let failures = outcomes.iter().filter(|o| o.failure.is_some()).count();
+    println!(
+        "{} {} episodes of {} in {:.1}s: CSR {:.1}  TSR {:.1}{}",
+        mode.as_str(),
+        outcomes.len(),
+        task.id,
+        started.elapsed().as_secs_f64(),
+        100.0 * s.csr,
+        100.0 * s.tsr,
+        if failures > 0 {
+            format!("  ({failures} ended by a program failure)")
+        } else {
+            String::new()
+        }
+    );
+    for o in &outcomes {
+        if let Some(f) = &o.failure {
+            println!(
+                "  seed {}: {} at control step {}: {}",
+                o.seed, f.kind, f.control_step, f.message
+            );
+        }
+    }
+    if let Some(path) = &args.report {
+        let report = RunReport {
+            task: &task.id,
+            mode,
+            program: loaded.as_ref().map(|l| &l.identity),
+            policy: &policy,
+            episodes: outcomes.len(),
+            csr: s.csr,
+            tsr: s.tsr,
+            failures,
+            outcomes: &outcomes,
+        };
+        write_json(path, &report)?;
+    }
+    if let Some(path) = &args.record {
+        println!("trace: {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("cannot create {}", parent.display()))?;
+    }
+    let text = serde_json::to_string_pretty(value)?;
+    std::fs::write(path, text + "\n").with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// One arm of a comparison: a label, its program (by family name) or none, and PACE sources.
+#[derive(Debug, Clone)]
+struct Arm {
+    label: String,
+    mode: Mode,
+    /// Program suffix: "" for the refined program, "-draft" for P(0).
+    variant: &'static str,
+    sources: Sources,
+}
+
+/// Runs `tasks` under one arm; outcomes in job order.
+fn run_arm(
+    arm: &Arm,
+    tasks: &[Task],
+    episodes: Option<u32>,
+    seed: u64,
+    programs: &BTreeMap<String, Loaded>,
+    common: &Common,
+    policy_dir: &Path,
+) -> Result<Vec<EpisodeOutcome>> {
+    let mut config = config(common, false, None);
+    config.pace.sources = arm.sources;
+    let actor = if common.expert {
+        Actor::Expert
+    } else {
+        Actor::Policy
+    };
+    let all = jobs(tasks, episodes, seed);
+    let bar = progress(all.len(), common.quiet, &arm.label);
+    let mut outcomes = Vec::with_capacity(all.len());
+    // One run per program family: every episode of a run shares one loaded program.
+    let mut families: Vec<&'static str> = tasks.iter().map(family).collect();
+    families.dedup();
+    let mut seen = Vec::new();
+    for fam in families {
+        if seen.contains(&fam) {
+            continue;
+        }
+        seen.push(fam);
+        let jobs: Vec<_> = all
+            .iter()
+            .filter(|j| family(&j.task) == fam)
+            .cloned()
+            .collect();
+        let program = match arm.mode {
+            Mode::Baseline => None,
+            Mode::Hymes => {
+                let key = format!("{fam}{}", arm.variant);
+                Some(
+                    &programs
+                        .get(&key)
+                        .with_context(|| format!("plugins/ has no `{key}` program"))?
+                        .program,
+                )
+            }
+        };
+        let setup = RunSetup {
+            policy_dir,
+            program,
+            mode: arm.mode,
+            actor,
+            config: &config,
+        };
+        outcomes.extend(hymes_loop::run(setup, &jobs, |_| bar.inc(1))?);
+    }
+    bar.finish_and_clear();
+    outcomes.sort_by_key(|o| o.index);
+    Ok(outcomes)
+}
+
+#[derive(Debug, Serialize)]
+struct Row {
+    task: String,
+    category: String,
+    episodes: usize,
+    baseline: Score,
+    hymes: Score,
+}
+
+#[derive(Debug, Serialize)]
+struct CategoryRow {
+    category: String,
+    baseline: Score,
+    hymes: Score,
+}
+
+#[derive(Debug, Serialize)]
+struct Overall {
+    baseline: Score,
+    hymes: Score,
+}
+
+#[derive(Debug, Serialize)]
+struct Table {
+    rows: Vec<Row>,
+    categories: Vec<CategoryRow>,
+    overall: Overall,
+}
+
+fn table(tasks: &[Task], baseline: &[EpisodeOutcome], hymes: &[EpisodeOutcome]) -> Table {
+    let of = |outcomes: &[EpisodeOutcome], pred: &dyn Fn(&EpisodeOutcome) -> bool| {
+        let picked: Vec<&EpisodeOutcome> = outcomes.iter().filter(|o| pred(o)).collect();
+        (picked.len(), score(picked))
+    };
+    let rows = tasks
+        .iter()
+        .map(|t| {
+            let (n, b) = of(baseline, &|o| o.task == t.id);
+            let (_, h) = of(hymes, &|o| o.task == t.id);
+            Row {
+                task: t.id.clone(),
+                category: t.category.as_str().into(),
+                episodes: n,
+                baseline: b,
+                hymes: h,
+            }
+        })
+        .collect();
+    let mut categories: Vec<&str> = tasks.iter().map(|t| t.category.as_str()).collect();
+    categories.dedup();
+    let categories = categories
+        .into_iter()
+        .map(|c| CategoryRow {
+            category: c.into(),
+            baseline: of(baseline, &|o| o.category == c).1,
+            hymes: of(hymes, &|o| o.category == c).1,
+        })
+        .collect();
+    Table {
+        rows,
+        categories,
+        overall: Overall {
+            baseline: score(baseline),
+            hymes: score(hymes),
+        },
+    }
+}
+
+fn print_table(t: &Table, left: &str, right: &str) {
+    let pct = |x: f64| format!("{:5.1}", 100.0 * x);
+    println!(
+        "{:<40} {:<13} {:>4}   {:^13}   {:^13}",
+        "task", "category", "eps", left, right
+    );
+    println!(
+        "{:<40} {:<13} {:>4}   {:>5}  {:>5}   {:>5}  {:>5}",
+        "", "", "", "CSR", "TSR", "CSR", "TSR"
+    );
+    for r in &t.rows {
+        println!(
+            "{:<40} {:<13} {:>4}   {}  {}   {}  {}",
+            r.task,
+            r.category,
+            r.episodes,
+            pct(r.baseline.csr),
+            pct(r.baseline.tsr),
+            pct(r.hymes.csr),
+            pct(r.hymes.tsr)
+        );
+    }
+    println!();
+    for c in &t.categories {
+        println!(
+            "{:<40} {:<13} {:>4}   {}  {}   {}  {}",
+            format!("[{}]", c.category),
+            "",
+            "",
+            pct(c.baseline.csr),
+            pct(c.baseline.tsr),
+            pct(c.hymes.csr),
+            pct(c.hymes.tsr)
+        );
+    }
+    println!(
+        "{:<40} {:<13} {:>4}   {}  {}   {}  {}",
+        "[overall]",
+        "",
+        t.rows.iter().map(|r| r.episodes).sum::<usize>(),
+        pct(t.overall.baseline.csr),
+        pct(t.overall.baseline.tsr),
+        pct(t.overall.hymes.csr),
+        pct(t.overall.hymes.tsr)
+    );
+}
+
+/// The tasks of the generalisation table: counts 3 and 4 of every counting task and of the
+/// button, three-object transfers.
+fn generalisation_tasks() -> Vec<Task> {
+    let mut out = Vec::new();
+    for t in registry() {
+        match &t.kind {
+            TaskKind::Pour { .. } | TaskKind::PressCount { .. } => {
+                out.push(t.with_count(3));
+                out.push(t.with_count(4));
+            }
+            TaskKind::Transfer { objects, .. } if objects.len() == 2 => {
+                let third = [
+                    Item::ChocolatePudding,
+                    Item::Butter,
+                    Item::CreamCheese,
+                    Item::Popcorn,
+                ]
+                .into_iter()
+                .find(|i| !objects.contains(i));
+                if let Some(third) = third {
+                    let mut three = objects.clone();
+                    three.push(third);
+                    let mut task = t.with_objects(&three);
+                    task.id = format!("{}-3obj", t.id);
+                    out.push(task);
+                }
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+pub fn bench(args: BenchArgs) -> Result<ExitCode> {
+    let policy_dir = args
+        .common
+        .policy
+        .clone()
+        .unwrap_or_else(hymes_policy::arena_policy_dir);
+    policy_identity(&policy_dir)?;
+    let mut tasks = if args.generalisation {
+        generalisation_tasks()
+    } else {
+        registry()
+    };
+    if !args.tasks.is_empty() {
+        for id in &args.tasks {
+            if !tasks.iter().any(|t| &t.id == id) {
+                bail!("no task {id:?} in this table: `hymes tasks` lists them");
+            }
+        }
+        tasks.retain(|t| args.tasks.contains(&t.id));
+    }
+    if args.ablation && args.tasks.is_empty() {
+        tasks.retain(|t| ABLATION_TASKS.contains(&t.id.as_str()));
+    }
+    let started = Instant::now();
+    let built = build_bundled()?;
+    let mut programs = BTreeMap::new();
+    for (name, path) in &built {
+        programs.insert(
+            name.clone(),
+            load_program(path, args.common.trust.as_deref())?,
+        );
+    }
+    let run = |arm: &Arm| {
+        run_arm(
+            arm,
+            &tasks,
+            args.episodes,
+            args.seed,
+            &programs,
+            &args.common,
+            &policy_dir,
+        )
+    };
+    let hymes = |label: &str, variant, sources| Arm {
+        label: label.into(),
+        mode: Mode::Hymes,
+        variant,
+        sources,
+    };
+    if args.ablation {
+        let arms = [
+            hymes("one-shot P(0)", "-draft", Sources::Both),
+            hymes("vision-only", "", Sources::VisionOnly),
+            hymes("proprio-only", "", Sources::ProprioOnly),
+            hymes("full", "", Sources::Both),
+        ];
+        let mut rows = Vec::new();
+        for arm in &arms {
+            let outcomes = run(arm)?;
+            let s = score(&outcomes);
+            rows.push(AblationRow {
+                variant: arm.label.clone(),
+                episodes: outcomes.len(),
+                csr: s.csr,
+                tsr: s.tsr,
+            });
+        }
+        println!(
+            "{:<16} {:>4}   {:>5}  {:>5}",
+            "variant", "eps", "CSR", "TSR"
+        );
+        for r in &rows {
+            println!(
+                "{:<16} {:>4}   {:5.1}  {:5.1}",
+                r.variant,
+                r.episodes,
+                100.0 * r.csr,
+                100.0 * r.tsr
+            );
+        }
+        println!(
+            "tasks: {}; {:.1}s",
+            tasks
+                .iter()
+                .map(|t| t.id.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+            started.elapsed().as_secs_f64()
+        );
+        if let Some(path) = &args.report {
+            write_json(path, &serde_json::json!({ "ablation": rows }))?;
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    let baseline = run(&Arm {
+        label: "baseline".into(),
+        mode: Mode::Baseline,
+        variant: "",
+        sources: Sources::Both,
+    })?;
+    let steered = run(&hymes("hymes", "", args.common.pace.into()))?;
+    let t = table(&tasks, &baseline, &steered);
+    print_table(&t, "baseline", "HyMeS");
+    let failures: Vec<&EpisodeOutcome> = steered.iter().filter(|o| o.failure.is_some()).collect();
+    if !failures.is_empty() {
+        println!(
+            "{} HyMeS episodes ended by a program failure:",
+            failures.len()
+        );
+        for o in failures.iter().take(10) {
+            if let Some(f) = &o.failure {
+                println!("  {} seed {}: {}: {}", o.task, o.seed, f.kind, f.message);
+            }
+        }
+    }
+    println!(
+        "{} episodes in {:.1}s (seed {})",
+        baseline.len() + steered.len(),
+        started.elapsed().as_secs_f64(),
+        args.seed
+    );
+    if let Some(path) = &args.report {
+        write_json(path, &t)?;
+        println!("report: {}", path.display());
+    }
+    let chart = args.chart.clone().unwrap_or_else(|| match &args.report {
+        Some(r) => r.with_extension("svg"),
+        None => PathBuf::from("target/bench.svg"),
+    });
+    crate::chart::bars(&chart, &t.categories_for_chart(), "TSR by category (%)")
+        .with_context(|| format!("cannot draw {}", chart.display()))?;
+    println!("chart: {}", chart.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Six tasks for the ablation, as the paper's Table 3 uses six: two transfers, two counting, one
+/// sequence, one occlusion.
+const ABLATION_TASKS: [&str; 6] = [
+    "transfer-butter-cheese-plate",
+    "transfer-pudding-cheese-plate",
+    "count-sauce-cookies-drainer",
+    "count-butter-pour-drainer",
+    "sequence-butter-popcorn-basket",
+    "occlusion-butter-chocolate-microwave",
+];
+
+#[derive(Debug, Serialize)]
+struct AblationRow {
+    variant: String,
+    episodes: usize,
+    csr: f64,
+    tsr: f64,
+}
+
+impl Table {
+    fn categories_for_chart(&self) -> Vec<(String, f64, f64)> {
+        self.categories
+            .iter()
+            .map(|c| (c.category.clone(), c.baseline.tsr, c.hymes.tsr))
+            .chain([(
+                "overall".to_string(),
+                self.overall.baseline.tsr,
+                self.overall.hymes.tsr,
+            )])
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_task_has_a_family() {
+        for t in registry().iter().chain(&generalisation_tasks()) {
+            assert!(!family(t).is_empty());
+        }
+        let g = generalisation_tasks();
+        assert!(g.iter().any(|t| t.id.ends_with("-x3")));
+        assert!(g.iter().any(|t| t.id.ends_with("-x4")));
+        assert!(
+            g.iter().any(
+                |t| matches!(&t.kind, TaskKind::Transfer { objects, .. } if objects.len() == 3)
+            )
+        );
+    }
+
+    fn outcome(task: &str, category: &str, csr: f64, tsr: f64) -> EpisodeOutcome {
+        EpisodeOutcome {
+            index: 0,
+            task: task.into(),
+            category: category.into(),
+            seed: 0,
+            mode: Mode::Hymes,
+            csr,
+            tsr,
+            stages: vec![],
+            control_steps: 0,
+            arena_steps: 0,
+            ended: "goal".into(),
+            failure: None,
+            transitions: vec![],
+            fuel_peak: 0,
+            memory_peak: 0,
+            held_chunks: 0,
+            clamped_chunks: 0,
+            digest: String::new(),
+        }
+    }
+
+    #[test]
+    fn table_averages_per_task_category_and_overall() {
+        let tasks: Vec<Task> = registry().into_iter().take(2).collect();
+        let (a, b) = (&tasks[0].id, &tasks[1].id);
+        let c = tasks[0].category.as_str();
+        let base = vec![outcome(a, c, 0.5, 0.0), outcome(b, c, 1.0, 1.0)];
+        let ours = vec![
+            outcome(a, c, 1.0, 1.0),
+            outcome(a, c, 0.5, 0.0),
+            outcome(b, c, 1.0, 1.0),
+        ];
+        let t = table(&tasks, &base, &ours);
+        assert_eq!(t.rows[0].episodes, 1);
+        assert_eq!(
+            t.rows[0].hymes,
+            Score {
+                csr: 0.75,
+                tsr: 0.5
+            }
+        );
+        assert_eq!(t.categories.len(), 1);
+        assert_eq!(
+            t.overall.baseline,
+            Score {
+                csr: 0.75,
+                tsr: 0.5
+            }
+        );
+        let third = 2.0 / 3.0;
+        assert!((t.overall.hymes.tsr - third).abs() < 1e-12);
+        let json = serde_json::to_value(&t).expect("json");
+        for key in ["rows", "categories", "overall"] {
+            assert!(json.get(key).is_some(), "{key}");
+        }
+        assert!(json["rows"][0]["baseline"]["csr"].is_number());
+    }
+}

@@ -1,0 +1,152 @@
+//! The episode loop (hymes-loop): failure handling, determinism, modes. Needs ONNX Runtime
+//! (scripts/setup-onnxruntime) for the committed arena policy.
+
+use hymes_arena::Task;
+use hymes_loop::record::Mode;
+use hymes_loop::{Actor, Job, LoopConfig, LoopError, RunSetup, jobs, run};
+use hymes_runtime::Program;
+
+use crate::hostile::{load, relaxed};
+
+fn transfer() -> Task {
+    Task::by_id("transfer-butter-cheese-plate").unwrap()
+}
+
+/// A short episode budget keeps these tests quick: they are about the loop, not the score.
+fn short(task: Task, steps: u32) -> Task {
+    Task {
+        step_limit: steps,
+        ..task
+    }
+}
+
+fn setup<'a>(
+    program: Option<&'a Program>,
+    mode: Mode,
+    actor: Actor,
+    config: &'a LoopConfig,
+) -> RunSetup<'a> {
+    RunSetup {
+        policy_dir: POLICY.get_or_init(hymes_policy::arena_policy_dir),
+        program,
+        mode,
+        actor,
+        config,
+    }
+}
+
+static POLICY: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
+
+#[test]
+fn a_program_failure_ends_its_episode_and_the_run_goes_on() {
+    let program = load("midway", relaxed()).unwrap();
+    let config = LoopConfig::default();
+    let jobs = jobs(&[short(transfer(), 120)], Some(8), 0);
+    let mut seen = 0;
+    let outcomes = run(
+        setup(Some(&program), Mode::Hymes, Actor::Policy, &config),
+        &jobs,
+        |_| {
+            seen += 1;
+        },
+    )
+    .unwrap();
+    assert_eq!(seen, 8);
+    assert_eq!(outcomes.len(), 8, "every episode has an outcome");
+    let failed: Vec<_> = outcomes.iter().filter(|o| o.failure.is_some()).collect();
+    assert!(
+        !failed.is_empty() && failed.len() < 8,
+        "about half the episodes fail: {} of 8",
+        failed.len()
+    );
+    for o in &failed {
+        let f = o.failure.as_ref().unwrap();
+        assert_eq!(f.kind, "panic", "{f:?}");
+        assert!(f.message.contains("midway"), "{f:?}");
+        // Arena step 40 is control step 10 at 4 executed steps a chunk.
+        assert_eq!(f.control_step, 10, "{f:?}");
+        assert_eq!(o.ended, "failure");
+        assert_eq!(o.control_steps, 10, "nothing runs after the failure");
+    }
+    for o in outcomes.iter().filter(|o| o.failure.is_none()) {
+        assert_eq!(o.ended, "step limit");
+        assert_eq!(o.arena_steps, 120);
+    }
+}
+
+#[test]
+fn an_episode_is_the_same_whatever_runs_beside_it() {
+    let program = load("counting", relaxed()).unwrap();
+    let task = short(Task::by_id("count-sauce-cookies-drainer").unwrap(), 200);
+    let config = LoopConfig {
+        workers: 2,
+        batch: 4,
+        ..LoopConfig::default()
+    };
+    let all = jobs(std::slice::from_ref(&task), Some(6), 0);
+    let together = run(
+        setup(Some(&program), Mode::Hymes, Actor::Policy, &config),
+        &all,
+        |_| {},
+    )
+    .unwrap();
+    let alone = Job {
+        index: 0,
+        ..all[5].clone()
+    };
+    let single = LoopConfig {
+        workers: 1,
+        ..config.clone()
+    };
+    let again = run(
+        setup(Some(&program), Mode::Hymes, Actor::Policy, &single),
+        &[alone],
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(together[5].digest, again[0].digest);
+    assert_eq!(together[5].transitions, again[0].transitions);
+    let digests: std::collections::BTreeSet<_> = together.iter().map(|o| &o.digest).collect();
+    assert_eq!(digests.len(), 6, "different seeds, different episodes");
+}
+
+#[test]
+fn hymes_mode_needs_a_program_the_baseline_none() {
+    let config = LoopConfig::default();
+    let jobs = jobs(&[short(transfer(), 40)], Some(2), 0);
+    let err = run(
+        setup(None, Mode::Hymes, Actor::Policy, &config),
+        &jobs,
+        |_| {},
+    )
+    .unwrap_err();
+    assert!(matches!(err, LoopError::NoProgram), "{err}");
+    let outcomes = run(
+        setup(None, Mode::Baseline, Actor::Policy, &config),
+        &jobs,
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(outcomes.len(), 2);
+    for o in &outcomes {
+        assert_eq!(o.mode, Mode::Baseline);
+        assert!(o.failure.is_none() && o.transitions.is_empty());
+        assert_eq!(o.arena_steps, 40);
+    }
+}
+
+#[test]
+fn a_missing_policy_is_a_clear_error() {
+    let config = LoopConfig::default();
+    let jobs = jobs(&[short(transfer(), 40)], Some(1), 0);
+    let setup = RunSetup {
+        policy_dir: std::path::Path::new("no/such/policy"),
+        program: None,
+        mode: Mode::Baseline,
+        actor: Actor::Policy,
+        config: &config,
+    };
+    let err = run(setup, &jobs, |_| {}).unwrap_err();
+    assert!(matches!(err, LoopError::Policy { .. }), "{err}");
+    assert!(err.to_string().contains("no/such/policy"), "{err}");
+}
