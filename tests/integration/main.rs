@@ -4,5 +4,6 @@
 #![allow(clippy::unwrap_used)]
 
 mod arena_programs;
+mod episode_loop;
 mod hostile;
 mod sandbox;
