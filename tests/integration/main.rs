@@ -6,4 +6,5 @@
 mod arena_programs;
 mod episode_loop;
 mod hostile;
+mod programs;
 mod sandbox;
