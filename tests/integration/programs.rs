@@ -4,27 +4,22 @@
 //! - `init` on the arena's first program observation builds exactly the arena's stages, for every
 //!   registry task and seed, counts 3 and 4 and three-object transfers, and binds what must be
 //!   remembered (the arena's `ground_truth().hidden`);
-//! - driven by the arena's expert, with select, verify (PACE's k-of-w vote, a simulated VLM) and
-//!   update every control step of 4 arena steps, a program's active stage follows the arena's
-//!   (never ahead, a few control steps behind) and its reach target is what the expert goes for.
+//! - run by the episode loop (hymes-loop) with the arena's expert as the actor (PACE with the
+//!   simulated VLM, the loop's defaults), a program's active stage follows the arena's (never
+//!   ahead, a few control steps behind) and its reach target is what the expert goes for.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use hymes_arena::{Arena, Expert, Item, Task, TaskKind, registry};
-use hymes_loop::{
-    Pace, PaceConfig, PaceEvidence, SimulatedVlm, Vlm, VlmErrorModel, VlmQuery, convert,
-};
-use hymes_runtime::types::{
-    Chunk, Constraint, Evidence, Memory, Target, TermKind, Value, Vec3, VlmVerdict,
-};
+use hymes_arena::{Arena, Item, Task, TaskKind, registry};
+use hymes_loop::record::Mode;
+use hymes_loop::{Actor, Finished, LoopConfig, RunSetup, convert, jobs, run};
+use hymes_runtime::types::{Constraint, Memory, Observation, Target, TermKind, Value, Vec3};
 use hymes_runtime::{Program, Sandbox};
 use hymes_tests::fixtures;
 
-/// Arena steps per control step (the host executes the first 4 rows of each chunk).
-const EXECUTE: usize = 4;
-/// A VLM question every this many control steps (the host loop's default).
-const VLM_EVERY: u32 = 2;
+/// Episodes per configuration in the expert runs.
+const EXPERT_EPISODES: u32 = 3;
 /// How far a program may trail the arena on one stage, control steps.
 const MAX_LAG: u32 = 16;
 /// A reach target must be within this of what the expert goes for, in the table plane, metres.
@@ -210,263 +205,181 @@ fn reach_point(c: &Constraint) -> Option<Vec3> {
     })
 }
 
-fn item_xy(arena: &Arena, name: &str) -> Option<[f64; 2]> {
-    let truth = arena.ground_truth();
-    let item = truth.items.iter().find(|i| i.name == name)?;
-    Some([item.position_m[0], item.position_m[1]])
+fn xy(obs: &Observation, name: &str) -> Option<[f64; 2]> {
+    let k = obs.keypoints.iter().find(|k| k.name == name)?;
+    Some([k.position.x, k.position.y])
 }
 
-/// Where the expert goes during the arena's stage `name`, in the table plane; `None` where a
-/// program may leave the policy unsteered (opening and closing a door).
-fn expert_goes_for(arena: &Arena, name: &str) -> Option<[f64; 2]> {
-    let words: Vec<&str> = name.split(' ').collect();
+/// Where the expert goes during the arena's stage `name`, in the table plane, read off the
+/// observation `now` (and the first one, for where something used to be); `None` where a program
+/// may leave the policy unsteered (opening and closing a door).
+fn expert_goes_for(
+    task: &Task,
+    name: &str,
+    now: &Observation,
+    first: &Observation,
+) -> Option<[f64; 2]> {
     if let Some(rest) = name.strip_prefix("pick ") {
-        return item_xy(arena, rest.trim_end_matches(" again"));
+        return xy(now, rest.trim_end_matches(" again"));
     }
     if let Some(rest) = name.strip_prefix("lift ") {
-        return item_xy(arena, rest);
+        return xy(now, rest);
     }
-    if name.starts_with("place ") && name.ends_with(" was") {
-        let origin = arena.ground_truth().hidden.get("origin")?.clone();
-        let (x, y) = origin.split_once(',')?;
-        return Some([x.parse().ok()?, y.parse().ok()?]);
+    if let Some((_, other)) = name
+        .strip_suffix(" was")
+        .and_then(|r| r.split_once(" where "))
+    {
+        return xy(first, other);
     }
     if let Some((_, container)) = name
         .strip_prefix("place ")
         .and_then(|r| r.split_once(" in "))
     {
-        return item_xy(arena, container);
+        return xy(now, container);
     }
     if let Some((_, pad)) = name.split_once(" back on ") {
-        return item_xy(arena, pad);
+        return xy(now, pad);
     }
-    match words.first() {
-        Some(&"pour") => match &arena.task().kind {
-            TaskKind::Pour { target, .. } => item_xy(arena, target.name()),
+    if name.starts_with("pour ") {
+        return match &task.kind {
+            TaskKind::Pour { target, .. } => xy(now, target.name()),
             _ => None,
-        },
-        Some(&"press") => item_xy(arena, "button"),
-        _ => None,
+        };
     }
+    if name.starts_with("press ") {
+        return xy(now, "button");
+    }
+    None
 }
 
-/// A control step where the program steered somewhere other than where the expert went.
-#[derive(Debug)]
-#[allow(dead_code)] // read through Debug in failure messages
-struct Miss {
-    control_step: u32,
-    stage: String,
-    target: Option<[f64; 3]>,
-    expected: [f64; 2],
-}
-
-/// One episode's record of how the program followed the arena.
-#[derive(Debug, Default)]
-struct Tracking {
-    /// Per stage: control step at which the arena completed it, and at which the program did.
-    arena_done: Vec<Option<u32>>,
-    program_done: Vec<Option<u32>>,
-    /// (control step, program stage, arena stage) where the program was ahead of the arena.
-    ahead: Vec<(u32, u32, usize)>,
-    /// Where the reach target missed the expert's goal.
-    off_target: Vec<Miss>,
-    steered_steps: u32,
-    goal: bool,
-    finished: bool,
-}
-
-/// Drive `task` with the expert, calling the program as the host loop does.
-fn track(task: &Task, seed: u64, program: &mut Program) -> Tracking {
-    let mut arena = Arena::new(task, seed);
-    let mut expert = Expert::new(&arena);
-    let mut vlm = SimulatedVlm::new(VlmErrorModel::default(), seed ^ 0x5eed);
-    let mut pace = Pace::new(PaceConfig::default());
-    let mut obs = convert::observation(&arena.program_observation());
-    let mut memory = program.init(&task.instruction, &obs).unwrap();
-    let stages = arena.stages().len();
-    let mut t = Tracking {
-        arena_done: vec![None; stages],
-        program_done: vec![None; stages],
-        ..Tracking::default()
-    };
-    let mut settle = 0;
-    let mut step = 0u32;
-    while !arena.is_done() && settle < 40 {
-        let constraint = program.select(&memory, &obs, &task.instruction).unwrap();
-        // The expert goes for its active stage's target; check the program steers there when
-        // both are at the same stage.
-        let arena_stage = arena.stage_progress().iter().filter(|d| **d).count();
-        if arena_stage == memory.active as usize
-            && let Some(stage) = arena.active_stage()
-            && let Some(expected) = expert_goes_for(&arena, &stage.name)
+/// What was wrong with one expert-driven episode, if anything.
+fn judge_episode(task: &Task, f: &Finished) -> Vec<String> {
+    let mut why = Vec::new();
+    let o = &f.outcome;
+    if let Some(failure) = &o.failure {
+        why.push(format!("program failure {failure:?}"));
+    }
+    if o.tsr < 1.0 {
+        why.push(format!("goal not reached ({}): {:?}", o.ended, o.stages));
+    }
+    let stages = f.meta.stages.len();
+    let last = f.steps.last().map_or(0, |s| s.control_step);
+    let mut arena_done = vec![None; stages];
+    let mut program_done = vec![None; stages];
+    let mut completed_before = 0;
+    let mut observation = &f.meta.first_observation;
+    let (mut steered, mut off) = (0, Vec::new());
+    for step in &f.steps {
+        // R_t was selected on s_t and o_t, with the arena at `completed_before` stages.
+        if let (Some(memory), Some(constraint)) = (&step.memory, &step.constraint)
+            && memory.active as usize == completed_before
+            && let Some(name) = f.meta.stages.get(completed_before)
+            && let Some(expected) =
+                expert_goes_for(task, name, observation, &f.meta.first_observation)
         {
-            let target = reach_point(&constraint);
+            let target = reach_point(constraint);
             let hit = target.is_some_and(|p| {
                 ((p.x - expected[0]).powi(2) + (p.y - expected[1]).powi(2)).sqrt() <= TARGET_XY_M
             });
             if hit {
-                t.steered_steps += 1;
+                steered += 1;
             } else {
-                t.off_target.push(Miss {
-                    control_step: step,
-                    stage: stage.name.clone(),
-                    target: target.map(|p| [p.x, p.y, p.z]),
+                off.push((
+                    step.control_step,
+                    name.clone(),
+                    target.map(|p| [p.x, p.y, p.z]),
                     expected,
-                });
+                ));
             }
         }
-        // Execute one control step of the expert.
-        let mut proprio = Vec::new();
-        let mut values = Vec::new();
-        for _ in 0..EXECUTE {
-            let a = expert.act(&arena);
-            arena.step(&a);
-            values.extend(a.iter().map(|v| *v as f32));
-            proprio.push(convert::proprio(&arena.program_observation().proprio));
+        let completed = step.truth.iter().filter(|(_, done)| *done).count();
+        for done in arena_done.iter_mut().take(completed) {
+            done.get_or_insert(step.control_step);
         }
-        obs = convert::observation(&arena.program_observation());
-        for (k, done) in arena.stage_progress().iter().enumerate() {
-            if *done && t.arena_done[k].is_none() {
-                t.arena_done[k] = Some(step);
+        if let Some(after) = &step.memory_after {
+            for done in program_done.iter_mut().take(after.active as usize) {
+                done.get_or_insert(step.control_step);
+            }
+            if after.active as usize > completed {
+                why.push(format!(
+                    "ahead of the arena at control step {}: stage {} of {completed} done",
+                    step.control_step, after.active
+                ));
             }
         }
-        // PACE: VLM answers that arrived, a new question when due, verify, vote, update.
-        let stage = memory.plan.get(memory.active as usize).cloned();
-        let mut event = false;
-        if let Some(stage) = stage {
-            let verdict = vlm
-                .poll(step)
-                .into_iter()
-                .rev()
-                .find(|a| {
-                    a.stage == memory.active && Some(&a.question) == stage.verify.question.as_ref()
-                })
-                .and_then(|a| {
-                    a.done.map(|done| VlmVerdict {
-                        question: a.question.clone(),
-                        done,
-                        confidence: 1.0,
-                    })
-                });
-            if let Some(question) = &stage.verify.question
-                && step.is_multiple_of(VLM_EVERY)
-            {
-                let truth = arena
-                    .stages()
-                    .iter()
-                    .zip(arena.stage_progress())
-                    .find(|(s, _)| s.name == stage.name)
-                    .map(|(_, done)| done);
-                vlm.ask(VlmQuery {
-                    step,
-                    stage: memory.active,
-                    question: question.clone(),
-                    frames: Vec::new(),
-                    truth,
-                });
+        completed_before = completed;
+        observation = &step.observation;
+    }
+    for k in 0..stages {
+        match (arena_done[k], program_done[k]) {
+            (Some(a), Some(p)) if p > a + MAX_LAG => {
+                why.push(format!(
+                    "{:?}: {} control steps behind",
+                    f.meta.stages[k],
+                    p - a
+                ));
             }
-            let evidence = Evidence {
-                step: arena.step_index(),
-                proprio,
-                chunks: vec![Chunk {
-                    horizon: EXECUTE as u32,
-                    dim: 6,
-                    values,
-                }],
-                keypoints: obs.keypoints.clone(),
-                vlm: verdict,
-            };
-            let judgment = program.verify(&memory, &evidence).unwrap();
-            let decision = pace.judge(
-                memory.active,
-                stage.verify.k,
-                stage.verify.w,
-                PaceEvidence {
-                    program_done: judgment.done,
-                    proprio: judgment.proprio,
-                    vlm: evidence.vlm.as_ref().map(|v| v.done),
-                },
-            );
-            event = decision.event;
-        }
-        let before = memory.active;
-        memory = program.update(&memory, event, &obs).unwrap();
-        for k in before..memory.active {
-            if let Some(slot) = t.program_done.get_mut(k as usize) {
-                *slot = Some(step);
+            // The episode ends when the arena's goal holds: a stage done in its last control
+            // steps may not have been verified yet.
+            (Some(a), None) if last > a + MAX_LAG => {
+                why.push(format!("{:?}: never verified", f.meta.stages[k]));
             }
-        }
-        let arena_completed = arena.stage_progress().iter().filter(|d| **d).count();
-        if memory.active as usize > arena_completed {
-            t.ahead.push((step, memory.active, arena_completed));
-        }
-        step += 1;
-        if memory.active as usize >= memory.plan.len() {
-            // The host loop ends an episode when the plan is done.
-            t.finished = true;
-            break;
-        }
-        if expert.is_finished() {
-            settle += 1;
+            _ => {}
         }
     }
-    t.goal = arena.goal_reached();
-    t
+    if !off.is_empty() {
+        why.push(format!(
+            "off the expert's target (step, stage, target, expected): {off:?}"
+        ));
+    }
+    if steered == 0 {
+        why.push("never steered toward the expert's target".into());
+    }
+    why
 }
 
 #[test]
-fn programs_follow_the_expert_stage_by_stage_and_steer_where_it_goes() {
-    let mut report = Vec::new();
+fn programs_run_by_the_loop_with_the_expert_follow_its_stages_and_steer_where_it_goes() {
+    let config = LoopConfig {
+        record_steps: true,
+        ..LoopConfig::default()
+    };
+    let policy_dir = hymes_policy::arena_policy_dir();
+    let tasks = configurations();
     let mut failures = Vec::new();
-    let mut programs: BTreeMap<&str, Program> = BTreeMap::new();
-    for task in configurations() {
-        let program = programs
-            .entry(family(&task))
-            .or_insert_with(|| load(family(&task), false));
-        for seed in 0..3 {
-            let t = track(&task, seed, program);
-            let lags: Vec<i64> = t
-                .arena_done
-                .iter()
-                .zip(&t.program_done)
-                .map(|(a, p)| match (a, p) {
-                    (Some(a), Some(p)) => i64::from(*p) - i64::from(*a),
-                    _ => i64::MAX,
-                })
-                .collect();
-            let worst = lags.iter().copied().max().unwrap_or(0);
-            report.push(format!(
-                "{} seed {seed}: finished {} goal {} lags {lags:?} steered {} off {}",
-                task.id,
-                t.finished,
-                t.goal,
-                t.steered_steps,
-                t.off_target.len()
-            ));
-            let mut why = Vec::new();
-            if !t.finished {
-                why.push("the program never completed its plan".to_string());
-            }
-            if !t.goal {
-                why.push("the arena's goal was not reached".to_string());
-            }
-            if !t.ahead.is_empty() {
-                why.push(format!("ahead of the arena at {:?}", t.ahead));
-            }
-            if worst > i64::from(MAX_LAG) {
-                why.push(format!("lags {lags:?} beyond {MAX_LAG}"));
-            }
-            if !t.off_target.is_empty() {
-                why.push(format!("off target {:?}", t.off_target));
-            }
-            if t.steered_steps == 0 {
-                why.push("never steered toward the expert's goal".to_string());
-            }
-            if !why.is_empty() {
-                failures.push(format!("{} seed {seed}: {}", task.id, why.join("; ")));
+    let mut episodes = 0;
+    for name in [
+        "transfer",
+        "counting",
+        "microwave",
+        "observe-pick",
+        "put-back",
+    ] {
+        let program = load(name, false);
+        let mine: Vec<Task> = tasks
+            .iter()
+            .filter(|t| family(t) == name)
+            .cloned()
+            .collect();
+        let jobs = jobs(&mine, Some(EXPERT_EPISODES), 0);
+        let setup = RunSetup {
+            policy_dir: &policy_dir,
+            program: Some(&program),
+            mode: Mode::Hymes,
+            actor: Actor::Expert,
+            config: &config,
+        };
+        let mut finished = Vec::new();
+        run(setup, &jobs, |f| finished.push(f.clone())).unwrap();
+        assert_eq!(finished.len(), jobs.len());
+        for f in &finished {
+            episodes += 1;
+            let task = &jobs[f.meta.index as usize].task;
+            for why in judge_episode(task, f) {
+                failures.push(format!("{} seed {}: {why}", task.id, f.meta.seed));
             }
         }
     }
-    println!("{}", report.join("\n"));
+    assert_eq!(episodes, tasks.len() * EXPERT_EPISODES as usize);
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
