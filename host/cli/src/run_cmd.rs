@@ -146,7 +146,10 @@ pub fn plugins_dir() -> Result<PathBuf> {
 /// Builds the plugins workspace (cargo skips what is up to date) and returns each program's
 /// component by family (`transfer`, `counting-draft`, ...).
 pub fn build_bundled() -> Result<BTreeMap<String, PathBuf>> {
-    let dir = plugins_dir()?;
+    let dir = plugins_dir()?
+        .canonicalize()
+        .context("cannot resolve plugins/")?;
+    // Absolute: cargo runs inside plugins/.
     let target = dir.join("..").join(PROGRAMS_TARGET);
     let built = crate::build::build_components(&dir, Some(&target), Duration::from_secs(900))
         .context("cannot build the bundled programs")?;
