@@ -16,6 +16,7 @@ pub mod check;
 pub mod replay_cmd;
 pub mod run_cmd;
 pub mod train_cmd;
+pub mod validate_cmd;
 
 /// hymes: a sandboxed runtime for memory programs that steer frozen robot policies.
 #[derive(Debug, Parser)]
@@ -55,6 +56,10 @@ enum Command {
     Bench(run_cmd::BenchArgs),
     /// Re-run a program's verify and update on a trace's recorded evidence.
     Replay(replay_cmd::Args),
+    /// Validate a candidate program for CI: load, trust, limits, determinism, scores, reference.
+    Validate(validate_cmd::ValidateArgs),
+    /// Combine `validate --shard` reports into the report one machine would have written.
+    Merge(validate_cmd::MergeArgs),
 }
 
 /// Run the command line; the binary's `main`.
@@ -82,6 +87,8 @@ pub fn main() -> ExitCode {
         Command::Run(args) => run_cmd::run(args),
         Command::Bench(args) => run_cmd::bench(args),
         Command::Replay(args) => replay_cmd::run(args),
+        Command::Validate(args) => validate_cmd::validate(args),
+        Command::Merge(args) => validate_cmd::merge(args),
     };
     match result {
         Ok(code) => code,
