@@ -8,8 +8,9 @@
 //! - "press the button as many times as the card shows" (the count is on a cue card that is gone
 //!   after the first steps: `init` reads it and binds it)
 //!
-//! What must be remembered: how many pours or presses are done (the policy's observation is the
-//! same before the first and after the last), and the count itself when only the card showed it.
+//! What must be remembered: how many pours or presses are done (counter `done`; the policy's
+//! observation is the same before the first and after the last), and the count itself (binding
+//! `pours` or `presses`; `cue` holds the card's text when only the card showed it).
 //! Each pour and press is counted once by a re-arming latch: a pour re-arms when the bottle is
 //! turned back, a press when the fingertip has lifted.
 //!
@@ -153,7 +154,7 @@ fn pour_plan(instruction: &str, obs: &Observation) -> Result<Memory, String> {
         memory.remember_position(obs, object);
     }
     memory.remember_position(obs, &bottle);
-    memory.set_counter("pours done", 0);
+    memory.set_counter("done", 0);
     Ok(memory)
 }
 
@@ -180,8 +181,16 @@ fn press_plan(instruction: &str, obs: &Observation) -> Result<Memory, String> {
     }
     memory.bind_number("presses", f64::from(count));
     memory.bind_text("button", &button);
-    memory.set_counter("presses done", 0);
+    memory.set_counter("done", 0);
     Ok(memory)
+}
+
+/// How many pours or presses the task asks for.
+fn repetitions(memory: &Memory) -> f64 {
+    memory
+        .number("pours")
+        .or_else(|| memory.number("presses"))
+        .unwrap_or(0.0)
 }
 
 /// The pour target's keypoint now.
@@ -296,15 +305,15 @@ impl Program for Counting {
                     memory.bind_number("grasp roll", obs.proprio.wrist_roll());
                 }
                 Some(Skill::Pour { .. }) => {
-                    let done = memory.increment("pours done");
+                    let done = memory.increment("done");
                     memory.set_latch("poured", false);
                     memory.disarm("pour");
-                    info(&format!("pour {done} done"));
+                    info(&format!("repetition {done} of {}", repetitions(&memory)));
                 }
                 Some(Skill::Press { .. }) => {
-                    let done = memory.increment("presses done");
+                    let done = memory.increment("done");
                     memory.disarm("press");
-                    info(&format!("press {done} done"));
+                    info(&format!("repetition {done} of {}", repetitions(&memory)));
                 }
                 _ => {}
             }
