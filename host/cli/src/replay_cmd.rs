@@ -3,7 +3,8 @@
 //! stage transitions.
 //!
 //! Without `--program` the program that recorded the trace is looked for by the name its run
-//! header gives (next to the trace, then as given) and accepted only when its sha256 matches.
+//! header gives (next to the trace, as given, then among the bundled programs `hymes run` builds)
+//! and accepted only when its sha256 matches.
 //! With `--program` another file may be given: when its digest differs, a warning says so and the
 //! replay starts from that program's own `init`. Exit 0: every episode replays the same
 //! transitions; 1: some episode differs; 2: the replay cannot run.
@@ -114,8 +115,8 @@ fn read(path: &Path, recover: bool) -> Result<Trace> {
     Ok(recovered.trace)
 }
 
-/// The recording program by the name in the run header: next to the trace, then as given; the
-/// first file whose sha256 matches.
+/// The recording program by the name in the run header: next to the trace, as given, then among
+/// the bundled programs; the first file whose sha256 matches.
 fn locate(trace: &Path, recorded: Option<&Identity>) -> Result<(PathBuf, Vec<u8>)> {
     let Some(id) = recorded else {
         bail!(
@@ -130,6 +131,13 @@ fn locate(trace: &Path, recorded: Option<&Identity>) -> Result<(PathBuf, Vec<u8>
         candidates.push(dir.join(file));
     }
     candidates.push(name.to_path_buf());
+    if let (Ok(plugins), Some(file)) = (crate::run_cmd::plugins_dir(), name.file_name()) {
+        candidates.push(
+            plugins
+                .join("../target/programs/wasm32-wasip2/release")
+                .join(file),
+        );
+    }
     for candidate in candidates {
         if let Ok(bytes) = std::fs::read(&candidate)
             && same_digest(&id.digest, &sha256_hex(&bytes))
@@ -138,8 +146,8 @@ fn locate(trace: &Path, recorded: Option<&Identity>) -> Result<(PathBuf, Vec<u8>
         }
     }
     bail!(
-        "{} was recorded by {} (sha256 {}), and no file by that name next to it has that digest: \
-         pass --program <p.wasm>",
+        "{} was recorded by {} (sha256 {}), and no file by that name next to it or among the \
+         bundled programs has that digest: pass --program <p.wasm>",
         trace.display(),
         id.name,
         id.digest
