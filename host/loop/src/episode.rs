@@ -335,6 +335,12 @@ impl<'a> Worker<'a> {
         loop {
             let active: Vec<usize> = (0..slots.len()).filter(|i| slots[*i].live()).collect();
             if active.is_empty() {
+                // Episodes that ended before any step (every init in the block failed).
+                for slot in &mut slots {
+                    if let Some(finished) = slot.finish_if_done(setup) {
+                        let _ = tx.send(Ok(finished));
+                    }
+                }
                 break;
             }
             // C: each episode's constraint, grounded.
