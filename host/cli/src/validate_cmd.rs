@@ -431,6 +431,18 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
         };
         let mut outcomes = hymes_loop::run(setup, jobs, |_| {})?;
         outcomes.sort_by_key(|o| o.index);
+        // Every job must have its outcome, or the checks would pass on fewer episodes.
+        if let Some(j) = jobs
+            .iter()
+            .find(|j| !outcomes.iter().any(|o| o.index == j.index))
+        {
+            bail!(
+                "the loop returned no outcome for {} seed {} (episode {})",
+                j.task.id,
+                j.seed,
+                j.index
+            );
+        }
         Ok(outcomes)
     };
     let mut outcomes = Vec::new();

@@ -199,6 +199,48 @@ fn a_candidate_that_traps_in_one_episode_fails_naming_it() {
 }
 
 #[test]
+fn a_candidate_that_refuses_or_panics_at_init_fails_limits() {
+    let dir = scratch("init");
+    // `panic` panics in init; the transfer program refuses the button task's instruction.
+    for (name, expected) in [
+        (
+            "panic",
+            "real-button-count seed 0 (episode 0): panic at control step 0",
+        ),
+        (
+            "transfer",
+            "real-button-count seed 0 (episode 0): refused at control step 0",
+        ),
+    ] {
+        let path = if name == "transfer" {
+            fixtures()
+                .path("counting")
+                .with_file_name("hymes_plugin_transfer.wasm")
+        } else {
+            fixtures().path(name)
+        };
+        let report = dir.join(format!("{name}.json"));
+        let run = hymes(&[
+            "validate".into(),
+            s(&path),
+            "--tasks".into(),
+            "real-button-count".into(),
+            "--episodes".into(),
+            "1".into(),
+            "--report".into(),
+            s(&report),
+        ]);
+        assert_eq!(run.code, 1, "{name}: {}{}", run.stdout, run.stderr);
+        let r = json(&report);
+        assert_eq!(r["outcomes"].as_array().unwrap().len(), 1, "{name}");
+        let limits = check(&r, "limits");
+        assert_eq!(limits["status"], "fail", "{name}");
+        let reason = limits["reason"].as_str().unwrap();
+        assert!(reason.contains(expected), "{name}: {reason}");
+    }
+}
+
+#[test]
 fn bad_arguments_exit_2() {
     let dir = scratch("args");
     let report = dir.join("r.json");
