@@ -241,6 +241,74 @@ fn a_candidate_that_refuses_or_panics_at_init_fails_limits() {
 }
 
 #[test]
+fn scores_and_the_reference_are_checked_against_their_thresholds() {
+    let dir = scratch("scores");
+    let (counting, midway) = (fixtures().path("counting"), fixtures().path("midway"));
+    // The scripted expert moves the arm: the counting program then presses the count (TSR 1),
+    // midway never completes a stage (TSR 0).
+    let validate = |program: &Path, extra: &[&str], report: &Path| {
+        let mut args: Vec<String> = vec![
+            "validate".into(),
+            s(program),
+            "--tasks".into(),
+            "real-button-count".into(),
+            "--episodes".into(),
+            "2".into(),
+            "--expert".into(),
+            "--report".into(),
+            s(report),
+        ];
+        args.extend(extra.iter().map(|a| a.to_string()));
+        hymes(&args)
+    };
+    let report = dir.join("good.json");
+    let c = s(&counting);
+    let run = validate(
+        &counting,
+        &["--min-tsr", "1", "--min-csr", "1", "--reference", &c],
+        &report,
+    );
+    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+    let r = json(&report);
+    assert_eq!(check(&r, "scores")["status"], "pass");
+    assert_eq!(check(&r, "reference")["status"], "pass");
+
+    let report = dir.join("worse.json");
+    let run = validate(
+        &midway,
+        &[
+            "--min-tsr",
+            "0.5",
+            "--reference",
+            &c,
+            "--max-regression",
+            "0.5",
+        ],
+        &report,
+    );
+    assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
+    let r = json(&report);
+    let scores = check(&r, "scores");
+    assert_eq!(scores["status"], "fail");
+    assert!(
+        scores["reason"]
+            .as_str()
+            .unwrap()
+            .contains("TSR 0.000 (min 0.500)"),
+        "{scores}"
+    );
+    let reference = check(&r, "reference");
+    assert_eq!(reference["status"], "fail");
+    assert!(
+        reference["reason"]
+            .as_str()
+            .unwrap()
+            .contains("regression 1.000 (max 0.500)"),
+        "{reference}"
+    );
+}
+
+#[test]
 fn bad_arguments_exit_2() {
     let dir = scratch("args");
     let report = dir.join("r.json");
