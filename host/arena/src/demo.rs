@@ -335,8 +335,13 @@ pub fn demo_file_name(task: &Task, seed: u64) -> String {
 /// Run the expert on `task`'s demo configuration with `seed` and write the episode to `path`.
 /// Returns the summary (the file is written whatever the outcome; callers keep successes).
 pub fn record_demo(task: &Task, seed: u64, path: &Path) -> Result<DemoSummary, DemoError> {
-    let task = task.demo_variant();
-    let mut arena = Arena::new(&task, seed);
+    record_configuration(&task.demo_variant(), seed, path)
+}
+
+/// As [`record_demo`], on `task` exactly as given (not its demo variant): demonstrations of the
+/// evaluation configuration itself, e.g. two pours under the instruction that says twice.
+pub fn record_configuration(task: &Task, seed: u64, path: &Path) -> Result<DemoSummary, DemoError> {
+    let mut arena = Arena::new(task, seed);
     let mut expert = Expert::new(&arena);
     let mut writer = DemoWriter::create(path, &DemoHeader::for_episode(&arena))?;
     while !arena.is_done() && !expert.is_finished() {

@@ -5,7 +5,7 @@ use std::{io::Write, path::PathBuf, process::ExitCode};
 use anyhow::{Context, Result, bail};
 use hymes_arena::{
     Task,
-    demo::{DEMO_SEED_BASE, demo_file_name, record_demo},
+    demo::{DEMO_SEED_BASE, demo_file_name, record_configuration, record_demo},
     registry, score_expert,
 };
 use indicatif::{ProgressBar, ProgressStyle};
@@ -46,6 +46,10 @@ pub struct DemosArgs {
     /// the single-object variant the arena policy is trained on).
     #[arg(long, value_delimiter = ',')]
     objects: Vec<String>,
+    /// Record the task's own configuration (e.g. two pours) instead of its demo variant (one
+    /// pour, at most two presses).
+    #[arg(long)]
+    as_is: bool,
 }
 
 /// The catalogue items called `names`.
@@ -208,7 +212,11 @@ pub fn demos(args: DemosArgs) -> Result<ExitCode> {
         for k in 0..u64::from(args.episodes) {
             let seed = DEMO_SEED_BASE + k;
             let path = args.out.join(demo_file_name(task, seed));
-            let summary = record_demo(task, seed, &path)?;
+            let summary = if args.as_is {
+                record_configuration(task, seed, &path)?
+            } else {
+                record_demo(task, seed, &path)?
+            };
             if summary.tsr < 1.0 {
                 // keep only successful demonstrations
                 std::fs::remove_file(&path)

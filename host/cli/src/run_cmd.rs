@@ -205,6 +205,26 @@ pub fn load_program(path: &Path, trust: Option<&Path>) -> Result<Loaded> {
     })
 }
 
+/// The motor policy a task runs by default: its own fine-tuned arena policy
+/// (`host/policy/assets/arena-policies/<task id>`, as the paper fine-tunes its VLA per task), else
+/// its family's (`arena-policies/<family>`), else the single committed arena policy; `--policy`
+/// overrides them all.
+pub fn policy_for(task: &Task, chosen: Option<&Path>) -> PathBuf {
+    if let Some(dir) = chosen {
+        return dir.to_path_buf();
+    }
+    let single = hymes_policy::arena_policy_dir();
+    let root = single.parent().map(|p| p.join("arena-policies"));
+    // The task's own fine-tuned policy (by base id: `-x3` and `-3obj` variants share it), then its
+    // family's, then the single arena policy.
+    let base = task.id.split("-x").next().unwrap_or(&task.id);
+    let base = base.strip_suffix("-3obj").unwrap_or(base);
+    root.into_iter()
+        .flat_map(|r| [r.join(base), r.join(family(task))])
+        .find(|d| d.join("policy.toml").is_file())
+        .unwrap_or(single)
+}
+
 fn policy_identity(dir: &Path) -> Result<Identity> {
     let manifest = hymes_policy::Manifest::load(dir)
         .map_err(|e| anyhow::anyhow!("cannot load the policy {}: {e}", dir.display()))?;
@@ -283,11 +303,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     let Some(task) = Task::by_id(&args.task) else {
         bail!("no task {:?}: `hymes tasks` lists them", args.task);
     };
-    let policy_dir = args
-        .common
-        .policy
-        .clone()
-        .unwrap_or_else(hymes_policy::arena_policy_dir);
+    let policy_dir = policy_for(&task, args.common.policy.as_deref());
     let policy = policy_identity(&policy_dir)?;
     let mode = if args.baseline {
         Mode::Baseline
@@ -438,7 +454,6 @@ fn run_arm(
     seed: u64,
     programs: &BTreeMap<String, Loaded>,
     common: &Common,
-    policy_dir: &Path,
 ) -> Result<Vec<EpisodeOutcome>> {
     let mut config = config(common, false, None);
     config.pace.sources = arm.sources;
@@ -476,8 +491,10 @@ fn run_arm(
                 )
             }
         };
+        let Some(first) = jobs.first() else { continue };
+        let policy_dir = policy_for(&first.task, common.policy.as_deref());
         let setup = RunSetup {
-            policy_dir,
+            policy_dir: &policy_dir,
             program,
             mode: arm.mode,
             actor,
@@ -639,12 +656,6 @@ fn generalisation_tasks() -> Vec<Task> {
 }
 
 pub fn bench(args: BenchArgs) -> Result<ExitCode> {
-    let policy_dir = args
-        .common
-        .policy
-        .clone()
-        .unwrap_or_else(hymes_policy::arena_policy_dir);
-    policy_identity(&policy_dir)?;
     let mut tasks = if args.generalisation {
         generalisation_tasks()
     } else {
@@ -660,6 +671,9 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     }
     if args.ablation && args.tasks.is_empty() {
         tasks.retain(|t| ABLATION_TASKS.contains(&t.id.as_str()));
+    }
+    for task in &tasks {
+        policy_identity(&policy_for(task, args.common.policy.as_deref()))?;
     }
     let started = Instant::now();
     let built = build_bundled()?;
@@ -678,7 +692,6 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
             args.seed,
             &programs,
             &args.common,
-            &policy_dir,
         )
     };
     let hymes = |label: &str, variant, sources| Arm {
