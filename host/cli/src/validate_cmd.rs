@@ -338,11 +338,34 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
         }
     }
     let tasks = pick_tasks(&args.tasks, &args.program, &bytes)?;
-    let policy_dir = args
-        .policy
-        .clone()
-        .unwrap_or_else(hymes_policy::arena_policy_dir);
-    let policy = policy_identity(&policy_dir)?;
+    // Each task runs its own fine-tuned policy (see `run_cmd::policy_for`); the report names them
+    // all through one identity: the sorted, distinct digests hashed together.
+    let policy_of =
+        |task: &hymes_arena::Task| crate::run_cmd::policy_for(task, args.policy.as_deref());
+    let mut identities = Vec::new();
+    for task in &tasks {
+        let id = policy_identity(&policy_of(task))?;
+        if !identities.contains(&id) {
+            identities.push(id);
+        }
+    }
+    identities.sort_by(|a, b| a.digest.cmp(&b.digest));
+    let policy = match identities.as_slice() {
+        [one] => one.clone(),
+        many => Identity {
+            name: many
+                .iter()
+                .map(|i| i.name.as_str())
+                .collect::<Vec<_>>()
+                .join("+"),
+            digest: hymes_policy::policy::sha256_hex(
+                many.iter()
+                    .map(|i| i.digest.as_str())
+                    .collect::<String>()
+                    .as_bytes(),
+            ),
+        },
+    };
     let reference = match &args.reference {
         Some(path) => Some(
             load_program(path, args.trust.as_deref())
@@ -422,14 +445,26 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
         if jobs.is_empty() {
             return Ok(Vec::new());
         }
-        let setup = RunSetup {
-            policy_dir: &policy_dir,
-            program: Some(program),
-            mode: Mode::Hymes,
-            actor,
-            config: &base,
-        };
-        let mut outcomes = hymes_loop::run(setup, jobs, |_| {})?;
+        // One loop run per policy, jobs in their order.
+        let mut groups: Vec<(std::path::PathBuf, Vec<Job>)> = Vec::new();
+        for job in jobs {
+            let dir = policy_of(&job.task);
+            match groups.iter_mut().find(|(d, _)| *d == dir) {
+                Some((_, g)) => g.push(job.clone()),
+                None => groups.push((dir, vec![job.clone()])),
+            }
+        }
+        let mut outcomes = Vec::with_capacity(jobs.len());
+        for (dir, group) in &groups {
+            let setup = RunSetup {
+                policy_dir: dir,
+                program: Some(program),
+                mode: Mode::Hymes,
+                actor,
+                config: &base,
+            };
+            outcomes.extend(hymes_loop::run(setup, group, |_| {})?);
+        }
         outcomes.sort_by_key(|o| o.index);
         // Every job must have its outcome, or the checks would pass on fewer episodes.
         if let Some(j) = jobs
