@@ -77,7 +77,9 @@ fn a_program_failure_ends_its_episode_and_the_run_goes_on() {
 #[test]
 fn an_episode_is_the_same_whatever_runs_beside_it() {
     let program = load("counting", relaxed()).unwrap();
-    let task = short(Task::by_id("count-sauce-cookies-drainer").unwrap(), 200);
+    // Before batches had a fixed shape, seed 0 of the button task sampled different numbers
+    // beside seed 1 than alone (ONNX Runtime picks kernels by batch size).
+    let task = short(Task::by_id("real-button-count").unwrap(), 200);
     let config = LoopConfig {
         workers: 2,
         batch: 4,
@@ -90,22 +92,24 @@ fn an_episode_is_the_same_whatever_runs_beside_it() {
         |_| {},
     )
     .unwrap();
-    let alone = Job {
+    let alone = |k: usize| Job {
         index: 0,
-        ..all[5].clone()
+        ..all[k].clone()
     };
     let single = LoopConfig {
         workers: 1,
         ..config.clone()
     };
-    let again = run(
-        setup(Some(&program), Mode::Hymes, Actor::Policy, &single),
-        &[alone],
-        |_| {},
-    )
-    .unwrap();
-    assert_eq!(together[5].digest, again[0].digest);
-    assert_eq!(together[5].transitions, again[0].transitions);
+    for k in [0, 5] {
+        let again = run(
+            setup(Some(&program), Mode::Hymes, Actor::Policy, &single),
+            &[alone(k)],
+            |_| {},
+        )
+        .unwrap();
+        assert_eq!(together[k].digest, again[0].digest, "seed {k}");
+        assert_eq!(together[k].transitions, again[0].transitions, "seed {k}");
+    }
     let digests: std::collections::BTreeSet<_> = together.iter().map(|o| &o.digest).collect();
     assert_eq!(digests.len(), 6, "different seeds, different episodes");
 }

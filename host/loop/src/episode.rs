@@ -377,16 +377,45 @@ impl<'a> Worker<'a> {
         let Some(policy) = self.policy.as_mut() else {
             return Ok(active.iter().map(|_| None).collect());
         };
-        let obs: Vec<f64> = active
+        // Every call has the same shape: `batch` rows, each episode in the row its seed gives
+        // (seeds of a block are distinct mod batch), idle rows zero. ONNX Runtime's kernels pick
+        // their path by batch size, so a varying batch would make an episode's numbers depend on
+        // which others happen to run beside it.
+        let rows = self.setup.config.batch.max(1);
+        let row: Vec<usize> = active
             .iter()
-            .flat_map(|&i| slots[i].arena.policy_observation().map(f64::from))
+            .map(|&i| (slots[i].job.seed % rows as u64) as usize)
             .collect();
+        let mut row_episode: Vec<Option<usize>> = vec![None; rows];
+        for (k, &r) in row.iter().enumerate() {
+            match row_episode.get_mut(r) {
+                Some(slot @ None) => *slot = Some(k),
+                _ => {
+                    return Err(LoopError::Sampling(format!(
+                        "two episodes of one batch share row {r} (seeds must be distinct mod {rows})"
+                    )));
+                }
+            }
+        }
+        let odim = policy.manifest.observation.dim;
+        let mut obs = vec![0.0f64; rows * odim];
+        for (&i, &r) in active.iter().zip(&row) {
+            for (o, v) in obs[r * odim..(r + 1) * odim]
+                .iter_mut()
+                .zip(slots[i].arena.policy_observation())
+            {
+                *o = f64::from(v);
+            }
+        }
         let contexts = policy
             .encode(&obs)
             .map_err(|e| LoopError::Sampling(e.to_string()))?;
-        let cdim = contexts.len() / active.len().max(1);
+        let cdim = contexts.len() / rows;
         let n = self.horizon * self.dim;
-        let noises: Vec<Vec<f32>> = active.iter().map(|&i| slots[i].noise.normals(n)).collect();
+        let mut noises: Vec<Vec<f32>> = vec![vec![0.0; n]; rows];
+        for (&i, &r) in active.iter().zip(&row) {
+            noises[r] = slots[i].noise.normals(n);
+        }
         // Residual and lambda per steered episode.
         let mut lambdas = Vec::with_capacity(active.len());
         for &i in active {
@@ -416,10 +445,10 @@ impl<'a> Worker<'a> {
             };
             lambdas.push(lambda);
         }
-        let mut episodes: Vec<Episode<'_>> = Vec::with_capacity(active.len());
-        for (k, &i) in active.iter().enumerate() {
-            let guidance = match (&slots[i].native, lambdas[k]) {
-                (Some(c), Some(lambda)) => Some(Guidance {
+        let mut episodes: Vec<Episode<'_>> = Vec::with_capacity(rows);
+        for (r, episode) in row_episode.iter().enumerate() {
+            let guidance = match episode.map(|k| (&slots[active[k]].native, lambdas[k])) {
+                Some((Some(c), Some(lambda))) => Some(Guidance {
                     objective: Objective {
                         constraint: c,
                         adapter: &self.adapter,
@@ -431,28 +460,27 @@ impl<'a> Worker<'a> {
                 _ => None,
             };
             episodes.push(Episode {
-                context: &contexts[k * cdim..(k + 1) * cdim],
-                noise: &noises[k],
+                context: &contexts[r * cdim..(r + 1) * cdim],
+                noise: &noises[r],
                 guidance,
                 provider: None,
             });
         }
-        let samples = self
+        let mut samples = self
             .sampler
             .sample(policy, &mut episodes)
             .map_err(|e| LoopError::Sampling(e.to_string()))?;
         drop(episodes);
-        Ok(samples
-            .into_iter()
-            .zip(lambdas)
-            .map(|(s, lambda)| {
-                Some(Sampled {
-                    chunk: self.norm.denormalize(&s.chunk),
-                    value: s.reward,
-                    lambda,
-                })
-            })
-            .collect())
+        let mut out = Vec::with_capacity(active.len());
+        for (k, &r) in row.iter().enumerate() {
+            let s = &mut samples[r];
+            out.push(Some(Sampled {
+                chunk: self.norm.denormalize(&s.chunk),
+                value: s.reward.take(),
+                lambda: lambdas[k],
+            }));
+        }
+        Ok(out)
     }
 }
 
