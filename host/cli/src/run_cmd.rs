@@ -465,20 +465,18 @@ fn run_arm(
     let all = jobs(tasks, episodes, seed);
     let bar = progress(all.len(), common.quiet, &arm.label);
     let mut outcomes = Vec::with_capacity(all.len());
-    // One run per program family: every episode of a run shares one loaded program.
-    let mut families: Vec<&'static str> = tasks.iter().map(family).collect();
-    families.dedup();
-    let mut seen = Vec::new();
-    for fam in families {
-        if seen.contains(&fam) {
-            continue;
+    // One loop run per (program family, policy): every episode of a run shares one loaded
+    // program and one policy, each task its own fine-tuned policy.
+    let mut groups: Vec<(&'static str, PathBuf, Vec<hymes_loop::Job>)> = Vec::new();
+    for job in &all {
+        let fam = family(&job.task);
+        let dir = policy_for(&job.task, common.policy.as_deref());
+        match groups.iter_mut().find(|(f, d, _)| *f == fam && *d == dir) {
+            Some((_, _, g)) => g.push(job.clone()),
+            None => groups.push((fam, dir, vec![job.clone()])),
         }
-        seen.push(fam);
-        let jobs: Vec<_> = all
-            .iter()
-            .filter(|j| family(&j.task) == fam)
-            .cloned()
-            .collect();
+    }
+    for (fam, policy_dir, jobs) in &groups {
         let program = match arm.mode {
             Mode::Baseline => None,
             Mode::Hymes => {
@@ -491,16 +489,14 @@ fn run_arm(
                 )
             }
         };
-        let Some(first) = jobs.first() else { continue };
-        let policy_dir = policy_for(&first.task, common.policy.as_deref());
         let setup = RunSetup {
-            policy_dir: &policy_dir,
+            policy_dir,
             program,
             mode: arm.mode,
             actor,
             config: &config,
         };
-        outcomes.extend(hymes_loop::run(setup, &jobs, |_| bar.inc(1))?);
+        outcomes.extend(hymes_loop::run(setup, jobs, |_| bar.inc(1))?);
     }
     bar.finish_and_clear();
     outcomes.sort_by_key(|o| o.index);
