@@ -1,5 +1,6 @@
 //! The arena policy (issue 4 parts 6 and 7): trained by `hymes train` on the arena experts'
-//! demonstrations and committed in assets/arena-policy. Run scripts/setup-onnxruntime first.
+//! demonstrations of every task (assets/arena-policy/README.md) and committed in
+//! assets/arena-policy. Run scripts/setup-onnxruntime first.
 //!
 //! - unsteered, it performs the motor skill where nothing is aliased (single-object pick-and-place);
 //! - at an aliased decision point (both objects hidden on plate 1 at the home pose: the same
@@ -8,15 +9,15 @@
 
 use std::path::{Path, PathBuf};
 
-use hymes_arena::demo::{DEMO_SEED_BASE, DemoReader, record_demo};
+use hymes_arena::demo::{DEMO_SEED_BASE, DemoReader, demo_file_name, record_demo};
 use hymes_arena::tasks::Task;
-use hymes_arena::{Arena, Item};
+use hymes_arena::{Arena, Item, registry};
 use hymes_policy::policy::{ActionSpace, Policy};
 use hymes_policy::train::demos::Episode as DemoEpisode;
 use hymes_policy::train::{DEMOS_FORMAT, Demos, TrainConfig, train, write_policy};
 use hymes_policy::{
     AdaptiveSchedule, Constraint, Episode, Guidance, GuidanceOptions, GuidedSampler, Objective,
-    Rng, ScheduleState, Steps, Term, TermKind, so101_adapter,
+    Rng, SafetyEnvelope, ScheduleState, Steps, Term, TermKind, so101_adapter,
 };
 use nalgebra::Vector3;
 
@@ -38,7 +39,7 @@ fn record(task: &Task, episodes: u64, dir: &Path) -> Vec<PathBuf> {
     (0..episodes)
         .filter_map(|i| {
             let seed = DEMO_SEED_BASE + i;
-            let path = dir.join(format!("{}-{seed}.jsonl", task.id));
+            let path = dir.join(demo_file_name(task, seed));
             let summary = record_demo(task, seed, &path).expect("record");
             (summary.tsr >= 1.0).then_some(path)
         })
@@ -82,8 +83,9 @@ struct Steer {
     options: GuidanceOptions,
 }
 
-/// Closed-loop rollout: sample a chunk, execute its first 4 actions, repeat, at most `chunks` times
-/// or until `stop` says so. Returns the arena.
+/// Closed-loop rollout as the loop runs it: sample a chunk, pass it through the SO-101 safety
+/// envelope, execute its first 4 actions, repeat, at most `chunks` times or until `stop` says so.
+/// Returns the arena.
 fn rollout(
     policy: &mut Policy,
     mut arena: Arena,
@@ -95,6 +97,7 @@ fn rollout(
     let m = policy.manifest.clone();
     let norm = m.action_normalization();
     let adapter = so101_adapter();
+    let envelope = SafetyEnvelope::so101();
     let mut sampler = GuidedSampler::new(m.sampling.steps, m.sampling.time_convention);
     let mut rng = Rng::new(noise_seed);
     let mut state = ScheduleState::default();
@@ -153,7 +156,8 @@ fn rollout(
         if let Some(r) = sample.reward {
             residual = Some(-r);
         }
-        for row in norm.denormalize(&sample.chunk).chunks(6).take(4) {
+        let safe = envelope.apply(&arena.joints(), &norm.denormalize(&sample.chunk));
+        for row in safe.chunk.chunks(6).take(4) {
             let mut a = [0.0; 6];
             a.copy_from_slice(row);
             arena.step(&a);
@@ -195,31 +199,37 @@ fn assets() -> PathBuf {
 }
 
 /// The demonstrations, in this order: the experts' successful episodes of the single-object
-/// variant (30, recorded with hymes-arena's `record_demo`; the registry has no id for it), then of
-/// the two-object transfer (`hymes demos --task transfer-butter-cheese-plate --episodes 60`).
-/// `hymes train --demos <single> --demos <two>` reads the folders in that order.
+/// transfer (30, `hymes demos --task transfer-butter-cheese-plate --objects butter --episodes 30`),
+/// then those of every registry task's demo variant (30 each, `hymes demos --task all --episodes
+/// 30`), in file-name order as `hymes train --demos <single> --demos <all>` reads the folders.
 fn arena_demos(dir: &Path) -> Demos {
     let mut files = record(&pick_place(), 30, &dir.join("single"));
-    files.extend(record(&two_objects(), 60, &dir.join("two")));
+    let mut all: Vec<PathBuf> = registry()
+        .iter()
+        .flat_map(|task| record(task, 30, &dir.join("all")))
+        .collect();
+    all.sort();
+    files.extend(all);
     to_demos(&files)
 }
 
-/// The training settings: `hymes train --seed 0 --steps 4000 --batch 256 --hidden 256 --layers 3
-/// --horizon 8` (the rest at their defaults).
+/// The training settings: `hymes train --seed 0 --steps 50000 --batch 256 --hidden 256 --layers 3
+/// --horizon 8 --learning-rate 5e-4` (the rest at their defaults).
 fn arena_config() -> TrainConfig {
     TrainConfig {
         seed: 0,
-        steps: 4000,
+        steps: 50000,
         batch: 256,
         hidden: 256,
         layers: 3,
         horizon: 8,
+        learning_rate: 5e-4,
         ..TrainConfig::default()
     }
 }
 
 /// Retrains the arena policy from fresh demonstrations and checks it is the committed one, byte
-/// for byte; with HYMES_BLESS=1 it writes assets/arena-policy instead. Minutes of CPU:
+/// for byte; with HYMES_BLESS=1 it writes assets/arena-policy instead. About 12 minutes of CPU:
 /// `cargo test -p hymes-policy --release --test arena_policy -- --ignored`.
 #[test]
 #[ignore]
@@ -240,8 +250,11 @@ fn arena_policy_reproduces() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The policy under test: assets/arena-policy, or the folder HYMES_ARENA_POLICY names (to check a
+/// candidate before committing it).
 fn committed() -> Policy {
-    Policy::load(&assets()).unwrap_or_else(|e| panic!("{e}"))
+    let dir = std::env::var_os("HYMES_ARENA_POLICY").map_or_else(assets, PathBuf::from);
+    Policy::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
 }
 
 #[test]
