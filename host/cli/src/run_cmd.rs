@@ -225,7 +225,8 @@ pub fn policy_for(task: &Task, chosen: Option<&Path>) -> PathBuf {
         .unwrap_or(single)
 }
 
-fn policy_identity(dir: &Path) -> Result<Identity> {
+/// A policy folder's name and the sha256 of its manifest (which pins every graph's digest).
+pub fn policy_identity(dir: &Path) -> Result<Identity> {
     let manifest = hymes_policy::Manifest::load(dir)
         .map_err(|e| anyhow::anyhow!("cannot load the policy {}: {e}", dir.display()))?;
     Ok(Identity {

@@ -29,7 +29,7 @@ use hymes_loop::{Actor, Job, LoopConfig, RunSetup, jobs};
 use hymes_runtime::{Limits, Program, Sandbox};
 use serde::{Deserialize, Serialize};
 
-use crate::run_cmd::{family, load_program};
+use crate::run_cmd::{family, load_program, policy_identity};
 
 #[derive(Debug, clap::Args)]
 pub struct ValidateArgs {
@@ -313,15 +313,6 @@ fn determinism_jobs(all: &[Job]) -> Vec<u32> {
         .filter(|j| seen.insert(j.task.id.clone()))
         .map(|j| j.index)
         .collect()
-}
-
-fn policy_identity(dir: &Path) -> Result<Identity> {
-    let manifest = hymes_policy::Manifest::load(dir)
-        .map_err(|e| anyhow::anyhow!("cannot load the policy {}: {e}", dir.display()))?;
-    Ok(Identity {
-        name: manifest.name.clone(),
-        digest: hymes_policy::policy::sha256_hex(manifest.to_toml().as_bytes()),
-    })
 }
 
 pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
