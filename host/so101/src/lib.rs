@@ -7,6 +7,8 @@
 //!
 //! - [`tcp_pose`] / [`tcp_position`]: forward kinematics of the tool centre point (`gripper_frame`);
 //! - [`tcp_jacobian`]: the 3x5 positional Jacobian, from the joint axes (z_i x (p_tcp - p_i));
+//! - [`tcp_kinematics`] / [`tcp_positions`]: the same for many configurations at once, in one
+//!   vectorised pass of the chain (what guided sampling calls for every chunk row and step);
 //! - [`ik`]: damped-least-squares inverse kinematics, optionally holding an approach direction;
 //! - [`limits`]: joint limits, the gripper's jaw range mapped to an opening in 0..1 (0 closed,
 //!   1 open, as the WIT interface has it) and the per-step velocity limit of position control.
@@ -20,11 +22,13 @@
 //! | gripper opening | 0..1, 0 closed |
 //! | velocity limit | rad per control step |
 
+mod batch;
 pub mod description;
 mod ik;
 mod kinematics;
 pub mod limits;
 
+pub use batch::{JacobianColumns, tcp_kinematics, tcp_positions};
 pub use description::{ARM_JOINTS, JOINT_NAMES};
 pub use ik::{Approach, IkOptions, IkSolution, ik};
 pub use kinematics::{frame_positions, tcp_approach, tcp_jacobian, tcp_pose, tcp_position};

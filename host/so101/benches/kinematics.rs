@@ -1,0 +1,32 @@
+//! TCP position and Jacobian of one 8-row chunk: the reference chain (nalgebra isometries, one
+//! row and two walks of the chain at a time) against the batched one-pass path. Run:
+//! `cargo bench -p hymes-so101 --bench kinematics`. Figures: host/policy/BENCHMARKS.md.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use hymes_so101::{ARM_JOINTS, HOME_RAD, Joints, tcp_jacobian, tcp_kinematics, tcp_position};
+use nalgebra::Vector3;
+use std::hint::black_box;
+
+fn bench(c: &mut Criterion) {
+    let rows: Vec<Joints> = (0..8)
+        .map(|t| HOME_RAD.map(|q| q + 0.05 * f64::from(t)))
+        .collect();
+    let mut group = c.benchmark_group("tcp_kinematics/8_rows");
+    group.bench_function("reference", |b| {
+        b.iter(|| {
+            black_box(&rows)
+                .iter()
+                .map(|q| (tcp_position(q), tcp_jacobian(q)))
+                .collect::<Vec<_>>()
+        })
+    });
+    let mut positions = vec![Vector3::zeros(); rows.len()];
+    let mut jacobians = vec![[Vector3::zeros(); ARM_JOINTS]; rows.len()];
+    group.bench_function("batch", |b| {
+        b.iter(|| tcp_kinematics(black_box(&rows), &mut positions, &mut jacobians))
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

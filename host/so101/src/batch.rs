@@ -1,0 +1,342 @@
+//! TCP positions and positional Jacobians of many joint configurations in one pass of the chain.
+//!
+//! Guided sampling needs, at every integration step, the TCP and `d p_tcp / d q` of every row of
+//! an action chunk. The reference functions ([`tcp_position`](crate::tcp_position),
+//! [`tcp_jacobian`](crate::tcp_jacobian)) walk nalgebra isometries with quaternions, one row at a
+//! time, and each walks the chain again. Here:
+//!
+//! - the fixed joint origins are precomputed once as a plain 3x3 rotation and a translation;
+//! - the joint's own turn about local z changes only the first two columns of its frame
+//!   (`c R0 + s R1`, `-s R0 + c R1`); the z column (the Jacobian's axis) and the origin stay;
+//! - the TCP falls out of the same frames that give the Jacobian columns `z_i x (p_tcp - p_i)`;
+//! - rows go in blocks in structure-of-arrays form (every scalar below is one number per row of
+//!   the block), so LLVM turns each operation into SIMD instructions; sin and cos are a
+//!   branch-free polynomial that vectorises the same way ([`sin_cos_kernel`]);
+//! - on x86-64 the blocks are compiled twice and picked at run time: with AVX2 (four rows an
+//!   instruction) where the CPU has it, else for the baseline SSE2 (two). Neither uses FMA, so
+//!   every operation rounds the same way and both give the same bits (a test checks it). An
+//!   AVX-512 build of eight rows a block measured slower on the development machine.
+//!
+//! Results agree with the reference functions to rounding (about 1e-15 m; the tests hold them
+//! to 1e-12).
+
+use std::ops::{Add, Mul, Sub};
+use std::sync::LazyLock;
+
+use nalgebra::{Rotation3, Vector3};
+
+use crate::Joints;
+use crate::description::{ARM_JOINTS, JOINT_ORIGINS, Origin, TCP_ORIGIN};
+
+/// One configuration's positional Jacobian as its five columns (joint i's is `[i]`), metres per
+/// radian; the same numbers as [`tcp_jacobian`](crate::tcp_jacobian)'s matrix.
+pub type JacobianColumns = [Vector3<f64>; ARM_JOINTS];
+
+/// TCP position (metres) and Jacobian of every configuration in `q`, into `positions_m` and
+/// `jacobians` (same lengths as `q`).
+///
+/// Panics when the lengths differ.
+pub fn tcp_kinematics(
+    q: &[Joints],
+    positions_m: &mut [Vector3<f64>],
+    jacobians: &mut [JacobianColumns],
+) {
+    assert!(
+        positions_m.len() == q.len() && jacobians.len() == q.len(),
+        "one output per configuration"
+    );
+    dispatch::<true>(q, positions_m, jacobians);
+}
+
+/// TCP position of every configuration in `q`, into `positions_m` (same length), metres.
+///
+/// Panics when the lengths differ.
+pub fn tcp_positions(q: &[Joints], positions_m: &mut [Vector3<f64>]) {
+    assert!(positions_m.len() == q.len(), "one output per configuration");
+    dispatch::<false>(q, positions_m, &mut []);
+}
+
+fn dispatch<const JACOBIAN: bool>(
+    q: &[Joints],
+    positions: &mut [Vector3<f64>],
+    jacobians: &mut [JacobianColumns],
+) {
+    let chain = &*CHAIN;
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked on the line above; that is the only requirement
+            // of a `target_feature` function.
+            #[allow(unsafe_code)]
+            return unsafe { blocks_avx2::<JACOBIAN>(chain, q, positions, jacobians) };
+        }
+    }
+    blocks::<4, JACOBIAN>(chain, q, positions, jacobians);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn blocks_avx2<const JACOBIAN: bool>(
+    chain: &Chain,
+    q: &[Joints],
+    positions: &mut [Vector3<f64>],
+    jacobians: &mut [JacobianColumns],
+) {
+    blocks::<4, JACOBIAN>(chain, q, positions, jacobians);
+}
+
+/// Every row of `q`, `L` at a time (the last block padded with zeros).
+#[inline(always)]
+fn blocks<const L: usize, const JACOBIAN: bool>(
+    chain: &Chain,
+    q: &[Joints],
+    positions: &mut [Vector3<f64>],
+    jacobians: &mut [JacobianColumns],
+) {
+    for start in (0..q.len()).step_by(L) {
+        let rows = &q[start..(start + L).min(q.len())];
+        let lanes: [F<L>; ARM_JOINTS] =
+            std::array::from_fn(|i| F(std::array::from_fn(|l| rows.get(l).map_or(0.0, |q| q[i]))));
+        let block = chain.block::<L, JACOBIAN>(&lanes);
+        for l in 0..rows.len() {
+            let at = |v: &V3<L>| Vector3::new(v[0].0[l], v[1].0[l], v[2].0[l]);
+            positions[start + l] = at(&block.p);
+            if JACOBIAN {
+                jacobians[start + l] = std::array::from_fn(|i| at(&block.j[i]));
+            }
+        }
+    }
+}
+
+/// One number per row of a block.
+#[derive(Debug, Clone, Copy)]
+struct F<const L: usize>([f64; L]);
+
+impl<const L: usize> F<L> {
+    #[inline(always)]
+    fn splat(x: f64) -> Self {
+        F([x; L])
+    }
+}
+
+impl<const L: usize> Add for F<L> {
+    type Output = Self;
+    #[inline(always)]
+    fn add(self, o: Self) -> Self {
+        F(std::array::from_fn(|l| self.0[l] + o.0[l]))
+    }
+}
+
+impl<const L: usize> Sub for F<L> {
+    type Output = Self;
+    #[inline(always)]
+    fn sub(self, o: Self) -> Self {
+        F(std::array::from_fn(|l| self.0[l] - o.0[l]))
+    }
+}
+
+impl<const L: usize> Mul for F<L> {
+    type Output = Self;
+    #[inline(always)]
+    fn mul(self, o: Self) -> Self {
+        F(std::array::from_fn(|l| self.0[l] * o.0[l]))
+    }
+}
+
+type V3<const L: usize> = [F<L>; 3];
+
+#[inline(always)]
+fn cross<const L: usize>(a: &V3<L>, b: &V3<L>) -> V3<L> {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// `R v` for a rotation given by its columns and a constant vector.
+#[inline(always)]
+fn rotate<const L: usize>(cols: &[V3<L>; 3], v: &[f64; 3]) -> V3<L> {
+    let [x, y, z] = v.map(F::splat);
+    [
+        cols[0][0] * x + cols[1][0] * y + cols[2][0] * z,
+        cols[0][1] * x + cols[1][1] * y + cols[2][1] * z,
+        cols[0][2] * x + cols[1][2] * y + cols[2][2] * z,
+    ]
+}
+
+#[inline(always)]
+fn add<const L: usize>(a: &V3<L>, b: &V3<L>) -> V3<L> {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+
+/// A fixed frame placement as plain numbers: the rotation's columns and the translation.
+#[derive(Debug, Clone, Copy)]
+struct Fixed {
+    cols: [[f64; 3]; 3],
+    t: [f64; 3],
+}
+
+impl Fixed {
+    fn new(origin: &Origin) -> Self {
+        let [roll, pitch, yaw] = origin.rpy_rad;
+        // The reference chain's convention (UnitQuaternion::from_euler_angles): Rz Ry Rx.
+        let m = Rotation3::from_euler_angles(roll, pitch, yaw).into_inner();
+        Self {
+            cols: std::array::from_fn(|c| std::array::from_fn(|r| m[(r, c)])),
+            t: origin.xyz_m,
+        }
+    }
+}
+
+#[derive(Debug)]
+struct Chain {
+    joints: [Fixed; ARM_JOINTS],
+    tcp: Fixed,
+}
+
+static CHAIN: LazyLock<Chain> = LazyLock::new(|| Chain {
+    joints: JOINT_ORIGINS.map(|o| Fixed::new(&o)),
+    tcp: Fixed::new(&TCP_ORIGIN),
+});
+
+/// One block's results: TCP position and, when asked for, the Jacobian's columns.
+struct Block<const L: usize> {
+    p: V3<L>,
+    j: [V3<L>; ARM_JOINTS],
+}
+
+impl Chain {
+    /// `T_i = T_{i-1} * Origin_i * Rz(q_i)` for L rows; frames as rotation columns and origin.
+    #[inline(always)]
+    fn block<const L: usize, const JACOBIAN: bool>(&self, q: &[F<L>; ARM_JOINTS]) -> Block<L> {
+        let zero = F::splat(0.0);
+        let angles: [[f64; L]; ARM_JOINTS] = q.map(|f| f.0);
+        let mut sines = [[0.0; L]; ARM_JOINTS];
+        let mut cosines = [[0.0; L]; ARM_JOINTS];
+        sin_cos(
+            angles.as_flattened(),
+            sines.as_flattened_mut(),
+            cosines.as_flattened_mut(),
+        );
+        let mut axes = [[zero; 3]; ARM_JOINTS];
+        let mut origins = [[zero; 3]; ARM_JOINTS];
+        // Joint 0 hangs off the base: its frame before the turn is the fixed origin itself.
+        let first = &self.joints[0];
+        let mut turned: [V3<L>; 3] = first.cols.map(|c| c.map(F::splat));
+        let mut p: V3<L> = first.t.map(F::splat);
+        let mut cols;
+        let mut i = 0;
+        loop {
+            axes[i] = turned[2];
+            origins[i] = p;
+            // R_i = R'_i Rz(q_i): only x and y change.
+            let (s, c) = (F(sines[i]), F(cosines[i]));
+            let (tx, ty) = (&turned[0], &turned[1]);
+            let x: V3<L> = [
+                c * tx[0] + s * ty[0],
+                c * tx[1] + s * ty[1],
+                c * tx[2] + s * ty[2],
+            ];
+            let y: V3<L> = [
+                c * ty[0] - s * tx[0],
+                c * ty[1] - s * tx[1],
+                c * ty[2] - s * tx[2],
+            ];
+            cols = [x, y, turned[2]];
+            i += 1;
+            if i == ARM_JOINTS {
+                break;
+            }
+            // p_i = p_{i-1} + R_{i-1} t_i, R'_i = R_{i-1} Origin_i.
+            let fixed = &self.joints[i];
+            p = add(&p, &rotate(&cols, &fixed.t));
+            turned = [
+                rotate(&cols, &fixed.cols[0]),
+                rotate(&cols, &fixed.cols[1]),
+                rotate(&cols, &fixed.cols[2]),
+            ];
+        }
+        let tcp = add(&p, &rotate(&cols, &self.tcp.t));
+        let mut j = [[zero; 3]; ARM_JOINTS];
+        if JACOBIAN {
+            for (col, (z, o)) in j.iter_mut().zip(axes.iter().zip(&origins)) {
+                let lever: V3<L> = [tcp[0] - o[0], tcp[1] - o[1], tcp[2] - o[2]];
+                *col = cross(z, &lever);
+            }
+        }
+        Block { p: tcp, j }
+    }
+}
+
+/// Beyond this |x| the polynomial's argument reduction loses accuracy; such numbers use std.
+const REDUCTION_LIMIT: f64 = 1.0e5;
+
+/// sin and cos of every number in `x`, as a loop of one branch-free kernel so that LLVM's loop
+/// vectoriser runs it a register's width of numbers an instruction.
+#[inline(always)]
+fn sin_cos(x: &[f64], sin: &mut [f64], cos: &mut [f64]) {
+    for ((x, s), c) in x.iter().zip(&mut *sin).zip(&mut *cos) {
+        (*s, *c) = sin_cos_kernel(*x);
+    }
+    if x.iter().any(|v| v.abs() > REDUCTION_LIMIT) {
+        for ((x, s), c) in x.iter().zip(sin).zip(cos) {
+            if x.abs() > REDUCTION_LIMIT {
+                (*s, *c) = x.sin_cos();
+            }
+        }
+    }
+}
+
+/// fdlibm's sin and cos kernels on |r| <= pi/4 after a three-part Cody-Waite reduction by pi/2,
+/// with the quadrant applied by bit operations: no branch. Valid for |x| up to
+/// [`REDUCTION_LIMIT`]; there it agrees with `f64::sin_cos` to about one unit in the last place
+/// (the tests hold it to 4e-16). NaN stays NaN.
+// The constants are fdlibm's, written as published (more digits than an f64 holds).
+#[allow(clippy::excessive_precision)]
+#[inline(always)]
+fn sin_cos_kernel(x: f64) -> (f64, f64) {
+    // Round x * 2/pi to the nearest integer n: adding 1.5 * 2^52 leaves n in the low mantissa
+    // bits (n mod 4 in the lowest two, as 2^51 is a multiple of 4).
+    const SHIFT: f64 = 6_755_399_441_055_744.0;
+    // pi/2 in three parts of 33 bits (fdlibm's pio2_1, pio2_2, pio2_3): n * part is exact.
+    const PIO2_1: f64 = 1.570_796_326_734_125_614_17;
+    const PIO2_2: f64 = 6.077_100_506_303_965_976_60e-11;
+    const PIO2_3: f64 = 2.022_266_248_711_166_455_80e-21;
+    const S: [f64; 6] = [
+        -1.666_666_666_666_663_243_48e-1,
+        8.333_333_333_322_489_461_24e-3,
+        -1.984_126_982_985_794_931_34e-4,
+        2.755_731_370_707_006_767_89e-6,
+        -2.505_076_025_340_686_341_95e-8,
+        1.589_690_995_211_550_102_21e-10,
+    ];
+    const C: [f64; 6] = [
+        4.166_666_666_666_660_190_37e-2,
+        -1.388_888_888_887_410_957_49e-3,
+        2.480_158_728_947_672_941_78e-5,
+        -2.755_731_435_139_066_330_35e-7,
+        2.087_572_321_298_174_827_90e-9,
+        -1.135_964_755_778_819_482_65e-11,
+    ];
+    let shifted = x * std::f64::consts::FRAC_2_PI + SHIFT;
+    let quadrant = shifted.to_bits();
+    let n = shifted - SHIFT;
+    let r = ((x - n * PIO2_1) - n * PIO2_2) - n * PIO2_3;
+    let z = r * r;
+    let ps = S[0] + z * (S[1] + z * (S[2] + z * (S[3] + z * (S[4] + z * S[5]))));
+    let pc = C[0] + z * (C[1] + z * (C[2] + z * (C[3] + z * (C[4] + z * C[5]))));
+    let sin_r = (r + r * z * ps).to_bits();
+    let cos_r = ((1.0 - 0.5 * z) + z * z * pc).to_bits();
+    // Quadrant n mod 4: (sin, cos) = (s, c), (c, -s), (-s, -c), (-c, s).
+    let swap = (quadrant & 1).wrapping_neg();
+    let sin = (sin_r & !swap) | (cos_r & swap);
+    let cos = (cos_r & !swap) | (sin_r & swap);
+    (
+        f64::from_bits(sin ^ ((quadrant & 2) << 62)),
+        f64::from_bits(cos ^ ((quadrant.wrapping_add(1) & 2) << 62)),
+    )
+}
+
+#[cfg(test)]
+mod tests;

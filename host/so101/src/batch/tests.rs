@@ -1,0 +1,186 @@
+use super::*;
+use crate::limits::{HOME_RAD, JOINT_LIMITS_RAD};
+use crate::{tcp_jacobian, tcp_position};
+
+/// splitmix64: a reproducible stream of uniforms in [lo, hi).
+struct Uniform(u64);
+
+impl Uniform {
+    fn next(&mut self, lo: f64, hi: f64) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        lo + (hi - lo) * ((z >> 11) as f64 / (1u64 << 53) as f64)
+    }
+}
+
+/// Random configurations inside the joint limits and far outside them, then edge cases: zeros,
+/// home, every limit corner pattern, multiples of pi/2 and pi.
+fn configurations() -> Vec<Joints> {
+    let mut u = Uniform(7);
+    let mut qs = Vec::new();
+    for _ in 0..500 {
+        qs.push(std::array::from_fn(|i| {
+            u.next(JOINT_LIMITS_RAD[i].0, JOINT_LIMITS_RAD[i].1)
+        }));
+    }
+    for _ in 0..300 {
+        qs.push(std::array::from_fn(|_| u.next(-20.0, 20.0)));
+    }
+    qs.push([0.0; 5]);
+    qs.push([-0.0; 5]);
+    qs.push(HOME_RAD);
+    for pattern in 0..32u32 {
+        qs.push(std::array::from_fn(|i| {
+            let (lo, hi) = JOINT_LIMITS_RAD[i];
+            if pattern >> i & 1 == 0 { lo } else { hi }
+        }));
+    }
+    for k in -8..=8 {
+        let a = f64::from(k) * std::f64::consts::FRAC_PI_2;
+        qs.push([a; 5]);
+        qs.push([a, -a, a, -a, a]);
+        qs.push([a + 1e-12, a - 1e-9, a, a * 0.5, a * 0.25]);
+    }
+    qs.push([1e-300, -1e-300, 5e-324, 1e-8, -1e-8]);
+    qs.push([1e4, -3e4, 99_999.0, -1e5, 7.5e4]);
+    qs
+}
+
+fn batch(qs: &[Joints]) -> Vec<(Vector3<f64>, JacobianColumns)> {
+    let mut p = vec![Vector3::zeros(); qs.len()];
+    let mut j = vec![[Vector3::zeros(); ARM_JOINTS]; qs.len()];
+    tcp_kinematics(qs, &mut p, &mut j);
+    p.into_iter().zip(j).collect()
+}
+
+fn sin_cos_of(x: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let (mut s, mut c) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+    sin_cos(x, &mut s, &mut c);
+    (s, c)
+}
+
+#[test]
+fn sin_cos_matches_std_to_the_last_places() {
+    let mut u = Uniform(3);
+    let mut xs: Vec<f64> = (0..20_000).map(|_| u.next(-10.0, 10.0)).collect();
+    xs.extend((0..5_000).map(|_| u.next(-REDUCTION_LIMIT, REDUCTION_LIMIT)));
+    xs.extend((0..1_000).map(|_| u.next(-1e-6, 1e-6)));
+    for k in -64..=64 {
+        let a = f64::from(k) * std::f64::consts::FRAC_PI_4;
+        xs.extend([a, a + 1e-15, a - 1e-15, f64::from(k) * std::f64::consts::PI]);
+    }
+    xs.extend([
+        0.0,
+        -0.0,
+        5e-324,
+        REDUCTION_LIMIT,
+        -REDUCTION_LIMIT,
+        1e6,
+        -3.3e9,
+        1e300,
+    ]);
+    let (s, c) = sin_cos_of(&xs);
+    for (i, &x) in xs.iter().enumerate() {
+        let (rs, rc) = x.sin_cos();
+        assert!((s[i] - rs).abs() <= 4e-16, "sin({x}) = {} vs {rs}", s[i]);
+        assert!((c[i] - rc).abs() <= 4e-16, "cos({x}) = {} vs {rc}", c[i]);
+    }
+}
+
+#[test]
+fn sin_cos_of_non_finite_is_nan() {
+    let (s, c) = sin_cos_of(&[f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1.0]);
+    for l in 0..3 {
+        assert!(s[l].is_nan() && c[l].is_nan(), "lane {l}");
+    }
+    assert_eq!((s[3], c[3]), 1.0f64.sin_cos());
+}
+
+#[test]
+fn batch_agrees_with_the_reference_chain() {
+    let qs = configurations();
+    for (q, (p, j)) in qs.iter().zip(batch(&qs)) {
+        let want_p = tcp_position(q);
+        let want_j = tcp_jacobian(q);
+        assert!((p - want_p).amax() < 1e-12, "q = {q:?}: {p} vs {want_p}");
+        for (i, col) in j.iter().enumerate() {
+            let want = want_j.column(i);
+            assert!(
+                (col - want).amax() < 1e-12,
+                "q = {q:?}, joint {i}: {col} vs {want}"
+            );
+        }
+    }
+}
+
+#[test]
+fn every_batch_length_and_position_in_a_block_gives_the_same_row() {
+    let qs = configurations();
+    let whole = batch(&qs);
+    for n in 0..=17 {
+        for start in [0, 1, 3, 7, 17] {
+            let part = &qs[start..start + n];
+            assert_eq!(
+                batch(part),
+                whole[start..start + n],
+                "n = {n}, start = {start}"
+            );
+            let mut p = vec![Vector3::zeros(); n];
+            tcp_positions(part, &mut p);
+            let want: Vec<_> = whole[start..start + n].iter().map(|k| k.0).collect();
+            assert_eq!(p, want);
+        }
+    }
+}
+
+#[test]
+fn every_instruction_set_gives_the_same_bits() {
+    let qs = configurations();
+    type Blocks = fn(&Chain, &[Joints], &mut [Vector3<f64>], &mut [JacobianColumns]);
+    let run = |blocks: Blocks| {
+        let mut p = vec![Vector3::zeros(); qs.len()];
+        let mut j = vec![[Vector3::zeros(); ARM_JOINTS]; qs.len()];
+        blocks(&CHAIN, &qs, &mut p, &mut j);
+        p.into_iter().zip(j).collect::<Vec<_>>()
+    };
+    // The baseline build (SSE2 on x86-64), four and eight rows a block, against the dispatched
+    // path (AVX2 where the CPU has it).
+    let dispatched = batch(&qs);
+    assert_eq!(run(blocks::<4, true>), dispatched);
+    assert_eq!(run(blocks::<8, true>), dispatched);
+}
+
+#[test]
+fn batch_jacobian_matches_finite_differences() {
+    let h = 1e-6;
+    for q in configurations().iter().step_by(7) {
+        let (_, j) = batch(std::slice::from_ref(q))[0];
+        for (i, analytic) in j.iter().enumerate() {
+            let (mut plus, mut minus) = (*q, *q);
+            plus[i] += h;
+            minus[i] -= h;
+            let mut p = [Vector3::zeros(); 2];
+            tcp_positions(&[plus, minus], &mut p);
+            let numeric = (p[0] - p[1]) / (2.0 * h);
+            assert!((analytic - numeric).amax() < 1e-8, "q = {q:?}, joint {i}");
+        }
+    }
+}
+
+#[test]
+fn non_finite_joints_give_nan_not_a_panic() {
+    let mut q = HOME_RAD;
+    q[2] = f64::NAN;
+    let both = batch(&[HOME_RAD, q]);
+    assert!(both[1].0.iter().any(|x| x.is_nan()));
+    assert_eq!(both[0], batch(&[HOME_RAD])[0]);
+}
+
+#[test]
+#[should_panic(expected = "one output per configuration")]
+fn mismatched_lengths_panic() {
+    tcp_kinematics(&[HOME_RAD], &mut [], &mut []);
+}
