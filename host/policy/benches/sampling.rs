@@ -13,7 +13,7 @@ use hymes_policy::policy::{ActionSpace, Gripper, Policy};
 use hymes_policy::train::{DEMOS_FORMAT, Demos, Mlp, MlpShape, TrainConfig, Trained, write_policy};
 use hymes_policy::{
     Constraint, Episode, GripperState, Guidance, GuidanceOptions, GuidedSampler, Normalization,
-    Objective, Rng, Steps, Term, TermKind, VelocityField,
+    Objective, ObjectiveScratch, Rng, Steps, Term, TermKind, VelocityField,
 };
 use nalgebra::Vector3;
 
@@ -123,12 +123,14 @@ fn bench(c: &mut Criterion) {
         });
         group.finish();
 
+        // As the sampler calls it at every Euler step: its buffers kept from call to call.
         let x = rng.normals(HORIZON * dim);
         let mut grad = vec![0.0; x.len()];
+        let mut scratch = ObjectiveScratch::default();
         c.bench_function(&format!("guidance_gradient/{label}"), |b| {
             b.iter(|| {
                 objective
-                    .evaluate(&x, HORIZON, &mut grad, None)
+                    .evaluate_with(&x, HORIZON, &mut grad, None, &mut scratch)
                     .expect("evaluate")
             })
         });

@@ -68,17 +68,40 @@ impl GripperChannel {
     }
 }
 
-/// Most joints a [`Kinematics`] may have.
-pub const MAX_JOINTS: usize = 16;
-
 /// Forward kinematics of an arm: tool-centre-point position and its positional Jacobian.
 pub trait Kinematics: std::fmt::Debug + Send + Sync {
-    /// Number of joints read from the start of each action row, at most [`MAX_JOINTS`].
+    /// Number of joints read from the start of each action row.
     fn joints(&self) -> usize;
     /// TCP position, metres, for joint positions `q` (radians).
     fn position(&self, q: &[f64]) -> Vector3<f64>;
     /// d position / d q: one column (3-vector) per joint, written into `columns`.
     fn jacobian(&self, q: &[f64], columns: &mut [Vector3<f64>]);
+
+    /// TCP positions of many configurations: row r's joints are `q[r * n..(r + 1) * n]` with
+    /// n = [`joints`](Self::joints), its position goes to `positions[r]`. The default calls
+    /// [`position`](Self::position) per row; arms with a batched path override it.
+    fn positions(&self, q: &[f64], positions: &mut [Vector3<f64>]) {
+        let n = self.joints();
+        for (r, p) in positions.iter_mut().enumerate() {
+            *p = self.position(&q[r * n..(r + 1) * n]);
+        }
+    }
+
+    /// [`positions`](Self::positions) and the Jacobians with them: row r's columns go to
+    /// `columns[r * n..(r + 1) * n]`.
+    fn positions_and_jacobians(
+        &self,
+        q: &[f64],
+        positions: &mut [Vector3<f64>],
+        columns: &mut [Vector3<f64>],
+    ) {
+        let n = self.joints();
+        for (r, p) in positions.iter_mut().enumerate() {
+            let rows = r * n..(r + 1) * n;
+            *p = self.position(&q[rows.clone()]);
+            self.jacobian(&q[rows.clone()], &mut columns[rows]);
+        }
+    }
 }
 
 /// End-effector deltas, LIBERO style: position = start + cumulative sum of a[:, 0..3] * scale.
@@ -111,6 +134,20 @@ pub enum ActionAdapter {
     JointPositions(JointPositions),
 }
 
+/// A chunk's trajectory together with what [`ActionAdapter::pull_back_linearized`] needs to chain
+/// a gradient back at that chunk (for joint spaces, every row's Jacobian). Reusing one across
+/// calls reuses its buffers: a guided Euler step then allocates nothing.
+#[derive(Debug, Clone, Default)]
+pub struct Linearized {
+    pub trajectory: Trajectory,
+    horizon: usize,
+    dim: usize,
+    /// Joint spaces: the joint columns of the chunk, horizon x joints.
+    q: Vec<f64>,
+    /// Joint spaces: d ee_t / d q_t, `joints` columns per row.
+    columns: Vec<Vector3<f64>>,
+}
+
 impl ActionAdapter {
     /// Action columns that carry position (xyz for end-effector spaces, the joints otherwise):
     /// the columns VLS's "guide only xyz" keeps.
@@ -138,36 +175,57 @@ impl ActionAdapter {
     /// The end-effector trajectory of `chunk`. Panics if `chunk.dim < self.min_dim()`, which the
     /// policy loader rules out.
     pub fn trajectory<T: Real>(&self, chunk: ChunkView<'_, T>) -> Trajectory {
+        let mut lin = Linearized::default();
+        self.fill(chunk, &mut lin, false);
+        lin.trajectory
+    }
+
+    /// The trajectory of `chunk` and the adapter's derivative at it, into `lin` (overwritten).
+    /// Panics if `chunk.dim < self.min_dim()`.
+    pub fn linearize<T: Real>(&self, chunk: ChunkView<'_, T>, lin: &mut Linearized) {
+        self.fill(chunk, lin, true);
+    }
+
+    fn fill<T: Real>(&self, chunk: ChunkView<'_, T>, lin: &mut Linearized, jacobian: bool) {
         let h = chunk.horizon;
-        let ee = match self {
+        lin.horizon = h;
+        lin.dim = chunk.dim;
+        let ee = &mut lin.trajectory.ee;
+        ee.clear();
+        match self {
             ActionAdapter::EeDelta(a) => {
                 let mut pos = a.start;
-                (0..h)
-                    .map(|t| {
-                        pos += a.scale * chunk.xyz(t, 0);
-                        pos
-                    })
-                    .collect()
+                ee.extend((0..h).map(|t| {
+                    pos += a.scale * chunk.xyz(t, 0);
+                    pos
+                }));
             }
-            ActionAdapter::EeAbsolute(_) => (0..h).map(|t| chunk.xyz(t, 0)).collect(),
+            ActionAdapter::EeAbsolute(_) => ee.extend((0..h).map(|t| chunk.xyz(t, 0))),
             ActionAdapter::JointPositions(j) => {
-                let n = j.kinematics.joints().min(MAX_JOINTS);
-                let mut q = [0.0; MAX_JOINTS];
-                (0..h)
-                    .map(|t| {
-                        for (k, qk) in q.iter_mut().enumerate().take(n) {
-                            *qk = chunk.at(t, k);
-                        }
-                        j.kinematics.position(&q[..n])
-                    })
-                    .collect()
+                let n = j.kinematics.joints();
+                lin.q.resize(h * n, 0.0);
+                for t in 0..h {
+                    let row = &chunk.values[t * chunk.dim..t * chunk.dim + n];
+                    for (q, a) in lin.q[t * n..(t + 1) * n].iter_mut().zip(row) {
+                        *q = (*a).into();
+                    }
+                }
+                ee.resize(h, Vector3::zeros());
+                if jacobian {
+                    lin.columns.resize(h * n, Vector3::zeros());
+                    j.kinematics
+                        .positions_and_jacobians(&lin.q, ee, &mut lin.columns);
+                } else {
+                    lin.columns.clear();
+                    j.kinematics.positions(&lin.q, ee);
+                }
             }
-        };
-        let gripper = match self.gripper() {
-            Some(g) => (0..h).map(|t| g.opening(chunk.at(t, g.index))).collect(),
-            None => Vec::new(),
-        };
-        Trajectory { ee, gripper }
+        }
+        let gripper = &mut lin.trajectory.gripper;
+        gripper.clear();
+        if let Some(g) = self.gripper() {
+            gripper.extend((0..h).map(|t| g.opening(chunk.at(t, g.index))));
+        }
     }
 
     /// dR/d(chunk) from dR/d(trajectory), written into `out` (horizon x dim, overwritten).
@@ -177,7 +235,15 @@ impl ActionAdapter {
         grad: &TrajectoryGrad,
         out: &mut [f64],
     ) {
-        let (h, dim) = (chunk.horizon, chunk.dim);
+        let mut lin = Linearized::default();
+        self.linearize(chunk, &mut lin);
+        self.pull_back_linearized(&lin, grad, out);
+    }
+
+    /// dR/d(chunk) at the chunk `lin` was [linearised](Self::linearize) at, from dR/d(trajectory),
+    /// written into `out` (horizon x dim, overwritten).
+    pub fn pull_back_linearized(&self, lin: &Linearized, grad: &TrajectoryGrad, out: &mut [f64]) {
+        let (h, dim) = (lin.horizon, lin.dim);
         out.iter_mut().for_each(|x| *x = 0.0);
         match self {
             ActionAdapter::EeDelta(a) => {
@@ -197,15 +263,9 @@ impl ActionAdapter {
                 }
             }
             ActionAdapter::JointPositions(j) => {
-                let n = j.kinematics.joints().min(MAX_JOINTS);
-                let mut q = [0.0; MAX_JOINTS];
-                let mut columns = [Vector3::zeros(); MAX_JOINTS];
+                let n = j.kinematics.joints();
                 for t in 0..h {
-                    for (k, qk) in q.iter_mut().enumerate().take(n) {
-                        *qk = chunk.at(t, k);
-                    }
-                    j.kinematics.jacobian(&q[..n], &mut columns[..n]);
-                    for (k, col) in columns.iter().enumerate().take(n) {
+                    for (k, col) in lin.columns[t * n..(t + 1) * n].iter().enumerate() {
                         out[t * dim + k] = col.dot(&grad.ee[t]);
                     }
                 }

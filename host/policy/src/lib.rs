@@ -36,7 +36,8 @@ mod trajectory;
 mod testing;
 
 pub use adapter::{
-    ActionAdapter, ChunkView, EeAbsolute, EeDelta, GripperChannel, JointPositions, Kinematics, Real,
+    ActionAdapter, ChunkView, EeAbsolute, EeDelta, GripperChannel, JointPositions, Kinematics,
+    Linearized, Real,
 };
 pub use constraint::{
     Constraint, ConstraintError, CustomReward, GripperState, RewardProvider, Steps, Term, TermKind,
@@ -47,8 +48,8 @@ pub use normalization::Normalization;
 pub use policy::{Manifest, ManifestError, Policy, PolicyError, RuntimeError};
 pub use rng::Rng;
 pub use sampler::{
-    AdaptiveSchedule, Episode, Guidance, GuidanceOptions, GuidedSampler, Objective, Sample,
-    SampleError, ScheduleState,
+    AdaptiveSchedule, Episode, Guidance, GuidanceOptions, GuidedSampler, Objective,
+    ObjectiveScratch, Sample, SampleError, ScheduleState,
 };
 pub use so101::{So101Kinematics, so101_adapter};
 pub use train::{TrainConfig, Trained, train, write_policy};

@@ -23,11 +23,21 @@ impl Normalization {
 
     /// a = x * std + mean, row-major rows of `dim()` numbers.
     pub fn denormalize(&self, x: &[f32]) -> Vec<f64> {
-        let d = self.dim();
-        x.iter()
-            .enumerate()
-            .map(|(i, &v)| f64::from(v) * self.std[i % d] + self.mean[i % d])
-            .collect()
+        let mut a = Vec::with_capacity(x.len());
+        self.denormalize_into(x, &mut a);
+        a
+    }
+
+    /// [`denormalize`](Self::denormalize) into `a` (overwritten, its buffer reused).
+    pub fn denormalize_into(&self, x: &[f32], a: &mut Vec<f64>) {
+        let d = self.dim().max(1);
+        a.resize(x.len(), 0.0);
+        // Row by row rather than `i % d` per number: no integer division in the loop.
+        for (a, x) in a.chunks_mut(d).zip(x.chunks(d)) {
+            for (((a, &x), s), m) in a.iter_mut().zip(x).zip(&self.std).zip(&self.mean) {
+                *a = f64::from(x) * s + m;
+            }
+        }
     }
 
     /// x = (a - mean) / std.
@@ -41,9 +51,10 @@ impl Normalization {
 
     /// dR/dx from dR/da, in place (multiplies by std).
     pub fn chain(&self, grad: &mut [f64]) {
-        let d = self.dim();
-        for (i, g) in grad.iter_mut().enumerate() {
-            *g *= self.std[i % d];
+        for row in grad.chunks_mut(self.dim().max(1)) {
+            for (g, s) in row.iter_mut().zip(&self.std) {
+                *g *= s;
+            }
         }
     }
 }

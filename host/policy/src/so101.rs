@@ -32,6 +32,25 @@ impl Kinematics for So101Kinematics {
             *c = j.column(i).into_owned();
         }
     }
+
+    /// hymes-so101's batched path: every row in one vectorised pass of the chain.
+    fn positions(&self, q: &[f64], positions: &mut [Vector3<f64>]) {
+        let (rows, _) = q.as_chunks::<{ hymes_so101::ARM_JOINTS }>();
+        hymes_so101::tcp_positions(&rows[..positions.len()], positions);
+    }
+
+    /// hymes-so101's batched path: positions and Jacobians from the same frames.
+    fn positions_and_jacobians(
+        &self,
+        q: &[f64],
+        positions: &mut [Vector3<f64>],
+        columns: &mut [Vector3<f64>],
+    ) {
+        let n = positions.len();
+        let (rows, _) = q.as_chunks::<{ hymes_so101::ARM_JOINTS }>();
+        let (jacobians, _) = columns.as_chunks_mut::<{ hymes_so101::ARM_JOINTS }>();
+        hymes_so101::tcp_kinematics(&rows[..n], positions, &mut jacobians[..n]);
+    }
 }
 
 /// The SO-101 gripper column: the jaw angle (column 5), closed and open at the jaw's limits.
@@ -79,6 +98,43 @@ mod tests {
         }
     }
 
+    /// So101Kinematics without its batched overrides: the trait's per-row defaults, which call
+    /// hymes-so101's reference functions.
+    #[derive(Debug)]
+    struct PerRow;
+
+    impl Kinematics for PerRow {
+        fn joints(&self) -> usize {
+            So101Kinematics.joints()
+        }
+        fn position(&self, q: &[f64]) -> Vector3<f64> {
+            So101Kinematics.position(q)
+        }
+        fn jacobian(&self, q: &[f64], columns: &mut [Vector3<f64>]) {
+            So101Kinematics.jacobian(q, columns)
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn batched_kinematics_agree_with_the_per_row_reference(
+            q in proptest::collection::vec(-3.0..3.0f64, 0..=13 * 5)
+        ) {
+            let rows = q.len() / 5;
+            let q = &q[..rows * 5];
+            let (mut p, mut c) = (vec![Vector3::zeros(); rows], vec![Vector3::zeros(); rows * 5]);
+            let (mut rp, mut rc) = (p.clone(), c.clone());
+            So101Kinematics.positions_and_jacobians(q, &mut p, &mut c);
+            PerRow.positions_and_jacobians(q, &mut rp, &mut rc);
+            for (a, b) in p.iter().zip(&rp).chain(c.iter().zip(&rc)) {
+                prop_assert!((a - b).amax() < 1e-12, "{a} vs {b}");
+            }
+            let mut only = vec![Vector3::zeros(); rows];
+            So101Kinematics.positions(q, &mut only);
+            prop_assert_eq!(only, p);
+        }
+    }
+
     #[test]
     fn trajectory_is_hymes_so101_forward_kinematics() {
         let q = hymes_so101::HOME_RAD;
@@ -89,7 +145,8 @@ mod tests {
             horizon: 1,
             dim: 6,
         });
-        assert_eq!(traj.ee[0], hymes_so101::tcp_position(&q));
+        // The adapter takes hymes-so101's batched path; it agrees with the reference to rounding.
+        assert!((traj.ee[0] - hymes_so101::tcp_position(&q)).amax() < 1e-12);
         assert!((traj.gripper[0] - 1.0).abs() < 1e-12);
     }
 }

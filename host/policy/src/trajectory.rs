@@ -44,6 +44,14 @@ impl TrajectoryGrad {
             gripper: vec![0.0; trajectory.gripper.len()],
         }
     }
+
+    /// Zeros shaped like `trajectory`, reusing this gradient's buffers.
+    pub fn reset_like(&mut self, trajectory: &Trajectory) {
+        self.ee.clear();
+        self.ee.resize(trajectory.ee.len(), Vector3::zeros());
+        self.gripper.clear();
+        self.gripper.resize(trajectory.gripper.len(), 0.0);
+    }
 }
 
 /// A reward value and its gradient with respect to the trajectory (the WIT `reward-value`).

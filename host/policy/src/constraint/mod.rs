@@ -221,19 +221,32 @@ impl Constraint {
         trajectory: &Trajectory,
         provider: Option<&mut dyn RewardProvider>,
     ) -> Result<RewardValue, ConstraintError> {
+        let mut grad = TrajectoryGrad::default();
+        let value = self.evaluate_into(trajectory, provider, &mut grad)?;
+        Ok(RewardValue { value, grad })
+    }
+
+    /// R, with dR/d(trajectory) written into `grad` (reshaped to the trajectory and overwritten;
+    /// its buffers are reused).
+    pub fn evaluate_into(
+        &self,
+        trajectory: &Trajectory,
+        provider: Option<&mut dyn RewardProvider>,
+        grad: &mut TrajectoryGrad,
+    ) -> Result<f64, ConstraintError> {
         self.validate()?;
-        let mut grad = TrajectoryGrad::zeros_like(trajectory);
+        grad.reset_like(trajectory);
         let mut value = 0.0;
         for (index, term) in self.terms.iter().enumerate() {
             if term.weight == 0.0 {
                 continue;
             }
-            value += terms::accumulate(index, term, trajectory, &mut grad)?;
+            value += terms::accumulate(index, term, trajectory, grad)?;
         }
         if let Some(custom) = &self.custom {
-            value += custom_term(custom, trajectory, provider, &mut grad)?;
+            value += custom_term(custom, trajectory, provider, grad)?;
         }
-        Ok(RewardValue { value, grad })
+        Ok(value)
     }
 }
 

@@ -11,7 +11,7 @@
 mod objective;
 mod schedule;
 
-pub use objective::Objective;
+pub use objective::{Objective, ObjectiveScratch};
 pub use schedule::{AdaptiveSchedule, ScheduleState};
 
 use crate::constraint::{ConstraintError, RewardProvider};
@@ -117,6 +117,7 @@ pub struct GuidedSampler {
     grad: Vec<f64>,
     time: Vec<f32>,
     context: Vec<f32>,
+    scratch: ObjectiveScratch,
 }
 
 impl GuidedSampler {
@@ -129,6 +130,7 @@ impl GuidedSampler {
             grad: vec![],
             time: vec![],
             context: vec![],
+            scratch: ObjectiveScratch::default(),
         }
     }
 
@@ -160,7 +162,13 @@ impl GuidedSampler {
                 let grad = &mut self.grad[range];
                 guidance
                     .objective
-                    .evaluate(x, horizon, grad, reborrow(&mut episode.provider))
+                    .evaluate_with(
+                        x,
+                        horizon,
+                        grad,
+                        reborrow(&mut episode.provider),
+                        &mut self.scratch,
+                    )
                     .map_err(|source| SampleError::Constraint { episode: e, source })?;
                 shape_gradient(grad, horizon, dim, &guidance);
                 let step = f64::from(dt.abs()) * guidance.lambda;

@@ -1,9 +1,10 @@
 //! R and dR/dx on a model-space chunk: denormalise, map to the trajectory, evaluate the
 //! constraint, chain back.
 
-use crate::adapter::{ActionAdapter, ChunkView};
+use crate::adapter::{ActionAdapter, ChunkView, Linearized};
 use crate::constraint::{Constraint, ConstraintError, RewardProvider};
 use crate::normalization::Normalization;
+use crate::trajectory::TrajectoryGrad;
 
 /// The active constraint in the policy's action space.
 #[derive(Debug, Clone, Copy)]
@@ -11,6 +12,15 @@ pub struct Objective<'a> {
     pub constraint: &'a Constraint,
     pub adapter: &'a ActionAdapter,
     pub normalization: &'a Normalization,
+}
+
+/// Buffers one [`Objective`] evaluation fills and the next reuses (the sampler keeps one), so
+/// that a guided integration step allocates nothing.
+#[derive(Debug, Clone, Default)]
+pub struct ObjectiveScratch {
+    actions: Vec<f64>,
+    linearized: Linearized,
+    grad: TrajectoryGrad,
 }
 
 impl Objective<'_> {
@@ -22,19 +32,37 @@ impl Objective<'_> {
         grad: &mut [f64],
         provider: Option<&mut dyn RewardProvider>,
     ) -> Result<f64, ConstraintError> {
+        self.evaluate_with(x, horizon, grad, provider, &mut ObjectiveScratch::default())
+    }
+
+    /// [`evaluate`](Self::evaluate) reusing `scratch`'s buffers.
+    pub fn evaluate_with(
+        &self,
+        x: &[f32],
+        horizon: usize,
+        grad: &mut [f64],
+        provider: Option<&mut dyn RewardProvider>,
+        scratch: &mut ObjectiveScratch,
+    ) -> Result<f64, ConstraintError> {
         let dim = self.normalization.dim();
-        let a = self.normalization.denormalize(x);
+        self.normalization.denormalize_into(x, &mut scratch.actions);
         // Sizes are checked when the sampler is set up; a mismatch here is a bug, not bad input.
         let chunk = ChunkView {
-            values: &a,
+            values: &scratch.actions[..],
             horizon,
             dim,
         };
-        let traj = self.adapter.trajectory(chunk);
-        let eval = self.constraint.evaluate(&traj, provider)?;
-        self.adapter.pull_back(chunk, &eval.grad, grad);
+        // One pass of the kinematics gives the trajectory and the Jacobians the pull-back needs.
+        self.adapter.linearize(chunk, &mut scratch.linearized);
+        let value = self.constraint.evaluate_into(
+            &scratch.linearized.trajectory,
+            provider,
+            &mut scratch.grad,
+        )?;
+        self.adapter
+            .pull_back_linearized(&scratch.linearized, &scratch.grad, grad);
         self.normalization.chain(grad);
-        Ok(eval.value)
+        Ok(value)
     }
 
     /// R at the model-space chunk `x`, no gradient.
