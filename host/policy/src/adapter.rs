@@ -264,9 +264,12 @@ impl ActionAdapter {
             }
             ActionAdapter::JointPositions(j) => {
                 let n = j.kinematics.joints();
-                for t in 0..h {
-                    for (k, col) in lin.columns[t * n..(t + 1) * n].iter().enumerate() {
-                        out[t * dim + k] = col.dot(&grad.ee[t]);
+                if n > 0 {
+                    let rows = out.chunks_mut(dim).zip(lin.columns.chunks_exact(n));
+                    for ((out, columns), g) in rows.zip(&grad.ee).take(h) {
+                        for (o, col) in out.iter_mut().zip(columns) {
+                            *o = col.dot(g);
+                        }
                     }
                 }
             }
