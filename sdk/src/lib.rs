@@ -7,8 +7,9 @@
 //! a sandbox with no files, sockets, clocks or entropy.
 //!
 //! This crate gives a program author:
-//! - the generated bindings of `hymes:program@0.1.0` and their types ([`Memory`], [`Observation`],
-//!   [`Stage`], [`Constraint`], ...);
+//! - the generated bindings of `hymes:program@0.2.0` and their types ([`Stage`], [`Constraint`],
+//!   ...), with [`Memory`], [`Observation`] and [`Evidence`] put back together whole (the interface
+//!   sends only what changed; the SDK keeps the rest);
 //! - the [`Program`] trait with sensible defaults and the [`export_program!`] macro;
 //! - a plan builder ([`stage`], [`Memory::new`]), memory accessors by name ([`Memory::counter`],
 //!   [`Memory::latch`], [`Memory::binding`], ...), constraint constructors ([`reach`], [`via`],
@@ -44,12 +45,12 @@
 //!         Ok(memory)
 //!     }
 //!
-//!     fn update(mut memory: Memory, event: bool, _obs: Observation) -> Result<Memory, String> {
+//!     fn update(memory: &mut Memory, event: bool, _obs: Observation) -> Result<(), String> {
 //!         if event {
 //!             memory.increment("presses");
 //!             memory.advance();
 //!         }
-//!         Ok(memory)
+//!         Ok(())
 //!     }
 //! }
 //!
@@ -60,14 +61,16 @@
 //! `select` defaults to the active stage's constraint, `verify` to the stage's verification rule
 //! (its proprioceptive checks OR the VLM's verdict, paper eq. 10) and `reward` to "none supplied".
 
-/// The program's allocator: the host lowers every string and list of the memory into the guest at
-/// every call, so allocation speed is call latency.
+/// The program's allocator: every string and list the host sends is an allocation in the guest,
+/// so allocation speed is call latency.
 #[cfg(all(not(target_feature = "atomics"), target_family = "wasm"))]
 #[global_allocator]
 static ALLOCATOR: talc::wasm::WasmDynamicTalc = talc::wasm::new_wasm_dynamic_allocator();
 
 pub mod bindings;
 mod constraint;
+#[doc(hidden)]
+pub mod glue;
 mod log;
 mod memory;
 mod plan;
@@ -75,13 +78,14 @@ mod program;
 mod scene;
 mod skills;
 mod text;
+mod types;
 mod verify;
 
 pub use bindings::hymes::program::host::Level;
 pub use bindings::hymes::program::types::{
-    Binding, Chunk, Constraint, Counter, Evidence, GripperState, Judgment, Keypoint, Latch, Memory,
-    Observation, Proprio, ProprioCheck, RewardValue, Sphere, Stage, StepRange, Steps, Target, Term,
-    TermKind, Trajectory, Value, Vec3, Verification, Via, VlmVerdict,
+    Binding, Chunk, Constraint, Counter, GripperState, Judgment, Latch, Proprio, ProprioCheck,
+    RewardValue, Sphere, Stage, StepRange, Steps, Target, Term, TermKind, Trajectory, Value, Vec3,
+    Verification, Via, VlmVerdict,
 };
 pub use constraint::{avoid, gripper, keep_above, reach, vec3, via};
 pub use log::{debug, error, info, warn};
@@ -94,6 +98,7 @@ pub use skills::{
     released_in, resting_near, skill_stage, tipped, travel,
 };
 pub use text::{after, between, mentions, parse_count, split_list, strip_article};
+pub use types::{Evidence, Keypoint, Memory, Observation};
 pub use verify::{
     check, ee_above, ee_below, ee_near, gripper_above, gripper_below, judge, judge_rule, keypoint,
     vote,

@@ -51,12 +51,20 @@ impl Memory {
 
     /// Set counter `name`.
     pub fn set_counter(&mut self, name: &str, value: i64) {
+        // Only a change is written: the host gets back what changed.
         match self.counters.iter_mut().find(|c| c.name == name) {
-            Some(c) => c.value = value,
-            None => self.counters.push(Counter {
-                name: name.into(),
-                value,
-            }),
+            Some(c) if c.value == value => {}
+            Some(c) => {
+                c.value = value;
+                self.written.counters = true;
+            }
+            None => {
+                self.counters.push(Counter {
+                    name: name.into(),
+                    value,
+                });
+                self.written.counters = true;
+            }
         }
     }
 
@@ -78,11 +86,18 @@ impl Memory {
     /// Set latch `name`.
     pub fn set_latch(&mut self, name: &str, value: bool) {
         match self.latches.iter_mut().find(|l| l.name == name) {
-            Some(l) => l.value = value,
-            None => self.latches.push(Latch {
-                name: name.into(),
-                value,
-            }),
+            Some(l) if l.value == value => {}
+            Some(l) => {
+                l.value = value;
+                self.written.latches = true;
+            }
+            None => {
+                self.latches.push(Latch {
+                    name: name.into(),
+                    value,
+                });
+                self.written.latches = true;
+            }
         }
     }
 
@@ -121,11 +136,18 @@ impl Memory {
     /// Bind `name` to `value`.
     pub fn bind(&mut self, name: &str, value: Value) {
         match self.bindings.iter_mut().find(|b| b.name == name) {
-            Some(b) => b.value = value,
-            None => self.bindings.push(Binding {
-                name: name.into(),
-                value,
-            }),
+            Some(b) if b.value == value => {}
+            Some(b) => {
+                b.value = value;
+                self.written.bindings = true;
+            }
+            None => {
+                self.bindings.push(Binding {
+                    name: name.into(),
+                    value,
+                });
+                self.written.bindings = true;
+            }
         }
     }
 }

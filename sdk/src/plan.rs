@@ -84,6 +84,7 @@ impl Memory {
             bindings: Vec::new(),
             counters: Vec::new(),
             latches: Vec::new(),
+            written: Default::default(),
         }
     }
 }

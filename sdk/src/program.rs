@@ -2,17 +2,18 @@
 
 use crate::{Constraint, Evidence, Judgment, Memory, Observation, RewardValue, Trajectory};
 
-/// A memory program: the paper's P = (C, V, U) plus `init`. Every function is pure: the memory comes
-/// in and goes out; keep nothing in statics (the host may run each call in a fresh instance).
+/// A memory program: the paper's P = (C, V, U) plus `init`. The memory lives on the host; the SDK
+/// hands each function the current one (and, to `update`, a memory to write). Keep nothing else in
+/// statics: the host may run a call in a fresh instance.
 pub trait Program {
     /// s_1 = Init(l, o_1): build the plan from the instruction and the first observation.
     fn init(instruction: String, observation: Observation) -> Result<Memory, String>;
 
     /// R_t = C(s_t, o_t, l). Default: the active stage's constraint (none once the plan is done).
     fn select(
-        memory: Memory,
+        memory: &Memory,
         _observation: Observation,
-        _instruction: String,
+        _instruction: &str,
     ) -> Result<Constraint, String> {
         Ok(memory
             .stage()
@@ -21,7 +22,7 @@ pub trait Program {
     }
 
     /// d_r = V(o_W, a_W; s_t). Default: the active stage's verification rule, see [`crate::judge`].
-    fn verify(memory: Memory, evidence: Evidence) -> Result<Judgment, String> {
+    fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
         Ok(match memory.stage() {
             Some(stage) => crate::judge(&stage.verify, &evidence),
             None => Judgment {
@@ -32,16 +33,13 @@ pub trait Program {
         })
     }
 
-    /// s_{t+1} = U(s_t, e_t, o_t). Default: advance to the next stage when the event fired.
-    fn update(
-        mut memory: Memory,
-        event: bool,
-        _observation: Observation,
-    ) -> Result<Memory, String> {
+    /// s_{t+1} = U(s_t, e_t, o_t): write the changes into `memory`. Default: advance to the next
+    /// stage when the event fired. On an error the host keeps s_t.
+    fn update(memory: &mut Memory, event: bool, _observation: Observation) -> Result<(), String> {
         if event {
             memory.advance();
         }
-        Ok(memory)
+        Ok(())
     }
 
     /// A custom differentiable reward over the chunk's end-effector trajectory. Default: none.
@@ -63,38 +61,40 @@ pub trait Program {
 macro_rules! export_program {
     ($program:ty) => {
         const _: () = {
+            use $crate::bindings::hymes::program::types as wire;
+
             struct HymesExport;
 
             impl $crate::bindings::exports::hymes::program::program::Guest for HymesExport {
                 fn init(
                     instruction: ::std::string::String,
-                    observation: $crate::Observation,
-                ) -> ::std::result::Result<$crate::Memory, ::std::string::String> {
+                    names: ::std::vec::Vec<::std::string::String>,
+                    observation: wire::Observation,
+                ) -> ::std::result::Result<wire::Memory, ::std::string::String> {
                     $crate::__panic_hook();
-                    <$program as $crate::Program>::init(instruction, observation)
+                    $crate::glue::init::<$program>(instruction, names, observation)
                 }
                 fn select(
-                    memory: $crate::Memory,
-                    observation: $crate::Observation,
-                    instruction: ::std::string::String,
-                ) -> ::std::result::Result<$crate::Constraint, ::std::string::String> {
+                    sync: wire::Sync,
+                    observation: wire::Observation,
+                ) -> ::std::result::Result<wire::Constraint, ::std::string::String> {
                     $crate::__panic_hook();
-                    <$program as $crate::Program>::select(memory, observation, instruction)
+                    $crate::glue::select::<$program>(sync, observation)
                 }
                 fn verify(
-                    memory: $crate::Memory,
-                    evidence: $crate::Evidence,
-                ) -> ::std::result::Result<$crate::Judgment, ::std::string::String> {
+                    sync: wire::Sync,
+                    evidence: wire::Evidence,
+                ) -> ::std::result::Result<wire::Judgment, ::std::string::String> {
                     $crate::__panic_hook();
-                    <$program as $crate::Program>::verify(memory, evidence)
+                    $crate::glue::verify::<$program>(sync, evidence)
                 }
                 fn update(
-                    memory: $crate::Memory,
+                    sync: wire::Sync,
                     event: bool,
-                    observation: $crate::Observation,
-                ) -> ::std::result::Result<$crate::Memory, ::std::string::String> {
+                    observation: wire::Observation,
+                ) -> ::std::result::Result<wire::MemoryPatch, ::std::string::String> {
                     $crate::__panic_hook();
-                    <$program as $crate::Program>::update(memory, event, observation)
+                    $crate::glue::update::<$program>(sync, event, observation)
                 }
             }
 

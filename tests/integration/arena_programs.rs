@@ -17,7 +17,7 @@ fn counting_program_reads_the_count_from_the_cue_card() {
         let arena = Arena::new(&task, seed);
         let obs = convert::observation(&arena.program_observation());
         let cue = obs.cue.clone().expect("the card shows at the start");
-        let memory = program.init(&task.instruction, &obs).unwrap();
+        let memory = program.init(&task.instruction, &obs).cloned().unwrap();
         let presses = memory
             .plan
             .iter()
@@ -25,7 +25,7 @@ fn counting_program_reads_the_count_from_the_cue_card() {
             .count();
         assert_eq!(presses as u32, first_number(&cue), "cue {cue:?}");
         // Every keypoint the plan steers to is one the arena grounds.
-        program.select(&memory, &obs, &task.instruction).unwrap();
+        program.select(&obs, &task.instruction).unwrap();
         counts.push(presses);
     }
     counts.sort_unstable();
@@ -42,7 +42,7 @@ fn counting_program_reads_the_count_from_the_instruction() {
     let task = task("count-sauce-cookies-drainer");
     let arena = Arena::new(&task, 0);
     let obs = convert::observation(&arena.program_observation());
-    let memory = program.init(&task.instruction, &obs).unwrap();
+    let memory = program.init(&task.instruction, &obs).cloned().unwrap();
     let names: Vec<&str> = memory.plan.iter().map(|s| s.name.as_str()).collect();
     assert_eq!(
         names,
@@ -53,7 +53,7 @@ fn counting_program_reads_the_count_from_the_instruction() {
             "place tomato sauce in bowl drainer"
         ]
     );
-    program.select(&memory, &obs, &task.instruction).unwrap();
+    program.select(&obs, &task.instruction).unwrap();
 }
 
 /// The count a cue card shows ("press 2 times", "3", ...): its first number.

@@ -30,7 +30,7 @@ fn init(
     program: &mut Program,
     instruction: &str,
 ) -> Result<hymes_runtime::types::Memory, ProgramError> {
-    program.init(instruction, &smoke::observation(0))
+    program.init(instruction, &smoke::observation(0)).cloned()
 }
 
 /// After a hostile call: the same program serves a benign call (fresh store), and a good program
@@ -40,12 +40,14 @@ fn then_serves_good(program: &mut Program) {
     assert_eq!(memory.plan.len(), 1);
     let mut good = load("counting", relaxed()).expect("counting loads");
     let obs = smoke::observation(0);
-    let memory = good.init("press the button twice", &obs).expect("init");
+    let memory = good
+        .init("press the button twice", &obs)
+        .cloned()
+        .expect("init");
     assert_eq!(memory.plan.len(), 2);
-    good.select(&memory, &obs, "press the button twice")
-        .expect("select");
-    good.verify(&memory, &smoke::evidence(1)).expect("verify");
-    let next = good.update(&memory, true, &obs).expect("update");
+    good.select(&obs, "press the button twice").expect("select");
+    good.verify(&smoke::evidence(1)).expect("verify");
+    let next = good.update(true, &obs).cloned().expect("update");
     assert_eq!(next.active, 1);
 }
 
@@ -185,8 +187,8 @@ fn ten_million_element_list_is_refused() {
 fn nan_and_inf_in_a_constraint_are_refused() {
     let mut p = load("nan", relaxed()).unwrap();
     let obs = smoke::observation(0);
-    let memory = init(&mut p, "reach").unwrap();
-    let e = p.select(&memory, &obs, "nan").unwrap_err();
+    init(&mut p, "reach").unwrap();
+    let e = p.select(&obs, "nan").unwrap_err();
     assert_eq!(
         e,
         ProgramError::InvalidOutput {
@@ -195,7 +197,7 @@ fn nan_and_inf_in_a_constraint_are_refused() {
             reason: "NaN is not a finite number".into(),
         }
     );
-    let e = p.select(&memory, &obs, "inf").unwrap_err();
+    let e = p.select(&obs, "inf").unwrap_err();
     assert_eq!(
         e,
         ProgramError::InvalidOutput {
@@ -204,8 +206,7 @@ fn nan_and_inf_in_a_constraint_are_refused() {
             reason: "inf is not a finite number".into(),
         }
     );
-    p.select(&memory, &obs, "behave")
-        .expect("a sound constraint passes");
+    p.select(&obs, "behave").expect("a sound constraint passes");
     then_serves_good(&mut p);
 }
 
@@ -252,12 +253,12 @@ fn component_for_another_interface_version_is_refused_naming_both() {
         e,
         ProgramError::InterfaceMismatch {
             found: "hymes:program@9.0.0".into(),
-            supported: "hymes:program@0.1.x".into(),
+            supported: "hymes:program@0.1.x, hymes:program@0.2.x".into(),
         }
     );
     assert_eq!(
         e.to_string(),
-        "interface mismatch: the program implements hymes:program@9.0.0, this host supports hymes:program@0.1.x"
+        "interface mismatch: the program implements hymes:program@9.0.0, this host supports hymes:program@0.1.x, hymes:program@0.2.x"
     );
 }
 

@@ -8,3 +8,4 @@ mod episode_loop;
 mod hostile;
 mod programs;
 mod sandbox;
+mod versions;

@@ -127,6 +127,7 @@ fn assert_init(task: &Task, seed: u64, program: &mut Program, label: &str) -> Me
     let obs = convert::observation(&arena.program_observation());
     let memory = program
         .init(&task.instruction, &obs)
+        .cloned()
         .unwrap_or_else(|e| panic!("{label} {} seed {seed}: init: {e}", task.id));
     let plan: Vec<&str> = memory.plan.iter().map(|s| s.name.as_str()).collect();
     let stages: Vec<&str> = arena.stages().iter().map(|s| s.name.as_str()).collect();
@@ -161,7 +162,7 @@ fn assert_init(task: &Task, seed: u64, program: &mut Program, label: &str) -> Me
             assert!((p.x - x).abs() + (p.y - y).abs() + (p.z - z).abs() < 1e-9);
         }
     }
-    program.select(&memory, &obs, &task.instruction).unwrap();
+    program.select(&obs, &task.instruction).unwrap();
     memory
 }
 
@@ -190,7 +191,7 @@ fn programs_refuse_instructions_of_other_families() {
     for family in ["counting", "microwave", "observe-pick", "put-back"] {
         let mut program = load(family, false);
         assert!(
-            program.init(&task.instruction, &obs).is_err(),
+            program.init(&task.instruction, &obs).cloned().is_err(),
             "{family} accepted {:?}",
             task.instruction
         );

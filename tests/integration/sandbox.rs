@@ -11,7 +11,10 @@ fn hashmap_programs_run_deterministically() {
     let instruction = "put the butter and the cream cheese on plate two";
     let first_order = |limits: Limits| {
         let mut p = Sandbox::new(limits).unwrap().load(&bytes).unwrap();
-        p.init(instruction, &smoke::observation(0)).unwrap().plan[0]
+        p.init(instruction, &smoke::observation(0))
+            .cloned()
+            .unwrap()
+            .plan[0]
             .instruction
             .clone()
     };
@@ -27,8 +30,14 @@ fn hashmap_programs_run_deterministically() {
         ..crate::hostile::relaxed()
     };
     let mut p = Sandbox::new(fresh.clone()).unwrap().load(&bytes).unwrap();
-    let a = p.init(instruction, &smoke::observation(0)).unwrap();
-    let b = p.init(instruction, &smoke::observation(0)).unwrap();
+    let a = p
+        .init(instruction, &smoke::observation(0))
+        .cloned()
+        .unwrap();
+    let b = p
+        .init(instruction, &smoke::observation(0))
+        .cloned()
+        .unwrap();
     assert_eq!(a, b);
     assert_eq!(a.plan[0].instruction, first_order(fresh));
     let mut p = sandbox.load(&bytes).unwrap();
@@ -40,16 +49,18 @@ fn hashmap_programs_run_deterministically() {
         "{:?}",
         p.info().imports
     );
-    p.init(instruction, &smoke::observation(0)).unwrap();
+    p.init(instruction, &smoke::observation(0))
+        .cloned()
+        .unwrap();
 }
 
 #[test]
 fn program_logs_reach_the_host_and_fuel_is_counted() {
     let mut p = crate::hostile::load("counting", crate::hostile::relaxed()).unwrap();
     let obs = smoke::observation(0);
-    let memory = p.init("press the button twice", &obs).unwrap();
+    p.init("press the button twice", &obs).unwrap();
     assert!(p.last_call().fuel_used > 0);
-    let next = p.update(&memory, true, &obs).unwrap();
+    let next = p.update(true, &obs).cloned().unwrap();
     let logs = &p.last_call().logs;
     assert_eq!(logs.len(), 1, "{logs:?}");
     assert_eq!(logs[0].message, "repetition 1 of 2");

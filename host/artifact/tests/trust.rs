@@ -147,18 +147,18 @@ fn a_valid_signature_by_an_untrusted_key_is_untrusted() {
 
 #[test]
 fn pack_refuses_a_manifest_with_another_interface_naming_both() {
-    let text = MANIFEST.replace("interface = \"0.1.0\"", "interface = \"0.1.1\"");
+    let text = MANIFEST.replace("interface = \"0.2.0\"", "interface = \"0.2.1\"");
     let manifest = Manifest::from_toml(&text).unwrap();
     let e = pack(&fixtures().bytes("counting"), &manifest).unwrap_err();
     assert_eq!(
         e,
         ArtifactError::InterfaceMismatch {
-            manifest: "0.1.1".into(),
-            component: "0.1.0".into()
+            manifest: "0.2.1".into(),
+            component: "0.2.0".into()
         }
     );
-    assert!(e.to_string().contains("hymes:program@0.1.1"), "{e}");
-    assert!(e.to_string().contains("hymes:program@0.1.0"), "{e}");
+    assert!(e.to_string().contains("hymes:program@0.2.1"), "{e}");
+    assert!(e.to_string().contains("hymes:program@0.2.0"), "{e}");
 }
 
 #[test]
@@ -171,16 +171,16 @@ fn the_trust_path_applies_the_interface_rule_to_a_synthetic_host() {
     };
     // An older supported version runs on a host that also knows a newer one.
     trusting(1)
-        .with_supported(&[v(0, 1), v(0, 2)])
+        .with_supported(&[v(0, 2), v(0, 3)])
         .check(&signed)
         .unwrap();
-    let e = refusal(&trusting(1).with_supported(&[v(0, 0)]), &signed).to_string();
+    let e = refusal(&trusting(1).with_supported(&[v(0, 1)]), &signed).to_string();
     assert!(
-        e.contains("hymes:program@0.1.0, newer than this host's hymes:program@0.0.x"),
+        e.contains("hymes:program@0.2.0, newer than this host's hymes:program@0.1.x"),
         "{e}"
     );
     let e = refusal(&trusting(1).with_supported(&[v(1, 0)]), &signed).to_string();
-    assert!(e.contains("hymes:program@0.1.0, an unknown major"), "{e}");
+    assert!(e.contains("hymes:program@0.2.0, an unknown major"), "{e}");
     assert!(e.contains("hymes:program@1.0.x"), "{e}");
 }
 

@@ -81,8 +81,8 @@ pub fn check(bytes: &[u8], limits: Limits, instruction: &str) -> Result<String, 
     ));
 
     let obs = smoke::observation(0);
-    let memory = match program.init(instruction, &obs) {
-        Ok(m) => m,
+    let stages = match program.init(instruction, &obs) {
+        Ok(m) => m.plan.len(),
         Err(ProgramError::Refused { message, .. }) => {
             out.push_str(&format!(
                 "smoke      init declined {instruction:?}: {message} (pass --instruction to smoke-test yours)\n"
@@ -92,13 +92,13 @@ pub fn check(bytes: &[u8], limits: Limits, instruction: &str) -> Result<String, 
         Err(e) => return Err(e),
     };
     let init = program.last_call().clone();
-    program.select(&memory, &obs, instruction)?;
+    program.select(&obs, instruction)?;
     let select = program.last_call().clone();
-    program.verify(&memory, &smoke::evidence(1))?;
+    program.verify(&smoke::evidence(1))?;
     let verify = program.last_call().clone();
-    program.update(&memory, true, &smoke::observation(1))?;
+    program.update(true, &smoke::observation(1))?;
     let update = program.last_call().clone();
-    out.push_str(&format!("plan       {} stages\n", memory.plan.len()));
+    out.push_str(&format!("plan       {stages} stages\n"));
     for stats in [&init, &select, &verify, &update] {
         out.push_str(&smoke_line(stats));
     }

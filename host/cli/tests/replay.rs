@@ -124,7 +124,10 @@ fn heights() -> Vec<f64> {
 /// One episode as the loop would record it with `program`.
 fn episode(program: &mut Program, run: &RunMeta, index: u32) -> (EpisodeMeta, Vec<StepRecord>) {
     let first_observation = observation(0, 0.12);
-    let first = program.init(INSTRUCTION, &first_observation).unwrap();
+    let first = program
+        .init(INSTRUCTION, &first_observation)
+        .unwrap()
+        .clone();
     let meta = EpisodeMeta {
         index,
         task: "real-button-count".into(),
@@ -145,7 +148,7 @@ fn episode(program: &mut Program, run: &RunMeta, index: u32) -> (EpisodeMeta, Ve
             break;
         };
         let evidence = evidence(i, z, stage.verify.question.as_deref());
-        let judgment = program.verify(&memory, &evidence).unwrap();
+        let judgment = program.verify(&evidence).unwrap();
         let decision = pace.judge(
             memory.active,
             stage.verify.k,
@@ -157,7 +160,7 @@ fn episode(program: &mut Program, run: &RunMeta, index: u32) -> (EpisodeMeta, Ve
             },
         );
         let obs = observation(i + 1, z);
-        let next = program.update(&memory, decision.event, &obs).unwrap();
+        let next = program.update(decision.event, &obs).unwrap().clone();
         steps.push(StepRecord {
             control_step: i,
             arena_step: (i + 1) * 4,

@@ -604,7 +604,7 @@ impl Slot {
             match program.init(&job.task.instruction, &slot.observation) {
                 Ok(memory) => {
                     slot.meta.initial_memory = Some(memory.clone());
-                    slot.memory = Some(memory);
+                    slot.memory = Some(memory.clone());
                 }
                 Err(e) => slot.fail(&e),
             }
@@ -650,10 +650,10 @@ impl Slot {
         if mode == Mode::Baseline {
             return;
         }
-        let (Some(program), Some(memory)) = (self.program.as_mut(), self.memory.as_ref()) else {
+        let (Some(program), Some(_)) = (self.program.as_mut(), self.memory.as_ref()) else {
             return;
         };
-        let selected = program.select(memory, &self.observation, &self.job.task.instruction);
+        let selected = program.select(&self.observation, &self.job.task.instruction);
         self.note_cost();
         match selected {
             Ok(c) => match crate::ground(&c, &self.observation.keypoints) {
@@ -842,7 +842,7 @@ impl Slot {
                     keypoints: record.observation.keypoints.clone(),
                     vlm: verdict,
                 };
-                let judged = program.verify(&memory, &evidence);
+                let judged = program.verify(&evidence);
                 let judgment = match judged {
                     Ok(j) => j,
                     Err(e) => {
@@ -875,7 +875,7 @@ impl Slot {
             let updated = self
                 .program
                 .as_mut()
-                .map(|p| p.update(&memory, event, &record.observation));
+                .map(|p| p.update(event, &record.observation).cloned());
             self.note_cost();
             match updated {
                 Some(Ok(next)) => {

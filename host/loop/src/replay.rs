@@ -128,7 +128,9 @@ impl ReplayReport {
 /// otherwise from what its init returns. See [`replay_from`] to choose.
 pub fn replay(program: &mut Program, run: &RunMeta, episode: &RecordedEpisode) -> ReplayReport {
     let meta = &episode.meta;
-    let own = program.init(&meta.instruction, &meta.first_observation);
+    let own = program
+        .init(&meta.instruction, &meta.first_observation)
+        .cloned();
     let start = match (&own, &meta.initial_memory) {
         (Ok(own), Some(recorded)) if own == recorded => Start::Recorded,
         _ => Start::Init,
@@ -162,6 +164,7 @@ pub fn replay_from(
             }),
         Start::Init => program
             .init(&meta.instruction, &meta.first_observation)
+            .cloned()
             .map_err(ReplayError::Init),
     };
     walk(program, run, episode, start, first)
@@ -186,7 +189,14 @@ fn walk(
         error: None,
     };
     let mut replayed: Vec<Option<ActiveStage>> = Vec::with_capacity(episode.steps.len());
-    let mut memory = match first {
+    // The program works on its own copy of s_t: start it from the chosen first memory.
+    let mut memory = match first.and_then(|m| match program.set_memory(m.clone()) {
+        Ok(()) => Ok(m),
+        Err(error) => Err(ReplayError::Program {
+            control_step: 0,
+            error,
+        }),
+    }) {
         Ok(m) => Some(m),
         Err(e) => {
             report.error = Some(e);
@@ -205,7 +215,7 @@ fn walk(
         let mut event = false;
         if let Some(query) = &step.query {
             let evidence = evidence_for(&query.evidence, stage.verify.question.as_deref());
-            let judgment = match program.verify(&current, &evidence) {
+            let judgment = match program.verify(&evidence) {
                 Ok(j) => j,
                 Err(error) => {
                     report.error = Some(ReplayError::Program {
@@ -227,8 +237,8 @@ fn walk(
             );
             event = decision.event;
         }
-        let next = match program.update(&current, event, &step.observation) {
-            Ok(next) => next,
+        let next = match program.update(event, &step.observation) {
+            Ok(next) => next.clone(),
             Err(error) => {
                 report.error = Some(ReplayError::Program {
                     control_step: step.control_step,

@@ -124,44 +124,60 @@ fn bench(c: &mut Criterion) {
     let mut program = sandbox.load(&bytes).expect("load");
     let (memory, obs, evidence) = (memory(), observation(), evidence());
     let instruction = "press the button eight times";
+    eprintln!(
+        "interface hymes:program@{} (0.1.0 sends the whole memory every call, 0.2.0 what changed)",
+        program.info().interface
+    );
 
-    // Fuel is deterministic: print it once beside the timings.
-    program.select(&memory, &obs, instruction).expect("select");
+    // Fuel is deterministic: print it once beside the timings. The first call after
+    // `set_memory` sends the memory; the second is what a control step pays.
+    program.set_memory(memory.clone()).expect("memory");
+    program.select(&obs, instruction).expect("select");
+    let first_fuel = program.last_call().fuel_used;
+    program.select(&obs, instruction).expect("select");
     let select_fuel = program.last_call().fuel_used;
-    program.verify(&memory, &evidence).expect("verify");
+    program.verify(&evidence).expect("verify");
     let verify_fuel = program.last_call().fuel_used;
-    program.update(&memory, false, &obs).expect("update");
+    program.update(false, &obs).expect("update");
     let update_fuel = program.last_call().fuel_used;
-    eprintln!("fuel per call: select {select_fuel}, verify {verify_fuel}, update {update_fuel}");
+    eprintln!(
+        "fuel per call: select {select_fuel} ({first_fuel} with the memory sent), \
+         verify {verify_fuel}, update {update_fuel}"
+    );
     let mut group = c.benchmark_group("program_calls");
     group.bench_function("select", |b| {
         b.iter(|| {
             program
-                .select(black_box(&memory), black_box(&obs), instruction)
+                .select(black_box(&obs), instruction)
                 .expect("select")
         })
     });
     group.bench_function("verify", |b| {
-        b.iter(|| {
-            program
-                .verify(black_box(&memory), black_box(&evidence))
-                .expect("verify")
-        })
+        b.iter(|| program.verify(black_box(&evidence)).expect("verify"))
     });
     group.bench_function("update", |b| {
         b.iter(|| {
-            program
-                .update(black_box(&memory), false, black_box(&obs))
-                .expect("update")
+            program.update(false, black_box(&obs)).expect("update");
         })
     });
     group.bench_function("step (select + verify + update)", |b| {
         b.iter(|| {
-            program.select(&memory, &obs, instruction).expect("select");
-            program.verify(&memory, &evidence).expect("verify");
-            program.update(&memory, false, &obs).expect("update")
+            program.select(&obs, instruction).expect("select");
+            program.verify(&evidence).expect("verify");
+            program.update(false, &obs).expect("update");
         })
     });
+    group.bench_function(
+        "select, memory sent again (after set_memory or a trap)",
+        |b| {
+            b.iter(|| {
+                program.set_memory(memory.clone()).expect("memory");
+                program
+                    .select(black_box(&obs), instruction)
+                    .expect("select")
+            })
+        },
+    );
     let fresh = Limits {
         fresh_store_per_call: true,
         ..Limits::default()
@@ -170,10 +186,11 @@ fn bench(c: &mut Criterion) {
         .expect("sandbox")
         .load(&bytes)
         .expect("load");
+    isolated.set_memory(memory.clone()).expect("memory");
     group.bench_function("select, fresh store per call", |b| {
         b.iter(|| {
             isolated
-                .select(black_box(&memory), black_box(&obs), instruction)
+                .select(black_box(&obs), instruction)
                 .expect("select")
         })
     });

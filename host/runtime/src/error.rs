@@ -69,6 +69,9 @@ pub enum ProgramError {
     /// The program does not export an optional function the host was asked to call.
     #[error("the program does not export `{function}`")]
     Missing { function: &'static str },
+    /// A call that needs the memory came before `init` (or `set_memory`) gave the program one.
+    #[error("`{function}` needs a memory: call `init` (or `set_memory`) first")]
+    NoMemory { function: &'static str },
 }
 
 impl ProgramError {
@@ -88,6 +91,7 @@ impl ProgramError {
             ProgramError::Refused { .. } => "refused",
             ProgramError::InvalidOutput { .. } => "invalid-output",
             ProgramError::Missing { .. } => "missing",
+            ProgramError::NoMemory { .. } => "no-memory",
         }
     }
 }

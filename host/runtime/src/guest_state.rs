@@ -2,7 +2,7 @@
 
 use wasmtime::ResourceLimiter;
 
-use crate::bindings::v0_1_0::hymes::program::host::{self, Level};
+use crate::bindings::{v0_1_0, v0_2_0};
 
 /// Most core instances, tables and memories a component may create (a Rust program needs a few).
 const MAX_INSTANCES: usize = 64;
@@ -90,6 +90,8 @@ pub(crate) struct GuestState {
     pub(crate) max_log_bytes: usize,
     /// State of the deterministic `wasi:random` stream, reset before every call.
     pub(crate) random: u64,
+    /// Calls made on this store.
+    pub(crate) calls: u64,
 }
 
 /// Seed of the deterministic random stream.
@@ -108,6 +110,7 @@ impl GuestState {
             max_log_lines,
             max_log_bytes,
             random: RANDOM_SEED,
+            calls: 0,
         }
     }
 
@@ -121,15 +124,13 @@ impl GuestState {
     }
 }
 
-impl crate::bindings::v0_1_0::hymes::program::types::Host for GuestState {}
-
-impl host::Host for GuestState {
-    fn log(&mut self, level: Level, message: String) {
+impl GuestState {
+    /// A line the program logs, truncated to the byte cap; dropped past the line cap.
+    fn push_log(&mut self, level: LogLevel, mut message: String) {
         if self.logs.len() >= self.max_log_lines {
             self.logs_dropped += 1;
             return;
         }
-        let mut message = message;
         if message.len() > self.max_log_bytes {
             let mut end = self.max_log_bytes;
             while !message.is_char_boundary(end) {
@@ -138,12 +139,36 @@ impl host::Host for GuestState {
             message.truncate(end);
             message.push_str("...");
         }
+        self.logs.push(LogLine { level, message });
+    }
+}
+
+impl v0_1_0::hymes::program::types::Host for GuestState {}
+
+impl v0_1_0::hymes::program::host::Host for GuestState {
+    fn log(&mut self, level: v0_1_0::hymes::program::host::Level, message: String) {
+        use v0_1_0::hymes::program::host::Level;
         let level = match level {
             Level::Debug => LogLevel::Debug,
             Level::Info => LogLevel::Info,
             Level::Warn => LogLevel::Warn,
             Level::Error => LogLevel::Error,
         };
-        self.logs.push(LogLine { level, message });
+        self.push_log(level, message);
+    }
+}
+
+impl v0_2_0::hymes::program::types::Host for GuestState {}
+
+impl v0_2_0::hymes::program::host::Host for GuestState {
+    fn log(&mut self, level: v0_2_0::hymes::program::host::Level, message: String) {
+        use v0_2_0::hymes::program::host::Level;
+        let level = match level {
+            Level::Debug => LogLevel::Debug,
+            Level::Info => LogLevel::Info,
+            Level::Warn => LogLevel::Warn,
+            Level::Error => LogLevel::Error,
+        };
+        self.push_log(level, message);
     }
 }

@@ -43,11 +43,18 @@ impl fmt::Display for Version {
 
 /// The interface versions this host runs, newest last. Each has a frozen WIT in `wit/vX.Y.Z` and
 /// its own bindings; a component runs when its major.minor equals one of these.
-pub const SUPPORTED: &[Version] = &[Version {
-    major: 0,
-    minor: 1,
-    patch: 0,
-}];
+pub const SUPPORTED: &[Version] = &[
+    Version {
+        major: 0,
+        minor: 1,
+        patch: 0,
+    },
+    Version {
+        major: 0,
+        minor: 2,
+        patch: 0,
+    },
+];
 
 /// Whether a component implementing `version` runs on a host supporting `supported`: its
 /// major.minor must be one of the list's (patches are compatible). [`SUPPORTED`] is the usual list.
@@ -264,6 +271,9 @@ mod tests {
         let v = SUPPORTED[0];
         assert_eq!(grant("hymes:program/host@0.1.0", v), Some(Grant::Hymes));
         assert_eq!(grant("hymes:program/host@0.2.0", v), None);
+        let v2 = SUPPORTED[1];
+        assert_eq!(grant("hymes:program/host@0.2.0", v2), Some(Grant::Hymes));
+        assert_eq!(grant("hymes:program/host@0.1.0", v2), None);
         assert_eq!(grant("wasi:cli/stderr@0.2.6", v), Some(Grant::TrapStub));
         assert_eq!(
             grant("wasi:random/random@0.2.0", v),

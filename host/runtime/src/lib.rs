@@ -13,12 +13,15 @@
 //! let mut program = sandbox.load(&std::fs::read("counting.wasm")?)?;
 //! # let observation: hymes_runtime::types::Observation = todo!();
 //! let memory = program.init("press the button twice", &observation)?;
-//! let constraint = program.select(&memory, &observation, "press the button twice")?;
+//! println!("{} stages", memory.plan.len());
+//! let constraint = program.select(&observation, "press the button twice")?;
 //! # Ok(()) }
 //! ```
 //!
-//! Memory lives on the host: calls take it in and hand it back, so a trap loses nothing and the
-//! next call (on a fresh store) carries on.
+//! Memory lives on the host ([`Program::memory`]): `init` sets it, `update` replaces it, and each
+//! call hands the guest what it needs of it (interface 0.1.0: all of it, every call; 0.2.0: what
+//! changed since the guest last saw it). A trap loses nothing: the next call (on a fresh store)
+//! sends everything again and carries on.
 
 mod bindings;
 mod error;

@@ -1,23 +1,32 @@
 //! A loaded program and its typed calls: init, select (C), verify (V), update (U), reward.
 //!
+//! The program holds the episode's memory s_t on the host side ([`Program::memory`]): `init` sets
+//! it, `update` replaces it, every call hands it to the guest in the form its interface version
+//! wants. A 0.1.0 program gets the whole memory, instruction and keypoint names at every call and
+//! returns the whole memory from `update`; a 0.2.0 program keeps a copy of what it was last given
+//! and gets only what changed (`sync`), and `update` returns a patch.
+//!
 //! Each call resets the fuel budget and the epoch deadline, runs, then classifies a trap into a
 //! [`ProgramError`] and checks the output ([`crate::validate`]). A trap poisons a wasmtime store,
 //! so after any trap the store is dropped and the next call instantiates afresh from the
-//! [`InstancePre`](wasmtime::component::InstancePre); the memory lives on the host, so nothing is lost.
+//! [`InstancePre`](wasmtime::component::InstancePre), sending everything again; the memory lives on
+//! the host, so nothing is lost. A call that fails leaves the memory as it was.
 
 use wasmtime::component::{Component, ComponentExportIndex, Instance, TypedFunc};
 use wasmtime::{Engine, Store, Trap};
 
 use crate::bindings::v0_1_0::hymes::program::types::{
-    Constraint, Evidence, Judgment, Memory, Observation, RewardValue, Trajectory,
+    Constraint, Evidence, Judgment, Keypoint, Memory, Observation, RewardValue, Trajectory,
 };
-use crate::bindings::v0_1_0::{MemoryProgram, MemoryProgramPre};
+use crate::bindings::v0_2_0::hymes::program::types as v2;
+use crate::bindings::{Conv, v0_1_0, v0_2_0};
 use crate::guest_state::{GuestState, LogLine};
 use crate::interface::{PACKAGE, ProgramInfo};
 use crate::sandbox::{EPOCH_TICK, one_line};
 use crate::validate::Check;
 use crate::{Limits, ProgramError};
 
+// The reward function has the same shape in every version; the typed function checks shapes.
 type RewardFunc = TypedFunc<(String, Vec<f64>, Trajectory), (Result<RewardValue, String>,)>;
 
 /// What the last call cost and logged.
@@ -35,22 +44,75 @@ pub struct CallStats {
     pub logs_dropped: usize,
 }
 
+/// The pre-instantiated component, by interface version.
+#[derive(Clone)]
+enum Pre {
+    V1(v0_1_0::MemoryProgramPre<GuestState>),
+    V2(v0_2_0::MemoryProgramPre<GuestState>),
+}
+
+impl Pre {
+    fn instance_pre(&self) -> &wasmtime::component::InstancePre<GuestState> {
+        match self {
+            Pre::V1(p) => p.instance_pre(),
+            Pre::V2(p) => p.instance_pre(),
+        }
+    }
+}
+
+/// The interface version a program speaks, as the calls care about it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Wire {
+    V1,
+    V2,
+}
+
+enum Bindings {
+    V1(v0_1_0::MemoryProgram),
+    V2(v0_2_0::MemoryProgram),
+}
+
+/// What a 0.2.0 instance holds from the host: the memory (when `memory` is true, the host's
+/// current one), the keypoint names and the instruction it was last sent.
+#[derive(Debug, Default)]
+struct Synced {
+    memory: bool,
+    names: Option<Vec<String>>,
+    instruction: Option<String>,
+}
+
 struct Live {
     store: Store<GuestState>,
-    bindings: MemoryProgram,
+    bindings: Bindings,
     reward: Option<RewardFunc>,
+    synced: Synced,
+}
+
+/// What a 0.2.0 call sends, and what the instance holds once it succeeded.
+struct Outgoing {
+    sync: v2::Sync,
+    names: Option<Vec<String>>,
+}
+
+/// Whether `names` are the keypoints' names, in order.
+fn same_names(names: Option<&[String]>, keypoints: &[Keypoint]) -> bool {
+    names.is_some_and(|n| {
+        n.len() == keypoints.len() && n.iter().zip(keypoints).all(|(a, k)| *a == k.name)
+    })
 }
 
 /// A program ready to run: compiled, inspected, linked. Calls take `&mut self`; a program serves
 /// one episode at a time (load it once per worker to run episodes in parallel).
 pub struct Program {
     engine: Engine,
-    pre: MemoryProgramPre<GuestState>,
+    pre: Pre,
     reward_index: Option<ComponentExportIndex>,
     info: ProgramInfo,
     limits: Limits,
     live: Option<Live>,
     last: CallStats,
+    /// s_t, once `init` or `set_memory` gave one.
+    memory: Option<Memory>,
 }
 
 impl std::fmt::Debug for Program {
@@ -58,6 +120,7 @@ impl std::fmt::Debug for Program {
         f.debug_struct("Program")
             .field("info", &self.info)
             .field("last", &self.last)
+            .field("memory", &self.memory)
             .finish_non_exhaustive()
     }
 }
@@ -70,14 +133,24 @@ impl Program {
         info: ProgramInfo,
         limits: Limits,
     ) -> Result<Program, ProgramError> {
-        let pre = MemoryProgramPre::new(pre).map_err(|e| ProgramError::InterfaceMismatch {
+        let mismatch = |e: wasmtime::Error| ProgramError::InterfaceMismatch {
             found: format!(
                 "exports that do not match {PACKAGE}@{}: {}",
                 info.interface,
                 one_line(&e)
             ),
             supported: crate::interface::supported_list(),
-        })?;
+        };
+        let pre = match (info.interface.major, info.interface.minor) {
+            (0, 1) => Pre::V1(v0_1_0::MemoryProgramPre::new(pre).map_err(mismatch)?),
+            (0, 2) => Pre::V2(v0_2_0::MemoryProgramPre::new(pre).map_err(mismatch)?),
+            _ => {
+                return Err(ProgramError::InterfaceMismatch {
+                    found: format!("{PACKAGE}@{}", info.interface),
+                    supported: crate::interface::supported_list(),
+                });
+            }
+        };
         let reward_index = if info.has_reward {
             let iface = component.get_export_index(
                 None,
@@ -95,6 +168,7 @@ impl Program {
             limits,
             live: None,
             last: CallStats::default(),
+            memory: None,
         })
     }
 
@@ -110,6 +184,7 @@ impl Program {
             limits: self.limits.clone(),
             live: None,
             last: CallStats::default(),
+            memory: None,
         }
     }
 
@@ -128,92 +203,321 @@ impl Program {
         &self.last
     }
 
-    /// s_1 = Init(l, o_1).
+    fn wire(&self) -> Wire {
+        match self.pre {
+            Pre::V1(_) => Wire::V1,
+            Pre::V2(_) => Wire::V2,
+        }
+    }
+
+    /// The memory s_t the next call works on: set by [`Program::init`] and
+    /// [`Program::set_memory`], replaced by [`Program::update`].
+    pub fn memory(&self) -> Option<&Memory> {
+        self.memory.as_ref()
+    }
+
+    /// Give the program a memory (a recorded one, to replay; a test's). It is checked as a
+    /// program's output is; the instance gets it with its next call.
+    pub fn set_memory(&mut self, memory: Memory) -> Result<(), ProgramError> {
+        Check::new("set_memory", &self.limits).memory(&memory)?;
+        self.memory = Some(memory);
+        if let Some(live) = self.live.as_mut() {
+            live.synced.memory = false;
+        }
+        Ok(())
+    }
+
+    /// s_1 = Init(l, o_1): the program's first memory, which it then holds.
     pub fn init(
         &mut self,
         instruction: &str,
         observation: &Observation,
-    ) -> Result<Memory, ProgramError> {
+    ) -> Result<&Memory, ProgramError> {
         const F: &str = "init";
-        let out = self.call(F, |b, s| {
-            b.hymes_program_program()
-                .call_init(s, instruction, observation)
-        })?;
-        let memory = out.map_err(|message| ProgramError::Refused {
-            function: F,
-            message,
-        })?;
-        Check::new(F, &self.limits).memory(&memory)?;
-        Ok(memory)
+        let names: Vec<String> = observation
+            .keypoints
+            .iter()
+            .map(|k| k.name.clone())
+            .collect();
+        let out = match self.wire() {
+            Wire::V1 => self.call(F, |b, s| match b {
+                Bindings::V1(b) => b
+                    .hymes_program_program()
+                    .call_init(s, instruction, observation),
+                Bindings::V2(_) => Err(wasmtime::format_err!("bindings of another version")),
+            })?,
+            Wire::V2 => {
+                let obs = crate::bindings::observation(observation);
+                self.call(F, |b, s| match b {
+                    Bindings::V2(b) => Ok(b
+                        .hymes_program_program()
+                        .call_init(s, instruction, &names, &obs)?
+                        .map(Conv::conv)),
+                    Bindings::V1(_) => Err(wasmtime::format_err!("bindings of another version")),
+                })?
+            }
+        };
+        let result = out
+            .map_err(|message| ProgramError::Refused {
+                function: F,
+                message,
+            })
+            .and_then(|memory| {
+                Check::new(F, &self.limits).memory(&memory)?;
+                Ok(memory)
+            });
+        match result {
+            Ok(memory) => {
+                if let Some(live) = self.live.as_mut() {
+                    live.synced = Synced {
+                        memory: true,
+                        names: Some(names),
+                        instruction: Some(instruction.to_string()),
+                    };
+                }
+                Ok(self.memory.insert(memory))
+            }
+            Err(e) => Err(self.unsynced(e)),
+        }
     }
 
     /// R_t = C(s_t, o_t, l). Keypoint targets must name keypoints of `observation`.
     pub fn select(
+        &mut self,
+        observation: &Observation,
+        instruction: &str,
+    ) -> Result<Constraint, ProgramError> {
+        const F: &str = "select";
+        let memory = self
+            .memory
+            .take()
+            .ok_or(ProgramError::NoMemory { function: F })?;
+        let result = self.select_with(&memory, observation, instruction);
+        self.memory = Some(memory);
+        let result = result.and_then(|constraint| {
+            Check::new(F, &self.limits).constraint(
+                &constraint,
+                "constraint",
+                Some(&observation.keypoints),
+            )?;
+            if constraint.custom.is_some() && self.reward_index.is_none() {
+                return Err(ProgramError::InvalidOutput {
+                    function: F,
+                    field: "constraint.custom".into(),
+                    reason: "asks for the program's own reward, but it exports no `reward`".into(),
+                });
+            }
+            Ok(constraint)
+        });
+        result.map_err(|e| self.unsynced(e))
+    }
+
+    fn select_with(
         &mut self,
         memory: &Memory,
         observation: &Observation,
         instruction: &str,
     ) -> Result<Constraint, ProgramError> {
         const F: &str = "select";
-        let out = self.call(F, |b, s| {
-            b.hymes_program_program()
-                .call_select(s, memory, observation, instruction)
-        })?;
-        let constraint = out.map_err(|message| ProgramError::Refused {
+        let out = match self.wire() {
+            Wire::V1 => self.call(F, |b, s| match b {
+                Bindings::V1(b) => {
+                    b.hymes_program_program()
+                        .call_select(s, memory, observation, instruction)
+                }
+                Bindings::V2(_) => Err(wasmtime::format_err!("bindings of another version")),
+            })?,
+            Wire::V2 => {
+                let outgoing =
+                    self.outgoing(F, memory, &observation.keypoints, Some(instruction))?;
+                let obs = crate::bindings::observation(observation);
+                let out = self.call(F, |b, s| match b {
+                    Bindings::V2(b) => Ok(b
+                        .hymes_program_program()
+                        .call_select(s, &outgoing.sync, &obs)?
+                        .map(Conv::conv)),
+                    Bindings::V1(_) => Err(wasmtime::format_err!("bindings of another version")),
+                })?;
+                if out.is_ok() {
+                    self.synced(outgoing, Some(instruction));
+                }
+                out
+            }
+        };
+        out.map_err(|message| ProgramError::Refused {
             function: F,
             message,
-        })?;
-        Check::new(F, &self.limits).constraint(
-            &constraint,
-            "constraint",
-            Some(&observation.keypoints),
-        )?;
-        if constraint.custom.is_some() && self.reward_index.is_none() {
-            return Err(ProgramError::InvalidOutput {
-                function: F,
-                field: "constraint.custom".into(),
-                reason: "asks for the program's own reward, but it exports no `reward`".into(),
-            });
-        }
-        Ok(constraint)
+        })
     }
 
     /// d_r = V(o_W, a_W; s_t).
-    pub fn verify(
+    pub fn verify(&mut self, evidence: &Evidence) -> Result<Judgment, ProgramError> {
+        const F: &str = "verify";
+        let memory = self
+            .memory
+            .take()
+            .ok_or(ProgramError::NoMemory { function: F })?;
+        let result = self.verify_with(&memory, evidence);
+        self.memory = Some(memory);
+        let result = result.and_then(|judgment| {
+            Check::new(F, &self.limits).text("judgment.reason", &judgment.reason)?;
+            Ok(judgment)
+        });
+        result.map_err(|e| self.unsynced(e))
+    }
+
+    fn verify_with(
         &mut self,
         memory: &Memory,
         evidence: &Evidence,
     ) -> Result<Judgment, ProgramError> {
         const F: &str = "verify";
-        let out = self.call(F, |b, s| {
-            b.hymes_program_program().call_verify(s, memory, evidence)
-        })?;
-        let judgment = out.map_err(|message| ProgramError::Refused {
+        let out = match self.wire() {
+            Wire::V1 => self.call(F, |b, s| match b {
+                Bindings::V1(b) => b.hymes_program_program().call_verify(s, memory, evidence),
+                Bindings::V2(_) => Err(wasmtime::format_err!("bindings of another version")),
+            })?,
+            Wire::V2 => {
+                let outgoing = self.outgoing(F, memory, &evidence.keypoints, None)?;
+                let wire = crate::bindings::evidence(evidence);
+                let out = self.call(F, |b, s| match b {
+                    Bindings::V2(b) => Ok(b
+                        .hymes_program_program()
+                        .call_verify(s, &outgoing.sync, &wire)?
+                        .map(Conv::conv)),
+                    Bindings::V1(_) => Err(wasmtime::format_err!("bindings of another version")),
+                })?;
+                if out.is_ok() {
+                    self.synced(outgoing, None);
+                }
+                out
+            }
+        };
+        out.map_err(|message| ProgramError::Refused {
             function: F,
             message,
-        })?;
-        Check::new(F, &self.limits).text("judgment.reason", &judgment.reason)?;
-        Ok(judgment)
+        })
     }
 
-    /// s_{t+1} = U(s_t, e_t, o_t).
+    /// s_{t+1} = U(s_t, e_t, o_t): the program's memory becomes s_{t+1}. On an error it stays s_t.
     pub fn update(
         &mut self,
-        memory: &Memory,
         event: bool,
         observation: &Observation,
-    ) -> Result<Memory, ProgramError> {
+    ) -> Result<&Memory, ProgramError> {
         const F: &str = "update";
-        let out = self.call(F, |b, s| {
-            b.hymes_program_program()
-                .call_update(s, memory, event, observation)
-        })?;
-        let next = out.map_err(|message| ProgramError::Refused {
+        let mut memory = self
+            .memory
+            .take()
+            .ok_or(ProgramError::NoMemory { function: F })?;
+        let result = self.update_with(&mut memory, event, observation);
+        let memory = self.memory.insert(memory);
+        match result {
+            Ok(()) => Ok(memory),
+            Err(e) => {
+                if let Some(live) = self.live.as_mut() {
+                    live.synced = Synced::default();
+                }
+                Err(e)
+            }
+        }
+    }
+
+    fn update_with(
+        &mut self,
+        memory: &mut Memory,
+        event: bool,
+        observation: &Observation,
+    ) -> Result<(), ProgramError> {
+        const F: &str = "update";
+        let refused = |message| ProgramError::Refused {
             function: F,
             message,
-        })?;
-        Check::new(F, &self.limits).memory(&next)?;
-        Ok(next)
+        };
+        match self.wire() {
+            Wire::V1 => {
+                let next = self
+                    .call(F, |b, s| match b {
+                        Bindings::V1(b) => {
+                            b.hymes_program_program()
+                                .call_update(s, memory, event, observation)
+                        }
+                        Bindings::V2(_) => {
+                            Err(wasmtime::format_err!("bindings of another version"))
+                        }
+                    })?
+                    .map_err(refused)?;
+                Check::new(F, &self.limits).memory(&next)?;
+                *memory = next;
+            }
+            Wire::V2 => {
+                let outgoing = self.outgoing(F, memory, &observation.keypoints, None)?;
+                let obs = crate::bindings::observation(observation);
+                let patch = self
+                    .call(F, |b, s| match b {
+                        Bindings::V2(b) => {
+                            b.hymes_program_program()
+                                .call_update(s, &outgoing.sync, event, &obs)
+                        }
+                        Bindings::V1(_) => {
+                            Err(wasmtime::format_err!("bindings of another version"))
+                        }
+                    })?
+                    .map_err(refused)?;
+                apply_patch(&Check::new(F, &self.limits), memory, patch)?;
+                self.synced(outgoing, None);
+            }
+        }
+        Ok(())
+    }
+
+    /// What a 0.2.0 call must send so that the instance holds `memory`, the names of `keypoints`
+    /// and `instruction` (when given). Starts the instance when there is none.
+    fn outgoing(
+        &mut self,
+        function: &'static str,
+        memory: &Memory,
+        keypoints: &[Keypoint],
+        instruction: Option<&str>,
+    ) -> Result<Outgoing, ProgramError> {
+        let live = self.live_for(function)?;
+        let memory = (!live.synced.memory).then(|| memory.clone().conv());
+        let names = (!same_names(live.synced.names.as_deref(), keypoints))
+            .then(|| keypoints.iter().map(|k| k.name.clone()).collect::<Vec<_>>());
+        let instruction = instruction
+            .filter(|i| live.synced.instruction.as_deref() != Some(*i))
+            .map(str::to_string);
+        Ok(Outgoing {
+            sync: v2::Sync {
+                memory,
+                names: names.clone(),
+                instruction,
+            },
+            names,
+        })
+    }
+
+    /// A 0.2.0 call succeeded: the instance now holds what it was sent and the current memory.
+    fn synced(&mut self, outgoing: Outgoing, instruction: Option<&str>) {
+        if let Some(live) = self.live.as_mut() {
+            live.synced.memory = true;
+            if let Some(names) = outgoing.names {
+                live.synced.names = Some(names);
+            }
+            if outgoing.sync.instruction.is_some()
+                && let Some(i) = instruction
+            {
+                live.synced.instruction = Some(i.to_string());
+            }
+        }
+    }
+
+    /// A call failed: the instance may hold anything now, so the next call sends everything.
+    fn unsynced(&mut self, error: ProgramError) -> ProgramError {
+        if let Some(live) = self.live.as_mut() {
+            live.synced = Synced::default();
+        }
+        error
     }
 
     /// Whether the program exports its own reward.
@@ -257,9 +561,24 @@ impl Program {
     fn call<R>(
         &mut self,
         function: &'static str,
-        f: impl FnOnce(&MemoryProgram, &mut Store<GuestState>) -> wasmtime::Result<R>,
+        f: impl FnOnce(&Bindings, &mut Store<GuestState>) -> wasmtime::Result<R>,
     ) -> Result<R, ProgramError> {
         self.call_live(function, |live| f(&live.bindings, &mut live.store))
+    }
+
+    /// The live instance; a fresh one when there is none (or every call, with
+    /// [`Limits::fresh_store_per_call`]), which holds nothing from the host yet.
+    fn live_for(&mut self, function: &'static str) -> Result<&mut Live, ProgramError> {
+        let fresh = self.limits.fresh_store_per_call
+            && self.live.as_ref().is_some_and(|l| l.store.data().calls > 0);
+        if self.live.is_none() || fresh {
+            self.live = None;
+            self.live = Some(self.instantiate(function)?);
+        }
+        self.live.as_mut().ok_or(ProgramError::Trap {
+            function,
+            message: "no live instance".into(),
+        })
     }
 
     /// Run `f` on a live instance under fresh per-call bounds; classify a failure.
@@ -268,23 +587,16 @@ impl Program {
         function: &'static str,
         f: impl FnOnce(&mut Live) -> wasmtime::Result<R>,
     ) -> Result<R, ProgramError> {
-        if self.live.is_none() || self.limits.fresh_store_per_call {
-            self.live = None;
-            self.live = Some(self.instantiate(function)?);
-        }
-        let Some(live) = self.live.as_mut() else {
-            return Err(ProgramError::Trap {
-                function,
-                message: "no live instance".into(),
-            });
-        };
-        live.store.set_epoch_deadline(deadline_ticks(&self.limits));
+        let limits = self.limits.clone();
+        let live = self.live_for(function)?;
+        live.store.data_mut().calls += 1;
+        live.store.set_epoch_deadline(deadline_ticks(&limits));
         let data = live.store.data_mut();
         data.logs.clear();
         data.logs_dropped = 0;
         data.limiter.hit = false;
         data.random = crate::guest_state::RANDOM_SEED;
-        if let Err(e) = live.store.set_fuel(self.limits.fuel) {
+        if let Err(e) = live.store.set_fuel(limits.fuel) {
             return Err(ProgramError::Trap {
                 function,
                 message: one_line(&e),
@@ -295,22 +607,20 @@ impl Program {
 
         let remaining = live.store.get_fuel().unwrap_or(0);
         let data = live.store.data_mut();
-        self.last = CallStats {
+        let stats = CallStats {
             function,
-            fuel_used: self.limits.fuel.saturating_sub(remaining),
+            fuel_used: limits.fuel.saturating_sub(remaining),
             memory_bytes: data.limiter.current_bytes,
             logs: std::mem::take(&mut data.logs),
             logs_dropped: data.logs_dropped,
         };
-        match result {
-            Ok(value) => Ok(value),
-            Err(e) => {
-                let error = classify(function, &e, data, &self.last.logs, &self.limits);
-                // The store is poisoned after a trap: drop it, the next call starts afresh.
-                self.live = None;
-                Err(error)
-            }
+        let outcome = result.map_err(|e| classify(function, &e, data, &stats.logs, &limits));
+        self.last = stats;
+        if outcome.is_err() {
+            // The store is poisoned after a trap: drop it, the next call starts afresh.
+            self.live = None;
         }
+        outcome
     }
 
     fn instantiate(&self, function: &'static str) -> Result<Live, ProgramError> {
@@ -337,7 +647,11 @@ impl Program {
             Ok(i) => i,
             Err(e) => return Err(fail(&mut store, e)),
         };
-        let bindings = match MemoryProgram::new(&mut store, &instance) {
+        let bindings = match &self.pre {
+            Pre::V1(_) => v0_1_0::MemoryProgram::new(&mut store, &instance).map(Bindings::V1),
+            Pre::V2(_) => v0_2_0::MemoryProgram::new(&mut store, &instance).map(Bindings::V2),
+        };
+        let bindings = match bindings {
             Ok(b) => b,
             Err(e) => return Err(fail(&mut store, e)),
         };
@@ -352,8 +666,52 @@ impl Program {
             store,
             bindings,
             reward,
+            synced: Synced::default(),
         })
     }
+}
+
+/// Apply a 0.2.0 `update`'s patch to `memory` once every part of it passed its checks; on an error
+/// `memory` is unchanged.
+fn apply_patch(
+    check: &Check<'_>,
+    memory: &mut Memory,
+    patch: v2::MemoryPatch,
+) -> Result<(), ProgramError> {
+    let plan: Option<Vec<_>> = patch.plan.conv();
+    let bindings: Option<Vec<_>> = patch.bindings.conv();
+    let counters: Option<Vec<_>> = patch.counters.conv();
+    let latches: Option<Vec<_>> = patch.latches.conv();
+    if let Some(plan) = &plan {
+        check.plan(plan)?;
+    }
+    check.active(
+        patch.active,
+        plan.as_ref().map_or(memory.plan.len(), Vec::len),
+    )?;
+    if let Some(bindings) = &bindings {
+        check.bindings(bindings)?;
+    }
+    if let Some(counters) = &counters {
+        check.counters(counters)?;
+    }
+    if let Some(latches) = &latches {
+        check.latches(latches)?;
+    }
+    memory.active = patch.active;
+    if let Some(plan) = plan {
+        memory.plan = plan;
+    }
+    if let Some(bindings) = bindings {
+        memory.bindings = bindings;
+    }
+    if let Some(counters) = counters {
+        memory.counters = counters;
+    }
+    if let Some(latches) = latches {
+        memory.latches = latches;
+    }
+    Ok(())
 }
 
 /// The epoch deadline of a call, in ticks from now (one extra: the current tick is partly gone).

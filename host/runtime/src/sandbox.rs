@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use wasmtime::component::{Component, HasSelf, Linker};
 use wasmtime::{Config, Engine};
 
-use crate::bindings::v0_1_0::MemoryProgram;
+use crate::bindings::{v0_1_0, v0_2_0};
 use crate::guest_state::GuestState;
 use crate::interface::inspect;
 use crate::{Limits, Program, ProgramError};
@@ -58,7 +58,14 @@ impl Sandbox {
         start_epoch_ticker(&engine);
 
         let mut linker = Linker::new(&engine);
-        MemoryProgram::add_to_linker::<GuestState, HasSelf<GuestState>>(&mut linker, |s| s)
+        // Every supported version's `host`: their import names differ by version.
+        v0_1_0::MemoryProgram::add_to_linker::<GuestState, HasSelf<GuestState>>(&mut linker, |s| s)
+            .and_then(|()| {
+                v0_2_0::MemoryProgram::add_to_linker::<GuestState, HasSelf<GuestState>>(
+                    &mut linker,
+                    |s| s,
+                )
+            })
             .and_then(|()| add_deterministic_random(&mut linker))
             .map_err(|e| ProgramError::Compile {
                 reason: format!("cannot link host functions: {e}"),

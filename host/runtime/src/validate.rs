@@ -1,12 +1,14 @@
 //! Checks on everything a program returns: sizes within the caps, numbers finite, indices in
 //! range, keypoint targets grounded. A failed check names the field path and the reason.
 
-use std::collections::BTreeSet;
-
 use crate::bindings::v0_1_0::hymes::program::types::{
-    Constraint, Keypoint, Memory, ProprioCheck, RewardValue, Steps, Target, TermKind, Value, Vec3,
+    Binding, Constraint, Counter, Keypoint, Latch, Memory, ProprioCheck, RewardValue, Stage, Steps,
+    Target, TermKind, Value, Vec3,
 };
 use crate::{Limits, ProgramError};
+
+/// Up to this many names, [`Check::unique`] compares pairs.
+const SMALL_UNIQUE: usize = 32;
 
 /// Largest vote window a stage may ask for.
 pub const MAX_VOTE_WINDOW: u32 = 64;
@@ -17,20 +19,49 @@ pub(crate) struct Check<'a> {
     limits: &'a Limits,
 }
 
+/// A field path such as `memory.plan[2].verify.rule[0]`, put together only when a check fails (a
+/// check that passes allocates nothing: it runs on every call's output).
+#[derive(Clone, Copy)]
+pub(crate) enum Field<'a> {
+    Name(&'a str),
+    Child(&'a Field<'a>, &'a str),
+    Index(&'a Field<'a>, usize),
+}
+
+impl Field<'_> {
+    fn child<'b>(&'b self, name: &'b str) -> Field<'b> {
+        Field::Child(self, name)
+    }
+
+    fn index(&self, i: usize) -> Field<'_> {
+        Field::Index(self, i)
+    }
+}
+
+impl std::fmt::Display for Field<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Field::Name(name) => f.write_str(name),
+            Field::Child(parent, name) => write!(f, "{parent}.{name}"),
+            Field::Index(parent, i) => write!(f, "{parent}[{i}]"),
+        }
+    }
+}
+
 impl<'a> Check<'a> {
     pub(crate) fn new(function: &'static str, limits: &'a Limits) -> Self {
         Check { function, limits }
     }
 
-    fn fail(&self, field: impl Into<String>, reason: impl Into<String>) -> ProgramError {
+    fn fail(&self, field: &Field<'_>, reason: impl Into<String>) -> ProgramError {
         ProgramError::InvalidOutput {
             function: self.function,
-            field: field.into(),
+            field: field.to_string(),
             reason: reason.into(),
         }
     }
 
-    fn len(&self, field: &str, len: usize) -> Result<(), ProgramError> {
+    fn len(&self, field: &Field<'_>, len: usize) -> Result<(), ProgramError> {
         if len > self.limits.max_list_len {
             return Err(self.fail(
                 field,
@@ -43,7 +74,7 @@ impl<'a> Check<'a> {
         Ok(())
     }
 
-    pub(crate) fn text(&self, field: &str, text: &str) -> Result<(), ProgramError> {
+    fn text_at(&self, field: &Field<'_>, text: &str) -> Result<(), ProgramError> {
         if text.len() > self.limits.max_string_len {
             return Err(self.fail(
                 field,
@@ -57,14 +88,18 @@ impl<'a> Check<'a> {
         Ok(())
     }
 
-    fn finite(&self, field: &str, x: f64) -> Result<(), ProgramError> {
+    pub(crate) fn text(&self, field: &str, text: &str) -> Result<(), ProgramError> {
+        self.text_at(&Field::Name(field), text)
+    }
+
+    fn finite(&self, field: &Field<'_>, x: f64) -> Result<(), ProgramError> {
         if !x.is_finite() {
             return Err(self.fail(field, format!("{x} is not a finite number")));
         }
         Ok(())
     }
 
-    fn non_negative(&self, field: &str, x: f64) -> Result<(), ProgramError> {
+    fn non_negative(&self, field: &Field<'_>, x: f64) -> Result<(), ProgramError> {
         self.finite(field, x)?;
         if x < 0.0 {
             return Err(self.fail(field, format!("{x} is negative")));
@@ -72,26 +107,32 @@ impl<'a> Check<'a> {
         Ok(())
     }
 
-    fn point(&self, field: &str, p: &Vec3) -> Result<(), ProgramError> {
+    fn point(&self, field: &Field<'_>, p: &Vec3) -> Result<(), ProgramError> {
         for (axis, x) in [("x", p.x), ("y", p.y), ("z", p.z)] {
-            self.finite(&format!("{field}.{axis}"), x)?;
+            self.finite(&field.child(axis), x)?;
         }
         Ok(())
     }
 
     fn unique<'n>(
         &self,
-        field: &str,
-        names: impl Iterator<Item = &'n str>,
+        field: &Field<'_>,
+        names: impl Iterator<Item = &'n str> + Clone,
     ) -> Result<(), ProgramError> {
-        let mut seen = BTreeSet::new();
-        for (i, name) in names.enumerate() {
-            self.text(&format!("{field}[{i}].name"), name)?;
-            if !seen.insert(name) {
-                return Err(self.fail(
-                    format!("{field}[{i}].name"),
-                    format!("duplicate name {name:?}"),
-                ));
+        // Memories hold a few dozen names: comparing pairs beats building a set there; a long
+        // list (up to the list cap) gets a set, so a hostile one costs n log n, not n^2.
+        let small = names.clone().nth(SMALL_UNIQUE).is_none();
+        let mut seen = std::collections::BTreeSet::new();
+        for (i, name) in names.clone().enumerate() {
+            let at = field.index(i);
+            self.text_at(&at.child("name"), name)?;
+            let duplicate = if small {
+                names.clone().take(i).any(|earlier| earlier == name)
+            } else {
+                !seen.insert(name)
+            };
+            if duplicate {
+                return Err(self.fail(&at.child("name"), format!("duplicate name {name:?}")));
             }
         }
         Ok(())
@@ -99,14 +140,14 @@ impl<'a> Check<'a> {
 
     fn target(
         &self,
-        field: &str,
+        field: &Field<'_>,
         t: &Target,
         keypoints: Option<&[Keypoint]>,
     ) -> Result<(), ProgramError> {
         match t {
             Target::Point(p) => self.point(field, p),
             Target::Keypoint(name) => {
-                self.text(field, name)?;
+                self.text_at(field, name)?;
                 match keypoints {
                     Some(kps) if !kps.iter().any(|k| &k.name == name) => {
                         let mut known: Vec<&str> = kps.iter().map(|k| k.name.as_str()).collect();
@@ -129,82 +170,108 @@ impl<'a> Check<'a> {
         field: &str,
         keypoints: Option<&[Keypoint]>,
     ) -> Result<(), ProgramError> {
-        self.len(&format!("{field}.terms"), c.terms.len())?;
+        self.constraint_at(&Field::Name(field), c, keypoints)
+    }
+
+    fn constraint_at(
+        &self,
+        field: &Field<'_>,
+        c: &Constraint,
+        keypoints: Option<&[Keypoint]>,
+    ) -> Result<(), ProgramError> {
+        let terms = field.child("terms");
+        self.len(&terms, c.terms.len())?;
         for (i, term) in c.terms.iter().enumerate() {
-            let f = format!("{field}.terms[{i}]");
-            self.non_negative(&format!("{f}.weight"), term.weight)?;
+            let f = terms.index(i);
+            self.non_negative(&f.child("weight"), term.weight)?;
             if let Steps::Range(r) = term.steps
                 && r.start >= r.end
             {
                 return Err(self.fail(
-                    format!("{f}.steps"),
+                    &f.child("steps"),
                     format!("empty range {}..{}", r.start, r.end),
                 ));
             }
-            let k = format!("{f}.kind");
+            let k = f.child("kind");
             match &term.kind {
                 TermKind::Reach(t) => self.target(&k, t, keypoints)?,
                 TermKind::ViaPoint(v) => {
-                    self.target(&format!("{k}.target"), &v.target, keypoints)?;
-                    self.non_negative(&format!("{k}.radius-m"), v.radius_m)?;
+                    self.target(&k.child("target"), &v.target, keypoints)?;
+                    self.non_negative(&k.child("radius-m"), v.radius_m)?;
                 }
                 TermKind::KeepAbove(h) => self.finite(&k, *h)?,
                 TermKind::Avoid(s) => {
-                    self.target(&format!("{k}.center"), &s.center, keypoints)?;
-                    self.non_negative(&format!("{k}.radius-m"), s.radius_m)?;
+                    self.target(&k.child("center"), &s.center, keypoints)?;
+                    self.non_negative(&k.child("radius-m"), s.radius_m)?;
                 }
                 TermKind::Gripper(_) => {}
             }
         }
         if let Some(custom) = &c.custom {
-            self.text(&format!("{field}.custom.key"), &custom.key)?;
-            self.len(&format!("{field}.custom.params"), custom.params.len())?;
+            let f = field.child("custom");
+            self.text_at(&f.child("key"), &custom.key)?;
+            let params = f.child("params");
+            self.len(&params, custom.params.len())?;
             for (i, p) in custom.params.iter().enumerate() {
-                self.finite(&format!("{field}.custom.params[{i}]"), *p)?;
+                self.finite(&params.index(i), *p)?;
             }
-            self.non_negative(&format!("{field}.custom.weight"), custom.weight)?;
+            self.non_negative(&f.child("weight"), custom.weight)?;
         }
         Ok(())
     }
 
     /// A memory record.
     pub(crate) fn memory(&self, m: &Memory) -> Result<(), ProgramError> {
-        self.len("memory.plan", m.plan.len())?;
-        self.len("memory.bindings", m.bindings.len())?;
-        self.len("memory.counters", m.counters.len())?;
-        self.len("memory.latches", m.latches.len())?;
-        if m.active as usize > m.plan.len() {
+        self.plan(&m.plan)?;
+        self.active(m.active, m.plan.len())?;
+        self.bindings(&m.bindings)?;
+        self.counters(&m.counters)?;
+        self.latches(&m.latches)
+    }
+
+    /// rho_t of a plan of `plan_len` stages: at most the length (the length means "done").
+    pub(crate) fn active(&self, active: u32, plan_len: usize) -> Result<(), ProgramError> {
+        if active as usize > plan_len {
             return Err(self.fail(
-                "memory.active",
-                format!("stage {} of a {}-stage plan", m.active, m.plan.len()),
+                &Field::Name("memory.active"),
+                format!("stage {active} of a {plan_len}-stage plan"),
             ));
         }
-        for (i, stage) in m.plan.iter().enumerate() {
-            let f = format!("memory.plan[{i}]");
-            self.text(&format!("{f}.name"), &stage.name)?;
-            self.text(&format!("{f}.instruction"), &stage.instruction)?;
-            self.constraint(&stage.constraint, &format!("{f}.constraint"), None)?;
+        Ok(())
+    }
+
+    /// The plan: its stages' texts, constraints, rules and votes.
+    pub(crate) fn plan(&self, plan: &[Stage]) -> Result<(), ProgramError> {
+        let field = Field::Name("memory.plan");
+        self.len(&field, plan.len())?;
+        for (i, stage) in plan.iter().enumerate() {
+            let f = field.index(i);
+            self.text_at(&f.child("name"), &stage.name)?;
+            self.text_at(&f.child("instruction"), &stage.instruction)?;
+            self.constraint_at(&f.child("constraint"), &stage.constraint, None)?;
             let v = &stage.verify;
+            let verify = f.child("verify");
             if let Some(q) = &v.question {
-                self.text(&format!("{f}.verify.question"), q)?;
+                self.text_at(&verify.child("question"), q)?;
             }
-            self.len(&format!("{f}.verify.rule"), v.rule.len())?;
+            let rule = verify.child("rule");
+            self.len(&rule, v.rule.len())?;
             for (j, check) in v.rule.iter().enumerate() {
-                let c = format!("{f}.verify.rule[{j}]");
+                let c = rule.index(j);
                 match check {
                     ProprioCheck::GripperBelow(x)
                     | ProprioCheck::GripperAbove(x)
                     | ProprioCheck::EeBelow(x)
                     | ProprioCheck::EeAbove(x) => self.finite(&c, *x)?,
                     ProprioCheck::EeNear(via) => {
-                        self.target(&format!("{c}.target"), &via.target, None)?;
-                        self.non_negative(&format!("{c}.radius-m"), via.radius_m)?;
+                        self.target(&c.child("target"), &via.target, None)?;
+                        self.non_negative(&c.child("radius-m"), via.radius_m)?;
                     }
                 }
             }
             if v.w == 0 || v.w > MAX_VOTE_WINDOW || v.k == 0 || v.k > v.w {
                 return Err(self.fail(
-                    format!("{f}.verify"),
+                    &verify,
                     format!(
                         "vote {} of {} needs 1 <= k <= w <= {MAX_VOTE_WINDOW}",
                         v.k, v.w
@@ -212,19 +279,19 @@ impl<'a> Check<'a> {
                 ));
             }
         }
-        self.unique(
-            "memory.bindings",
-            m.bindings.iter().map(|b| b.name.as_str()),
-        )?;
-        self.unique(
-            "memory.counters",
-            m.counters.iter().map(|c| c.name.as_str()),
-        )?;
-        self.unique("memory.latches", m.latches.iter().map(|l| l.name.as_str()))?;
-        for (i, b) in m.bindings.iter().enumerate() {
-            let f = format!("memory.bindings[{i}].value");
+        Ok(())
+    }
+
+    /// B_t: unique names, finite numbers, texts within the cap.
+    pub(crate) fn bindings(&self, bindings: &[Binding]) -> Result<(), ProgramError> {
+        let field = Field::Name("memory.bindings");
+        self.len(&field, bindings.len())?;
+        self.unique(&field, bindings.iter().map(|b| b.name.as_str()))?;
+        for (i, b) in bindings.iter().enumerate() {
+            let at = field.index(i);
+            let f = at.child("value");
             match &b.value {
-                Value::Text(t) => self.text(&f, t)?,
+                Value::Text(t) => self.text_at(&f, t)?,
                 Value::Number(x) => self.finite(&f, *x)?,
                 Value::Point(p) => self.point(&f, p)?,
             }
@@ -232,25 +299,41 @@ impl<'a> Check<'a> {
         Ok(())
     }
 
+    /// N_t: unique names.
+    pub(crate) fn counters(&self, counters: &[Counter]) -> Result<(), ProgramError> {
+        let field = Field::Name("memory.counters");
+        self.len(&field, counters.len())?;
+        self.unique(&field, counters.iter().map(|c| c.name.as_str()))
+    }
+
+    /// F_t: unique names.
+    pub(crate) fn latches(&self, latches: &[Latch]) -> Result<(), ProgramError> {
+        let field = Field::Name("memory.latches");
+        self.len(&field, latches.len())?;
+        self.unique(&field, latches.iter().map(|l| l.name.as_str()))
+    }
+
     /// A program reward over a trajectory of `steps` entries.
     pub(crate) fn reward(&self, r: &RewardValue, steps: usize) -> Result<(), ProgramError> {
-        self.finite("reward.value", r.value)?;
+        self.finite(&Field::Name("reward.value"), r.value)?;
         for (field, len) in [
             ("reward.grad-ee", r.grad_ee.len()),
             ("reward.grad-gripper", r.grad_gripper.len()),
         ] {
             if len != steps {
                 return Err(self.fail(
-                    field,
+                    &Field::Name(field),
                     format!("{len} entries for a {steps}-step trajectory"),
                 ));
             }
         }
+        let ee = Field::Name("reward.grad-ee");
         for (i, g) in r.grad_ee.iter().enumerate() {
-            self.point(&format!("reward.grad-ee[{i}]"), g)?;
+            self.point(&ee.index(i), g)?;
         }
+        let gripper = Field::Name("reward.grad-gripper");
         for (i, g) in r.grad_gripper.iter().enumerate() {
-            self.finite(&format!("reward.grad-gripper[{i}]"), *g)?;
+            self.finite(&gripper.index(i), *g)?;
         }
         Ok(())
     }

@@ -213,11 +213,7 @@ impl Program for Counting {
         }
     }
 
-    fn select(
-        memory: Memory,
-        obs: Observation,
-        _instruction: String,
-    ) -> Result<Constraint, String> {
+    fn select(memory: &Memory, obs: Observation, _instruction: &str) -> Result<Constraint, String> {
         let term = match memory.skill() {
             // In the gripper: the policy lifts on its own.
             Some(Skill::Pick { object }) if obs.gripping(&object, GRASP_RADIUS_M) => None,
@@ -228,19 +224,19 @@ impl Program for Counting {
                 .locate(&obs, &container)
                 .map(|p| reach_above(p, ABOVE_M)),
             Some(Skill::Pour { .. }) => {
-                over_point(&memory, &obs.keypoints).map(|p| reach_above(p, POUR_ABOVE_M))
+                over_point(memory, &obs.keypoints).map(|p| reach_above(p, POUR_ABOVE_M))
             }
             Some(Skill::Press { .. }) => {
-                button_point(&memory, &obs.keypoints).map(|p| reach_above(p, ABOVE_M))
+                button_point(memory, &obs.keypoints).map(|p| reach_above(p, ABOVE_M))
             }
             // Every press done: hold off above the button so that no extra press happens.
-            None => button_point(&memory, &obs.keypoints).map(|p| reach_above(p, RETREAT_M)),
+            None => button_point(memory, &obs.keypoints).map(|p| reach_above(p, RETREAT_M)),
             Some(_) => None,
         };
         Ok(term.map_or_else(Constraint::none, Constraint::from))
     }
 
-    fn verify(memory: Memory, evidence: Evidence) -> Result<Judgment, String> {
+    fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
         Ok(match memory.skill() {
             Some(Skill::Pick { object }) => {
                 let rule = memory.seen(&object).is_some_and(|rest| {
@@ -265,7 +261,7 @@ impl Program for Counting {
             ),
             Some(Skill::Press { n }) => {
                 let rule = memory.armed("press")
-                    && button_point(&memory, &evidence.keypoints)
+                    && button_point(memory, &evidence.keypoints)
                         .is_some_and(|top| pressed(&evidence, &top, PRESS_DEPTH_M, PRESS_RADIUS_M));
                 judge_rule(rule, &evidence, &format!("button pressed (press {n})"))
             }
@@ -274,19 +270,19 @@ impl Program for Counting {
         })
     }
 
-    fn update(mut memory: Memory, event: bool, obs: Observation) -> Result<Memory, String> {
+    fn update(memory: &mut Memory, event: bool, obs: Observation) -> Result<(), String> {
         // Re-arm the latches from what the arm does now.
         let roll = memory.number("grasp roll").unwrap_or(0.0);
         let tilt = (obs.proprio.wrist_roll() - roll).abs();
         memory.rearm_when("pour", tilt < UPRIGHT_RAD);
-        if let Some(top) = button_point(&memory, &obs.keypoints) {
+        if let Some(top) = button_point(memory, &obs.keypoints) {
             memory.rearm_when("press", obs.proprio.ee_position.z > top.z + PRESS_REARM_M);
         }
         let skill = memory.skill();
         // Certify a pour: enough consecutive control steps ending tipped over the target.
         if let Some(Skill::Pour { n }) = &skill {
             let ee = &obs.proprio.ee_position;
-            let over_target = over_point(&memory, &obs.keypoints)
+            let over_target = over_point(memory, &obs.keypoints)
                 .is_some_and(|o| ee.distance_xy(&o) <= POUR_RADIUS_M && ee.z > o.z);
             if tilt > TIPPED_RAD && over_target && memory.armed("pour") {
                 if memory.increment("tipped steps") >= POUR_CERTIFIED {
@@ -308,12 +304,12 @@ impl Program for Counting {
                     let done = memory.increment("done");
                     memory.set_latch("poured", false);
                     memory.disarm("pour");
-                    info(&format!("repetition {done} of {}", repetitions(&memory)));
+                    info(&format!("repetition {done} of {}", repetitions(memory)));
                 }
                 Some(Skill::Press { .. }) => {
                     let done = memory.increment("done");
                     memory.disarm("press");
-                    info(&format!("repetition {done} of {}", repetitions(&memory)));
+                    info(&format!("repetition {done} of {}", repetitions(memory)));
                 }
                 _ => {}
             }
@@ -328,7 +324,7 @@ impl Program for Counting {
             ));
             memory.remember_landing(&obs, object);
         }
-        Ok(memory)
+        Ok(())
     }
 }
 

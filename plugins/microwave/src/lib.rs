@@ -116,11 +116,7 @@ impl Program for Microwave {
         Ok(memory)
     }
 
-    fn select(
-        memory: Memory,
-        obs: Observation,
-        _instruction: String,
-    ) -> Result<Constraint, String> {
+    fn select(memory: &Memory, obs: Observation, _instruction: &str) -> Result<Constraint, String> {
         let target = match memory.skill() {
             // In the gripper: the policy lifts on its own.
             Some(Skill::Pick { object }) if obs.gripping(&object, GRASP_RADIUS_M) => None,
@@ -133,14 +129,14 @@ impl Program for Microwave {
         Ok(target.map_or_else(Constraint::none, |p| reach_above(p, ABOVE_M).into()))
     }
 
-    fn verify(memory: Memory, evidence: Evidence) -> Result<Judgment, String> {
+    fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
         let released = evidence
             .latest()
             .is_some_and(|p| p.gripper >= GRIPPER_RELEASED);
         Ok(match memory.skill() {
             Some(Skill::Open { thing }) => {
                 let rule = released
-                    && door_travel(&memory, &evidence.keypoints).is_some_and(|d| d >= OPENED_M);
+                    && door_travel(memory, &evidence.keypoints).is_some_and(|d| d >= OPENED_M);
                 judge_rule(
                     rule,
                     &evidence,
@@ -174,7 +170,7 @@ impl Program for Microwave {
                 )
             }
             Some(Skill::Close { thing }) => {
-                let rule = door_travel(&memory, &evidence.keypoints).is_some_and(|d| d <= SHUT_M);
+                let rule = door_travel(memory, &evidence.keypoints).is_some_and(|d| d <= SHUT_M);
                 judge_rule(rule, &evidence, &format!("the {thing} door shut"))
             }
             Some(_) => judge_rule(false, &evidence, "a stage this program does not know"),
@@ -182,10 +178,10 @@ impl Program for Microwave {
         })
     }
 
-    fn update(mut memory: Memory, event: bool, obs: Observation) -> Result<Memory, String> {
+    fn update(memory: &mut Memory, event: bool, obs: Observation) -> Result<(), String> {
         if event {
             memory.advance();
-        } else if let Some((object, place, missed)) = Microwave::placement(&memory, &obs)
+        } else if let Some((object, place, missed)) = Microwave::placement(memory, &obs)
             && let_go_elsewhere(&obs, &object, &place, missed, GRASP_RADIUS_M)
             && memory.repick(&object)
         {
@@ -194,7 +190,7 @@ impl Program for Microwave {
             ));
             memory.remember_landing(&obs, &object);
         }
-        Ok(memory)
+        Ok(())
     }
 }
 

@@ -63,9 +63,9 @@ impl Program for ObservePick {
     }
 
     fn select(
-        memory: Memory,
+        memory: &Memory,
         _obs: Observation,
-        _instruction: String,
+        _instruction: &str,
     ) -> Result<Constraint, String> {
         let rest = memory.text("target").and_then(|t| memory.seen(t));
         let term = match (memory.skill(), rest) {
@@ -76,7 +76,7 @@ impl Program for ObservePick {
         Ok(term.map_or_else(Constraint::none, Constraint::from))
     }
 
-    fn verify(memory: Memory, evidence: Evidence) -> Result<Judgment, String> {
+    fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
         let held = |object: &str, lifted: f64| {
             memory
                 .seen(object)

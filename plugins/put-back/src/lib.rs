@@ -88,11 +88,7 @@ impl Program for PutBack {
         Ok(memory)
     }
 
-    fn select(
-        memory: Memory,
-        obs: Observation,
-        _instruction: String,
-    ) -> Result<Constraint, String> {
+    fn select(memory: &Memory, obs: Observation, _instruction: &str) -> Result<Constraint, String> {
         let target = match memory.skill() {
             // In the gripper: the policy lifts on its own.
             Some(Skill::Pick { object } | Skill::PickAgain { object })
@@ -110,7 +106,7 @@ impl Program for PutBack {
         Ok(target.map_or_else(Constraint::none, |p| reach_above(p, ABOVE_M).into()))
     }
 
-    fn verify(memory: Memory, evidence: Evidence) -> Result<Judgment, String> {
+    fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
         Ok(match memory.skill() {
             Some(Skill::Pick { object } | Skill::PickAgain { object }) => {
                 let rule = memory.seen(&object).is_some_and(|rest| {
@@ -139,7 +135,7 @@ impl Program for PutBack {
         })
     }
 
-    fn update(mut memory: Memory, event: bool, obs: Observation) -> Result<Memory, String> {
+    fn update(memory: &mut Memory, event: bool, obs: Observation) -> Result<(), String> {
         let placement = match memory.skill() {
             Some(Skill::PlaceIn { object, container }) => {
                 obs.position(&container).map(|c| (object, c, MISSED_TRAY_M))
@@ -168,7 +164,7 @@ impl Program for PutBack {
                 memory.remember_position(&obs, &object);
             }
         }
-        Ok(memory)
+        Ok(())
     }
 }
 

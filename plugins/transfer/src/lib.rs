@@ -112,11 +112,7 @@ impl Program for Transfer {
         Ok(memory)
     }
 
-    fn select(
-        memory: Memory,
-        obs: Observation,
-        _instruction: String,
-    ) -> Result<Constraint, String> {
+    fn select(memory: &Memory, obs: Observation, _instruction: &str) -> Result<Constraint, String> {
         let target = match memory.skill() {
             Some(Skill::Pick { object }) => memory.locate(&obs, &object),
             Some(Skill::PlaceIn { container, .. }) => memory.locate(&obs, &container),
@@ -125,7 +121,7 @@ impl Program for Transfer {
         Ok(target.map_or_else(Constraint::none, |p| reach_above(p, ABOVE_M).into()))
     }
 
-    fn verify(memory: Memory, evidence: Evidence) -> Result<Judgment, String> {
+    fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
         Ok(match memory.skill() {
             Some(Skill::Pick { object }) => {
                 let rule = memory.seen(&object).is_some_and(|rest| {
@@ -148,7 +144,7 @@ impl Program for Transfer {
         })
     }
 
-    fn update(mut memory: Memory, event: bool, obs: Observation) -> Result<Memory, String> {
+    fn update(memory: &mut Memory, event: bool, obs: Observation) -> Result<(), String> {
         let skill = memory.skill();
         if event {
             if let Some(Skill::PlaceIn { object, .. }) = &skill {
@@ -166,7 +162,7 @@ impl Program for Transfer {
             ));
             memory.remember_landing(&obs, object);
         }
-        Ok(memory)
+        Ok(())
     }
 }
 

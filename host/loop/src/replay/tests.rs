@@ -47,7 +47,8 @@ fn record(program: &mut Program, run: &RunMeta) -> RecordedEpisode {
     let mut meta: EpisodeMeta = episode_meta(0);
     let first = program
         .init(&meta.instruction, &meta.first_observation)
-        .expect("init");
+        .expect("init")
+        .clone();
     meta.initial_memory = Some(first.clone());
     let mut memory = first;
     let mut pace = Pace::new(run.settings.pace.clone());
@@ -59,7 +60,7 @@ fn record(program: &mut Program, run: &RunMeta) -> RecordedEpisode {
         };
         let verdict = stage.verify.question.as_deref().map(|q| (q, z < 0.01));
         let evidence = evidence(i, z, verdict);
-        let judgment = program.verify(&memory, &evidence).expect("verify");
+        let judgment = program.verify(&evidence).expect("verify");
         let decision = pace.judge(
             memory.active,
             stage.verify.k,
@@ -72,8 +73,9 @@ fn record(program: &mut Program, run: &RunMeta) -> RecordedEpisode {
         );
         let obs = observation(i + 1, z);
         let next = program
-            .update(&memory, decision.event, &obs)
-            .expect("update");
+            .update(decision.event, &obs)
+            .expect("update")
+            .clone();
         let mut s = step(i, &memory, &next, z);
         s.event = decision.event;
         s.observation = obs;

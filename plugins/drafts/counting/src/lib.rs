@@ -189,11 +189,7 @@ impl Program for Counting {
         }
     }
 
-    fn select(
-        memory: Memory,
-        obs: Observation,
-        _instruction: String,
-    ) -> Result<Constraint, String> {
+    fn select(memory: &Memory, obs: Observation, _instruction: &str) -> Result<Constraint, String> {
         let term = match memory.skill() {
             Some(Skill::Pick { object }) => memory
                 .locate(&obs, &object)
@@ -202,19 +198,19 @@ impl Program for Counting {
                 .locate(&obs, &container)
                 .map(|p| reach_above(p, ABOVE_M)),
             Some(Skill::Pour { .. }) => {
-                over_point(&memory, &obs.keypoints).map(|p| reach_above(p, POUR_ABOVE_M))
+                over_point(memory, &obs.keypoints).map(|p| reach_above(p, POUR_ABOVE_M))
             }
             Some(Skill::Press { .. }) => {
-                button_point(&memory, &obs.keypoints).map(|p| reach_above(p, ABOVE_M))
+                button_point(memory, &obs.keypoints).map(|p| reach_above(p, ABOVE_M))
             }
             // Every press done: hold off above the button so that no extra press happens.
-            None => button_point(&memory, &obs.keypoints).map(|p| reach_above(p, RETREAT_M)),
+            None => button_point(memory, &obs.keypoints).map(|p| reach_above(p, RETREAT_M)),
             Some(_) => None,
         };
         Ok(term.map_or_else(Constraint::none, Constraint::from))
     }
 
-    fn verify(memory: Memory, evidence: Evidence) -> Result<Judgment, String> {
+    fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
         Ok(match memory.skill() {
             Some(Skill::Pick { object }) => {
                 let rule = memory.seen(&object).is_some_and(|rest| {
@@ -235,7 +231,7 @@ impl Program for Counting {
             Some(Skill::Pour { n }) => {
                 let roll = memory.number("grasp roll").unwrap_or(0.0);
                 let rule = memory.armed("pour")
-                    && over_point(&memory, &evidence.keypoints).is_some_and(|over| {
+                    && over_point(memory, &evidence.keypoints).is_some_and(|over| {
                         tipped(&evidence, roll, TIPPED_RAD, &over, POUR_RADIUS_M)
                     });
                 judge_rule(
@@ -246,7 +242,7 @@ impl Program for Counting {
             }
             Some(Skill::Press { n }) => {
                 let rule = memory.armed("press")
-                    && button_point(&memory, &evidence.keypoints)
+                    && button_point(memory, &evidence.keypoints)
                         .is_some_and(|top| pressed(&evidence, &top, PRESS_DEPTH_M, PRESS_RADIUS_M));
                 judge_rule(rule, &evidence, &format!("button pressed (press {n})"))
             }
@@ -255,14 +251,14 @@ impl Program for Counting {
         })
     }
 
-    fn update(mut memory: Memory, event: bool, obs: Observation) -> Result<Memory, String> {
+    fn update(memory: &mut Memory, event: bool, obs: Observation) -> Result<(), String> {
         // Re-arm the latches from what the arm does now.
         let roll = memory.number("grasp roll").unwrap_or(0.0);
         memory.rearm_when(
             "pour",
             (obs.proprio.wrist_roll() - roll).abs() < UPRIGHT_RAD,
         );
-        if let Some(top) = button_point(&memory, &obs.keypoints) {
+        if let Some(top) = button_point(memory, &obs.keypoints) {
             memory.rearm_when("press", obs.proprio.ee_position.z > top.z + PRESS_REARM_M);
         }
         if event {
@@ -284,7 +280,7 @@ impl Program for Counting {
             }
             memory.advance();
         }
-        Ok(memory)
+        Ok(())
     }
 }
 

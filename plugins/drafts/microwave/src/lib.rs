@@ -107,11 +107,7 @@ impl Program for Microwave {
         Ok(memory)
     }
 
-    fn select(
-        memory: Memory,
-        obs: Observation,
-        _instruction: String,
-    ) -> Result<Constraint, String> {
+    fn select(memory: &Memory, obs: Observation, _instruction: &str) -> Result<Constraint, String> {
         let target = match memory.skill() {
             Some(Skill::Pick { object }) => memory.locate(&obs, &object),
             Some(Skill::PlaceIn { container, .. }) => memory.locate(&obs, &container),
@@ -122,14 +118,14 @@ impl Program for Microwave {
         Ok(target.map_or_else(Constraint::none, |p| reach_above(p, ABOVE_M).into()))
     }
 
-    fn verify(memory: Memory, evidence: Evidence) -> Result<Judgment, String> {
+    fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
         let released = evidence
             .latest()
             .is_some_and(|p| p.gripper >= GRIPPER_RELEASED);
         Ok(match memory.skill() {
             Some(Skill::Open { thing }) => {
                 let rule = released
-                    && door_travel(&memory, &evidence.keypoints).is_some_and(|d| d >= OPENED_M);
+                    && door_travel(memory, &evidence.keypoints).is_some_and(|d| d >= OPENED_M);
                 judge_rule(
                     rule,
                     &evidence,
@@ -163,7 +159,7 @@ impl Program for Microwave {
                 )
             }
             Some(Skill::Close { thing }) => {
-                let rule = door_travel(&memory, &evidence.keypoints).is_some_and(|d| d <= SHUT_M);
+                let rule = door_travel(memory, &evidence.keypoints).is_some_and(|d| d <= SHUT_M);
                 judge_rule(rule, &evidence, &format!("the {thing} door shut"))
             }
             Some(_) => judge_rule(false, &evidence, "a stage this program does not know"),

@@ -79,11 +79,7 @@ impl Program for PutBack {
         Ok(memory)
     }
 
-    fn select(
-        memory: Memory,
-        obs: Observation,
-        _instruction: String,
-    ) -> Result<Constraint, String> {
+    fn select(memory: &Memory, obs: Observation, _instruction: &str) -> Result<Constraint, String> {
         let target = match memory.skill() {
             Some(Skill::Pick { object } | Skill::PickAgain { object }) => {
                 memory.locate(&obs, &object)
@@ -95,7 +91,7 @@ impl Program for PutBack {
         Ok(target.map_or_else(Constraint::none, |p| reach_above(p, ABOVE_M).into()))
     }
 
-    fn verify(memory: Memory, evidence: Evidence) -> Result<Judgment, String> {
+    fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
         Ok(match memory.skill() {
             Some(Skill::Pick { object } | Skill::PickAgain { object }) => {
                 let rule = memory.seen(&object).is_some_and(|rest| {
@@ -124,7 +120,7 @@ impl Program for PutBack {
         })
     }
 
-    fn update(mut memory: Memory, event: bool, obs: Observation) -> Result<Memory, String> {
+    fn update(memory: &mut Memory, event: bool, obs: Observation) -> Result<(), String> {
         if event {
             memory.advance();
             // The second pick starts from the tray: remember where the block lies there.
@@ -134,7 +130,7 @@ impl Program for PutBack {
                 memory.remember_position(&obs, &object);
             }
         }
-        Ok(memory)
+        Ok(())
     }
 }
 

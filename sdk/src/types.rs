@@ -1,0 +1,120 @@
+//! The values a program works with. Most are the interface's own types (re-exported at the crate
+//! root); these four are the SDK's: the interface sends keypoint names once and memory only when
+//! it changed (`hymes:program@0.2.0`'s `sync`), and the SDK puts them back together, so a program
+//! reads whole observations and a whole memory.
+
+use crate::{Binding, Chunk, Counter, Latch, Proprio, Stage, Vec3, VlmVerdict};
+
+/// A named scene point as perception grounded it (a detector on a real robot, the simulator's
+/// ground truth with optional noise in the arena).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Keypoint {
+    /// Symbolic name, e.g. "butter", "plate 2", "button 1". Unique within an observation.
+    pub name: String,
+    /// Last grounded position. When `visible` is false, this is the last known position.
+    pub position: Vec3,
+    /// Whether perception sees the point in this frame (false when occluded or removed).
+    pub visible: bool,
+    /// Detector confidence in 0..1.
+    pub confidence: f32,
+}
+
+/// What the program sees at a control step (o_t).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    /// Control step index, from 0 at the episode start.
+    pub step: u32,
+    /// Time since the episode start, seconds.
+    pub time_s: f64,
+    pub proprio: Proprio,
+    /// Grounded keypoints, in a stable order chosen by the host.
+    pub keypoints: Vec<Keypoint>,
+    /// Text that perception read from the scene (a cue card) in this frame, if any.
+    pub cue: Option<String>,
+}
+
+/// What `verify` judges from: the verification window W_t.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evidence {
+    /// Control step of this query.
+    pub step: u32,
+    /// Recent proprioception, oldest first; the last entry is the latest.
+    pub proprio: Vec<Proprio>,
+    /// The action chunks executed in the window, oldest first.
+    pub chunks: Vec<Chunk>,
+    /// Latest grounded keypoints.
+    pub keypoints: Vec<Keypoint>,
+    /// The VLM verdict for this query, when the VLM has answered one.
+    pub vlm: Option<VlmVerdict>,
+}
+
+/// Which parts of a [`Memory`] an `update` wrote (the host gets only those back).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub(crate) struct Written {
+    pub(crate) plan: bool,
+    pub(crate) bindings: bool,
+    pub(crate) counters: bool,
+    pub(crate) latches: bool,
+}
+
+/// The memory s_t = (plan, rho_t, B_t, N_t, F_t). The host owns it and records it at every step;
+/// a program reads it and, in `update`, writes it through the accessors ([`Memory::counter`],
+/// [`Memory::set_counter`], [`Memory::bind`], [`Memory::advance`], [`Memory::plan_mut`], ...).
+#[derive(Debug, Clone, Default)]
+pub struct Memory {
+    pub(crate) plan: Vec<Stage>,
+    pub(crate) active: u32,
+    pub(crate) bindings: Vec<Binding>,
+    pub(crate) counters: Vec<Counter>,
+    pub(crate) latches: Vec<Latch>,
+    pub(crate) written: Written,
+}
+
+/// Two memories are equal when their contents are (whatever each wrote).
+impl PartialEq for Memory {
+    fn eq(&self, other: &Self) -> bool {
+        self.plan == other.plan
+            && self.active == other.active
+            && self.bindings == other.bindings
+            && self.counters == other.counters
+            && self.latches == other.latches
+    }
+}
+
+impl Memory {
+    /// The ordered stages.
+    pub fn plan(&self) -> &[Stage] {
+        &self.plan
+    }
+
+    /// The plan, to change it (insert a stage, drop one, rewrite a constraint).
+    pub fn plan_mut(&mut self) -> &mut Vec<Stage> {
+        self.written.plan = true;
+        &mut self.plan
+    }
+
+    /// rho_t: the index of the active stage; the plan's length once the task is done.
+    pub fn active(&self) -> u32 {
+        self.active
+    }
+
+    /// Make stage `index` active (no further than "done", the plan's length).
+    pub fn set_active(&mut self, index: u32) {
+        self.active = index.min(self.plan.len() as u32);
+    }
+
+    /// B_t, in insertion order.
+    pub fn bindings(&self) -> &[Binding] {
+        &self.bindings
+    }
+
+    /// N_t, in insertion order.
+    pub fn counters(&self) -> &[Counter] {
+        &self.counters
+    }
+
+    /// F_t, in insertion order.
+    pub fn latches(&self) -> &[Latch] {
+        &self.latches
+    }
+}

@@ -1,0 +1,177 @@
+//! Interface versions side by side: a program written for `hymes:program@0.1.0` still runs, and a
+//! 0.2.0 program, which keeps a copy of the memory and gets only what changed, behaves exactly as
+//! when it is sent everything at every call.
+
+use hymes_arena::{TaskKind, registry};
+use hymes_loop::record::Mode;
+use hymes_loop::{Actor, LoopConfig, RunSetup, jobs, run};
+use hymes_runtime::types::{Constraint, Target, TermKind, Vec3};
+use hymes_runtime::{Limits, Program, ProgramError, Sandbox, Version, smoke};
+use hymes_tests::fixtures;
+
+use crate::hostile::{load, relaxed};
+
+fn version(major: u32, minor: u32) -> Version {
+    Version {
+        major,
+        minor,
+        patch: 0,
+    }
+}
+
+fn reaches(c: &Constraint) -> Vec<&Target> {
+    c.terms
+        .iter()
+        .filter_map(|t| match &t.kind {
+            TermKind::Reach(target) => Some(target),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_program_for_interface_0_1_0_still_runs() {
+    let mut p = load("v0-1-0", relaxed()).unwrap();
+    assert_eq!(p.info().interface, version(0, 1));
+    let obs = smoke::observation(0);
+    let first = p.init(smoke::INSTRUCTION, &obs).unwrap().clone();
+    assert_eq!(first.plan.len(), 2);
+    let c = p.select(&obs, smoke::INSTRUCTION).unwrap();
+    assert_eq!(reaches(&c), [&Target::Keypoint("button".into())]);
+
+    // Up high: not pressed, and the memory stays.
+    let up = p.verify(&smoke::evidence(1)).unwrap();
+    assert!(!up.done, "{up:?}");
+    assert_eq!(p.update(false, &obs).unwrap(), &first);
+    // Down at the button: pressed; update counts it and moves on.
+    let mut evidence = smoke::evidence(2);
+    for s in &mut evidence.proprio {
+        s.ee_position = Vec3 {
+            x: 0.2,
+            y: 0.0,
+            z: 0.02,
+        };
+    }
+    assert!(p.verify(&evidence).unwrap().done);
+    let next = p.update(true, &obs).unwrap().clone();
+    assert_eq!(next.active, 1);
+    assert_eq!(next.counters.len(), 1);
+    assert_eq!(
+        (next.counters[0].name.as_str(), next.counters[0].value),
+        ("presses", 1)
+    );
+}
+
+#[test]
+fn calls_before_init_say_a_memory_is_needed() {
+    for name in ["v0-1-0", "counting"] {
+        let mut p = load(name, relaxed()).unwrap();
+        let obs = smoke::observation(0);
+        assert_eq!(
+            p.select(&obs, smoke::INSTRUCTION).unwrap_err(),
+            ProgramError::NoMemory { function: "select" },
+            "{name}"
+        );
+        assert_eq!(
+            p.update(false, &obs).unwrap_err(),
+            ProgramError::NoMemory { function: "update" },
+            "{name}"
+        );
+        assert!(p.memory().is_none());
+    }
+}
+
+#[test]
+fn a_0_2_0_program_gets_a_memory_set_by_the_host_and_again_after_a_trap() {
+    let mut p = load("counting", relaxed()).unwrap();
+    assert_eq!(p.info().interface, version(0, 2));
+    let obs = smoke::observation(0);
+    let mut memory = p.init(smoke::INSTRUCTION, &obs).unwrap().clone();
+    assert!(memory.plan.len() >= 2, "{memory:?}");
+
+    // The host moves the plan on (a replay, a test): the program's next answers follow it.
+    memory.active = u32::try_from(memory.plan.len()).unwrap();
+    p.set_memory(memory.clone()).unwrap();
+    let done = p.verify(&smoke::evidence(1)).unwrap();
+    assert!(done.done, "a finished plan is done: {done:?}");
+    let now = p.update(false, &obs).unwrap().clone();
+    assert_eq!(now.active, memory.active);
+
+    // A memory the program would not be allowed to return is refused and changes nothing.
+    let mut bad = memory.clone();
+    bad.active = 99;
+    assert!(matches!(
+        p.set_memory(bad),
+        Err(ProgramError::InvalidOutput { .. })
+    ));
+    assert_eq!(p.memory(), Some(&now));
+
+    // A trap drops the instance; the fresh one gets the memory again and carries on.
+    let mut midway = load("midway", relaxed()).unwrap();
+    let mut at = smoke::observation(0);
+    // midway panics from step 40 in episodes whose first keypoint sits at an even millimetre.
+    at.keypoints[0].position.x = 0.2;
+    midway.init("wait", &at).unwrap();
+    at.step = 40;
+    let e = midway.select(&at, "wait").unwrap_err();
+    assert!(matches!(e, ProgramError::Panic { .. }), "{e:?}");
+    at.step = 39;
+    midway
+        .select(&at, "wait")
+        .expect("the fresh instance has the memory again");
+}
+
+#[test]
+fn sending_only_what_changed_gives_the_same_episodes_as_sending_everything() {
+    let config = LoopConfig {
+        record_steps: true,
+        ..LoopConfig::default()
+    };
+    let policy_dir = hymes_policy::arena_policy_dir();
+    let tasks: Vec<_> = registry()
+        .into_iter()
+        .filter(|t| matches!(t.kind, TaskKind::Pour { .. } | TaskKind::PressCount { .. }))
+        .take(2)
+        .collect();
+    assert_eq!(tasks.len(), 2);
+    let jobs = jobs(&tasks, Some(2), 0);
+    let bytes = fixtures().bytes("counting");
+    let episodes = |limits: Limits| {
+        let program: Program = Sandbox::new(limits).unwrap().load(&bytes).unwrap();
+        let setup = RunSetup {
+            policy_dir: &policy_dir,
+            program: Some(&program),
+            mode: Mode::Hymes,
+            actor: Actor::Expert,
+            config: &config,
+        };
+        let mut finished = Vec::new();
+        run(setup, &jobs, |f| finished.push(f.clone())).unwrap();
+        finished.sort_by_key(|f| f.meta.index);
+        finished
+    };
+    let kept = episodes(relaxed());
+    let resent = episodes(Limits {
+        fresh_store_per_call: true,
+        ..relaxed()
+    });
+    assert_eq!(kept.len(), jobs.len());
+    let mut transitions = 0;
+    for (a, b) in kept.iter().zip(&resent) {
+        assert_eq!(
+            a.outcome.digest, b.outcome.digest,
+            "episode {}",
+            a.meta.index
+        );
+        assert_eq!(a.steps.len(), b.steps.len());
+        for (x, y) in a.steps.iter().zip(&b.steps) {
+            assert_eq!(x.memory_after, y.memory_after, "step {}", x.control_step);
+            assert_eq!(x.constraint, y.constraint, "step {}", x.control_step);
+        }
+        transitions += a.outcome.transitions.len();
+    }
+    assert!(
+        transitions > 0,
+        "the expert completes stages: the memories change"
+    );
+}
