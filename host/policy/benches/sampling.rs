@@ -6,7 +6,8 @@
 //! (random weights: timing does not depend on them), 10 Euler steps. Two action spaces:
 //! `so101` (6 joint positions; guidance goes through the SO-101 kinematics and Jacobian at every
 //! step) and `ee-delta` (7 numbers, LIBERO style, VLS options). Guided runs steer with
-//! reach + keep-above + gripper terms.
+//! reach + keep-above + gripper terms. Under `cargo bench` the two sampling benchmarks are also
+//! timed in alternating pairs and the ratio printed (`sample_chunk/<space>/paired`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hymes_policy::policy::{ActionSpace, Gripper, Policy};
@@ -16,6 +17,8 @@ use hymes_policy::{
     Objective, ObjectiveScratch, Rng, Steps, Term, TermKind, VelocityField,
 };
 use nalgebra::Vector3;
+use std::hint::black_box;
+use std::time::Instant;
 
 const HORIZON: usize = 8;
 const OBS: usize = 144;
@@ -62,6 +65,32 @@ fn policy(space: ActionSpace, dim: usize) -> Policy {
     };
     write_policy(&trained, &demos, "bench", &dir).expect("write policy");
     Policy::load(&dir).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// Runs of each kind in the paired comparison.
+const PAIRED_RUNS: usize = 1000;
+
+/// Unguided and guided sampling timed in alternation (the order flipping every pair), medians
+/// printed: on a shared machine the load drifts between criterion's two benchmarks, within a
+/// pair it is nearly the same for both, so this ratio is the steadier one.
+fn paired<R>(label: &str, runs: usize, mut sample: impl FnMut(bool) -> R) {
+    let mut times = [Vec::with_capacity(runs), Vec::with_capacity(runs)];
+    for i in 0..runs {
+        for guided in [i % 2 == 1, i % 2 == 0] {
+            let start = Instant::now();
+            black_box(sample(guided));
+            times[usize::from(guided)].push(start.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    let [unguided, guided] = times.map(|mut t| {
+        t.sort_by(f64::total_cmp);
+        t[t.len() / 2]
+    });
+    println!(
+        "sample_chunk/{label}/paired: unguided {unguided:.1} µs, guided {guided:.1} µs, \
+         {:.3}x (medians of {runs} alternating runs each)",
+        guided / unguided
+    );
 }
 
 fn bench(c: &mut Criterion) {
@@ -122,6 +151,22 @@ fn bench(c: &mut Criterion) {
             })
         });
         group.finish();
+        if std::env::args().any(|a| a == "--bench") {
+            paired(label, PAIRED_RUNS, |guided| {
+                let guidance = guided.then_some(Guidance {
+                    objective,
+                    lambda: 1.0,
+                    options: GuidanceOptions::vls(),
+                });
+                let mut episodes = [Episode {
+                    context: &context,
+                    noise: &noise,
+                    guidance,
+                    provider: None,
+                }];
+                sampler.sample(&mut policy, &mut episodes).expect("sample")
+            });
+        }
 
         // As the sampler calls it at every Euler step: its buffers kept from call to call.
         let x = rng.normals(HORIZON * dim);

@@ -180,6 +180,12 @@ impl ActionAdapter {
         lin.trajectory
     }
 
+    /// [`trajectory`](Self::trajectory) into `lin.trajectory`, reusing `lin`'s buffers (the
+    /// derivative is not computed: `lin` cannot be pulled back through afterwards).
+    pub fn trajectory_into<T: Real>(&self, chunk: ChunkView<'_, T>, lin: &mut Linearized) {
+        self.fill(chunk, lin, false);
+    }
+
     /// The trajectory of `chunk` and the adapter's derivative at it, into `lin` (overwritten).
     /// Panics if `chunk.dim < self.min_dim()`.
     pub fn linearize<T: Real>(&self, chunk: ChunkView<'_, T>, lin: &mut Linearized) {

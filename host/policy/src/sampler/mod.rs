@@ -183,7 +183,12 @@ impl GuidedSampler {
             let reward = match episode.guidance {
                 Some(g) => Some(
                     g.objective
-                        .value(&chunk, horizon, reborrow(&mut episode.provider))
+                        .value_with(
+                            &chunk,
+                            horizon,
+                            reborrow(&mut episode.provider),
+                            &mut self.scratch,
+                        )
                         .map_err(|source| SampleError::Constraint { episode: e, source })?,
                 ),
                 None => None,

@@ -72,13 +72,25 @@ impl Objective<'_> {
         horizon: usize,
         provider: Option<&mut dyn RewardProvider>,
     ) -> Result<f64, ConstraintError> {
-        let a = self.normalization.denormalize(x);
+        self.value_with(x, horizon, provider, &mut ObjectiveScratch::default())
+    }
+
+    /// [`value`](Self::value) reusing `scratch`'s buffers.
+    pub fn value_with(
+        &self,
+        x: &[f32],
+        horizon: usize,
+        provider: Option<&mut dyn RewardProvider>,
+        scratch: &mut ObjectiveScratch,
+    ) -> Result<f64, ConstraintError> {
+        self.normalization.denormalize_into(x, &mut scratch.actions);
         let chunk = ChunkView {
-            values: &a,
+            values: &scratch.actions[..],
             horizon,
             dim: self.normalization.dim(),
         };
+        self.adapter.trajectory_into(chunk, &mut scratch.linearized);
         self.constraint
-            .value(&self.adapter.trajectory(chunk), provider)
+            .evaluate_into(&scratch.linearized.trajectory, provider, &mut scratch.grad)
     }
 }
