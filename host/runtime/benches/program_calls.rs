@@ -130,10 +130,14 @@ fn bench(c: &mut Criterion) {
     );
 
     // Fuel is deterministic: print it once beside the timings. The first call after
-    // `set_memory` sends the memory; the second is what a control step pays.
+    // `set_memory` sends the memory; the first update writes the latches the program keeps; the
+    // second round is what every later control step pays.
     program.set_memory(memory.clone()).expect("memory");
     program.select(&obs, instruction).expect("select");
-    let first_fuel = program.last_call().fuel_used;
+    let sent_fuel = program.last_call().fuel_used;
+    program.verify(&evidence).expect("verify");
+    program.update(false, &obs).expect("update");
+    let first_update_fuel = program.last_call().fuel_used;
     program.select(&obs, instruction).expect("select");
     let select_fuel = program.last_call().fuel_used;
     program.verify(&evidence).expect("verify");
@@ -141,8 +145,9 @@ fn bench(c: &mut Criterion) {
     program.update(false, &obs).expect("update");
     let update_fuel = program.last_call().fuel_used;
     eprintln!(
-        "fuel per call: select {select_fuel} ({first_fuel} with the memory sent), \
-         verify {verify_fuel}, update {update_fuel}"
+        "fuel per call: select {select_fuel} ({sent_fuel} with the memory sent), \
+         verify {verify_fuel}, update {update_fuel} ({first_update_fuel} the first time, \
+         latches written)"
     );
     let mut group = c.benchmark_group("program_calls");
     group.bench_function("select", |b| {
