@@ -13,6 +13,7 @@ pub mod artifact_cmd;
 pub mod build;
 pub mod chart;
 pub mod check;
+pub mod compile_child;
 pub mod replay_cmd;
 pub mod run_cmd;
 pub mod train_cmd;
@@ -60,6 +61,9 @@ enum Command {
     Validate(validate_cmd::ValidateArgs),
     /// Combine `validate --shard` reports into the report one machine would have written.
     Merge(validate_cmd::MergeArgs),
+    /// Compile a component and exit (how `validate` bounds compiling in a child process).
+    #[command(name = "__compile", hide = true)]
+    Compile { file: std::path::PathBuf },
 }
 
 /// Run the command line; the binary's `main`.
@@ -89,6 +93,7 @@ pub fn main() -> ExitCode {
         Command::Replay(args) => replay_cmd::run(args),
         Command::Validate(args) => validate_cmd::validate(args),
         Command::Merge(args) => validate_cmd::merge(args),
+        Command::Compile { file } => return compile_child::child(&file),
     };
     match result {
         Ok(code) => code,

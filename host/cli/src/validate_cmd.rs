@@ -73,6 +73,10 @@ pub struct ValidateArgs {
     /// Worker threads (default: one per core).
     #[arg(long, default_value_t = 0)]
     workers: usize,
+    /// Bound on compiling the candidate, seconds: it compiles in a child process first, killed
+    /// past this (a hostile component can make compiling hang or blow up).
+    #[arg(long, default_value_t = 30.0, value_parser = parse_seconds)]
+    compile_timeout: f64,
     /// Where to write the JSON report.
     #[arg(long)]
     report: PathBuf,
@@ -99,6 +103,14 @@ pub struct MergeArgs {
 pub struct Shard {
     pub index: u32,
     pub count: u32,
+}
+
+/// A positive, finite number of seconds.
+fn parse_seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 && x < 1e9 => Ok(x),
+        _ => Err(format!("{text:?} is not a positive number of seconds")),
+    }
 }
 
 fn parse_shard(s: &str) -> Result<Shard, String> {
@@ -407,16 +419,23 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
             None,
         )
     } else {
-        match Sandbox::new(Limits::default()).and_then(|s| s.load(&bytes)) {
-            Ok(p) => (
-                Check::new(
-                    "load",
-                    Status::Pass,
-                    format!("loads; implements hymes:program@{}", p.info().interface),
+        // Compile in a bounded child first: a candidate that hangs or blows up the compiler
+        // costs the bound, not this process.
+        let limits = Limits::default();
+        let bound = std::time::Duration::from_secs_f64(args.compile_timeout);
+        match crate::compile_child::compile_bounded(&args.program, bound)? {
+            Err(line) => (Check::new("load", Status::Fail, line), None),
+            Ok(()) => match Sandbox::new(limits).and_then(|s| s.load(&bytes)) {
+                Ok(p) => (
+                    Check::new(
+                        "load",
+                        Status::Pass,
+                        format!("loads; implements hymes:program@{}", p.info().interface),
+                    ),
+                    Some(p),
                 ),
-                Some(p),
-            ),
-            Err(e) => (Check::new("load", Status::Fail, e.to_string()), None),
+                Err(e) => (Check::new("load", Status::Fail, e.to_string()), None),
+            },
         }
     };
 

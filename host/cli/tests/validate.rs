@@ -582,3 +582,75 @@ fn well_formed_junit(xml: &str, failing: &[&str]) {
         );
     }
 }
+
+#[test]
+fn a_candidate_that_is_no_component_fails_load_in_the_compiling_child() {
+    let dir = scratch("garbage");
+    let candidate = dir.join("garbage.wasm");
+    // A WebAssembly header, then bytes that are nothing.
+    let mut bytes = b"\0asm\x0d\0\x01\0".to_vec();
+    bytes.extend((0..4096u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8));
+    std::fs::write(&candidate, bytes).unwrap();
+    let report = dir.join("r.json");
+    let run = hymes(&[
+        "validate".into(),
+        s(&candidate),
+        "--tasks".into(),
+        "real-button-count".into(),
+        "--report".into(),
+        s(&report),
+    ]);
+    assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
+    let r = json(&report);
+    let load = check(&r, "load");
+    assert_eq!(load["status"], "fail");
+    assert!(
+        load["reason"]
+            .as_str()
+            .unwrap()
+            .starts_with("malformed component"),
+        "{load}"
+    );
+    assert!(r["outcomes"].as_array().unwrap().is_empty());
+}
+
+#[test]
+fn compiling_past_the_bound_kills_the_child_and_fails_load() {
+    let dir = scratch("compile-bound");
+    let report = dir.join("r.json");
+    // No compile (nor process start) finishes in a millisecond.
+    let run = hymes(&[
+        "validate".into(),
+        s(&fixtures().path("counting")),
+        "--tasks".into(),
+        "real-button-count".into(),
+        "--compile-timeout".into(),
+        "0.001".into(),
+        "--report".into(),
+        s(&report),
+    ]);
+    assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
+    let load = check(&json(&report), "load").clone();
+    assert_eq!(load["status"], "fail");
+    assert!(
+        load["reason"]
+            .as_str()
+            .unwrap()
+            .contains("compiling took longer than 1ms (the child process compiling it was killed)"),
+        "{load}"
+    );
+    let bad = hymes(&[
+        "validate".into(),
+        s(&fixtures().path("counting")),
+        "--compile-timeout".into(),
+        "0".into(),
+        "--report".into(),
+        s(&report),
+    ]);
+    assert_eq!(bad.code, 2, "{}", bad.stderr);
+    assert!(
+        bad.stderr.contains("not a positive number of seconds"),
+        "{}",
+        bad.stderr
+    );
+}

@@ -22,7 +22,8 @@ pub struct Limits {
     pub max_log_lines: usize,
     /// Wall-clock bound on compiling a component: compilation runs on a helper thread and `load`
     /// gives up waiting after this long (the thread finishes on its own; a command-line program
-    /// exits instead). A child-process bound for validating many candidates is not built yet.
+    /// exits instead). `hymes validate` also compiles each candidate in a child process first, killed
+    /// past its bound.
     pub compile_timeout: Duration,
     /// Largest component file accepted, bytes.
     pub max_component_bytes: usize,
