@@ -65,6 +65,13 @@ pub enum KeyError {
     /// The text is not a key of the expected kind (no file involved).
     #[error("not a key: {reason}")]
     Text { reason: String },
+    /// A secret key file others can read: anyone on the machine could sign as its owner.
+    #[error(
+        "{}: the secret key is readable by others (mode {mode:03o}); make it private: chmod 600 {}",
+        path.display(),
+        path.display()
+    )]
+    Exposed { path: PathBuf, mode: u32 },
     /// The operating system gave no entropy for a new key.
     #[error("no entropy for a new key: {reason}")]
     Entropy { reason: String },

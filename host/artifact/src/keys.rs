@@ -75,8 +75,27 @@ impl SecretKey {
         parse_line(text, SECRET_PREFIX, PUBLIC_PREFIX).map(SecretKey::from_seed)
     }
 
-    /// Read a secret key file.
+    /// Read a secret key file. On Unix the file must be private (no group or other
+    /// permissions), as ssh asks of its keys: a key others can read signs for them too.
     pub fn read(path: &Path) -> Result<SecretKey, KeyError> {
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let mode = std::fs::metadata(path)
+                .map_err(|source| KeyError::Io {
+                    path: path.to_path_buf(),
+                    source,
+                })?
+                .permissions()
+                .mode()
+                & 0o777;
+            if mode & 0o077 != 0 {
+                return Err(KeyError::Exposed {
+                    path: path.to_path_buf(),
+                    mode,
+                });
+            }
+        }
         SecretKey::parse(&read_text(path)?).map_err(|e| in_file(e, path))
     }
 
@@ -225,6 +244,16 @@ mod tests {
         assert_eq!(SecretKey::read(&secret).unwrap().public(), key.public());
         assert_eq!(PublicKey::read(&public).unwrap(), key.public());
         assert!(key.write_pair(&dir).is_err());
+
+        // A copy others can read is refused, naming the fix.
+        let exposed = dir.join("exposed.key");
+        std::fs::write(&exposed, key.to_line()).unwrap();
+        std::fs::set_permissions(&exposed, std::fs::Permissions::from_mode(0o644)).unwrap();
+        let e = SecretKey::read(&exposed).unwrap_err();
+        assert!(matches!(e, KeyError::Exposed { mode: 0o644, .. }), "{e:?}");
+        assert!(e.to_string().contains("chmod 600"), "{e}");
+        std::fs::set_permissions(&exposed, std::fs::Permissions::from_mode(0o600)).unwrap();
+        assert_eq!(SecretKey::read(&exposed).unwrap().public(), key.public());
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

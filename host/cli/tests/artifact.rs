@@ -40,6 +40,16 @@ fn hymes(args: &[&Path]) -> Run {
     run
 }
 
+/// Write the test's secret key, private as `hymes sign` wants it.
+fn write_key(path: &Path) {
+    std::fs::write(path, TEST_KEY).unwrap();
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600)).unwrap();
+    }
+}
+
 /// A fresh scratch folder per test.
 fn scratch(test: &str) -> PathBuf {
     let dir = workspace_root()
@@ -232,7 +242,7 @@ fn pack_refuses_a_manifest_naming_another_interface() {
 fn inspect_output_matches_the_golden_file() {
     let dir = scratch("golden");
     let key = dir.join("test.key");
-    std::fs::write(&key, TEST_KEY).unwrap();
+    write_key(&key);
     let signed = dir.join("signed.wasm");
     sign(&pack(&dir), &key, &signed);
     let run = hymes(&["inspect".as_ref(), &signed]);
@@ -285,7 +295,7 @@ fn inspect_and_sign_say_what_is_not_an_artifact() {
     assert!(run.stdout.contains("signatures 0\n"), "{}", run.stdout);
 
     let key = dir.join("test.key");
-    std::fs::write(&key, TEST_KEY).unwrap();
+    write_key(&key);
     let out = dir.join("signed.wasm");
     let run = hymes(&[
         "sign".as_ref(),
@@ -308,6 +318,12 @@ fn inspect_and_sign_say_what_is_not_an_artifact() {
     assert_eq!(run.code, 1, "{}", run.stdout);
     assert!(run.stdout.contains("truncated"), "{}", run.stdout);
 
+    // Private, so that what is refused is its text.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&garbage, std::fs::Permissions::from_mode(0o600)).unwrap();
+    }
     let run = hymes(&[
         "sign".as_ref(),
         &plain,
