@@ -143,32 +143,24 @@ impl GuestState {
     }
 }
 
-impl v0_1_0::hymes::program::types::Host for GuestState {}
+/// Each supported version's `host` interface: the same log.
+macro_rules! host_interface {
+    ($($version:ident),*) => {$(
+        impl $version::hymes::program::types::Host for GuestState {}
 
-impl v0_1_0::hymes::program::host::Host for GuestState {
-    fn log(&mut self, level: v0_1_0::hymes::program::host::Level, message: String) {
-        use v0_1_0::hymes::program::host::Level;
-        let level = match level {
-            Level::Debug => LogLevel::Debug,
-            Level::Info => LogLevel::Info,
-            Level::Warn => LogLevel::Warn,
-            Level::Error => LogLevel::Error,
-        };
-        self.push_log(level, message);
-    }
+        impl $version::hymes::program::host::Host for GuestState {
+            fn log(&mut self, level: $version::hymes::program::host::Level, message: String) {
+                use $version::hymes::program::host::Level;
+                let level = match level {
+                    Level::Debug => LogLevel::Debug,
+                    Level::Info => LogLevel::Info,
+                    Level::Warn => LogLevel::Warn,
+                    Level::Error => LogLevel::Error,
+                };
+                self.push_log(level, message);
+            }
+        }
+    )*};
 }
 
-impl v0_2_0::hymes::program::types::Host for GuestState {}
-
-impl v0_2_0::hymes::program::host::Host for GuestState {
-    fn log(&mut self, level: v0_2_0::hymes::program::host::Level, message: String) {
-        use v0_2_0::hymes::program::host::Level;
-        let level = match level {
-            Level::Debug => LogLevel::Debug,
-            Level::Info => LogLevel::Info,
-            Level::Warn => LogLevel::Warn,
-            Level::Error => LogLevel::Error,
-        };
-        self.push_log(level, message);
-    }
-}
+host_interface!(v0_1_0, v0_2_0);
