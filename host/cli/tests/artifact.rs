@@ -6,39 +6,16 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod support;
+
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use hymes_tests::{fixtures, workspace_root};
+use support::{Run, keygen};
 
 /// A fixed signing key (the key file format is one documented line), so the golden is stable.
 const TEST_KEY: &str =
     "hymes-ed25519-secret 0101010101010101010101010101010101010101010101010101010101010101\n";
-
-struct Run {
-    code: i32,
-    stdout: String,
-    stderr: String,
-}
-
-fn hymes(args: &[&Path]) -> Run {
-    let out = Command::new(env!("CARGO_BIN_EXE_hymes"))
-        .args(args)
-        .env("CARGO_TARGET_DIR", workspace_root().join("target/fixtures"))
-        .output()
-        .expect("run hymes");
-    let run = Run {
-        code: out.status.code().unwrap_or(-1),
-        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
-    };
-    assert!(
-        !run.stderr.contains("panicked"),
-        "hymes panicked: {}",
-        run.stderr
-    );
-    run
-}
 
 /// Write the test's secret key, private as `hymes sign` wants it.
 fn write_key(path: &Path) {
@@ -50,14 +27,12 @@ fn write_key(path: &Path) {
     }
 }
 
-/// A fresh scratch folder per test.
 fn scratch(test: &str) -> PathBuf {
-    let dir = workspace_root()
-        .join("target/fixtures/cli-artifact")
-        .join(test);
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    support::scratch("artifact", test)
+}
+
+fn hymes(args: &[&Path]) -> Run {
+    support::hymes(args)
 }
 
 /// Pack the example program with the documented example manifest.
@@ -74,25 +49,6 @@ fn pack(dir: &Path) -> PathBuf {
     ]);
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
     out
-}
-
-fn keygen(dir: &Path) -> (PathBuf, PathBuf) {
-    let run = hymes(&["keygen".as_ref(), "-o".as_ref(), dir]);
-    assert_eq!(run.code, 0, "{}", run.stderr);
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    files.sort();
-    let key = files
-        .iter()
-        .find(|p| p.extension().unwrap() == "key")
-        .unwrap();
-    let public = files
-        .iter()
-        .find(|p| p.extension().unwrap() == "pub")
-        .unwrap();
-    (key.clone(), public.clone())
 }
 
 fn sign(artifact: &Path, key: &Path, out: &Path) {

@@ -6,45 +6,16 @@
 
 #![allow(clippy::unwrap_used)]
 
+mod support;
+
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use hymes_tests::{fixtures, workspace_root};
 use serde_json::Value;
+use support::{hymes, keygen};
 
-struct Run {
-    code: i32,
-    stdout: String,
-    stderr: String,
-}
-
-fn hymes<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Run {
-    let out = Command::new(env!("CARGO_BIN_EXE_hymes"))
-        .args(args)
-        .env("CARGO_TARGET_DIR", workspace_root().join("target/fixtures"))
-        .output()
-        .expect("run hymes");
-    let run = Run {
-        code: out.status.code().unwrap_or(-1),
-        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
-    };
-    assert!(
-        !run.stderr.contains("panicked"),
-        "hymes panicked: {}",
-        run.stderr
-    );
-    run
-}
-
-/// A fresh scratch folder per test and process (others may run these tests in the same checkout).
 fn scratch(test: &str) -> PathBuf {
-    let dir = workspace_root()
-        .join("target/fixtures/cli-validate")
-        .join(format!("{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    support::scratch("validate", test)
 }
 
 fn s(p: &Path) -> String {
@@ -401,19 +372,6 @@ fn bad_arguments_exit_2() {
         !report.exists(),
         "no report from a command that could not run"
     );
-}
-
-fn keygen(dir: &Path) -> (PathBuf, PathBuf) {
-    let run = hymes(&["keygen".as_ref(), "-o".as_ref(), dir.as_os_str()]);
-    assert_eq!(run.code, 0, "{}", run.stderr);
-    let find = |ext: &str| {
-        std::fs::read_dir(dir)
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .find(|p| p.extension().unwrap() == ext)
-            .unwrap()
-    };
-    (find("key"), find("pub"))
 }
 
 #[test]
