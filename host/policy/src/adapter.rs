@@ -270,6 +270,11 @@ impl ActionAdapter {
             }
             ActionAdapter::JointPositions(j) => {
                 let n = j.kinematics.joints();
+                debug_assert_eq!(
+                    lin.columns.len(),
+                    h * n,
+                    "pull back through what linearize filled, not trajectory_into"
+                );
                 if n > 0 {
                     let rows = out.chunks_mut(dim).zip(lin.columns.chunks_exact(n));
                     for ((out, columns), g) in rows.zip(&grad.ee).take(h) {

@@ -11,7 +11,7 @@
 //! - the TCP falls out of the same frames that give the Jacobian columns `z_i x (p_tcp - p_i)`;
 //! - rows go in blocks in structure-of-arrays form (every scalar below is one number per row of
 //!   the block), so LLVM turns each operation into SIMD instructions; sin and cos are a
-//!   branch-free polynomial that vectorises the same way ([`sin_cos_kernel`]);
+//!   branch-free polynomial that vectorises the same way (`sin_cos_kernel`);
 //! - on x86-64 the blocks are compiled twice and picked at run time: with AVX2 (four rows an
 //!   instruction) where the CPU has it, else for the baseline SSE2 (two). Neither uses FMA, so
 //!   every operation rounds the same way and both give the same bits (a test checks it). An
