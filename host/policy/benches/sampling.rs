@@ -2,12 +2,17 @@
 //! and the velocity-field call itself. Run: `cargo bench -p hymes-policy --bench sampling`
 //! (after scripts/setup-onnxruntime). Figures: host/policy/BENCHMARKS.md.
 //!
-//! The model is arena-sized: chunks of horizon 8, a 144-number observation, an MLP of 3 x 128
-//! (random weights: timing does not depend on them), 10 Euler steps. Two action spaces:
-//! `so101` (6 joint positions; guidance goes through the SO-101 kinematics and Jacobian at every
-//! step) and `ee-delta` (7 numbers, LIBERO style, VLS options). Guided runs steer with
-//! reach + keep-above + gripper terms. Under `cargo bench` the two sampling benchmarks are also
-//! timed in alternating pairs and the ratio printed (`sample_chunk/<space>/paired`).
+//! Three models, 10 Euler steps, chunks of horizon 8:
+//! - `arena-policy`: the committed arena policy itself (host/policy/assets/arena-policy: an MLP of
+//!   3 x 256 over SO-101 joint positions), the model `hymes bench` runs;
+//! - `so101`: a smaller synthetic MLP of 3 x 128 (random weights: timing does not depend on them)
+//!   over the same 6 joint positions, a 144-number observation;
+//! - `ee-delta`: the 3 x 128 MLP over 7 numbers, LIBERO style.
+//!
+//! In the joint spaces guidance goes through the SO-101 kinematics and Jacobian at every step.
+//! Guided runs steer with reach + keep-above + gripper terms and VLS's options. Under
+//! `cargo bench` the two sampling benchmarks are also timed in alternating pairs and the ratio
+//! printed (`sample_chunk/<model>/paired`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hymes_policy::policy::{ActionSpace, Gripper, Policy};
@@ -94,12 +99,27 @@ fn paired<R>(label: &str, runs: usize, mut sample: impl FnMut(bool) -> R) {
 }
 
 fn bench(c: &mut Criterion) {
+    let arena = || {
+        let dir = hymes_policy::arena_policy_dir();
+        Policy::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+    };
     for (label, space, dim) in [
+        ("arena-policy", ActionSpace::JointPositions, 6),
         ("so101", ActionSpace::JointPositions, 6),
         ("ee-delta", ActionSpace::EeDelta, 7),
     ] {
-        let mut policy = policy(space, dim);
+        let mut policy = if label == "arena-policy" {
+            arena()
+        } else {
+            policy(space, dim)
+        };
         let m = policy.manifest.clone();
+        assert_eq!(
+            (m.actions.space, m.actions.dim, m.actions.horizon),
+            (space, dim, HORIZON),
+            "{label}"
+        );
+        let obs = m.observation.dim;
         let norm = m.action_normalization();
         let adapter = m.adapter(Vector3::new(0.2, 0.0, 0.15));
         let constraint = Constraint::of([
@@ -118,7 +138,7 @@ fn bench(c: &mut Criterion) {
             normalization: &norm,
         };
         let mut rng = Rng::new(2);
-        let context = policy.encode(&vec![0.1; OBS]).expect("encode");
+        let context = policy.encode(&vec![0.1; obs]).expect("encode");
         let noise = rng.normals(HORIZON * dim);
         let mut sampler = GuidedSampler::new(m.sampling.steps, m.sampling.time_convention);
 
@@ -181,11 +201,16 @@ fn bench(c: &mut Criterion) {
         });
 
         if space == ActionSpace::JointPositions {
-            let mut group = c.benchmark_group("velocity_call");
+            let mut group = c.benchmark_group(format!("velocity_call/{label}"));
             for batch in [1usize, 8] {
                 let x = rng.normals(batch * HORIZON * dim);
                 let time = vec![0.5; batch];
-                let ctx: Vec<f32> = context.iter().copied().cycle().take(batch * OBS).collect();
+                let ctx: Vec<f32> = context
+                    .iter()
+                    .copied()
+                    .cycle()
+                    .take(batch * context.len())
+                    .collect();
                 let mut out = vec![0.0; x.len()];
                 group.bench_function(format!("batch{batch}"), |b| {
                     b.iter(|| {
