@@ -72,6 +72,22 @@ enum Bindings {
     V2(v0_2_0::MemoryProgram),
 }
 
+impl Bindings {
+    fn v1(&self) -> wasmtime::Result<&v0_1_0::MemoryProgram> {
+        match self {
+            Bindings::V1(b) => Ok(b),
+            Bindings::V2(_) => Err(wasmtime::format_err!("0.2.0 bindings for a 0.1.0 call")),
+        }
+    }
+
+    fn v2(&self) -> wasmtime::Result<&v0_2_0::MemoryProgram> {
+        match self {
+            Bindings::V2(b) => Ok(b),
+            Bindings::V1(_) => Err(wasmtime::format_err!("0.1.0 bindings for a 0.2.0 call")),
+        }
+    }
+}
+
 /// What a 0.2.0 instance holds from the host: the memory (when `memory` is true, the host's
 /// current one), the keypoint names and the instruction it was last sent.
 #[derive(Debug, Default)]
@@ -86,12 +102,6 @@ struct Live {
     bindings: Bindings,
     reward: Option<RewardFunc>,
     synced: Synced,
-}
-
-/// What a 0.2.0 call sends, and what the instance holds once it succeeded.
-struct Outgoing {
-    sync: v2::Sync,
-    names: Option<Vec<String>>,
 }
 
 /// Whether `names` are the keypoints' names, in order.
@@ -240,20 +250,18 @@ impl Program {
             .map(|k| k.name.clone())
             .collect();
         let out = match self.wire() {
-            Wire::V1 => self.call(F, |b, s| match b {
-                Bindings::V1(b) => b
+            Wire::V1 => self.call(F, |b, s| {
+                b.v1()?
                     .hymes_program_program()
-                    .call_init(s, instruction, observation),
-                Bindings::V2(_) => Err(wasmtime::format_err!("bindings of another version")),
+                    .call_init(s, instruction, observation)
             })?,
             Wire::V2 => {
                 let obs = crate::bindings::observation(observation);
-                self.call(F, |b, s| match b {
-                    Bindings::V2(b) => Ok(b
+                self.call(F, |b, s| {
+                    Ok(b.v2()?
                         .hymes_program_program()
                         .call_init(s, instruction, &names, &obs)?
-                        .map(Conv::conv)),
-                    Bindings::V1(_) => Err(wasmtime::format_err!("bindings of another version")),
+                        .map(Conv::conv))
                 })?
             }
         };
@@ -320,26 +328,22 @@ impl Program {
     ) -> Result<Constraint, ProgramError> {
         const F: &str = "select";
         let out = match self.wire() {
-            Wire::V1 => self.call(F, |b, s| match b {
-                Bindings::V1(b) => {
-                    b.hymes_program_program()
-                        .call_select(s, memory, observation, instruction)
-                }
-                Bindings::V2(_) => Err(wasmtime::format_err!("bindings of another version")),
+            Wire::V1 => self.call(F, |b, s| {
+                b.v1()?
+                    .hymes_program_program()
+                    .call_select(s, memory, observation, instruction)
             })?,
             Wire::V2 => {
-                let outgoing =
-                    self.outgoing(F, memory, &observation.keypoints, Some(instruction))?;
+                let sync = self.sync(F, memory, &observation.keypoints, Some(instruction))?;
                 let obs = crate::bindings::observation(observation);
-                let out = self.call(F, |b, s| match b {
-                    Bindings::V2(b) => Ok(b
+                let out = self.call(F, |b, s| {
+                    Ok(b.v2()?
                         .hymes_program_program()
-                        .call_select(s, &outgoing.sync, &obs)?
-                        .map(Conv::conv)),
-                    Bindings::V1(_) => Err(wasmtime::format_err!("bindings of another version")),
+                        .call_select(s, &sync, &obs)?
+                        .map(Conv::conv))
                 })?;
                 if out.is_ok() {
-                    self.synced(outgoing, Some(instruction));
+                    self.synced(sync);
                 }
                 out
             }
@@ -373,22 +377,22 @@ impl Program {
     ) -> Result<Judgment, ProgramError> {
         const F: &str = "verify";
         let out = match self.wire() {
-            Wire::V1 => self.call(F, |b, s| match b {
-                Bindings::V1(b) => b.hymes_program_program().call_verify(s, memory, evidence),
-                Bindings::V2(_) => Err(wasmtime::format_err!("bindings of another version")),
+            Wire::V1 => self.call(F, |b, s| {
+                b.v1()?
+                    .hymes_program_program()
+                    .call_verify(s, memory, evidence)
             })?,
             Wire::V2 => {
-                let outgoing = self.outgoing(F, memory, &evidence.keypoints, None)?;
+                let sync = self.sync(F, memory, &evidence.keypoints, None)?;
                 let wire = crate::bindings::evidence(evidence);
-                let out = self.call(F, |b, s| match b {
-                    Bindings::V2(b) => Ok(b
+                let out = self.call(F, |b, s| {
+                    Ok(b.v2()?
                         .hymes_program_program()
-                        .call_verify(s, &outgoing.sync, &wire)?
-                        .map(Conv::conv)),
-                    Bindings::V1(_) => Err(wasmtime::format_err!("bindings of another version")),
+                        .call_verify(s, &sync, &wire)?
+                        .map(Conv::conv))
                 })?;
                 if out.is_ok() {
-                    self.synced(outgoing, None);
+                    self.synced(sync);
                 }
                 out
             }
@@ -411,14 +415,11 @@ impl Program {
             .take()
             .ok_or(ProgramError::NoMemory { function: F })?;
         let result = self.update_with(&mut memory, event, observation);
-        let memory = self.memory.insert(memory);
         match result {
-            Ok(()) => Ok(memory),
+            Ok(()) => Ok(self.memory.insert(memory)),
             Err(e) => {
-                if let Some(live) = self.live.as_mut() {
-                    live.synced = Synced::default();
-                }
-                Err(e)
+                self.memory = Some(memory);
+                Err(self.unsynced(e))
             }
         }
     }
@@ -437,35 +438,27 @@ impl Program {
         match self.wire() {
             Wire::V1 => {
                 let next = self
-                    .call(F, |b, s| match b {
-                        Bindings::V1(b) => {
-                            b.hymes_program_program()
-                                .call_update(s, memory, event, observation)
-                        }
-                        Bindings::V2(_) => {
-                            Err(wasmtime::format_err!("bindings of another version"))
-                        }
+                    .call(F, |b, s| {
+                        b.v1()?
+                            .hymes_program_program()
+                            .call_update(s, memory, event, observation)
                     })?
                     .map_err(refused)?;
                 Check::new(F, &self.limits).memory(&next)?;
                 *memory = next;
             }
             Wire::V2 => {
-                let outgoing = self.outgoing(F, memory, &observation.keypoints, None)?;
+                let sync = self.sync(F, memory, &observation.keypoints, None)?;
                 let obs = crate::bindings::observation(observation);
                 let patch = self
-                    .call(F, |b, s| match b {
-                        Bindings::V2(b) => {
-                            b.hymes_program_program()
-                                .call_update(s, &outgoing.sync, event, &obs)
-                        }
-                        Bindings::V1(_) => {
-                            Err(wasmtime::format_err!("bindings of another version"))
-                        }
+                    .call(F, |b, s| {
+                        b.v2()?
+                            .hymes_program_program()
+                            .call_update(s, &sync, event, &obs)
                     })?
                     .map_err(refused)?;
                 apply_patch(&Check::new(F, &self.limits), memory, patch)?;
-                self.synced(outgoing, None);
+                self.synced(sync);
             }
         }
         Ok(())
@@ -473,41 +466,34 @@ impl Program {
 
     /// What a 0.2.0 call must send so that the instance holds `memory`, the names of `keypoints`
     /// and `instruction` (when given). Starts the instance when there is none.
-    fn outgoing(
+    fn sync(
         &mut self,
         function: &'static str,
         memory: &Memory,
         keypoints: &[Keypoint],
         instruction: Option<&str>,
-    ) -> Result<Outgoing, ProgramError> {
+    ) -> Result<v2::Sync, ProgramError> {
         let live = self.live_for(function)?;
-        let memory = (!live.synced.memory).then(|| memory.clone().conv());
-        let names = (!same_names(live.synced.names.as_deref(), keypoints))
-            .then(|| keypoints.iter().map(|k| k.name.clone()).collect::<Vec<_>>());
-        let instruction = instruction
-            .filter(|i| live.synced.instruction.as_deref() != Some(*i))
-            .map(str::to_string);
-        Ok(Outgoing {
-            sync: v2::Sync {
-                memory,
-                names: names.clone(),
-                instruction,
-            },
-            names,
+        let held = &live.synced;
+        Ok(v2::Sync {
+            memory: (!held.memory).then(|| memory.clone().conv()),
+            names: (!same_names(held.names.as_deref(), keypoints))
+                .then(|| keypoints.iter().map(|k| k.name.clone()).collect()),
+            instruction: instruction
+                .filter(|i| held.instruction.as_deref() != Some(*i))
+                .map(str::to_string),
         })
     }
 
-    /// A 0.2.0 call succeeded: the instance now holds what it was sent and the current memory.
-    fn synced(&mut self, outgoing: Outgoing, instruction: Option<&str>) {
+    /// A 0.2.0 call succeeded: the instance now holds the current memory and what `sync` sent.
+    fn synced(&mut self, sync: v2::Sync) {
         if let Some(live) = self.live.as_mut() {
             live.synced.memory = true;
-            if let Some(names) = outgoing.names {
-                live.synced.names = Some(names);
+            if sync.names.is_some() {
+                live.synced.names = sync.names;
             }
-            if outgoing.sync.instruction.is_some()
-                && let Some(i) = instruction
-            {
-                live.synced.instruction = Some(i.to_string());
+            if sync.instruction.is_some() {
+                live.synced.instruction = sync.instruction;
             }
         }
     }
