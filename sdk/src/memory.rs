@@ -51,21 +51,7 @@ impl Memory {
 
     /// Set counter `name`.
     pub fn set_counter(&mut self, name: &str, value: i64) {
-        // Only a change is written: the host gets back what changed.
-        match self.counters.iter_mut().find(|c| c.name == name) {
-            Some(c) if c.value == value => {}
-            Some(c) => {
-                c.value = value;
-                self.written.counters = true;
-            }
-            None => {
-                self.counters.push(Counter {
-                    name: name.into(),
-                    value,
-                });
-                self.written.counters = true;
-            }
-        }
+        self.written.counters |= set_entry(&mut self.counters, name, value);
     }
 
     /// Add one to counter `name` and return the new value.
@@ -85,20 +71,7 @@ impl Memory {
 
     /// Set latch `name`.
     pub fn set_latch(&mut self, name: &str, value: bool) {
-        match self.latches.iter_mut().find(|l| l.name == name) {
-            Some(l) if l.value == value => {}
-            Some(l) => {
-                l.value = value;
-                self.written.latches = true;
-            }
-            None => {
-                self.latches.push(Latch {
-                    name: name.into(),
-                    value,
-                });
-                self.written.latches = true;
-            }
-        }
+        self.written.latches |= set_entry(&mut self.latches, name, value);
     }
 
     /// Binding `name`, if bound.
@@ -135,19 +108,53 @@ impl Memory {
 
     /// Bind `name` to `value`.
     pub fn bind(&mut self, name: &str, value: Value) {
-        match self.bindings.iter_mut().find(|b| b.name == name) {
-            Some(b) if b.value == value => {}
-            Some(b) => {
-                b.value = value;
-                self.written.bindings = true;
-            }
-            None => {
-                self.bindings.push(Binding {
+        self.written.bindings |= set_entry(&mut self.bindings, name, value);
+    }
+}
+
+/// A named entry of B_t, N_t or F_t.
+trait Entry {
+    type Value: PartialEq;
+    fn new(name: &str, value: Self::Value) -> Self;
+    fn name(&self) -> &str;
+    fn value_mut(&mut self) -> &mut Self::Value;
+}
+
+macro_rules! entry {
+    ($($entry:ident: $value:ty),*) => {$(
+        impl Entry for $entry {
+            type Value = $value;
+            fn new(name: &str, value: $value) -> Self {
+                $entry {
                     name: name.into(),
                     value,
-                });
-                self.written.bindings = true;
+                }
             }
+            fn name(&self) -> &str {
+                &self.name
+            }
+            fn value_mut(&mut self) -> &mut $value {
+                &mut self.value
+            }
+        }
+    )*};
+}
+
+entry!(Binding: Value, Counter: i64, Latch: bool);
+
+/// Set `name` to `value` in `entries` (appended when new, so lists keep insertion order) and say
+/// whether that changed anything: only a change is written back to the host.
+fn set_entry<E: Entry>(entries: &mut Vec<E>, name: &str, value: E::Value) -> bool {
+    match entries.iter_mut().find(|e| e.name() == name) {
+        Some(e) => {
+            let slot = e.value_mut();
+            let changed = *slot != value;
+            *slot = value;
+            changed
+        }
+        None => {
+            entries.push(E::new(name, value));
+            true
         }
     }
 }
