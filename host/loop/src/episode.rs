@@ -507,8 +507,8 @@ struct Slot {
     job: Job,
     arena: Arena,
     expert: Option<Expert>,
+    /// The episode's program instance, which holds its memory s_t.
     program: Option<Program>,
-    memory: Option<Memory>,
     /// o_t: the program's view now.
     observation: Observation,
     meta: EpisodeMeta,
@@ -572,7 +572,6 @@ impl Slot {
             } else {
                 None
             },
-            memory: None,
             observation,
             meta,
             pace: Pace::new(config.pace.clone()),
@@ -602,10 +601,7 @@ impl Slot {
         };
         if let Some(program) = slot.program.as_mut() {
             match program.init(&job.task.instruction, &slot.observation) {
-                Ok(memory) => {
-                    slot.meta.initial_memory = Some(memory.clone());
-                    slot.memory = Some(memory.clone());
-                }
+                Ok(memory) => slot.meta.initial_memory = Some(memory.clone()),
                 Err(e) => slot.fail(&e),
             }
             slot.note_cost();
@@ -617,8 +613,13 @@ impl Slot {
         self.ended.is_none()
     }
 
+    /// s_t, as the program holds it (none in the baseline, or when init failed).
+    fn memory(&self) -> Option<&Memory> {
+        self.program.as_ref()?.memory()
+    }
+
     fn stage_index(&self) -> Option<u32> {
-        self.memory.as_ref().map(|m| m.active)
+        self.memory().map(|m| m.active)
     }
 
     fn note_cost(&mut self) {
@@ -650,7 +651,7 @@ impl Slot {
         if mode == Mode::Baseline {
             return;
         }
-        let (Some(program), Some(_)) = (self.program.as_mut(), self.memory.as_ref()) else {
+        let Some(program) = self.program.as_mut().filter(|p| p.memory().is_some()) else {
             return;
         };
         let selected = program.select(&self.observation, &self.job.task.instruction);
@@ -758,7 +759,7 @@ impl Slot {
             joints,
             ee_position: after.proprio.ee_position_m,
             gripper: after.proprio.gripper,
-            memory: self.memory.clone(),
+            memory: self.memory().cloned(),
             constraint: self.constraint.clone(),
             constraint_value: value,
             lambda,
@@ -777,8 +778,11 @@ impl Slot {
             return;
         };
         let step = self.control_step;
-        if let (Some(program), Some(memory)) = (self.program.as_mut(), self.memory.clone())
-            && let Some(stage) = memory.plan.get(memory.active as usize).cloned()
+        let active = self
+            .memory()
+            .and_then(|m| Some((m.active, m.plan.get(m.active as usize)?.clone())));
+        if let Some((active, stage)) = active
+            && let Some(program) = self.program.as_mut()
         {
             // VLM traffic: answers that arrived, then a new question when one is due.
             let mut answers = Vec::new();
@@ -790,8 +794,7 @@ impl Slot {
                     .iter()
                     .rev()
                     .find(|a| {
-                        a.stage == memory.active
-                            && Some(&a.question) == stage.verify.question.as_ref()
+                        a.stage == active && Some(&a.question) == stage.verify.question.as_ref()
                     })
                     .and_then(|a| {
                         a.done.map(|done| wit::VlmVerdict {
@@ -825,7 +828,7 @@ impl Slot {
                     };
                     vlm.ask(VlmQuery {
                         step,
-                        stage: memory.active,
+                        stage: active,
                         question: question.clone(),
                         frames,
                         truth,
@@ -853,7 +856,7 @@ impl Slot {
                     }
                 };
                 let decision = self.pace.judge(
-                    memory.active,
+                    active,
                     stage.verify.k,
                     stage.verify.w,
                     PaceEvidence {
@@ -879,12 +882,11 @@ impl Slot {
             self.note_cost();
             match updated {
                 Some(Ok(next)) => {
-                    if next.active != memory.active {
+                    if next.active != active {
                         self.transitions.push((step, stage.name.clone()));
                     }
                     record.event = event;
-                    record.memory_after = Some(next.clone());
-                    self.memory = Some(next);
+                    record.memory_after = Some(next);
                 }
                 Some(Err(e)) => {
                     self.fail(&e);
@@ -918,8 +920,7 @@ impl Slot {
             if self.arena.goal_reached() {
                 self.ended = Some("goal");
             } else if self
-                .memory
-                .as_ref()
+                .memory()
                 .is_some_and(|m| m.active as usize >= m.plan.len())
             {
                 self.ended = Some("plan done");
