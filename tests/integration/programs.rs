@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use hymes_arena::{Arena, Item, Task, TaskKind, registry};
 use hymes_loop::record::Mode;
-use hymes_loop::{Actor, Finished, LoopConfig, RunSetup, convert, jobs, run};
+use hymes_loop::{Actor, Finished, Job, LoopConfig, RunSetup, convert, jobs, run};
 use hymes_runtime::types::{Constraint, Memory, Observation, Target, TermKind, Value, Vec3};
 use hymes_runtime::{Program, Sandbox};
 use hymes_tests::fixtures;
@@ -339,13 +339,33 @@ fn judge_episode(task: &Task, f: &Finished) -> Vec<String> {
     why
 }
 
+/// `jobs` run by the loop with `program` steering and the arena's expert moving the arm, in job
+/// order.
+pub(crate) fn expert_episodes(
+    program: &Program,
+    jobs: &[Job],
+    config: &LoopConfig,
+) -> Vec<Finished> {
+    let policy_dir = hymes_policy::arena_policy_dir();
+    let setup = RunSetup {
+        policy_dir: &policy_dir,
+        program: Some(program),
+        mode: Mode::Hymes,
+        actor: Actor::Expert,
+        config,
+    };
+    let mut finished = Vec::new();
+    run(setup, jobs, |f| finished.push(f.clone())).unwrap();
+    finished.sort_by_key(|f| f.meta.index);
+    finished
+}
+
 #[test]
 fn programs_run_by_the_loop_with_the_expert_follow_its_stages_and_steer_where_it_goes() {
     let config = LoopConfig {
         record_steps: true,
         ..LoopConfig::default()
     };
-    let policy_dir = hymes_policy::arena_policy_dir();
     let tasks = configurations();
     let mut failures = Vec::new();
     let mut episodes = 0;
@@ -363,15 +383,7 @@ fn programs_run_by_the_loop_with_the_expert_follow_its_stages_and_steer_where_it
             .cloned()
             .collect();
         let jobs = jobs(&mine, Some(EXPERT_EPISODES), 0);
-        let setup = RunSetup {
-            policy_dir: &policy_dir,
-            program: Some(&program),
-            mode: Mode::Hymes,
-            actor: Actor::Expert,
-            config: &config,
-        };
-        let mut finished = Vec::new();
-        run(setup, &jobs, |f| finished.push(f.clone())).unwrap();
+        let finished = expert_episodes(&program, &jobs, &config);
         assert_eq!(finished.len(), jobs.len());
         for f in &finished {
             episodes += 1;

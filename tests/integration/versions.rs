@@ -3,13 +3,13 @@
 //! when it is sent everything at every call.
 
 use hymes_arena::{TaskKind, registry};
-use hymes_loop::record::Mode;
-use hymes_loop::{Actor, LoopConfig, RunSetup, jobs, run};
+use hymes_loop::{LoopConfig, jobs};
 use hymes_runtime::types::{Constraint, Target, TermKind, Vec3};
 use hymes_runtime::{Limits, Program, ProgramError, Sandbox, Version, smoke};
 use hymes_tests::fixtures;
 
 use crate::hostile::{load, relaxed};
+use crate::programs::expert_episodes;
 
 fn version(major: u32, minor: u32) -> Version {
     Version {
@@ -127,7 +127,6 @@ fn sending_only_what_changed_gives_the_same_episodes_as_sending_everything() {
         record_steps: true,
         ..LoopConfig::default()
     };
-    let policy_dir = hymes_policy::arena_policy_dir();
     let tasks: Vec<_> = registry()
         .into_iter()
         .filter(|t| matches!(t.kind, TaskKind::Pour { .. } | TaskKind::PressCount { .. }))
@@ -138,17 +137,7 @@ fn sending_only_what_changed_gives_the_same_episodes_as_sending_everything() {
     let bytes = fixtures().bytes("counting");
     let episodes = |limits: Limits| {
         let program: Program = Sandbox::new(limits).unwrap().load(&bytes).unwrap();
-        let setup = RunSetup {
-            policy_dir: &policy_dir,
-            program: Some(&program),
-            mode: Mode::Hymes,
-            actor: Actor::Expert,
-            config: &config,
-        };
-        let mut finished = Vec::new();
-        run(setup, &jobs, |f| finished.push(f.clone())).unwrap();
-        finished.sort_by_key(|f| f.meta.index);
-        finished
+        expert_episodes(&program, &jobs, &config)
     };
     let kept = episodes(relaxed());
     let resent = episodes(Limits {
