@@ -72,11 +72,17 @@ impl Held {
         })
     }
 
-    fn memory(&mut self) -> Result<&mut Memory, String> {
-        self.memory
-            .as_mut()
-            .ok_or_else(|| "the host sent no memory (init was not called)".to_string())
+    fn memory(&self) -> Result<&Memory, String> {
+        self.memory.as_ref().ok_or_else(no_memory)
     }
+
+    fn memory_mut(&mut self) -> Result<&mut Memory, String> {
+        self.memory.as_mut().ok_or_else(no_memory)
+    }
+}
+
+fn no_memory() -> String {
+    "the host sent no memory (init was not called)".to_string()
 }
 
 impl From<wire::Memory> for Memory {
@@ -147,8 +153,7 @@ pub fn select<P: Program>(
     HELD.with_borrow_mut(|held| {
         held.take(sync);
         let observation = held.observation(observation)?;
-        let memory = held.memory.as_ref().ok_or("the host sent no memory")?;
-        P::select(memory, observation, &held.instruction)
+        P::select(held.memory()?, observation, &held.instruction)
     })
 }
 
@@ -160,8 +165,7 @@ pub fn verify<P: Program>(
     HELD.with_borrow_mut(|held| {
         held.take(sync);
         let evidence = held.evidence(evidence)?;
-        let memory = held.memory.as_ref().ok_or("the host sent no memory")?;
-        P::verify(memory, evidence)
+        P::verify(held.memory()?, evidence)
     })
 }
 
@@ -174,7 +178,7 @@ pub fn update<P: Program>(
     HELD.with_borrow_mut(|held| {
         held.take(sync);
         let observation = held.observation(observation)?;
-        let memory = held.memory()?;
+        let memory = held.memory_mut()?;
         memory.written = Written::default();
         // On an error the host sends the memory again with the next call.
         P::update(memory, event, observation)?;
