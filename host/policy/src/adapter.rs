@@ -88,7 +88,9 @@ pub trait Kinematics: std::fmt::Debug + Send + Sync {
     }
 
     /// [`positions`](Self::positions) and the Jacobians with them: row r's columns go to
-    /// `columns[r * n..(r + 1) * n]`.
+    /// `columns[r * n..(r + 1) * n]`. This is what guidance linearises a chunk with at every
+    /// integration step; an arm may compute it in single precision (the policy's own), to
+    /// about 1e-6 relative.
     fn positions_and_jacobians(
         &self,
         q: &[f64],

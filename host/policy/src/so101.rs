@@ -39,7 +39,9 @@ impl Kinematics for So101Kinematics {
         hymes_so101::tcp_positions(&rows[..positions.len()], positions);
     }
 
-    /// hymes-so101's batched path: positions and Jacobians from the same frames.
+    /// hymes-so101's batched path in single precision (eight rows an AVX2 instruction; within
+    /// 3e-7 of the f64 chain inside the joint limits): positions and Jacobians from the same
+    /// frames.
     fn positions_and_jacobians(
         &self,
         q: &[f64],
@@ -49,7 +51,7 @@ impl Kinematics for So101Kinematics {
         let n = positions.len();
         let (rows, _) = q.as_chunks::<{ hymes_so101::ARM_JOINTS }>();
         let (jacobians, _) = columns.as_chunks_mut::<{ hymes_so101::ARM_JOINTS }>();
-        hymes_so101::tcp_kinematics(&rows[..n], positions, &mut jacobians[..n]);
+        hymes_so101::tcp_kinematics_f32(&rows[..n], positions, &mut jacobians[..n]);
     }
 }
 
@@ -126,12 +128,15 @@ mod tests {
             let (mut rp, mut rc) = (p.clone(), c.clone());
             So101Kinematics.positions_and_jacobians(q, &mut p, &mut c);
             PerRow.positions_and_jacobians(q, &mut rp, &mut rc);
+            // Linearisation runs in single precision; positions alone in f64, to rounding.
             for (a, b) in p.iter().zip(&rp).chain(c.iter().zip(&rc)) {
-                prop_assert!((a - b).amax() < 1e-12, "{a} vs {b}");
+                prop_assert!((a - b).amax() < 1e-6, "{a} vs {b}");
             }
             let mut only = vec![Vector3::zeros(); rows];
             So101Kinematics.positions(q, &mut only);
-            prop_assert_eq!(only, p);
+            for (a, b) in only.iter().zip(&rp) {
+                prop_assert!((a - b).amax() < 1e-12, "{a} vs {b}");
+            }
         }
     }
 

@@ -1,9 +1,12 @@
 //! TCP position and Jacobian of one 8-row chunk: the reference chain (nalgebra isometries, one
-//! row and two walks of the chain at a time) against the batched one-pass path. Run:
+//! row and two walks of the chain at a time) against the batched one-pass path, in f64 and in
+//! f32. Run:
 //! `cargo bench -p hymes-so101 --bench kinematics`. Figures: host/policy/BENCHMARKS.md.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use hymes_so101::{ARM_JOINTS, HOME_RAD, Joints, tcp_jacobian, tcp_kinematics, tcp_position};
+use hymes_so101::{
+    ARM_JOINTS, HOME_RAD, Joints, tcp_jacobian, tcp_kinematics, tcp_kinematics_f32, tcp_position,
+};
 use nalgebra::Vector3;
 use std::hint::black_box;
 
@@ -24,6 +27,9 @@ fn bench(c: &mut Criterion) {
     let mut jacobians = vec![[Vector3::zeros(); ARM_JOINTS]; rows.len()];
     group.bench_function("batch", |b| {
         b.iter(|| tcp_kinematics(black_box(&rows), &mut positions, &mut jacobians))
+    });
+    group.bench_function("batch_f32", |b| {
+        b.iter(|| tcp_kinematics_f32(black_box(&rows), &mut positions, &mut jacobians))
     });
     group.finish();
 }

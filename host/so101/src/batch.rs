@@ -13,12 +13,17 @@
 //!   the block), so LLVM turns each operation into SIMD instructions; sin and cos are a
 //!   branch-free polynomial that vectorises the same way (`sin_cos_kernel`);
 //! - on x86-64 the blocks are compiled twice and picked at run time: with AVX2 (four rows an
-//!   instruction) where the CPU has it, else for the baseline SSE2 (two). Neither uses FMA, so
+//!   instruction in f64, eight in f32) where the CPU has it, else for the baseline SSE2 (two, or
+//!   four). Neither uses FMA, so
 //!   every operation rounds the same way and both give the same bits (a test checks it). An
 //!   AVX-512 build of eight rows a block measured slower on the development machine.
 //!
-//! Results agree with the reference functions to rounding (about 1e-15 m; the tests hold them
-//! to 1e-12).
+//! - the same chain runs in f64 ([`tcp_kinematics`], [`tcp_positions`]) or in f32
+//!   ([`tcp_kinematics_f32`]: eight rows an AVX2 instruction, with Cephes' single-precision sin
+//!   and cos polynomials), generic over the number type.
+//!
+//! The f64 results agree with the reference functions to rounding (about 1e-15 m; the tests hold
+//! them to 1e-12); the f32 ones to 3e-7 inside the joint limits (measured worst 1e-7).
 
 use std::ops::{Add, Mul, Sub};
 use std::sync::LazyLock;
@@ -45,7 +50,26 @@ pub fn tcp_kinematics(
         positions_m.len() == q.len() && jacobians.len() == q.len(),
         "one output per configuration"
     );
-    dispatch::<true>(q, positions_m, jacobians);
+    dispatch::<f64, 4, true>(&CHAIN, q, positions_m, jacobians);
+}
+
+/// [`tcp_kinematics`] computed in single precision, eight rows an AVX2 instruction instead of
+/// four: within 3e-7 of it (metres, metres per radian) inside the joint limits, 2e-6 for joint
+/// positions up to 20 rad (where the f32 rounding of the angle itself adds to the error).
+/// Inputs and outputs stay f64. Meant for guidance gradients, which steer a policy that
+/// computes in f32 anyway.
+///
+/// Panics when the lengths differ.
+pub fn tcp_kinematics_f32(
+    q: &[Joints],
+    positions_m: &mut [Vector3<f64>],
+    jacobians: &mut [JacobianColumns],
+) {
+    assert!(
+        positions_m.len() == q.len() && jacobians.len() == q.len(),
+        "one output per configuration"
+    );
+    dispatch::<f32, 8, true>(&CHAIN_F32, q, positions_m, jacobians);
 }
 
 /// TCP position of every configuration in `q`, into `positions_m` (same length), metres.
@@ -53,53 +77,57 @@ pub fn tcp_kinematics(
 /// Panics when the lengths differ.
 pub fn tcp_positions(q: &[Joints], positions_m: &mut [Vector3<f64>]) {
     assert!(positions_m.len() == q.len(), "one output per configuration");
-    dispatch::<false>(q, positions_m, &mut []);
+    dispatch::<f64, 4, false>(&CHAIN, q, positions_m, &mut []);
 }
 
-fn dispatch<const JACOBIAN: bool>(
+fn dispatch<T: Real, const L: usize, const JACOBIAN: bool>(
+    chain: &Chain<T>,
     q: &[Joints],
     positions: &mut [Vector3<f64>],
     jacobians: &mut [JacobianColumns],
 ) {
-    let chain = &*CHAIN;
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2, checked on the line above; that is the only requirement
             // of a `target_feature` function.
             #[allow(unsafe_code)]
-            return unsafe { blocks_avx2::<JACOBIAN>(chain, q, positions, jacobians) };
+            return unsafe { blocks_avx2::<T, L, JACOBIAN>(chain, q, positions, jacobians) };
         }
     }
-    blocks::<4, JACOBIAN>(chain, q, positions, jacobians);
+    blocks::<T, L, JACOBIAN>(chain, q, positions, jacobians);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn blocks_avx2<const JACOBIAN: bool>(
-    chain: &Chain,
+fn blocks_avx2<T: Real, const L: usize, const JACOBIAN: bool>(
+    chain: &Chain<T>,
     q: &[Joints],
     positions: &mut [Vector3<f64>],
     jacobians: &mut [JacobianColumns],
 ) {
-    blocks::<4, JACOBIAN>(chain, q, positions, jacobians);
+    blocks::<T, L, JACOBIAN>(chain, q, positions, jacobians);
 }
 
 /// Every row of `q`, `L` at a time (the last block padded with zeros).
 #[inline(always)]
-fn blocks<const L: usize, const JACOBIAN: bool>(
-    chain: &Chain,
+fn blocks<T: Real, const L: usize, const JACOBIAN: bool>(
+    chain: &Chain<T>,
     q: &[Joints],
     positions: &mut [Vector3<f64>],
     jacobians: &mut [JacobianColumns],
 ) {
     for start in (0..q.len()).step_by(L) {
         let rows = &q[start..(start + L).min(q.len())];
-        let lanes: [F<L>; ARM_JOINTS] =
-            std::array::from_fn(|i| F(std::array::from_fn(|l| rows.get(l).map_or(0.0, |q| q[i]))));
+        let lanes: [F<T, L>; ARM_JOINTS] = std::array::from_fn(|i| {
+            F(std::array::from_fn(|l| {
+                rows.get(l).map_or(T::ZERO, |q| T::of(q[i]))
+            }))
+        });
         let block = chain.block::<L, JACOBIAN>(&lanes);
         for l in 0..rows.len() {
-            let at = |v: &V3<L>| Vector3::new(v[0].0[l], v[1].0[l], v[2].0[l]);
+            let at =
+                |v: &V3<T, L>| Vector3::new(v[0].0[l].into(), v[1].0[l].into(), v[2].0[l].into());
             positions[start + l] = at(&block.p);
             if JACOBIAN {
                 jacobians[start + l] = std::array::from_fn(|i| at(&block.j[i]));
@@ -108,18 +136,53 @@ fn blocks<const L: usize, const JACOBIAN: bool>(
     }
 }
 
+/// A number the chain is computed in: f64 (to rounding) or f32 (twice the rows an instruction).
+trait Real:
+    Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Into<f64> + 'static
+{
+    const ZERO: Self;
+    /// The nearest number of this type.
+    fn of(x: f64) -> Self;
+    /// sin and cos of every number in `x` (see [`sin_cos`]).
+    fn sin_cos(x: &[Self], sin: &mut [Self], cos: &mut [Self]);
+}
+
+impl Real for f64 {
+    const ZERO: Self = 0.0;
+    #[inline(always)]
+    fn of(x: f64) -> Self {
+        x
+    }
+    #[inline(always)]
+    fn sin_cos(x: &[Self], sin: &mut [Self], cos: &mut [Self]) {
+        sin_cos(x, sin, cos);
+    }
+}
+
+impl Real for f32 {
+    const ZERO: Self = 0.0;
+    #[inline(always)]
+    fn of(x: f64) -> Self {
+        x as f32
+    }
+    #[inline(always)]
+    fn sin_cos(x: &[Self], sin: &mut [Self], cos: &mut [Self]) {
+        sin_cos_f32(x, sin, cos);
+    }
+}
+
 /// One number per row of a block.
 #[derive(Debug, Clone, Copy)]
-struct F<const L: usize>([f64; L]);
+struct F<T, const L: usize>([T; L]);
 
-impl<const L: usize> F<L> {
+impl<T: Real, const L: usize> F<T, L> {
     #[inline(always)]
-    fn splat(x: f64) -> Self {
+    fn splat(x: T) -> Self {
         F([x; L])
     }
 }
 
-impl<const L: usize> Add for F<L> {
+impl<T: Real, const L: usize> Add for F<T, L> {
     type Output = Self;
     #[inline(always)]
     fn add(self, o: Self) -> Self {
@@ -127,7 +190,7 @@ impl<const L: usize> Add for F<L> {
     }
 }
 
-impl<const L: usize> Sub for F<L> {
+impl<T: Real, const L: usize> Sub for F<T, L> {
     type Output = Self;
     #[inline(always)]
     fn sub(self, o: Self) -> Self {
@@ -135,7 +198,7 @@ impl<const L: usize> Sub for F<L> {
     }
 }
 
-impl<const L: usize> Mul for F<L> {
+impl<T: Real, const L: usize> Mul for F<T, L> {
     type Output = Self;
     #[inline(always)]
     fn mul(self, o: Self) -> Self {
@@ -143,10 +206,10 @@ impl<const L: usize> Mul for F<L> {
     }
 }
 
-type V3<const L: usize> = [F<L>; 3];
+type V3<T, const L: usize> = [F<T, L>; 3];
 
 #[inline(always)]
-fn cross<const L: usize>(a: &V3<L>, b: &V3<L>) -> V3<L> {
+fn cross<T: Real, const L: usize>(a: &V3<T, L>, b: &V3<T, L>) -> V3<T, L> {
     [
         a[1] * b[2] - a[2] * b[1],
         a[2] * b[0] - a[0] * b[2],
@@ -156,7 +219,7 @@ fn cross<const L: usize>(a: &V3<L>, b: &V3<L>) -> V3<L> {
 
 /// `R v` for a rotation given by its columns and a constant vector.
 #[inline(always)]
-fn rotate<const L: usize>(cols: &[V3<L>; 3], v: &[f64; 3]) -> V3<L> {
+fn rotate<T: Real, const L: usize>(cols: &[V3<T, L>; 3], v: &[T; 3]) -> V3<T, L> {
     let [x, y, z] = v.map(F::splat);
     [
         cols[0][0] * x + cols[1][0] * y + cols[2][0] * z,
@@ -166,55 +229,66 @@ fn rotate<const L: usize>(cols: &[V3<L>; 3], v: &[f64; 3]) -> V3<L> {
 }
 
 #[inline(always)]
-fn add<const L: usize>(a: &V3<L>, b: &V3<L>) -> V3<L> {
+fn add<T: Real, const L: usize>(a: &V3<T, L>, b: &V3<T, L>) -> V3<T, L> {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 
 /// A fixed frame placement as plain numbers: the rotation's columns and the translation.
 #[derive(Debug, Clone, Copy)]
-struct Fixed {
-    cols: [[f64; 3]; 3],
-    t: [f64; 3],
+struct Fixed<T> {
+    cols: [[T; 3]; 3],
+    t: [T; 3],
 }
 
-impl Fixed {
+impl<T: Real> Fixed<T> {
     fn new(origin: &Origin) -> Self {
         let [roll, pitch, yaw] = origin.rpy_rad;
         // The reference chain's convention (UnitQuaternion::from_euler_angles): Rz Ry Rx.
         let m = Rotation3::from_euler_angles(roll, pitch, yaw).into_inner();
         Self {
-            cols: std::array::from_fn(|c| std::array::from_fn(|r| m[(r, c)])),
-            t: origin.xyz_m,
+            cols: std::array::from_fn(|c| std::array::from_fn(|r| T::of(m[(r, c)]))),
+            t: origin.xyz_m.map(T::of),
         }
     }
 }
 
 #[derive(Debug)]
-struct Chain {
-    joints: [Fixed; ARM_JOINTS],
-    tcp: Fixed,
+struct Chain<T> {
+    joints: [Fixed<T>; ARM_JOINTS],
+    tcp: Fixed<T>,
 }
 
-static CHAIN: LazyLock<Chain> = LazyLock::new(|| Chain {
-    joints: JOINT_ORIGINS.map(|o| Fixed::new(&o)),
-    tcp: Fixed::new(&TCP_ORIGIN),
-});
+impl<T: Real> Chain<T> {
+    /// The chain's constants, rounded once from the f64 description.
+    fn new() -> Self {
+        Self {
+            joints: JOINT_ORIGINS.map(|o| Fixed::new(&o)),
+            tcp: Fixed::new(&TCP_ORIGIN),
+        }
+    }
+}
+
+static CHAIN: LazyLock<Chain<f64>> = LazyLock::new(Chain::new);
+static CHAIN_F32: LazyLock<Chain<f32>> = LazyLock::new(Chain::new);
 
 /// One block's results: TCP position and, when asked for, the Jacobian's columns.
-struct Block<const L: usize> {
-    p: V3<L>,
-    j: [V3<L>; ARM_JOINTS],
+struct Block<T, const L: usize> {
+    p: V3<T, L>,
+    j: [V3<T, L>; ARM_JOINTS],
 }
 
-impl Chain {
+impl<T: Real> Chain<T> {
     /// `T_i = T_{i-1} * Origin_i * Rz(q_i)` for L rows; frames as rotation columns and origin.
     #[inline(always)]
-    fn block<const L: usize, const JACOBIAN: bool>(&self, q: &[F<L>; ARM_JOINTS]) -> Block<L> {
-        let zero = F::splat(0.0);
-        let angles: [[f64; L]; ARM_JOINTS] = q.map(|f| f.0);
-        let mut sines = [[0.0; L]; ARM_JOINTS];
-        let mut cosines = [[0.0; L]; ARM_JOINTS];
-        sin_cos(
+    fn block<const L: usize, const JACOBIAN: bool>(
+        &self,
+        q: &[F<T, L>; ARM_JOINTS],
+    ) -> Block<T, L> {
+        let zero = F::splat(T::ZERO);
+        let angles: [[T; L]; ARM_JOINTS] = q.map(|f| f.0);
+        let mut sines = [[T::ZERO; L]; ARM_JOINTS];
+        let mut cosines = [[T::ZERO; L]; ARM_JOINTS];
+        T::sin_cos(
             angles.as_flattened(),
             sines.as_flattened_mut(),
             cosines.as_flattened_mut(),
@@ -223,8 +297,8 @@ impl Chain {
         let mut origins = [[zero; 3]; ARM_JOINTS];
         // Joint 0 hangs off the base: its frame before the turn is the fixed origin itself.
         let first = &self.joints[0];
-        let mut turned: [V3<L>; 3] = first.cols.map(|c| c.map(F::splat));
-        let mut p: V3<L> = first.t.map(F::splat);
+        let mut turned: [V3<T, L>; 3] = first.cols.map(|c| c.map(F::splat));
+        let mut p: V3<T, L> = first.t.map(F::splat);
         let mut cols;
         let mut i = 0;
         loop {
@@ -233,12 +307,12 @@ impl Chain {
             // R_i = R'_i Rz(q_i): only x and y change.
             let (s, c) = (F(sines[i]), F(cosines[i]));
             let (tx, ty) = (&turned[0], &turned[1]);
-            let x: V3<L> = [
+            let x: V3<T, L> = [
                 c * tx[0] + s * ty[0],
                 c * tx[1] + s * ty[1],
                 c * tx[2] + s * ty[2],
             ];
-            let y: V3<L> = [
+            let y: V3<T, L> = [
                 c * ty[0] - s * tx[0],
                 c * ty[1] - s * tx[1],
                 c * ty[2] - s * tx[2],
@@ -261,7 +335,7 @@ impl Chain {
         let mut j = [[zero; 3]; ARM_JOINTS];
         if JACOBIAN {
             for (col, (z, o)) in j.iter_mut().zip(axes.iter().zip(&origins)) {
-                let lever: V3<L> = [tcp[0] - o[0], tcp[1] - o[1], tcp[2] - o[2]];
+                let lever: V3<T, L> = [tcp[0] - o[0], tcp[1] - o[1], tcp[2] - o[2]];
                 *col = cross(z, &lever);
             }
         }
@@ -335,6 +409,60 @@ fn sin_cos_kernel(x: f64) -> (f64, f64) {
     (
         f64::from_bits(sin ^ ((quadrant & 2) << 62)),
         f64::from_bits(cos ^ ((quadrant.wrapping_add(1) & 2) << 62)),
+    )
+}
+
+/// Beyond this |x| the single-precision reduction loses accuracy (n pi/2's two leading parts
+/// stop being exact); such numbers go through f64's std.
+const REDUCTION_LIMIT_F32: f32 = 8192.0;
+
+/// [`sin_cos`] in single precision.
+#[inline(always)]
+fn sin_cos_f32(x: &[f32], sin: &mut [f32], cos: &mut [f32]) {
+    for ((x, s), c) in x.iter().zip(&mut *sin).zip(&mut *cos) {
+        (*s, *c) = sin_cos_kernel_f32(*x);
+    }
+    if x.iter().any(|v| v.abs() > REDUCTION_LIMIT_F32) {
+        for ((x, s), c) in x.iter().zip(sin).zip(cos) {
+            if x.abs() > REDUCTION_LIMIT_F32 {
+                let (sf, cf) = f64::from(*x).sin_cos();
+                (*s, *c) = (sf as f32, cf as f32);
+            }
+        }
+    }
+}
+
+/// Cephes' single-precision sin and cos polynomials on |r| <= pi/4, after the same branch-free
+/// reduction by pi/2 as [`sin_cos_kernel`] (three parts, the first two exact for |n| < 2^13).
+/// Valid for |x| up to [`REDUCTION_LIMIT_F32`]; there it is within 2e-7 of the exact sin and cos
+/// of the f32 argument. NaN stays NaN.
+#[allow(clippy::excessive_precision)]
+#[inline(always)]
+fn sin_cos_kernel_f32(x: f32) -> (f32, f32) {
+    // 1.5 * 2^23: n lands in the low mantissa bits (n mod 4 in the lowest two).
+    const SHIFT: f32 = 12_582_912.0;
+    const PIO2_1: f32 = 1.570_312_5;
+    const PIO2_2: f32 = 4.837_512_969_970_703_125e-4;
+    const PIO2_3: f32 = 7.549_789_954_891_882_16e-8;
+    let shifted = x * std::f32::consts::FRAC_2_PI + SHIFT;
+    let quadrant = shifted.to_bits();
+    let n = shifted - SHIFT;
+    let r = ((x - n * PIO2_1) - n * PIO2_2) - n * PIO2_3;
+    let z = r * r;
+    let sin_r =
+        (r + r * z * (-1.666_665_461_1e-1 + z * (8.332_160_873_6e-3 + z * -1.951_529_589_1e-4)))
+            .to_bits();
+    let cos_r = ((1.0 - 0.5 * z)
+        + z * z
+            * (4.166_664_568_298_827e-2
+                + z * (-1.388_731_625_493_765e-3 + z * 2.443_315_711_809_948e-5)))
+        .to_bits();
+    let swap = (quadrant & 1).wrapping_neg();
+    let sin = (sin_r & !swap) | (cos_r & swap);
+    let cos = (cos_r & !swap) | (sin_r & swap);
+    (
+        f32::from_bits(sin ^ ((quadrant & 2) << 30)),
+        f32::from_bits(cos ^ ((quadrant.wrapping_add(1) & 2) << 30)),
     )
 }
 

@@ -49,10 +49,19 @@ fn configurations() -> Vec<Joints> {
     qs
 }
 
-fn batch(qs: &[Joints]) -> Vec<(Vector3<f64>, JacobianColumns)> {
+type Row = (Vector3<f64>, JacobianColumns);
+
+fn batch(qs: &[Joints]) -> Vec<Row> {
     let mut p = vec![Vector3::zeros(); qs.len()];
     let mut j = vec![[Vector3::zeros(); ARM_JOINTS]; qs.len()];
     tcp_kinematics(qs, &mut p, &mut j);
+    p.into_iter().zip(j).collect()
+}
+
+fn batch_f32(qs: &[Joints]) -> Vec<Row> {
+    let mut p = vec![Vector3::zeros(); qs.len()];
+    let mut j = vec![[Vector3::zeros(); ARM_JOINTS]; qs.len()];
+    tcp_kinematics_f32(qs, &mut p, &mut j);
     p.into_iter().zip(j).collect()
 }
 
@@ -120,6 +129,7 @@ fn batch_agrees_with_the_reference_chain() {
 fn every_batch_length_and_position_in_a_block_gives_the_same_row() {
     let qs = configurations();
     let whole = batch(&qs);
+    let whole_f32 = batch_f32(&qs);
     for n in 0..=17 {
         for start in [0, 1, 3, 7, 17] {
             let part = &qs[start..start + n];
@@ -127,6 +137,11 @@ fn every_batch_length_and_position_in_a_block_gives_the_same_row() {
                 batch(part),
                 whole[start..start + n],
                 "n = {n}, start = {start}"
+            );
+            assert_eq!(
+                batch_f32(part),
+                whole_f32[start..start + n],
+                "f32, n = {n}, start = {start}"
             );
             let mut p = vec![Vector3::zeros(); n];
             tcp_positions(part, &mut p);
@@ -139,18 +154,86 @@ fn every_batch_length_and_position_in_a_block_gives_the_same_row() {
 #[test]
 fn every_instruction_set_gives_the_same_bits() {
     let qs = configurations();
-    type Blocks = fn(&Chain, &[Joints], &mut [Vector3<f64>], &mut [JacobianColumns]);
-    let run = |blocks: Blocks| {
+    type Blocks<T> = fn(&Chain<T>, &[Joints], &mut [Vector3<f64>], &mut [JacobianColumns]);
+    fn run<T>(chain: &Chain<T>, qs: &[Joints], blocks: Blocks<T>) -> Vec<Row> {
         let mut p = vec![Vector3::zeros(); qs.len()];
         let mut j = vec![[Vector3::zeros(); ARM_JOINTS]; qs.len()];
-        blocks(&CHAIN, &qs, &mut p, &mut j);
-        p.into_iter().zip(j).collect::<Vec<_>>()
-    };
-    // The baseline build (SSE2 on x86-64), four and eight rows a block, against the dispatched
-    // path (AVX2 where the CPU has it).
+        blocks(chain, qs, &mut p, &mut j);
+        p.into_iter().zip(j).collect()
+    }
+    // The baseline build (SSE2 on x86-64), other block widths, against the dispatched path
+    // (AVX2 where the CPU has it), in both precisions.
     let dispatched = batch(&qs);
-    assert_eq!(run(blocks::<4, true>), dispatched);
-    assert_eq!(run(blocks::<8, true>), dispatched);
+    assert_eq!(run(&CHAIN, &qs, blocks::<f64, 4, true>), dispatched);
+    assert_eq!(run(&CHAIN, &qs, blocks::<f64, 8, true>), dispatched);
+    let single = batch_f32(&qs);
+    assert_eq!(run(&CHAIN_F32, &qs, blocks::<f32, 8, true>), single);
+    assert_eq!(run(&CHAIN_F32, &qs, blocks::<f32, 4, true>), single);
+}
+
+#[test]
+fn single_precision_agrees_with_the_reference_chain() {
+    let qs = configurations();
+    let mut worst = [0.0f64; 2];
+    for (q, (p, j)) in qs.iter().zip(batch_f32(&qs)) {
+        // Within the joint limits the error is the f32 rounding of the chain; far outside (up
+        // to 20 rad, and the 1e4..1e5 edge cases) the f32 rounding of the angle itself adds to it.
+        let within = q
+            .iter()
+            .zip(&JOINT_LIMITS_RAD)
+            .all(|(x, (lo, hi))| (lo..=hi).contains(&x));
+        let bound = if within { 3e-7 } else { 2e-6 };
+        let abs = q.iter().all(|x| x.abs() <= 20.0) || within;
+        let mut err = (p - tcp_position(q)).amax();
+        let want_j = tcp_jacobian(q);
+        for (i, col) in j.iter().enumerate() {
+            err = err.max((col - want_j.column(i)).amax());
+        }
+        if abs {
+            assert!(err < bound, "q = {q:?}: error {err:e}");
+            worst[usize::from(!within)] = worst[usize::from(!within)].max(err);
+        } else {
+            // Huge angles: only the numbers' sanity (the reference rounds them differently).
+            assert!(
+                p.iter().chain(j.iter().flatten()).all(|x| x.abs() < 1.0),
+                "q = {q:?}"
+            );
+        }
+    }
+    assert!(worst[0] > 0.0, "single precision should round somewhere");
+}
+
+#[test]
+fn single_precision_sin_cos_is_within_two_tenths_of_a_millionth() {
+    let mut u = Uniform(5);
+    let mut xs: Vec<f32> = (0..20_000).map(|_| u.next(-10.0, 10.0) as f32).collect();
+    xs.extend((0..5_000).map(|_| u.next(-8192.0, 8192.0) as f32));
+    xs.extend([0.0, -0.0, 1e-30, 8192.0, -8192.0, 1e5, -3.3e9, f32::MAX]);
+    for k in -64..=64 {
+        xs.push(k as f32 * std::f32::consts::FRAC_PI_4);
+    }
+    let (mut s, mut c) = (vec![0.0; xs.len()], vec![0.0; xs.len()]);
+    sin_cos_f32(&xs, &mut s, &mut c);
+    for (i, &x) in xs.iter().enumerate() {
+        let (rs, rc) = f64::from(x).sin_cos();
+        assert!(
+            (f64::from(s[i]) - rs).abs() <= 2e-7,
+            "sin({x}) = {} vs {rs}",
+            s[i]
+        );
+        assert!(
+            (f64::from(c[i]) - rc).abs() <= 2e-7,
+            "cos({x}) = {} vs {rc}",
+            c[i]
+        );
+    }
+    let (mut s, mut c) = ([0.0; 3], [0.0; 3]);
+    sin_cos_f32(
+        &[f32::NAN, f32::INFINITY, f32::NEG_INFINITY],
+        &mut s,
+        &mut c,
+    );
+    assert!(s.iter().chain(&c).all(|x| x.is_nan()));
 }
 
 #[test]
