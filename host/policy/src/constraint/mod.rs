@@ -235,6 +235,17 @@ impl Constraint {
         grad: &mut TrajectoryGrad,
     ) -> Result<f64, ConstraintError> {
         self.validate()?;
+        self.accumulate_into(trajectory, provider, grad)
+    }
+
+    /// [`evaluate_into`](Self::evaluate_into) without validating first: for callers that
+    /// validated this constraint once before evaluating it many times.
+    pub(crate) fn accumulate_into(
+        &self,
+        trajectory: &Trajectory,
+        provider: Option<&mut dyn RewardProvider>,
+        grad: &mut TrajectoryGrad,
+    ) -> Result<f64, ConstraintError> {
         grad.reset_like(trajectory);
         let mut value = 0.0;
         for (index, term) in self.terms.iter().enumerate() {

@@ -11,6 +11,7 @@
 mod objective;
 mod schedule;
 
+use objective::StepLayout;
 pub use objective::{Objective, ObjectiveScratch};
 pub use schedule::{AdaptiveSchedule, ScheduleState};
 
@@ -118,6 +119,8 @@ pub struct GuidedSampler {
     time: Vec<f32>,
     context: Vec<f32>,
     scratch: ObjectiveScratch,
+    /// One per episode of the current call (unused for unguided ones).
+    layouts: Vec<StepLayout>,
 }
 
 impl GuidedSampler {
@@ -131,6 +134,7 @@ impl GuidedSampler {
             time: vec![],
             context: vec![],
             scratch: ObjectiveScratch::default(),
+            layouts: vec![],
         }
     }
 
@@ -160,18 +164,25 @@ impl GuidedSampler {
                 };
                 // The gradient at the intermediate chunk x_k, the point the field just saw.
                 let grad = &mut self.grad[range];
-                guidance
+                let squared = guidance
                     .objective
-                    .evaluate_with(
+                    .step_gradient(
                         x,
                         horizon,
+                        &self.layouts[e],
                         grad,
                         reborrow(&mut episode.provider),
                         &mut self.scratch,
                     )
                     .map_err(|source| SampleError::Constraint { episode: e, source })?;
-                shape_gradient(grad, horizon, dim, &guidance);
-                let step = f64::from(dt.abs()) * guidance.lambda;
+                // VLS's normalisation folded into the step rather than dividing every number.
+                let norm = squared.sqrt();
+                let unit = if guidance.options.normalize && norm > 0.0 && norm.is_finite() {
+                    1.0 / norm
+                } else {
+                    1.0
+                };
+                let step = unit * f64::from(dt.abs()) * guidance.lambda;
                 for ((xi, vi), gi) in x.iter_mut().zip(v).zip(grad.iter()) {
                     *xi += dt * vi + (step * gi) as f32;
                 }
@@ -222,6 +233,9 @@ impl GuidedSampler {
             if episode.context.len() != cdim {
                 return Err(shape("context", episode.context.len(), cdim));
             }
+            if self.layouts.len() <= e {
+                self.layouts.push(StepLayout::default());
+            }
             if let Some(g) = &episode.guidance {
                 let needed = g.objective.adapter.min_dim();
                 if g.objective.normalization.dim() != dim || needed > dim {
@@ -231,6 +245,13 @@ impl GuidedSampler {
                         dim,
                     });
                 }
+                // Once here, so that the integration steps need not (and a bad constraint
+                // fails before any field call).
+                g.objective
+                    .constraint
+                    .validate()
+                    .map_err(|source| SampleError::Constraint { episode: e, source })?;
+                self.layouts[e].fill(&g.objective, horizon, &g.options);
             }
             self.x.extend_from_slice(episode.noise);
             self.context.extend_from_slice(episode.context);
@@ -249,26 +270,6 @@ fn reborrow<'s>(
     match provider {
         Some(p) => Some(&mut **p),
         None => None,
-    }
-}
-
-/// VLS masking and normalisation of dR/dx for one chunk.
-fn shape_gradient(grad: &mut [f64], horizon: usize, dim: usize, guidance: &Guidance<'_>) {
-    let opts = guidance.options;
-    let rows = opts.first_steps.map_or(horizon, |h| h.min(horizon));
-    let cols = guidance.objective.adapter.position_columns();
-    for t in 0..horizon {
-        for k in 0..dim {
-            if t >= rows || (opts.position_only && !cols.contains(&k)) {
-                grad[t * dim + k] = 0.0;
-            }
-        }
-    }
-    if opts.normalize {
-        let norm = grad.iter().map(|g| g * g).sum::<f64>().sqrt();
-        if norm > 0.0 && norm.is_finite() {
-            grad.iter_mut().for_each(|g| *g /= norm);
-        }
     }
 }
 
