@@ -12,20 +12,22 @@
 //! - rows go in blocks in structure-of-arrays form (every scalar below is one number per row of
 //!   the block), so LLVM turns each operation into SIMD instructions; sin and cos are a
 //!   branch-free polynomial that vectorises the same way (`sin_cos_kernel`);
-//! - on x86-64 the blocks are compiled twice and picked at run time: with AVX2 (four rows an
-//!   instruction in f64, eight in f32) where the CPU has it, else for the baseline SSE2 (two, or
-//!   four). Neither uses FMA, so
-//!   every operation rounds the same way and both give the same bits (a test checks it). An
-//!   AVX-512 build of eight rows a block measured slower on the development machine.
-//!
 //! - the same chain runs in f64 ([`tcp_kinematics`], [`tcp_positions`]) or in f32
-//!   ([`tcp_kinematics_f32`]: eight rows an AVX2 instruction, with Cephes' single-precision sin
-//!   and cos polynomials), generic over the number type.
+//!   ([`tcp_kinematics_f32`]: twice the rows an instruction, Cephes' single-precision sin and cos
+//!   polynomials), generic over the number type;
+//! - on x86-64 the blocks are compiled twice and picked at run time: with AVX2 and FMA (four rows
+//!   an instruction in f64, eight in f32) where the CPU has them, else for the baseline SSE2. The
+//!   f64 chain uses no fused multiply-add; the f32 one fuses its products and sums (a quarter
+//!   faster), and a fused multiply-add is correctly rounded with or without the instruction
+//!   (without it, it is a library call: on x86-64 CPUs from before 2013 the f32 path runs about
+//!   4.6 us for 8 rows instead of 0.15 us). So in both precisions every build gives the same bits
+//!   (a test checks it). An AVX-512 build of eight f64 rows a block measured slower on the
+//!   development machine.
 //!
 //! The f64 results agree with the reference functions to rounding (about 1e-15 m; the tests hold
 //! them to 1e-12); the f32 ones to 3e-7 inside the joint limits (measured worst 1e-7).
 
-use std::ops::{Add, Mul, Sub};
+use std::ops::{Add, Mul, Neg, Sub};
 use std::sync::LazyLock;
 
 use nalgebra::{Rotation3, Vector3};
@@ -88,9 +90,10 @@ fn dispatch<T: Real, const L: usize, const JACOBIAN: bool>(
 ) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2, checked on the line above; that is the only requirement
-            // of a `target_feature` function.
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has AVX2 and FMA, checked on the line above; that is the only
+            // requirement of a `target_feature` function.
             #[allow(unsafe_code)]
             return unsafe { blocks_avx2::<T, L, JACOBIAN>(chain, q, positions, jacobians) };
         }
@@ -99,7 +102,7 @@ fn dispatch<T: Real, const L: usize, const JACOBIAN: bool>(
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 fn blocks_avx2<T: Real, const L: usize, const JACOBIAN: bool>(
     chain: &Chain<T>,
     q: &[Joints],
@@ -138,11 +141,21 @@ fn blocks<T: Real, const L: usize, const JACOBIAN: bool>(
 
 /// A number the chain is computed in: f64 (to rounding) or f32 (twice the rows an instruction).
 trait Real:
-    Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Into<f64> + 'static
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Neg<Output = Self>
+    + Into<f64>
+    + 'static
 {
     const ZERO: Self;
     /// The nearest number of this type.
     fn of(x: f64) -> Self;
+    /// `a * b + c`: fused (one rounding) in f32, two roundings in f64. Fused is correctly
+    /// rounded whether the CPU has an FMA instruction or not, so every build gives the same
+    /// bits; without one (x86-64 before 2013) it is a slow library call.
+    fn madd(a: Self, b: Self, c: Self) -> Self;
     /// sin and cos of every number in `x` (see [`sin_cos`]).
     fn sin_cos(x: &[Self], sin: &mut [Self], cos: &mut [Self]);
 }
@@ -152,6 +165,10 @@ impl Real for f64 {
     #[inline(always)]
     fn of(x: f64) -> Self {
         x
+    }
+    #[inline(always)]
+    fn madd(a: Self, b: Self, c: Self) -> Self {
+        a * b + c
     }
     #[inline(always)]
     fn sin_cos(x: &[Self], sin: &mut [Self], cos: &mut [Self]) {
@@ -164,6 +181,10 @@ impl Real for f32 {
     #[inline(always)]
     fn of(x: f64) -> Self {
         x as f32
+    }
+    #[inline(always)]
+    fn madd(a: Self, b: Self, c: Self) -> Self {
+        a.mul_add(b, c)
     }
     #[inline(always)]
     fn sin_cos(x: &[Self], sin: &mut [Self], cos: &mut [Self]) {
@@ -179,6 +200,22 @@ impl<T: Real, const L: usize> F<T, L> {
     #[inline(always)]
     fn splat(x: T) -> Self {
         F([x; L])
+    }
+}
+
+impl<T: Real, const L: usize> F<T, L> {
+    /// `self * b + c` lane by lane ([`Real::madd`]).
+    #[inline(always)]
+    fn madd(self, b: Self, c: Self) -> Self {
+        F(std::array::from_fn(|l| T::madd(self.0[l], b.0[l], c.0[l])))
+    }
+}
+
+impl<T: Real, const L: usize> Neg for F<T, L> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        F(self.0.map(|x| -x))
     }
 }
 
@@ -211,9 +248,9 @@ type V3<T, const L: usize> = [F<T, L>; 3];
 #[inline(always)]
 fn cross<T: Real, const L: usize>(a: &V3<T, L>, b: &V3<T, L>) -> V3<T, L> {
     [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
+        a[1].madd(b[2], -(a[2] * b[1])),
+        a[2].madd(b[0], -(a[0] * b[2])),
+        a[0].madd(b[1], -(a[1] * b[0])),
     ]
 }
 
@@ -222,9 +259,9 @@ fn cross<T: Real, const L: usize>(a: &V3<T, L>, b: &V3<T, L>) -> V3<T, L> {
 fn rotate<T: Real, const L: usize>(cols: &[V3<T, L>; 3], v: &[T; 3]) -> V3<T, L> {
     let [x, y, z] = v.map(F::splat);
     [
-        cols[0][0] * x + cols[1][0] * y + cols[2][0] * z,
-        cols[0][1] * x + cols[1][1] * y + cols[2][1] * z,
-        cols[0][2] * x + cols[1][2] * y + cols[2][2] * z,
+        cols[2][0].madd(z, cols[1][0].madd(y, cols[0][0] * x)),
+        cols[2][1].madd(z, cols[1][1].madd(y, cols[0][1] * x)),
+        cols[2][2].madd(z, cols[1][2].madd(y, cols[0][2] * x)),
     ]
 }
 
@@ -308,14 +345,14 @@ impl<T: Real> Chain<T> {
             let (s, c) = (F(sines[i]), F(cosines[i]));
             let (tx, ty) = (&turned[0], &turned[1]);
             let x: V3<T, L> = [
-                c * tx[0] + s * ty[0],
-                c * tx[1] + s * ty[1],
-                c * tx[2] + s * ty[2],
+                c.madd(tx[0], s * ty[0]),
+                c.madd(tx[1], s * ty[1]),
+                c.madd(tx[2], s * ty[2]),
             ];
             let y: V3<T, L> = [
-                c * ty[0] - s * tx[0],
-                c * ty[1] - s * tx[1],
-                c * ty[2] - s * tx[2],
+                c.madd(ty[0], -(s * tx[0])),
+                c.madd(ty[1], -(s * tx[1])),
+                c.madd(ty[2], -(s * tx[2])),
             ];
             cols = [x, y, turned[2]];
             i += 1;
@@ -444,19 +481,21 @@ fn sin_cos_kernel_f32(x: f32) -> (f32, f32) {
     const PIO2_1: f32 = 1.570_312_5;
     const PIO2_2: f32 = 4.837_512_969_970_703_125e-4;
     const PIO2_3: f32 = 7.549_789_954_891_882_16e-8;
-    let shifted = x * std::f32::consts::FRAC_2_PI + SHIFT;
+    let shifted = x.mul_add(std::f32::consts::FRAC_2_PI, SHIFT);
     let quadrant = shifted.to_bits();
     let n = shifted - SHIFT;
-    let r = ((x - n * PIO2_1) - n * PIO2_2) - n * PIO2_3;
+    let r = (-n).mul_add(PIO2_3, (-n).mul_add(PIO2_2, (-n).mul_add(PIO2_1, x)));
     let z = r * r;
-    let sin_r =
-        (r + r * z * (-1.666_665_461_1e-1 + z * (8.332_160_873_6e-3 + z * -1.951_529_589_1e-4)))
-            .to_bits();
-    let cos_r = ((1.0 - 0.5 * z)
-        + z * z
-            * (4.166_664_568_298_827e-2
-                + z * (-1.388_731_625_493_765e-3 + z * 2.443_315_711_809_948e-5)))
-        .to_bits();
+    let ps = z.mul_add(
+        z.mul_add(-1.951_529_589_1e-4, 8.332_160_873_6e-3),
+        -1.666_665_461_1e-1,
+    );
+    let pc = z.mul_add(
+        z.mul_add(2.443_315_711_809_948e-5, -1.388_731_625_493_765e-3),
+        4.166_664_568_298_827e-2,
+    );
+    let sin_r = (r * z).mul_add(ps, r).to_bits();
+    let cos_r = (z * z).mul_add(pc, (-0.5f32).mul_add(z, 1.0)).to_bits();
     let swap = (quadrant & 1).wrapping_neg();
     let sin = (sin_r & !swap) | (cos_r & swap);
     let cos = (cos_r & !swap) | (sin_r & swap);
