@@ -119,23 +119,20 @@ fn via_point(
         return 0.0;
     }
     let temp = VIA_SOFTMIN_TEMPERATURE_M;
-    let dists: Vec<f64> = steps
-        .clone()
-        .map(|t| (trajectory.ee[t] - target).norm())
-        .collect();
-    let closest = dists.iter().copied().fold(f64::INFINITY, f64::min);
-    let weights: Vec<f64> = dists
-        .iter()
-        .map(|d| (-(d - closest) / temp).exp())
-        .collect();
-    let total: f64 = weights.iter().sum();
+    // Distances are recomputed in each pass rather than collected: no allocation per
+    // evaluation (guidance evaluates at every integration step).
+    let dist = |t: usize| (trajectory.ee[t] - target).norm();
+    let closest = steps.clone().map(dist).fold(f64::INFINITY, f64::min);
+    let weight = |d: f64| (-(d - closest) / temp).exp();
+    let total: f64 = steps.clone().map(|t| weight(dist(t))).sum();
     let soft_min = closest - temp * total.ln();
     let excess = (soft_min - radius_m).max(0.0);
     if excess > 0.0 {
-        for ((t, d), sw) in steps.zip(&dists).zip(&weights) {
-            if *d > 0.0 {
-                let dir = (trajectory.ee[t] - target) / *d;
-                grad.ee[t] -= 2.0 * w * excess * (sw / total) * dir;
+        for t in steps {
+            let d = dist(t);
+            if d > 0.0 {
+                let dir = (trajectory.ee[t] - target) / d;
+                grad.ee[t] -= 2.0 * w * excess * (weight(d) / total) * dir;
             }
         }
     }
