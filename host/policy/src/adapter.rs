@@ -10,6 +10,7 @@
 //!
 //! The gripper channel, when present, maps linearly to an opening in 0..1 (0 closed, 1 open).
 
+use hymes_so101::{PACKED_ROWS, PackedColumn};
 use nalgebra::Vector3;
 
 use crate::trajectory::{Trajectory, TrajectoryGrad};
@@ -104,6 +105,21 @@ pub trait Kinematics: std::fmt::Debug + Send + Sync {
             self.jacobian(&q[rows.clone()], &mut columns[rows]);
         }
     }
+
+    /// [`positions_and_jacobians`](Self::positions_and_jacobians) with the Jacobians packed
+    /// eight rows a block as hymes-so101's batched path leaves them: `packed[b * n + i]` is
+    /// joint i's column for rows 8b..8b+8 (resized here). Returns `false`, having written
+    /// nothing, for an arm without such a path (the default); the adapter then unpacks nothing
+    /// and pulls a gradient back eight rows at a time.
+    fn positions_and_packed_jacobians(
+        &self,
+        q: &[f64],
+        positions: &mut [Vector3<f64>],
+        packed: &mut Vec<PackedColumn>,
+    ) -> bool {
+        let _ = (q, positions, packed);
+        false
+    }
 }
 
 /// End-effector deltas, LIBERO style: position = start + cumulative sum of a[:, 0..3] * scale.
@@ -146,8 +162,11 @@ pub struct Linearized {
     dim: usize,
     /// Joint spaces: the joint columns of the chunk, horizon x joints.
     q: Vec<f64>,
-    /// Joint spaces: d ee_t / d q_t, `joints` columns per row.
+    /// Joint spaces: d ee_t / d q_t, `joints` columns per row (unless `packed` holds them).
     columns: Vec<Vector3<f64>>,
+    /// Joint spaces whose arm packs its Jacobians: eight rows a column, block-major.
+    packed: Vec<PackedColumn>,
+    is_packed: bool,
 }
 
 impl ActionAdapter {
@@ -198,6 +217,7 @@ impl ActionAdapter {
         let h = chunk.horizon;
         lin.horizon = h;
         lin.dim = chunk.dim;
+        lin.is_packed = false;
         let ee = &mut lin.trajectory.ee;
         ee.clear();
         match self {
@@ -219,7 +239,12 @@ impl ActionAdapter {
                     }
                 }
                 ee.resize(h, Vector3::zeros());
-                if jacobian {
+                lin.is_packed = jacobian
+                    && j.kinematics
+                        .positions_and_packed_jacobians(&lin.q, ee, &mut lin.packed);
+                if lin.is_packed {
+                    lin.columns.clear();
+                } else if jacobian {
                     lin.columns.resize(h * n, Vector3::zeros());
                     j.kinematics
                         .positions_and_jacobians(&lin.q, ee, &mut lin.columns);
@@ -272,12 +297,14 @@ impl ActionAdapter {
             }
             ActionAdapter::JointPositions(j) => {
                 let n = j.kinematics.joints();
-                debug_assert_eq!(
-                    lin.columns.len(),
-                    h * n,
-                    "pull back through what linearize filled, not trajectory_into"
-                );
-                if n > 0 {
+                if lin.is_packed {
+                    pull_back_packed(&lin.packed, n, &grad.ee[..h], out, dim);
+                } else if n > 0 {
+                    debug_assert_eq!(
+                        lin.columns.len(),
+                        h * n,
+                        "pull back through what linearize filled, not trajectory_into"
+                    );
                     let rows = out.chunks_mut(dim).zip(lin.columns.chunks_exact(n));
                     for ((out, columns), g) in rows.zip(&grad.ee).take(h) {
                         for (o, col) in out.iter_mut().zip(columns) {
@@ -290,6 +317,43 @@ impl ActionAdapter {
         if let Some(g) = self.gripper() {
             for (t, dg) in grad.gripper.iter().enumerate().take(h) {
                 out[t * dim + g.index] += dg * g.d_opening();
+            }
+        }
+    }
+}
+
+/// dR/dq_t = J_t^T dR/dee_t for every row, eight rows at a time through packed columns
+/// (`packed[b * n + i]`: joint i, rows 8b..8b+8), into the first `n` numbers of each
+/// `dim`-number row of `out`.
+fn pull_back_packed(
+    packed: &[PackedColumn],
+    n: usize,
+    grad: &[Vector3<f64>],
+    out: &mut [f64],
+    dim: usize,
+) {
+    for (b, (rows, block)) in grad
+        .chunks(PACKED_ROWS)
+        .zip(packed.chunks_exact(n.max(1)))
+        .enumerate()
+    {
+        let (mut gx, mut gy, mut gz) = (
+            [0.0f64; PACKED_ROWS],
+            [0.0; PACKED_ROWS],
+            [0.0; PACKED_ROWS],
+        );
+        for (l, row) in rows.iter().enumerate() {
+            (gx[l], gy[l], gz[l]) = (row.x, row.y, row.z);
+        }
+        for (i, [cx, cy, cz]) in block.iter().enumerate().take(n) {
+            let mut d = [0.0f64; PACKED_ROWS];
+            for l in 0..PACKED_ROWS {
+                d[l] =
+                    f64::from(cx[l]) * gx[l] + f64::from(cy[l]) * gy[l] + f64::from(cz[l]) * gz[l];
+            }
+            let first = b * PACKED_ROWS;
+            for (out, d) in out[first * dim..].chunks_mut(dim).zip(&d).take(rows.len()) {
+                out[i] = *d;
             }
         }
     }

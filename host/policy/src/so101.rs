@@ -42,6 +42,25 @@ impl Kinematics for So101Kinematics {
     /// hymes-so101's batched path in single precision (eight rows an AVX2 instruction; within
     /// 3e-7 of the f64 chain inside the joint limits): positions and Jacobians from the same
     /// frames.
+    fn positions_and_packed_jacobians(
+        &self,
+        q: &[f64],
+        positions: &mut [Vector3<f64>],
+        packed: &mut Vec<hymes_so101::PackedColumn>,
+    ) -> bool {
+        let n = positions.len();
+        let (rows, _) = q.as_chunks::<{ hymes_so101::ARM_JOINTS }>();
+        let blocks = n.div_ceil(hymes_so101::PACKED_ROWS);
+        packed.resize(
+            blocks * hymes_so101::ARM_JOINTS,
+            [[0.0; hymes_so101::PACKED_ROWS]; 3],
+        );
+        hymes_so101::tcp_kinematics_packed(&rows[..n], positions, packed);
+        true
+    }
+
+    /// The same numbers as [`positions_and_packed_jacobians`](Self::positions_and_packed_jacobians),
+    /// unpacked row by row.
     fn positions_and_jacobians(
         &self,
         q: &[f64],
@@ -81,6 +100,7 @@ mod tests {
     use crate::adapter::ChunkView;
     use crate::constraint::{Constraint, GripperState, Steps, Term, TermKind};
     use crate::testing::{assert_close, numeric_grad};
+    use crate::trajectory::TrajectoryGrad;
 
     proptest! {
         #[test]
@@ -117,7 +137,53 @@ mod tests {
         }
     }
 
+    /// So101Kinematics without its packed path: the adapter stores and reads unpacked columns.
+    #[derive(Debug)]
+    struct Unpacked;
+
+    impl Kinematics for Unpacked {
+        fn joints(&self) -> usize {
+            So101Kinematics.joints()
+        }
+        fn position(&self, q: &[f64]) -> Vector3<f64> {
+            So101Kinematics.position(q)
+        }
+        fn jacobian(&self, q: &[f64], columns: &mut [Vector3<f64>]) {
+            So101Kinematics.jacobian(q, columns)
+        }
+        fn positions_and_jacobians(
+            &self,
+            q: &[f64],
+            positions: &mut [Vector3<f64>],
+            columns: &mut [Vector3<f64>],
+        ) {
+            So101Kinematics.positions_and_jacobians(q, positions, columns)
+        }
+    }
+
     proptest! {
+        #[test]
+        fn packed_pull_back_is_the_unpacked_one(
+            values in proptest::collection::vec(-2.0..2.0f64, 0..=19 * 6),
+            g in proptest::collection::vec(-5.0..5.0f64, 19 * 4),
+        ) {
+            let horizon = values.len() / 6;
+            let values = &values[..horizon * 6];
+            let chunk = ChunkView { values, horizon, dim: 6 };
+            let grad = TrajectoryGrad {
+                ee: (0..horizon).map(|t| Vector3::new(g[4 * t], g[4 * t + 1], g[4 * t + 2])).collect(),
+                gripper: (0..horizon).map(|t| g[4 * t + 3]).collect(),
+            };
+            let unpacked = ActionAdapter::JointPositions(JointPositions {
+                kinematics: Box::new(Unpacked),
+                gripper: Some(so101_gripper()),
+            });
+            let (mut a, mut b) = (vec![f64::NAN; values.len()], vec![f64::NAN; values.len()]);
+            so101_adapter().pull_back(chunk, &grad, &mut a);
+            unpacked.pull_back(chunk, &grad, &mut b);
+            prop_assert_eq!(a, b);
+        }
+
         #[test]
         fn batched_kinematics_agree_with_the_per_row_reference(
             q in proptest::collection::vec(-3.0..3.0f64, 0..=13 * 5)

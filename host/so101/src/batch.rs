@@ -52,7 +52,7 @@ pub fn tcp_kinematics(
         positions_m.len() == q.len() && jacobians.len() == q.len(),
         "one output per configuration"
     );
-    dispatch::<f64, 4, true>(&CHAIN, q, positions_m, jacobians);
+    dispatch::<f64, 4, true>(&CHAIN, q, positions_m, Out::Columns(jacobians));
 }
 
 /// [`tcp_kinematics`] computed in single precision, eight rows an AVX2 instruction instead of
@@ -71,7 +71,35 @@ pub fn tcp_kinematics_f32(
         positions_m.len() == q.len() && jacobians.len() == q.len(),
         "one output per configuration"
     );
-    dispatch::<f32, 8, true>(&CHAIN_F32, q, positions_m, jacobians);
+    dispatch::<f32, 8, true>(&CHAIN_F32, q, positions_m, Out::Columns(jacobians));
+}
+
+/// Rows in a block of [`tcp_kinematics_packed`].
+pub const PACKED_ROWS: usize = 8;
+
+/// One joint's Jacobian column for a block of [`PACKED_ROWS`] configurations as the f32 chain
+/// leaves it: `[axis][row]`, metres per radian.
+pub type PackedColumn = [[f32; PACKED_ROWS]; 3];
+
+/// [`tcp_kinematics_f32`] with the Jacobians left as the chain computes them, eight rows a block:
+/// block b's column of joint i (rows 8b..8b+8) is `jacobians[b * ARM_JOINTS + i]`; rows past the
+/// end of `q` hold the zero configuration's. The same numbers as [`tcp_kinematics_f32`], without
+/// unpacking them row by row: for callers that go on to compute with many rows at once (guidance
+/// pulls its gradient back through them).
+///
+/// Panics unless `positions_m.len() == q.len()` and
+/// `jacobians.len() == q.len().div_ceil(PACKED_ROWS) * ARM_JOINTS`.
+pub fn tcp_kinematics_packed(
+    q: &[Joints],
+    positions_m: &mut [Vector3<f64>],
+    jacobians: &mut [PackedColumn],
+) {
+    assert!(
+        positions_m.len() == q.len()
+            && jacobians.len() == q.len().div_ceil(PACKED_ROWS) * ARM_JOINTS,
+        "one position per configuration, one packed column per joint and block"
+    );
+    dispatch::<f32, PACKED_ROWS, true>(&CHAIN_F32, q, positions_m, Out::Packed(jacobians));
 }
 
 /// TCP position of every configuration in `q`, into `positions_m` (same length), metres.
@@ -79,14 +107,21 @@ pub fn tcp_kinematics_f32(
 /// Panics when the lengths differ.
 pub fn tcp_positions(q: &[Joints], positions_m: &mut [Vector3<f64>]) {
     assert!(positions_m.len() == q.len(), "one output per configuration");
-    dispatch::<f64, 4, false>(&CHAIN, q, positions_m, &mut []);
+    dispatch::<f64, 4, false>(&CHAIN, q, positions_m, Out::None);
+}
+
+/// Where the blocks put the Jacobians.
+enum Out<'a> {
+    None,
+    Columns(&'a mut [JacobianColumns]),
+    Packed(&'a mut [PackedColumn]),
 }
 
 fn dispatch<T: Real, const L: usize, const JACOBIAN: bool>(
     chain: &Chain<T>,
     q: &[Joints],
     positions: &mut [Vector3<f64>],
-    jacobians: &mut [JacobianColumns],
+    jacobians: Out<'_>,
 ) {
     #[cfg(target_arch = "x86_64")]
     {
@@ -107,7 +142,7 @@ fn blocks_avx2<T: Real, const L: usize, const JACOBIAN: bool>(
     chain: &Chain<T>,
     q: &[Joints],
     positions: &mut [Vector3<f64>],
-    jacobians: &mut [JacobianColumns],
+    jacobians: Out<'_>,
 ) {
     blocks::<T, L, JACOBIAN>(chain, q, positions, jacobians);
 }
@@ -118,7 +153,7 @@ fn blocks<T: Real, const L: usize, const JACOBIAN: bool>(
     chain: &Chain<T>,
     q: &[Joints],
     positions: &mut [Vector3<f64>],
-    jacobians: &mut [JacobianColumns],
+    mut jacobians: Out<'_>,
 ) {
     for start in (0..q.len()).step_by(L) {
         let rows = &q[start..(start + L).min(q.len())];
@@ -132,8 +167,21 @@ fn blocks<T: Real, const L: usize, const JACOBIAN: bool>(
             let at =
                 |v: &V3<T, L>| Vector3::new(v[0].0[l].into(), v[1].0[l].into(), v[2].0[l].into());
             positions[start + l] = at(&block.p);
-            if JACOBIAN {
+            if let (true, Out::Columns(jacobians)) = (JACOBIAN, &mut jacobians) {
                 jacobians[start + l] = std::array::from_fn(|i| at(&block.j[i]));
+            }
+        }
+        if let (true, Out::Packed(packed)) = (JACOBIAN, &mut jacobians) {
+            let first = start / L * ARM_JOINTS;
+            for (out, col) in packed[first..first + ARM_JOINTS].iter_mut().zip(&block.j) {
+                *out = std::array::from_fn(|a| {
+                    std::array::from_fn(|l| {
+                        col[a].0.get(l).map_or(0.0, |&x| {
+                            let x: f64 = x.into();
+                            x as f32
+                        })
+                    })
+                });
             }
         }
     }

@@ -28,7 +28,10 @@ mod ik;
 mod kinematics;
 pub mod limits;
 
-pub use batch::{JacobianColumns, tcp_kinematics, tcp_kinematics_f32, tcp_positions};
+pub use batch::{
+    JacobianColumns, PACKED_ROWS, PackedColumn, tcp_kinematics, tcp_kinematics_f32,
+    tcp_kinematics_packed, tcp_positions,
+};
 pub use description::{ARM_JOINTS, JOINT_NAMES};
 pub use ik::{Approach, IkOptions, IkSolution, ik};
 pub use kinematics::{frame_positions, tcp_approach, tcp_jacobian, tcp_pose, tcp_position};

@@ -154,11 +154,11 @@ fn every_batch_length_and_position_in_a_block_gives_the_same_row() {
 #[test]
 fn every_instruction_set_gives_the_same_bits() {
     let qs = configurations();
-    type Blocks<T> = fn(&Chain<T>, &[Joints], &mut [Vector3<f64>], &mut [JacobianColumns]);
+    type Blocks<T> = fn(&Chain<T>, &[Joints], &mut [Vector3<f64>], Out<'_>);
     fn run<T>(chain: &Chain<T>, qs: &[Joints], blocks: Blocks<T>) -> Vec<Row> {
         let mut p = vec![Vector3::zeros(); qs.len()];
         let mut j = vec![[Vector3::zeros(); ARM_JOINTS]; qs.len()];
-        blocks(chain, qs, &mut p, &mut j);
+        blocks(chain, qs, &mut p, Out::Columns(&mut j));
         p.into_iter().zip(j).collect()
     }
     // The baseline build (SSE2 on x86-64), other block widths, against the dispatched path
@@ -266,4 +266,37 @@ fn non_finite_joints_give_nan_not_a_panic() {
 #[should_panic(expected = "one output per configuration")]
 fn mismatched_lengths_panic() {
     tcp_kinematics(&[HOME_RAD], &mut [], &mut []);
+}
+
+#[test]
+fn packed_jacobians_are_the_single_precision_ones_unpacked() {
+    let qs = configurations();
+    for n in [0, 1, 7, 8, 9, 16, 17, qs.len()] {
+        let part = &qs[..n];
+        let blocks = n.div_ceil(PACKED_ROWS);
+        let mut p = vec![Vector3::zeros(); n];
+        let mut packed = vec![[[f32::NAN; PACKED_ROWS]; 3]; blocks * ARM_JOINTS];
+        tcp_kinematics_packed(part, &mut p, &mut packed);
+        let want = batch_f32(part);
+        for (r, (want_p, want_j)) in want.iter().enumerate() {
+            assert_eq!(p[r], *want_p, "n = {n}, row {r}");
+            for (i, col) in want_j.iter().enumerate() {
+                let got = &packed[r / PACKED_ROWS * ARM_JOINTS + i];
+                let got = Vector3::new(
+                    f64::from(got[0][r % PACKED_ROWS]),
+                    f64::from(got[1][r % PACKED_ROWS]),
+                    f64::from(got[2][r % PACKED_ROWS]),
+                );
+                assert_eq!(got, *col, "n = {n}, row {r}, joint {i}");
+            }
+        }
+        // Padding rows hold the zero configuration's columns: finite, never left unwritten.
+        assert!(packed.iter().flatten().flatten().all(|x| x.is_finite()));
+    }
+}
+
+#[test]
+#[should_panic(expected = "one packed column per joint and block")]
+fn packed_needs_a_column_per_joint_and_block() {
+    tcp_kinematics_packed(&[HOME_RAD; 9], &mut [Vector3::zeros(); 9], &mut [[[0.0; 8]; 3]; 5]);
 }
