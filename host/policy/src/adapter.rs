@@ -315,8 +315,9 @@ impl ActionAdapter {
             }
         }
         if let Some(g) = self.gripper() {
+            let d_opening = g.d_opening();
             for (t, dg) in grad.gripper.iter().enumerate().take(h) {
-                out[t * dim + g.index] += dg * g.d_opening();
+                out[t * dim + g.index] += dg * d_opening;
             }
         }
     }
