@@ -1,11 +1,12 @@
 //! TCP position and Jacobian of one 8-row chunk: the reference chain (nalgebra isometries, one
-//! row and two walks of the chain at a time) against the batched one-pass path, in f64 and in
-//! f32. Run:
+//! row and two walks of the chain at a time) against the batched one-pass path, in f64, in f32,
+//! and in f32 with the Jacobians left packed. Run:
 //! `cargo bench -p hymes-so101 --bench kinematics`. Figures: host/policy/BENCHMARKS.md.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hymes_so101::{
-    ARM_JOINTS, HOME_RAD, Joints, tcp_jacobian, tcp_kinematics, tcp_kinematics_f32, tcp_position,
+    ARM_JOINTS, HOME_RAD, Joints, PACKED_ROWS, tcp_jacobian, tcp_kinematics, tcp_kinematics_f32,
+    tcp_kinematics_packed, tcp_position,
 };
 use nalgebra::Vector3;
 use std::hint::black_box;
@@ -30,6 +31,10 @@ fn bench(c: &mut Criterion) {
     });
     group.bench_function("batch_f32", |b| {
         b.iter(|| tcp_kinematics_f32(black_box(&rows), &mut positions, &mut jacobians))
+    });
+    let mut packed = vec![[[0.0; PACKED_ROWS]; 3]; rows.len().div_ceil(PACKED_ROWS) * ARM_JOINTS];
+    group.bench_function("packed_f32", |b| {
+        b.iter(|| tcp_kinematics_packed(black_box(&rows), &mut positions, &mut packed))
     });
     group.finish();
 }

@@ -298,5 +298,9 @@ fn packed_jacobians_are_the_single_precision_ones_unpacked() {
 #[test]
 #[should_panic(expected = "one packed column per joint and block")]
 fn packed_needs_a_column_per_joint_and_block() {
-    tcp_kinematics_packed(&[HOME_RAD; 9], &mut [Vector3::zeros(); 9], &mut [[[0.0; 8]; 3]; 5]);
+    tcp_kinematics_packed(
+        &[HOME_RAD; 9],
+        &mut [Vector3::zeros(); 9],
+        &mut [[[0.0; 8]; 3]; 5],
+    );
 }
