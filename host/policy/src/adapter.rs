@@ -219,16 +219,19 @@ impl ActionAdapter {
         lin.dim = chunk.dim;
         lin.is_packed = false;
         let ee = &mut lin.trajectory.ee;
-        ee.clear();
         match self {
             ActionAdapter::EeDelta(a) => {
                 let mut pos = a.start;
+                ee.clear();
                 ee.extend((0..h).map(|t| {
                     pos += a.scale * chunk.xyz(t, 0);
                     pos
                 }));
             }
-            ActionAdapter::EeAbsolute(_) => ee.extend((0..h).map(|t| chunk.xyz(t, 0))),
+            ActionAdapter::EeAbsolute(_) => {
+                ee.clear();
+                ee.extend((0..h).map(|t| chunk.xyz(t, 0)));
+            }
             ActionAdapter::JointPositions(j) => {
                 let n = j.kinematics.joints();
                 lin.q.resize(h * n, 0.0);
@@ -238,8 +241,10 @@ impl ActionAdapter {
                         *q = (*a).into();
                     }
                 }
+                // Every position is written below; only rows new to the buffer are zeroed.
                 ee.resize(h, Vector3::zeros());
                 lin.is_packed = jacobian
+                    && n <= MAX_PACKED_JOINTS
                     && j.kinematics
                         .positions_and_packed_jacobians(&lin.q, ee, &mut lin.packed);
                 if lin.is_packed {
@@ -323,9 +328,12 @@ impl ActionAdapter {
     }
 }
 
+/// The most joints [`pull_back_packed`] takes (an arm with more unpacks its columns).
+const MAX_PACKED_JOINTS: usize = 8;
+
 /// dR/dq_t = J_t^T dR/dee_t for every row, eight rows at a time through packed columns
 /// (`packed[b * n + i]`: joint i, rows 8b..8b+8), into the first `n` numbers of each
-/// `dim`-number row of `out`.
+/// `dim`-number row of `out`. `n` is at most [`MAX_PACKED_JOINTS`].
 fn pull_back_packed(
     packed: &[PackedColumn],
     n: usize,
@@ -346,15 +354,22 @@ fn pull_back_packed(
         for (l, row) in rows.iter().enumerate() {
             (gx[l], gy[l], gz[l]) = (row.x, row.y, row.z);
         }
-        for (i, [cx, cy, cz]) in block.iter().enumerate().take(n) {
-            let mut d = [0.0f64; PACKED_ROWS];
+        // d[i][l]: joint i of row 8b + l.
+        let mut d = [[0.0f64; PACKED_ROWS]; MAX_PACKED_JOINTS];
+        for ([cx, cy, cz], d) in block.iter().zip(&mut d) {
             for l in 0..PACKED_ROWS {
                 d[l] =
                     f64::from(cx[l]) * gx[l] + f64::from(cy[l]) * gy[l] + f64::from(cz[l]) * gz[l];
             }
-            let first = b * PACKED_ROWS;
-            for (out, d) in out[first * dim..].chunks_mut(dim).zip(&d).take(rows.len()) {
-                out[i] = *d;
+        }
+        let first = b * PACKED_ROWS;
+        for (l, row) in out[first * dim..]
+            .chunks_mut(dim)
+            .take(rows.len())
+            .enumerate()
+        {
+            for (o, d) in row[..n].iter_mut().zip(&d) {
+                *o = d[l];
             }
         }
     }
