@@ -11,7 +11,7 @@
 //!   inference through ONNX Runtime (`ort`, loaded dynamically).
 //! - [`envelope`]: the safety envelope every chunk passes before a robot sees it.
 //! - [`so101`]: the SO-101 joint-position action space (hymes-so101's kinematics).
-//! - [`train`]: flow-matching training with candle (eq. 2) and ONNX export of the result.
+//! - [`train`](mod@train): flow-matching training with candle (eq. 2) and ONNX export of the result.
 //! - [`toy`]: the bimodal toy demonstrations the steering tests and benchmarks use.
 //!
 //! ONNX Runtime 1.31 is loaded at run time (`ort` with `load-dynamic`): from `ORT_DYLIB_PATH`, or

@@ -8,7 +8,9 @@
 //! - [`tcp_pose`] / [`tcp_position`]: forward kinematics of the tool centre point (`gripper_frame`);
 //! - [`tcp_jacobian`]: the 3x5 positional Jacobian, from the joint axes (z_i x (p_tcp - p_i));
 //! - [`tcp_kinematics`] / [`tcp_positions`]: the same for many configurations at once, in one
-//!   vectorised pass of the chain (what guided sampling calls for every chunk row and step);
+//!   vectorised pass of the chain; [`tcp_kinematics_f32`] / [`tcp_kinematics_packed`] in single
+//!   precision, twice the rows an instruction (what guided sampling calls for every chunk row and
+//!   step);
 //! - [`ik`]: damped-least-squares inverse kinematics, optionally holding an approach direction;
 //! - [`limits`]: joint limits, the gripper's jaw range mapped to an opening in 0..1 (0 closed,
 //!   1 open, as the WIT interface has it) and the per-step velocity limit of position control.

@@ -31,7 +31,7 @@ impl MlpShape {
     }
 }
 
-/// One layer's numbers: weight row-major [fan_in, fan_out], bias [fan_out].
+/// One layer's numbers: weight row-major `[fan_in, fan_out]`, bias `[fan_out]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Layer {
     pub fan_in: usize,
@@ -46,7 +46,7 @@ pub struct Mlp {
     pub shape: MlpShape,
     /// [1, K]: pi * 2^k, fixed.
     pub freq: Tensor,
-    /// (weight [in, out], bias [out]) per layer, the last one the output layer.
+    /// (weight `[in, out]`, bias `[out]`) per layer, the last one the output layer.
     pub layers: Vec<(Var, Var)>,
 }
 
