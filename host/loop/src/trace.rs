@@ -30,12 +30,14 @@
 //!
 //! Schemas are JSON Schema (`jsonschema`, no `$ref`), messages JSON, times `{sec, nsec}`. Replay
 //! reads `/hymes/episode` and `/hymes/step`, and takes each step's frame back from
-//! `/camera/scene` (the PNG is stored once, as Foxglove wants it). Top-level numbers of
-//! `/hymes/step` keep non-finite values as the strings `NaN`, `inf`, `-inf` (a sampled chunk the
-//! envelope held for NaN must read back as it was).
+//! `/camera/scene` (the PNG is stored once, as Foxglove wants it). Every number of every hymes
+//! message, at any depth, keeps a non-finite value as the string `NaN`, `inf` or `-inf` (a sampled
+//! chunk the envelope held for NaN, or a sensor's NaN inside an observation, must read back as it
+//! was; serde_json alone would write `null`).
 
 use std::path::{Path, PathBuf};
 
+mod finite;
 mod read;
 mod schema;
 #[cfg(test)]

@@ -249,7 +249,7 @@ impl Reading {
             .map(|e| e.meta.index);
         match topic {
             Topic::Episode => {
-                let msg: EpisodeMsgIn = serde_json::from_slice(data).map_err(parse_error)?;
+                let msg: EpisodeMsgIn = super::finite::from_slice(data).map_err(parse_error)?;
                 match (msg.kind.as_str(), msg.meta, msg.outcome) {
                     ("start", Some(meta), _) => {
                         if let Some(current) = open {
@@ -296,7 +296,7 @@ impl Reading {
                 }
             }
             Topic::Step => {
-                let msg: StepMsgIn = serde_json::from_slice(data).map_err(parse_error)?;
+                let msg: StepMsgIn = super::finite::from_slice(data).map_err(parse_error)?;
                 if open != Some(msg.episode) {
                     return Err(bad(format!(
                         "a step of episode {} while {}",
@@ -323,7 +323,8 @@ impl Reading {
                 }
             }
             Topic::Camera => {
-                let msg: CompressedImageIn = serde_json::from_slice(data).map_err(parse_error)?;
+                let msg: CompressedImageIn =
+                    super::finite::from_slice(data).map_err(parse_error)?;
                 if open != Some(msg.episode) {
                     return Err(bad(format!(
                         "an image of episode {} while {}",
@@ -339,7 +340,7 @@ impl Reading {
             _ => {
                 // A view: replay does not read it, but it must still be a hymes payload of the
                 // open episode.
-                let msg: Tagged = serde_json::from_slice(data).map_err(parse_error)?;
+                let msg: Tagged = super::finite::from_slice(data).map_err(parse_error)?;
                 if open != Some(msg.episode) {
                     return Err(bad(format!(
                         "a message of episode {} while {}",

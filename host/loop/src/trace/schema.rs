@@ -196,7 +196,7 @@ impl Topic {
                 &["kind"],
             ),
             Topic::Step => (
-                "The whole step record replay reads back (its frame is on /camera/scene). Top-level numbers may be the strings NaN, inf, -inf.",
+                "The whole step record replay reads back (its frame is on /camera/scene). Any number, at any depth, may be one of the strings NaN, inf, -inf.",
                 json!({
                     "control_step": integer(),
                     "arena_step": integer(),

@@ -4,9 +4,10 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use hymes_runtime::types::Value as MemoryValue;
 use hymes_runtime::types::{
-    Chunk, Constraint, Evidence, GripperState, Judgment, Keypoint, Memory, Observation, Proprio,
-    Stage, Steps, Target, Term, TermKind, Vec3, Verification, VlmVerdict,
+    Binding, Chunk, Constraint, Evidence, GripperState, Judgment, Keypoint, Memory, Observation,
+    Proprio, Stage, Steps, Target, Term, TermKind, Vec3, Verification, VlmVerdict,
 };
 use serde_json::Value;
 
@@ -284,6 +285,42 @@ fn non_finite_numbers_read_back_as_they_were() {
     assert!(s.sampled[0].is_nan());
     assert_eq!(s.sampled[1..], [f64::INFINITY, f64::NEG_INFINITY, 1.5]);
     assert!(s.constraint_value.is_some_and(f64::is_nan));
+}
+
+#[test]
+fn non_finite_numbers_deep_inside_a_step_read_back_as_they_were() {
+    // A sensor's NaN in an observation, a program's infinities in its memory and constraint:
+    // serde_json alone would write null and the trace would not read back.
+    let dir = scratch("nan-deep");
+    let path = dir.join("run.mcap");
+    let mut e = episode(0, 1);
+    let step = &mut e.steps[0];
+    step.observation.proprio.joints_rad[2] = f64::NAN;
+    step.observation.keypoints[0].position.z = f64::NEG_INFINITY;
+    step.observation.keypoints[0].confidence = f32::NAN;
+    let memory = step.memory.as_mut().expect("the fixture has a memory");
+    memory.bindings.push(Binding {
+        name: "NaN".into(),
+        value: MemoryValue::Number(f64::INFINITY),
+    });
+    if let Some(c) = step.constraint.as_mut() {
+        c.terms[0].weight = f64::NAN;
+    }
+    write(&path, std::slice::from_ref(&e));
+    let trace = TraceReader::open(&path).expect("read");
+    let s = &trace.episodes[0].steps[0];
+    assert!(s.observation.proprio.joints_rad[2].is_nan());
+    assert_eq!(s.observation.proprio.joints_rad[3], 0.4);
+    assert_eq!(s.observation.keypoints[0].position.z, f64::NEG_INFINITY);
+    assert!(s.observation.keypoints[0].confidence.is_nan());
+    let binding = &s.memory.as_ref().expect("memory").bindings[0];
+    assert_eq!(binding.name, "NaN", "a string stays a string");
+    assert!(matches!(binding.value, MemoryValue::Number(x) if x == f64::INFINITY));
+    assert!(
+        s.constraint.as_ref().expect("constraint").terms[0]
+            .weight
+            .is_nan()
+    );
 }
 
 #[test]

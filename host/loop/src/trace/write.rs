@@ -437,7 +437,7 @@ impl TraceWriter {
         payload: &T,
     ) -> Result<(), TraceError> {
         self.buf.clear();
-        if let Err(e) = serde_json::to_writer(&mut self.buf, payload) {
+        if let Err(e) = serde_json::to_writer(&mut self.buf, &super::finite::Finite(payload)) {
             return Err(self.usage(format!("cannot serialise a {} message: {e}", topic.name())));
         }
         let i = topic as usize;
