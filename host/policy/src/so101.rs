@@ -120,28 +120,16 @@ mod tests {
         }
     }
 
-    /// So101Kinematics without its batched overrides: the trait's per-row defaults, which call
-    /// hymes-so101's reference functions.
-    #[derive(Debug)]
-    struct PerRow;
-
-    impl Kinematics for PerRow {
-        fn joints(&self) -> usize {
-            So101Kinematics.joints()
-        }
-        fn position(&self, q: &[f64]) -> Vector3<f64> {
-            So101Kinematics.position(q)
-        }
-        fn jacobian(&self, q: &[f64], columns: &mut [Vector3<f64>]) {
-            So101Kinematics.jacobian(q, columns)
-        }
+    /// So101Kinematics with fewer of its paths: `PerRow` goes one row at a time through
+    /// hymes-so101's reference functions; `Unpacked` has the batched columns but not the packed
+    /// ones.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    enum Without {
+        PerRow,
+        Unpacked,
     }
 
-    /// So101Kinematics without its packed path: the adapter stores and reads unpacked columns.
-    #[derive(Debug)]
-    struct Unpacked;
-
-    impl Kinematics for Unpacked {
+    impl Kinematics for Without {
         fn joints(&self) -> usize {
             So101Kinematics.joints()
         }
@@ -157,7 +145,14 @@ mod tests {
             positions: &mut [Vector3<f64>],
             columns: &mut [Vector3<f64>],
         ) {
-            So101Kinematics.positions_and_jacobians(q, positions, columns)
+            if *self == Without::Unpacked {
+                return So101Kinematics.positions_and_jacobians(q, positions, columns);
+            }
+            let n = self.joints();
+            for (r, p) in positions.iter_mut().enumerate() {
+                *p = self.position(&q[r * n..(r + 1) * n]);
+                self.jacobian(&q[r * n..(r + 1) * n], &mut columns[r * n..(r + 1) * n]);
+            }
         }
     }
 
@@ -175,7 +170,7 @@ mod tests {
                 gripper: (0..horizon).map(|t| g[4 * t + 3]).collect(),
             };
             let unpacked = ActionAdapter::JointPositions(JointPositions {
-                kinematics: Box::new(Unpacked),
+                kinematics: Box::new(Without::Unpacked),
                 gripper: Some(so101_gripper()),
             });
             let (mut a, mut b) = (vec![f64::NAN; values.len()], vec![f64::NAN; values.len()]);
@@ -193,7 +188,7 @@ mod tests {
             let (mut p, mut c) = (vec![Vector3::zeros(); rows], vec![Vector3::zeros(); rows * 5]);
             let (mut rp, mut rc) = (p.clone(), c.clone());
             So101Kinematics.positions_and_jacobians(q, &mut p, &mut c);
-            PerRow.positions_and_jacobians(q, &mut rp, &mut rc);
+            Without::PerRow.positions_and_jacobians(q, &mut rp, &mut rc);
             // Linearisation runs in single precision; positions alone in f64, to rounding.
             for (a, b) in p.iter().zip(&rp).chain(c.iter().zip(&rc)) {
                 prop_assert!((a - b).amax() < 1e-6, "{a} vs {b}");

@@ -48,11 +48,7 @@ pub fn tcp_kinematics(
     positions_m: &mut [Vector3<f64>],
     jacobians: &mut [JacobianColumns],
 ) {
-    assert!(
-        positions_m.len() == q.len() && jacobians.len() == q.len(),
-        "one output per configuration"
-    );
-    dispatch::<f64, 4, true>(&CHAIN, q, positions_m, Out::Columns(jacobians));
+    with_columns::<f64, 4>(&CHAIN, q, positions_m, jacobians);
 }
 
 /// [`tcp_kinematics`] computed in single precision, eight rows an AVX2 instruction instead of
@@ -67,11 +63,21 @@ pub fn tcp_kinematics_f32(
     positions_m: &mut [Vector3<f64>],
     jacobians: &mut [JacobianColumns],
 ) {
+    with_columns::<f32, 8>(&CHAIN_F32, q, positions_m, jacobians);
+}
+
+/// Positions and unpacked Jacobians through `chain`, `L` rows a block.
+fn with_columns<T: Real, const L: usize>(
+    chain: &Chain<T>,
+    q: &[Joints],
+    positions_m: &mut [Vector3<f64>],
+    jacobians: &mut [JacobianColumns],
+) {
     assert!(
         positions_m.len() == q.len() && jacobians.len() == q.len(),
         "one output per configuration"
     );
-    dispatch::<f32, 8, true>(&CHAIN_F32, q, positions_m, Out::Columns(jacobians));
+    dispatch::<T, L, true>(chain, q, positions_m, Out::Columns(jacobians));
 }
 
 /// Rows in a block of [`tcp_kinematics_packed`].
@@ -204,8 +210,12 @@ trait Real:
     /// rounded whether the CPU has an FMA instruction or not, so every build gives the same
     /// bits; without one (x86-64 before 2013) it is a slow library call.
     fn madd(a: Self, b: Self, c: Self) -> Self;
-    /// sin and cos of every number in `x` (see [`sin_cos`]).
-    fn sin_cos(x: &[Self], sin: &mut [Self], cos: &mut [Self]);
+    /// The branch-free polynomial sin and cos, valid up to [`Real::beyond_reduction`].
+    fn sin_cos_kernel(x: Self) -> (Self, Self);
+    /// Whether |x| is past the kernel's argument reduction (such numbers go through std).
+    fn beyond_reduction(x: Self) -> bool;
+    /// sin and cos through f64's std, rounded to this type.
+    fn std_sin_cos(x: Self) -> (Self, Self);
 }
 
 impl Real for f64 {
@@ -219,8 +229,15 @@ impl Real for f64 {
         a * b + c
     }
     #[inline(always)]
-    fn sin_cos(x: &[Self], sin: &mut [Self], cos: &mut [Self]) {
-        sin_cos(x, sin, cos);
+    fn sin_cos_kernel(x: Self) -> (Self, Self) {
+        sin_cos_kernel(x)
+    }
+    #[inline(always)]
+    fn beyond_reduction(x: Self) -> bool {
+        x.abs() > REDUCTION_LIMIT
+    }
+    fn std_sin_cos(x: Self) -> (Self, Self) {
+        x.sin_cos()
     }
 }
 
@@ -235,8 +252,16 @@ impl Real for f32 {
         a.mul_add(b, c)
     }
     #[inline(always)]
-    fn sin_cos(x: &[Self], sin: &mut [Self], cos: &mut [Self]) {
-        sin_cos_f32(x, sin, cos);
+    fn sin_cos_kernel(x: Self) -> (Self, Self) {
+        sin_cos_kernel_f32(x)
+    }
+    #[inline(always)]
+    fn beyond_reduction(x: Self) -> bool {
+        x.abs() > REDUCTION_LIMIT_F32
+    }
+    fn std_sin_cos(x: Self) -> (Self, Self) {
+        let (s, c) = f64::from(x).sin_cos();
+        (s as f32, c as f32)
     }
 }
 
@@ -373,7 +398,7 @@ impl<T: Real> Chain<T> {
         let angles: [[T; L]; ARM_JOINTS] = q.map(|f| f.0);
         let mut sines = [[T::ZERO; L]; ARM_JOINTS];
         let mut cosines = [[T::ZERO; L]; ARM_JOINTS];
-        T::sin_cos(
+        sin_cos(
             angles.as_flattened(),
             sines.as_flattened_mut(),
             cosines.as_flattened_mut(),
@@ -432,16 +457,17 @@ impl<T: Real> Chain<T> {
 const REDUCTION_LIMIT: f64 = 1.0e5;
 
 /// sin and cos of every number in `x`, as a loop of one branch-free kernel so that LLVM's loop
-/// vectoriser runs it a register's width of numbers an instruction.
+/// vectoriser runs it a register's width of numbers an instruction; numbers past the kernel's
+/// reduction go through std afterwards.
 #[inline(always)]
-fn sin_cos(x: &[f64], sin: &mut [f64], cos: &mut [f64]) {
+fn sin_cos<T: Real>(x: &[T], sin: &mut [T], cos: &mut [T]) {
     for ((x, s), c) in x.iter().zip(&mut *sin).zip(&mut *cos) {
-        (*s, *c) = sin_cos_kernel(*x);
+        (*s, *c) = T::sin_cos_kernel(*x);
     }
-    if x.iter().any(|v| v.abs() > REDUCTION_LIMIT) {
+    if x.iter().any(|v| T::beyond_reduction(*v)) {
         for ((x, s), c) in x.iter().zip(sin).zip(cos) {
-            if x.abs() > REDUCTION_LIMIT {
-                (*s, *c) = x.sin_cos();
+            if T::beyond_reduction(*x) {
+                (*s, *c) = T::std_sin_cos(*x);
             }
         }
     }
@@ -500,22 +526,6 @@ fn sin_cos_kernel(x: f64) -> (f64, f64) {
 /// Beyond this |x| the single-precision reduction loses accuracy (n pi/2's two leading parts
 /// stop being exact); such numbers go through f64's std.
 const REDUCTION_LIMIT_F32: f32 = 8192.0;
-
-/// [`sin_cos`] in single precision.
-#[inline(always)]
-fn sin_cos_f32(x: &[f32], sin: &mut [f32], cos: &mut [f32]) {
-    for ((x, s), c) in x.iter().zip(&mut *sin).zip(&mut *cos) {
-        (*s, *c) = sin_cos_kernel_f32(*x);
-    }
-    if x.iter().any(|v| v.abs() > REDUCTION_LIMIT_F32) {
-        for ((x, s), c) in x.iter().zip(sin).zip(cos) {
-            if x.abs() > REDUCTION_LIMIT_F32 {
-                let (sf, cf) = f64::from(*x).sin_cos();
-                (*s, *c) = (sf as f32, cf as f32);
-            }
-        }
-    }
-}
 
 /// Cephes' single-precision sin and cos polynomials on |r| <= pi/4, after the same branch-free
 /// reduction by pi/2 as [`sin_cos_kernel`] (three parts, the first two exact for |n| < 2^13).

@@ -81,19 +81,7 @@ impl Objective<'_> {
         for (((a, x), s), m) in actions.iter_mut().zip(x).zip(&layout.std).zip(&layout.mean) {
             *a = f64::from(*x) * s + m;
         }
-        let chunk = ChunkView {
-            values: &actions[..],
-            horizon,
-            dim: self.normalization.dim(),
-        };
-        self.adapter.linearize(chunk, &mut scratch.linearized);
-        self.constraint.accumulate_into(
-            &scratch.linearized.trajectory,
-            provider,
-            &mut scratch.grad,
-        )?;
-        self.adapter
-            .pull_back_linearized(&scratch.linearized, &scratch.grad, grad);
+        self.gradient_at_actions(horizon, provider, scratch, grad, false)?;
         // Chain rule and mask in one pass, with four running sums of the squares (one chain of
         // dependent additions would wait on each one's latency).
         let mut sums = [0.0f64; 4];
@@ -133,24 +121,40 @@ impl Objective<'_> {
         provider: Option<&mut dyn RewardProvider>,
         scratch: &mut ObjectiveScratch,
     ) -> Result<f64, ConstraintError> {
-        let dim = self.normalization.dim();
         self.normalization.denormalize_into(x, &mut scratch.actions);
+        let value = self.gradient_at_actions(horizon, provider, scratch, grad, true)?;
+        self.normalization.chain(grad);
+        Ok(value)
+    }
+
+    /// R and dR/d(actions) at the chunk in `scratch.actions`, into `grad`: one pass of the
+    /// kinematics gives the trajectory and the Jacobians the pull-back needs. `validate`: check
+    /// the constraint first (callers that validated it once pass false).
+    fn gradient_at_actions(
+        &self,
+        horizon: usize,
+        provider: Option<&mut dyn RewardProvider>,
+        scratch: &mut ObjectiveScratch,
+        grad: &mut [f64],
+        validate: bool,
+    ) -> Result<f64, ConstraintError> {
         // Sizes are checked when the sampler is set up; a mismatch here is a bug, not bad input.
         let chunk = ChunkView {
             values: &scratch.actions[..],
             horizon,
-            dim,
+            dim: self.normalization.dim(),
         };
-        // One pass of the kinematics gives the trajectory and the Jacobians the pull-back needs.
         self.adapter.linearize(chunk, &mut scratch.linearized);
-        let value = self.constraint.evaluate_into(
-            &scratch.linearized.trajectory,
-            provider,
-            &mut scratch.grad,
-        )?;
+        let (trajectory, trajectory_grad) = (&scratch.linearized.trajectory, &mut scratch.grad);
+        let value = if validate {
+            self.constraint
+                .evaluate_into(trajectory, provider, trajectory_grad)?
+        } else {
+            self.constraint
+                .accumulate_into(trajectory, provider, trajectory_grad)?
+        };
         self.adapter
             .pull_back_linearized(&scratch.linearized, &scratch.grad, grad);
-        self.normalization.chain(grad);
         Ok(value)
     }
 

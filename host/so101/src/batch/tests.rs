@@ -213,7 +213,7 @@ fn single_precision_sin_cos_is_within_two_tenths_of_a_millionth() {
         xs.push(k as f32 * std::f32::consts::FRAC_PI_4);
     }
     let (mut s, mut c) = (vec![0.0; xs.len()], vec![0.0; xs.len()]);
-    sin_cos_f32(&xs, &mut s, &mut c);
+    sin_cos(&xs, &mut s, &mut c);
     for (i, &x) in xs.iter().enumerate() {
         let (rs, rc) = f64::from(x).sin_cos();
         assert!(
@@ -228,7 +228,7 @@ fn single_precision_sin_cos_is_within_two_tenths_of_a_millionth() {
         );
     }
     let (mut s, mut c) = ([0.0; 3], [0.0; 3]);
-    sin_cos_f32(
+    sin_cos(
         &[f32::NAN, f32::INFINITY, f32::NEG_INFINITY],
         &mut s,
         &mut c,
