@@ -63,7 +63,12 @@ enum Command {
     Merge(validate_cmd::MergeArgs),
     /// Compile a component and exit (how `validate` bounds compiling in a child process).
     #[command(name = "__compile", hide = true)]
-    Compile { file: std::path::PathBuf },
+    Compile {
+        file: std::path::PathBuf,
+        /// Cap on the process's data (heap and private writable mappings), MiB.
+        #[arg(long)]
+        memory_mib: Option<u64>,
+    },
 }
 
 /// Run the command line; the binary's `main`.
@@ -93,7 +98,7 @@ pub fn main() -> ExitCode {
         Command::Replay(args) => replay_cmd::run(args),
         Command::Validate(args) => validate_cmd::validate(args),
         Command::Merge(args) => validate_cmd::merge(args),
-        Command::Compile { file } => return compile_child::child(&file),
+        Command::Compile { file, memory_mib } => return compile_child::child(&file, memory_mib),
     };
     match result {
         Ok(code) => code,

@@ -77,6 +77,10 @@ pub struct ValidateArgs {
     /// past this (a hostile component can make compiling hang or blow up).
     #[arg(long, default_value_t = 30.0, value_parser = parse_seconds)]
     compile_timeout: f64,
+    /// Bound on the memory the compiling child may take, MiB (Unix; a typical program compiles
+    /// in under 32).
+    #[arg(long, default_value_t = 1024, value_parser = parse_mib)]
+    compile_memory: u64,
     /// Where to write the JSON report.
     #[arg(long)]
     report: PathBuf,
@@ -110,6 +114,13 @@ fn parse_seconds(text: &str) -> Result<f64, String> {
     match text.parse::<f64>() {
         Ok(x) if x.is_finite() && x > 0.0 && x < 1e9 => Ok(x),
         _ => Err(format!("{text:?} is not a positive number of seconds")),
+    }
+}
+
+fn parse_mib(text: &str) -> Result<u64, String> {
+    match text.parse::<u64>() {
+        Ok(x) if (1..=1 << 30).contains(&x) => Ok(x),
+        _ => Err(format!("{text:?} is not a positive whole number of MiB")),
     }
 }
 
@@ -423,7 +434,7 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
         // costs the bound, not this process.
         let limits = Limits::default();
         let bound = std::time::Duration::from_secs_f64(args.compile_timeout);
-        match crate::compile_child::compile_bounded(&args.program, bound)? {
+        match crate::compile_child::compile_bounded(&args.program, bound, args.compile_memory)? {
             Err(line) => (Check::new("load", Status::Fail, line), None),
             Ok(()) => match Sandbox::new(limits).and_then(|s| s.load(&bytes)) {
                 Ok(p) => (

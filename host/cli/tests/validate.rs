@@ -612,3 +612,46 @@ fn compiling_past_the_bound_kills_the_child_and_fails_load() {
         bad.stderr
     );
 }
+
+#[test]
+fn compiling_past_the_memory_bound_fails_load() {
+    let dir = scratch("compile-memory");
+    let report = dir.join("r.json");
+    // A typical program needs under 32 MiB to compile; 8 is not enough for any.
+    let run = hymes(&[
+        "validate".into(),
+        s(&fixtures().path("counting")),
+        "--tasks".into(),
+        "real-button-count".into(),
+        "--compile-memory".into(),
+        "8".into(),
+        "--report".into(),
+        s(&report),
+    ]);
+    assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
+    let r = json(&report);
+    let load = check(&r, "load");
+    assert_eq!(load["status"], "fail");
+    assert!(
+        load["reason"]
+            .as_str()
+            .unwrap()
+            .contains("compiling needed more than the 8 MiB memory bound"),
+        "{load}"
+    );
+    assert!(r["outcomes"].as_array().unwrap().is_empty());
+    let bad = hymes(&[
+        "validate".into(),
+        s(&fixtures().path("counting")),
+        "--compile-memory".into(),
+        "0".into(),
+        "--report".into(),
+        s(&report),
+    ]);
+    assert_eq!(bad.code, 2, "{}", bad.stderr);
+    assert!(
+        bad.stderr.contains("not a positive whole number of MiB"),
+        "{}",
+        bad.stderr
+    );
+}
