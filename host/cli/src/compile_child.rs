@@ -123,6 +123,7 @@ pub fn compile_bounded(
                 .find(|l| out_of_memory(l))
                 .unwrap_or_default()
                 .trim()
+                .trim_start_matches("cannot compile the program: ")
         )));
     }
     let line = said

@@ -147,6 +147,10 @@ impl Sandbox {
             })?;
         match rx.recv_timeout(self.limits.compile_timeout) {
             Ok(Ok(component)) => Ok(component),
+            // The system refusing memory (or another resource) is not the component's shape.
+            Ok(Err(e)) if refused_resources(&e) => Err(ProgramError::Compile {
+                reason: format!("the system refused resources: {}", one_line(&e)),
+            }),
             Ok(Err(e)) => Err(ProgramError::Malformed {
                 reason: one_line(&e),
             }),
@@ -159,6 +163,15 @@ impl Sandbox {
             }),
         }
     }
+}
+
+/// Whether a compile error is the operating system's refusal (out of memory under a cap, say)
+/// rather than something wrong with the component: an I/O error among its causes, or an OS
+/// error code in its text (wasmtime passes some on as text).
+fn refused_resources(e: &wasmtime::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>().is_some() || c.to_string().contains("(os error ")
+    })
 }
 
 /// wasmtime errors carry a chain of causes and a wasm backtrace; a user wants the causes on one
