@@ -541,6 +541,42 @@ fn well_formed_junit(xml: &str, failing: &[&str]) {
     }
 }
 
+/// Validates `candidate` on one task with `flags`; asserts it exits 1 with `load` failed and no
+/// episodes run, and returns the `load` reason.
+fn load_fails(name: &str, candidate: &Path, flags: &[&str]) -> String {
+    let report = scratch(name).join("r.json");
+    let mut args = vec![
+        "validate".into(),
+        s(candidate),
+        "--tasks".into(),
+        "real-button-count".into(),
+    ];
+    args.extend(flags.iter().map(|f| f.to_string()));
+    args.extend(["--report".into(), s(&report)]);
+    let run = hymes(&args);
+    assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
+    let r = json(&report);
+    let load = check(&r, "load");
+    assert_eq!(load["status"], "fail");
+    assert!(r["outcomes"].as_array().unwrap().is_empty());
+    load["reason"].as_str().unwrap().to_string()
+}
+
+/// `hymes validate` refuses `flag value` before doing anything, saying `why`.
+fn refuses(flag: &str, value: &str, why: &str) {
+    let report = scratch("refused").join("r.json");
+    let bad = hymes(&[
+        "validate".into(),
+        s(&fixtures().path("counting")),
+        flag.into(),
+        value.into(),
+        "--report".into(),
+        s(&report),
+    ]);
+    assert_eq!(bad.code, 2, "{}", bad.stderr);
+    assert!(bad.stderr.contains(why), "{}", bad.stderr);
+}
+
 #[test]
 fn a_candidate_that_is_no_component_fails_load_in_the_compiling_child() {
     let dir = scratch("garbage");
@@ -549,109 +585,41 @@ fn a_candidate_that_is_no_component_fails_load_in_the_compiling_child() {
     let mut bytes = b"\0asm\x0d\0\x01\0".to_vec();
     bytes.extend((0..4096u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8));
     std::fs::write(&candidate, bytes).unwrap();
-    let report = dir.join("r.json");
-    let run = hymes(&[
-        "validate".into(),
-        s(&candidate),
-        "--tasks".into(),
-        "real-button-count".into(),
-        "--report".into(),
-        s(&report),
-    ]);
-    assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
-    let r = json(&report);
-    let load = check(&r, "load");
-    assert_eq!(load["status"], "fail");
-    assert!(
-        load["reason"]
-            .as_str()
-            .unwrap()
-            .starts_with("malformed component"),
-        "{load}"
-    );
-    assert!(r["outcomes"].as_array().unwrap().is_empty());
+    let reason = load_fails("garbage-run", &candidate, &[]);
+    assert!(reason.starts_with("malformed component"), "{reason}");
 }
 
 #[test]
 fn compiling_past_the_bound_kills_the_child_and_fails_load() {
-    let dir = scratch("compile-bound");
-    let report = dir.join("r.json");
     // No compile (nor process start) finishes in a millisecond.
-    let run = hymes(&[
-        "validate".into(),
-        s(&fixtures().path("counting")),
-        "--tasks".into(),
-        "real-button-count".into(),
-        "--compile-timeout".into(),
-        "0.001".into(),
-        "--report".into(),
-        s(&report),
-    ]);
-    assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
-    let load = check(&json(&report), "load").clone();
-    assert_eq!(load["status"], "fail");
+    let reason = load_fails(
+        "compile-bound",
+        &fixtures().path("counting"),
+        &["--compile-timeout", "0.001"],
+    );
     assert!(
-        load["reason"]
-            .as_str()
-            .unwrap()
+        reason
             .contains("compiling took longer than 1ms (the child process compiling it was killed)"),
-        "{load}"
+        "{reason}"
     );
-    let bad = hymes(&[
-        "validate".into(),
-        s(&fixtures().path("counting")),
-        "--compile-timeout".into(),
-        "0".into(),
-        "--report".into(),
-        s(&report),
-    ]);
-    assert_eq!(bad.code, 2, "{}", bad.stderr);
-    assert!(
-        bad.stderr.contains("not a positive number of seconds"),
-        "{}",
-        bad.stderr
-    );
+    refuses("--compile-timeout", "0", "not a positive number of seconds");
 }
 
 #[test]
 fn compiling_past_the_memory_bound_fails_load() {
-    let dir = scratch("compile-memory");
-    let report = dir.join("r.json");
     // A typical program needs under 32 MiB to compile; 8 is not enough for any.
-    let run = hymes(&[
-        "validate".into(),
-        s(&fixtures().path("counting")),
-        "--tasks".into(),
-        "real-button-count".into(),
-        "--compile-memory".into(),
-        "8".into(),
-        "--report".into(),
-        s(&report),
-    ]);
-    assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
-    let r = json(&report);
-    let load = check(&r, "load");
-    assert_eq!(load["status"], "fail");
-    assert!(
-        load["reason"]
-            .as_str()
-            .unwrap()
-            .contains("compiling needed more than the 8 MiB memory bound"),
-        "{load}"
+    let reason = load_fails(
+        "compile-memory",
+        &fixtures().path("counting"),
+        &["--compile-memory", "8"],
     );
-    assert!(r["outcomes"].as_array().unwrap().is_empty());
-    let bad = hymes(&[
-        "validate".into(),
-        s(&fixtures().path("counting")),
-        "--compile-memory".into(),
-        "0".into(),
-        "--report".into(),
-        s(&report),
-    ]);
-    assert_eq!(bad.code, 2, "{}", bad.stderr);
     assert!(
-        bad.stderr.contains("not a positive whole number of MiB"),
-        "{}",
-        bad.stderr
+        reason.contains("compiling needed more than the 8 MiB memory bound"),
+        "{reason}"
+    );
+    refuses(
+        "--compile-memory",
+        "0",
+        "not a positive whole number of MiB",
     );
 }
