@@ -77,7 +77,7 @@ fn with_columns<T: Real, const L: usize>(
         positions_m.len() == q.len() && jacobians.len() == q.len(),
         "one output per configuration"
     );
-    dispatch::<T, L, true>(chain, q, positions_m, Out::Columns(jacobians));
+    dispatch::<T, L>(chain, q, positions_m, Out::Columns(jacobians));
 }
 
 /// Rows in a block of [`tcp_kinematics_packed`].
@@ -105,7 +105,7 @@ pub fn tcp_kinematics_packed(
             && jacobians.len() == q.len().div_ceil(PACKED_ROWS) * ARM_JOINTS,
         "one position per configuration, one packed column per joint and block"
     );
-    dispatch::<f32, PACKED_ROWS, true>(&CHAIN_F32, q, positions_m, Out::Packed(jacobians));
+    dispatch::<f32, PACKED_ROWS>(&CHAIN_F32, q, positions_m, Out::Packed(jacobians));
 }
 
 /// TCP position of every configuration in `q`, into `positions_m` (same length), metres.
@@ -113,7 +113,7 @@ pub fn tcp_kinematics_packed(
 /// Panics when the lengths differ.
 pub fn tcp_positions(q: &[Joints], positions_m: &mut [Vector3<f64>]) {
     assert!(positions_m.len() == q.len(), "one output per configuration");
-    dispatch::<f64, 4, false>(&CHAIN, q, positions_m, Out::None);
+    dispatch::<f64, 4>(&CHAIN, q, positions_m, Out::None);
 }
 
 /// Where the blocks put the Jacobians.
@@ -123,7 +123,7 @@ enum Out<'a> {
     Packed(&'a mut [PackedColumn]),
 }
 
-fn dispatch<T: Real, const L: usize, const JACOBIAN: bool>(
+fn dispatch<T: Real, const L: usize>(
     chain: &Chain<T>,
     q: &[Joints],
     positions: &mut [Vector3<f64>],
@@ -136,31 +136,33 @@ fn dispatch<T: Real, const L: usize, const JACOBIAN: bool>(
             // SAFETY: the CPU has AVX2 and FMA, checked on the line above; that is the only
             // requirement of a `target_feature` function.
             #[allow(unsafe_code)]
-            return unsafe { blocks_avx2::<T, L, JACOBIAN>(chain, q, positions, jacobians) };
+            return unsafe { blocks_avx2::<T, L>(chain, q, positions, jacobians) };
         }
     }
-    blocks::<T, L, JACOBIAN>(chain, q, positions, jacobians);
+    blocks::<T, L>(chain, q, positions, jacobians);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn blocks_avx2<T: Real, const L: usize, const JACOBIAN: bool>(
+fn blocks_avx2<T: Real, const L: usize>(
     chain: &Chain<T>,
     q: &[Joints],
     positions: &mut [Vector3<f64>],
     jacobians: Out<'_>,
 ) {
-    blocks::<T, L, JACOBIAN>(chain, q, positions, jacobians);
+    blocks::<T, L>(chain, q, positions, jacobians);
 }
 
 /// Every row of `q`, `L` at a time (the last block padded with zeros).
 #[inline(always)]
-fn blocks<T: Real, const L: usize, const JACOBIAN: bool>(
+fn blocks<T: Real, const L: usize>(
     chain: &Chain<T>,
     q: &[Joints],
     positions: &mut [Vector3<f64>],
     mut jacobians: Out<'_>,
 ) {
+    // Where the Jacobians go says whether to compute them.
+    let jacobian = !matches!(jacobians, Out::None);
     for start in (0..q.len()).step_by(L) {
         let rows = &q[start..(start + L).min(q.len())];
         let lanes: [F<T, L>; ARM_JOINTS] = std::array::from_fn(|i| {
@@ -168,16 +170,16 @@ fn blocks<T: Real, const L: usize, const JACOBIAN: bool>(
                 rows.get(l).map_or(T::ZERO, |q| T::of(q[i]))
             }))
         });
-        let block = chain.block::<L, JACOBIAN>(&lanes);
+        let block = chain.block::<L>(&lanes, jacobian);
         for l in 0..rows.len() {
             let at =
                 |v: &V3<T, L>| Vector3::new(v[0].0[l].into(), v[1].0[l].into(), v[2].0[l].into());
             positions[start + l] = at(&block.p);
-            if let (true, Out::Columns(jacobians)) = (JACOBIAN, &mut jacobians) {
+            if let Out::Columns(jacobians) = &mut jacobians {
                 jacobians[start + l] = std::array::from_fn(|i| at(&block.j[i]));
             }
         }
-        if let (true, Out::Packed(packed)) = (JACOBIAN, &mut jacobians) {
+        if let Out::Packed(packed) = &mut jacobians {
             let first = start / L * ARM_JOINTS;
             for (out, col) in packed[first..first + ARM_JOINTS].iter_mut().zip(&block.j) {
                 *out = std::array::from_fn(|a| {
@@ -389,11 +391,9 @@ struct Block<T, const L: usize> {
 
 impl<T: Real> Chain<T> {
     /// `T_i = T_{i-1} * Origin_i * Rz(q_i)` for L rows; frames as rotation columns and origin.
+    /// The Jacobian's columns only when `jacobian` (zeros otherwise).
     #[inline(always)]
-    fn block<const L: usize, const JACOBIAN: bool>(
-        &self,
-        q: &[F<T, L>; ARM_JOINTS],
-    ) -> Block<T, L> {
+    fn block<const L: usize>(&self, q: &[F<T, L>; ARM_JOINTS], jacobian: bool) -> Block<T, L> {
         let zero = F::splat(T::ZERO);
         let angles: [[T; L]; ARM_JOINTS] = q.map(|f| f.0);
         let mut sines = [[T::ZERO; L]; ARM_JOINTS];
@@ -443,7 +443,7 @@ impl<T: Real> Chain<T> {
         }
         let tcp = add(&p, &rotate(&cols, &self.tcp.t));
         let mut j = [[zero; 3]; ARM_JOINTS];
-        if JACOBIAN {
+        if jacobian {
             for (col, (z, o)) in j.iter_mut().zip(axes.iter().zip(&origins)) {
                 let lever: V3<T, L> = [tcp[0] - o[0], tcp[1] - o[1], tcp[2] - o[2]];
                 *col = cross(z, &lever);

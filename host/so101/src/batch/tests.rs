@@ -164,11 +164,11 @@ fn every_instruction_set_gives_the_same_bits() {
     // The baseline build (SSE2 on x86-64), other block widths, against the dispatched path
     // (AVX2 where the CPU has it), in both precisions.
     let dispatched = batch(&qs);
-    assert_eq!(run(&CHAIN, &qs, blocks::<f64, 4, true>), dispatched);
-    assert_eq!(run(&CHAIN, &qs, blocks::<f64, 8, true>), dispatched);
+    assert_eq!(run(&CHAIN, &qs, blocks::<f64, 4>), dispatched);
+    assert_eq!(run(&CHAIN, &qs, blocks::<f64, 8>), dispatched);
     let single = batch_f32(&qs);
-    assert_eq!(run(&CHAIN_F32, &qs, blocks::<f32, 8, true>), single);
-    assert_eq!(run(&CHAIN_F32, &qs, blocks::<f32, 4, true>), single);
+    assert_eq!(run(&CHAIN_F32, &qs, blocks::<f32, 8>), single);
+    assert_eq!(run(&CHAIN_F32, &qs, blocks::<f32, 4>), single);
 }
 
 #[test]
