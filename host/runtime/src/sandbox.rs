@@ -246,3 +246,22 @@ fn start_epoch_ticker(engine: &Engine) {
         tracing::warn!("cannot start the epoch ticker, wall-clock deadlines are off: {e}");
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_os_refusal_is_told_apart_from_a_malformed_component() {
+        let io = wasmtime::Error::from(std::io::Error::from_raw_os_error(12))
+            .context("Cannot allocate buffer");
+        assert!(refused_resources(&io));
+        let text = wasmtime::Error::msg(
+            "mmap failed to allocate 0xc2000 bytes: Cannot allocate memory (os error 12)",
+        );
+        assert!(refused_resources(&text));
+        let malformed = wasmtime::Error::msg("unexpected end-of-file (at offset 0x8)")
+            .context("failed to parse WebAssembly module");
+        assert!(!refused_resources(&malformed));
+    }
+}

@@ -285,3 +285,84 @@ fn bad_episode_shapes_are_typed_errors() {
     let err = GuidedSampler::new(0, convention).sample(&mut ToPoint(convention), &mut episodes);
     assert!(matches!(err, Err(SampleError::NoSteps)));
 }
+
+/// Counts its calls; never expected to be called.
+#[derive(Debug, Default)]
+struct Counting(usize);
+
+impl VelocityField for Counting {
+    fn horizon(&self) -> usize {
+        H
+    }
+    fn action_dim(&self) -> usize {
+        D
+    }
+    fn context_dim(&self) -> usize {
+        H * D
+    }
+    fn velocity(
+        &mut self,
+        _: &[f32],
+        _: &[f32],
+        _: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), FieldError> {
+        self.0 += 1;
+        out.fill(0.0);
+        Ok(())
+    }
+}
+
+#[test]
+fn a_bad_constraint_fails_before_any_field_call() {
+    let (adapter, norm) = (adapter(), Normalization::identity(D));
+    let constraint = Constraint::of([Term::new(
+        TermKind::Reach {
+            target: Vector3::new(0.5, f64::NAN, 0.5),
+        },
+        Steps::All,
+    )]);
+    let data = vec![0.0f32; H * D];
+    let noise = noise(1);
+    let guidance = Guidance {
+        objective: Objective {
+            constraint: &constraint,
+            adapter: &adapter,
+            normalization: &norm,
+        },
+        lambda: 1.0,
+        options: GuidanceOptions::vls(),
+    };
+    let mut episodes = [
+        Episode {
+            context: &data,
+            noise: &noise,
+            guidance: None,
+            provider: None,
+        },
+        Episode {
+            context: &data,
+            noise: &noise,
+            guidance: Some(guidance),
+            provider: None,
+        },
+    ];
+    let mut field = Counting::default();
+    let err = GuidedSampler::new(10, TimeConvention::NoiseAtZero)
+        .sample(&mut field, &mut episodes)
+        .expect_err("a NaN target");
+    assert!(
+        matches!(
+            err,
+            SampleError::Constraint {
+                episode: 1,
+                source: ConstraintError::BadTarget { index: 0 }
+            }
+        ),
+        "{err}"
+    );
+    assert_eq!(
+        field.0, 0,
+        "the field was called before the constraint was checked"
+    );
+}
