@@ -1,0 +1,74 @@
+//! The environment: what the robot senses and does. No ground truth crosses this seam.
+
+use serde::{Deserialize, Serialize};
+
+/// The action space an environment executes (the loop picks the adapter and the safety envelope
+/// from it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActionSpace {
+    /// SO-101 absolute joint positions: five arm joints then the gripper jaw, radians.
+    So101JointPositions,
+}
+
+impl ActionSpace {
+    /// Numbers in one action row.
+    pub fn dim(self) -> usize {
+        match self {
+            ActionSpace::So101JointPositions => 6,
+        }
+    }
+}
+
+/// The robot's own sensing at one instant: joints, end-effector pose, gripper.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Proprio {
+    /// Arm joint positions in the arm's joint order, radians.
+    pub joints_rad: Vec<f64>,
+    /// End-effector (tool centre point) position in the robot base frame, metres.
+    pub ee_position_m: [f64; 3],
+    /// Gripper opening 0..1, 0 closed.
+    pub gripper: f64,
+}
+
+/// One named scene point a camera shows right now, where it is. A simulator reports its true
+/// position (its cameras' segmentation); a detector turns these into noisy keypoints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sighting {
+    pub name: String,
+    pub position_m: [f64; 3],
+}
+
+/// What the cameras show at one step: the named points in view (anything occluded, removed or
+/// out of view is absent) and text a card in view shows. The same visibility decides what the
+/// policy's observation contains, so the policy and perception see the same things.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CameraView {
+    pub in_view: Vec<Sighting>,
+    /// Text on a card in view (a colour word, a number), as a reader would see it.
+    pub text: Option<String>,
+}
+
+/// The world as the robot meets it: sense, act, nothing else.
+pub trait Environment {
+    /// What [`execute`](Environment::execute) takes.
+    fn action_space(&self) -> ActionSpace;
+    /// Control steps executed so far.
+    fn step_index(&self) -> u32;
+    /// Seconds since the episode started.
+    fn time_s(&self) -> f64;
+    /// Whether the episode's step limit is reached (nothing more executes).
+    fn step_limit_reached(&self) -> bool;
+    /// The robot's own sensing now.
+    fn proprio(&self) -> Proprio;
+    /// The current position in the action space (the row that holds the arm still).
+    fn hold(&self) -> Vec<f64>;
+    /// The policy's observation now under `instruction`, as its manifest describes it.
+    fn policy_input(&self, instruction: &str) -> Vec<f32>;
+    /// What the cameras show now.
+    fn camera(&self) -> CameraView;
+    /// The scene camera's frame now as PNG bytes, when the environment renders one.
+    fn frame_png(&self) -> Option<Vec<u8>>;
+    /// Execute one action row (`action_space().dim()` numbers).
+    fn execute(&mut self, row: &[f64]);
+}

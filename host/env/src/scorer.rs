@@ -1,0 +1,29 @@
+//! The scorer: a simulator's ground truth, for its metrics, a simulated VLM and a scripted expert.
+//! The loop hands nothing from here to a program or a policy.
+
+/// What a camera-grounded judge could tell about a stage right now.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VlmTruth {
+    /// What the stage asks is in view; whether it is done.
+    Visible { done: bool },
+    /// The thing the stage concerns is hidden (inside a closed container, out of view): a judge
+    /// looking at the frames cannot tell.
+    Occluded,
+    /// The scorer has no ground truth for this stage.
+    Unknown,
+}
+
+/// Ground truth of one simulated episode.
+pub trait Scorer {
+    /// The task's ordered stages with whether each is complete (completed in order).
+    fn stages(&self) -> Vec<(String, bool)>;
+    /// Cumulative success rate of the episode so far: ordered stages completed / stages, 0..1.
+    fn csr(&self) -> f64;
+    /// The task's goal predicate (a finished task) holds now. TSR is this at the episode's end.
+    fn goal_reached(&self) -> bool;
+    /// What a judge looking at the cameras now could tell about the stage named `stage`.
+    fn vlm_truth(&self, stage: &str) -> VlmTruth;
+    /// A scripted privileged expert's next `rows` action rows from the state now (the world is
+    /// not changed), when the simulator has one.
+    fn expert(&mut self, rows: usize) -> Option<Vec<f64>>;
+}
