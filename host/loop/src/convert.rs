@@ -1,23 +1,23 @@
-//! The arena's views as the program interface's types (WIT `observation`, `proprio`, `keypoint`).
+//! The seams' views as the program interface's types (WIT `observation`, `proprio`, `keypoint`).
 
-use hymes_arena::{Keypoint as ArenaKeypoint, ProgramObservation, Proprio as ArenaProprio};
+use hymes_env::{Keypoint as EnvKeypoint, Percept, Proprio as EnvProprio};
 use hymes_runtime::types::{Keypoint, Observation, Proprio, Vec3};
 
 fn vec3([x, y, z]: [f64; 3]) -> Vec3 {
     Vec3 { x, y, z }
 }
 
-/// WIT `proprio` from the arena's.
-pub fn proprio(p: &ArenaProprio) -> Proprio {
+/// WIT `proprio` from the environment's.
+pub fn proprio(p: &EnvProprio) -> Proprio {
     Proprio {
-        joints_rad: p.joints_rad.to_vec(),
+        joints_rad: p.joints_rad.clone(),
         ee_position: vec3(p.ee_position_m),
         gripper: p.gripper,
     }
 }
 
-/// WIT `keypoint` from the arena's.
-pub fn keypoint(k: &ArenaKeypoint) -> Keypoint {
+/// WIT `keypoint` from perception's.
+pub fn keypoint(k: &EnvKeypoint) -> Keypoint {
     Keypoint {
         name: k.name.clone(),
         position: vec3(k.position_m),
@@ -26,14 +26,14 @@ pub fn keypoint(k: &ArenaKeypoint) -> Keypoint {
     }
 }
 
-/// WIT `observation` from the arena's program view.
-pub fn observation(o: &ProgramObservation) -> Observation {
+/// WIT `observation`: the robot's proprioception and what perception reports, nothing else.
+pub fn observation(step: u32, time_s: f64, proprio_now: &EnvProprio, percept: &Percept) -> Observation {
     Observation {
-        step: o.step,
-        time_s: o.time_s,
-        proprio: proprio(&o.proprio),
-        keypoints: o.keypoints.iter().map(keypoint).collect(),
-        cue: o.cue.clone(),
+        step,
+        time_s,
+        proprio: proprio(proprio_now),
+        keypoints: percept.keypoints.iter().map(keypoint).collect(),
+        cue: percept.cue.clone(),
     }
 }
 
@@ -42,21 +42,31 @@ mod tests {
     use super::*;
 
     #[test]
-    fn every_task_observation_converts_field_for_field() {
-        for task in hymes_arena::registry() {
-            let arena = hymes_arena::Arena::new(&task, 3);
-            let o = arena.program_observation();
-            let w = observation(&o);
-            assert_eq!(w.step, o.step);
-            assert_eq!(w.keypoints.len(), o.keypoints.len());
-            for (a, b) in o.keypoints.iter().zip(&w.keypoints) {
-                assert_eq!(a.name, b.name);
-                assert_eq!(a.position_m, [b.position.x, b.position.y, b.position.z]);
-                assert_eq!(a.visible, b.visible);
-            }
-            assert_eq!(w.proprio.joints_rad, o.proprio.joints_rad.to_vec());
-            assert_eq!(w.proprio.gripper, o.proprio.gripper);
-            assert_eq!(w.cue, o.cue);
-        }
+    fn an_observation_converts_field_for_field() {
+        let p = EnvProprio {
+            joints_rad: vec![0.1, 0.2, 0.3, 0.4, 0.5],
+            ee_position_m: [0.2, 0.0, 0.1],
+            gripper: 0.7,
+        };
+        let percept = Percept {
+            keypoints: vec![EnvKeypoint {
+                name: "plate 1".into(),
+                position_m: [0.21, 0.1, 0.02],
+                visible: false,
+                confidence: 0.4,
+            }],
+            cue: Some("3".into()),
+        };
+        let w = observation(12, 0.4, &p, &percept);
+        assert_eq!((w.step, w.time_s), (12, 0.4));
+        assert_eq!(w.proprio.joints_rad, p.joints_rad);
+        assert_eq!(w.proprio.gripper, 0.7);
+        assert_eq!(w.keypoints.len(), 1);
+        let k = &w.keypoints[0];
+        assert_eq!(k.name, "plate 1");
+        assert_eq!([k.position.x, k.position.y, k.position.z], [0.21, 0.1, 0.02]);
+        assert!(!k.visible);
+        assert_eq!(k.confidence, 0.4);
+        assert_eq!(w.cue.as_deref(), Some("3"));
     }
 }

@@ -7,24 +7,39 @@
 //! - [`Vote`] and [`Pace`]: Proprioception-And-Completion-driven stagE-switching. Each periodic
 //!   query yields a judgment d_r = e_prop OR e_vlm (eq. 10); the stage event fires when at least k
 //!   of the last w judgments agree (eq. 11); the vote resets when the stage advances.
-//! - [`Vlm`] backends: [`SimulatedVlm`] reads the arena's ground truth through a seeded error model
-//!   (false positives, false negatives, latency). Answers arrive later than questions: the control
+//! - The seams (crate hymes-env, re-exported): the loop drives an [`Environment`], sees the world
+//!   through [`Perception`] and scores with a [`Scorer`] that nothing of the program's or the
+//!   policy's reaches; a [`Simulator`] starts each episode's environment and scorer. The loop does
+//!   not know which simulator (or robot) it runs.
+//! - `run` ([`run()`]: lockstep batches on worker threads), `episode` (one episode's control
+//!   step), `stage_switch` (verify -> vote -> update, shared with [`replay()`]).
+//! - [`Vlm`] backends: [`SimulatedVlm`] answers from what the scorer says a camera could see,
+//!   through a seeded error model (false positives, false negatives, latency). Answers arrive later than questions: the control
 //!   loop never waits for a VLM. [`OpenAiVlm`] asks an OpenAI-compatible chat-completions server
 //!   (vLLM, llama.cpp, Ollama) on a worker thread.
-//! - [`convert`]: the arena's views as the interface's types; [`ground`]: a program's symbolic
+//! - [`convert`]: the seams' views as the interface's types; [`ground`]: a program's symbolic
 //!   constraint as the policy crate's numeric one (keypoints resolved to positions).
 
+mod config;
 pub mod convert;
-pub mod episode;
+mod episode;
 mod ground;
 mod openai;
 mod pace;
 pub mod record;
 mod replay;
+mod run;
+mod stage_switch;
 pub mod trace;
 mod vlm;
+mod worker;
 
-pub use episode::{Actor, Finished, Job, LoopConfig, LoopError, RunSetup, VlmBackend, jobs, run};
+pub use config::{Actor, LoopConfig, VlmBackend};
+pub use hymes_env::{
+    ActionSpace, CameraView, EnvError, Environment, Keypoint, Percept, Perception,
+    PerceptionConfig, Scorer, SimulatedDetector, Simulator, SimulatorEpisode, TaskSpec, VlmTruth,
+};
+pub use run::{Finished, Job, LoopError, RunSetup, blocks, jobs, run};
 pub use ground::{GroundError, ground};
 pub use openai::{OpenAiConfig, OpenAiVlm, parse_verdict, request_body};
 pub use pace::{Evidence as PaceEvidence, Pace, PaceConfig, PaceDecision, Sources, Vote};

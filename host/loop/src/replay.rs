@@ -12,12 +12,13 @@
 //! A VLM verdict answers one stage's question. When the replayed program's active stage asks
 //! another question (or none), the recorded verdict is dropped: it is not evidence about that stage.
 
-use hymes_runtime::types::{Evidence, Memory};
+use hymes_runtime::types::Memory;
 use hymes_runtime::{Program, ProgramError};
 use serde::Serialize;
 
-use crate::pace::{Evidence as PaceEvidence, Pace};
+use crate::pace::Pace;
 use crate::record::{RunMeta, StepRecord};
+use crate::stage_switch::{SwitchError, evidence_for, stage_switch};
 use crate::trace::RecordedEpisode;
 
 /// Where the replayed memory starts.
@@ -212,34 +213,22 @@ fn walk(
             // The plan is done: the loop would have ended the episode here.
             break;
         };
-        let mut event = false;
-        if let Some(query) = &step.query {
-            let evidence = evidence_for(&query.evidence, stage.verify.question.as_deref());
-            let judgment = match program.verify(&evidence) {
-                Ok(j) => j,
-                Err(error) => {
-                    report.error = Some(ReplayError::Program {
-                        control_step: step.control_step,
-                        error,
-                    });
-                    break;
-                }
-            };
-            let decision = pace.judge(
-                current.active,
-                stage.verify.k,
-                stage.verify.w,
-                PaceEvidence {
-                    program_done: judgment.done,
-                    proprio: judgment.proprio,
-                    vlm: evidence.vlm.as_ref().map(|v| v.done),
-                },
-            );
-            event = decision.event;
-        }
-        let next = match program.update(event, &step.observation) {
-            Ok(next) => next.clone(),
-            Err(error) => {
+        // The same stage switch as the loop's, on the recorded evidence.
+        let evidence = step
+            .query
+            .as_ref()
+            .map(|q| evidence_for(stage, q.evidence.clone()));
+        let switched = stage_switch(
+            program,
+            &mut pace,
+            current.active,
+            stage,
+            evidence.as_ref(),
+            &step.observation,
+        );
+        let next = match switched {
+            Ok(s) => s.next,
+            Err(SwitchError::Verify(error) | SwitchError::Update { error, .. }) => {
                 report.error = Some(ReplayError::Program {
                     control_step: step.control_step,
                     error,
@@ -259,15 +248,6 @@ fn walk(
     }
     report.divergence = first_divergence(&episode.steps, &replayed, &report);
     report
-}
-
-/// The evidence as the replayed stage may use it: without a VLM verdict about another question.
-fn evidence_for(recorded: &Evidence, question: Option<&str>) -> Evidence {
-    let mut evidence = recorded.clone();
-    if evidence.vlm.as_ref().map(|v| v.question.as_str()) != question {
-        evidence.vlm = None;
-    }
-    evidence
 }
 
 fn active_stage(memory: &Memory) -> ActiveStage {

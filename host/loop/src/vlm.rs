@@ -1,6 +1,7 @@
 //! VLM backends. A query is asked at one control step and answered at a later one: the loop polls
 //! for answers and carries on with proprioception meanwhile.
 
+use hymes_env::VlmTruth;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -15,8 +16,9 @@ pub struct VlmQuery {
     pub question: String,
     /// Up to five recent frames, oldest first, PNG-encoded (a simulated VLM ignores them).
     pub frames: Vec<Vec<u8>>,
-    /// Ground truth, for a simulated VLM only; a real backend ignores it.
-    pub truth: Option<bool>,
+    /// What a camera-grounded judge could tell now (the scorer's), for a simulated VLM only; a
+    /// real backend ignores it.
+    pub truth: VlmTruth,
 }
 
 /// An answer, delivered at some step after the query.
@@ -85,9 +87,10 @@ impl Vlm for SimulatedVlm {
         // Draw at ask time so answers do not depend on when the loop polls.
         let flip: f64 = self.rng.random();
         let (done, note) = match query.truth {
-            Some(true) => (Some(flip >= self.model.false_negative), "simulated"),
-            Some(false) => (Some(flip < self.model.false_positive), "simulated"),
-            None => (None, "simulated VLM has no ground truth for this question"),
+            VlmTruth::Visible { done: true } => (Some(flip >= self.model.false_negative), "simulated"),
+            VlmTruth::Visible { done: false } => (Some(flip < self.model.false_positive), "simulated"),
+            VlmTruth::Occluded => (None, "simulated VLM: the stage's object is out of view"),
+            VlmTruth::Unknown => (None, "simulated VLM has no ground truth for this question"),
         };
         self.pending.push(VlmAnswer {
             asked_step: query.step,
@@ -119,7 +122,7 @@ mod tests {
             stage: 0,
             question: "done?".into(),
             frames: vec![],
-            truth: Some(truth),
+            truth: VlmTruth::Visible { done: truth },
         }
     }
 
@@ -184,7 +187,7 @@ mod tests {
             stage: 0,
             question: "?".into(),
             frames: vec![],
-            truth: None,
+            truth: VlmTruth::Unknown,
         });
         assert_eq!(vlm.poll(0)[0].done, None);
     }

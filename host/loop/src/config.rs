@@ -1,0 +1,100 @@
+//! What shapes a run besides its jobs: who moves the arm, the VLM, guidance, PACE, perception.
+
+use hymes_env::PerceptionConfig;
+use hymes_policy::{AdaptiveSchedule, GuidanceOptions};
+
+use crate::record::LoopSettings;
+use crate::{OpenAiConfig, PaceConfig, VlmErrorModel};
+
+/// Who moves the arm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Actor {
+    /// The flow-matching policy, steered by the program's constraint in [`Mode::Hymes`](crate::record::Mode).
+    Policy,
+    /// The simulator's scripted expert (the program still selects, verifies and updates, unapplied):
+    /// for testing programs against a competent arm.
+    Expert,
+}
+
+/// Where VLM verdicts come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum VlmBackend {
+    /// The simulator's scorer, through what a camera could see and an error model.
+    Simulated(VlmErrorModel),
+    /// An OpenAI-compatible chat-completions server (frames are rendered for it).
+    OpenAi(OpenAiConfig),
+    /// No VLM: PACE runs without visual evidence.
+    None,
+}
+
+/// Everything that shapes a run besides the jobs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopConfig {
+    /// Environment steps executed from each sampled chunk.
+    pub execute_steps: usize,
+    /// Eq. 9's schedule of the guidance scale.
+    pub schedule: AdaptiveSchedule,
+    pub options: GuidanceOptions,
+    pub pace: PaceConfig,
+    /// A VLM question every this many control steps while the stage has one.
+    pub vlm_every: u32,
+    pub vlm: VlmBackend,
+    /// The simulated detector: keypoint noise (5 mm by default), confidences.
+    pub perception: PerceptionConfig,
+    /// Episodes sampled together on one worker.
+    pub batch: usize,
+    /// Worker threads; 0 = one per core.
+    pub workers: usize,
+    /// Keep every step record (for a trace); otherwise only outcomes are kept.
+    pub record_steps: bool,
+    /// Render a PNG frame into the step record every this many control steps (when recording).
+    pub frame_every: Option<u32>,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        LoopConfig {
+            execute_steps: 4,
+            // Measured on the arena policy (host/policy/tests/arena_policy.rs): full strength at
+            // stage entry, halved at 40 % of the residual removed, gone near the target.
+            schedule: AdaptiveSchedule {
+                lambda0: 700.0,
+                beta: 15.0,
+                p_mid: 0.4,
+            },
+            options: GuidanceOptions::default(),
+            pace: PaceConfig::default(),
+            vlm_every: 2,
+            vlm: VlmBackend::Simulated(VlmErrorModel::default()),
+            perception: PerceptionConfig::default(),
+            batch: 8,
+            workers: 0,
+            record_steps: false,
+            frame_every: None,
+        }
+    }
+}
+
+impl LoopConfig {
+    /// The settings a trace header records.
+    pub fn settings(&self) -> LoopSettings {
+        LoopSettings {
+            execute_steps: self.execute_steps,
+            lambda0: self.schedule.lambda0,
+            beta: self.schedule.beta,
+            p_mid: self.schedule.p_mid,
+            pace: self.pace.clone(),
+            vlm_every: self.vlm_every,
+            vlm: match &self.vlm {
+                VlmBackend::Simulated(m) => *m,
+                _ => VlmErrorModel {
+                    false_positive: f64::NAN,
+                    false_negative: f64::NAN,
+                    latency_steps: 0,
+                    ..VlmErrorModel::default()
+                },
+            },
+            keypoint_noise_m: self.perception.noise_m,
+        }
+    }
+}
