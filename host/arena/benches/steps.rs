@@ -2,7 +2,7 @@
 //!
 //! `step/*`: one element is one control step of an expert episode (the expert's actions are
 //! precomputed, so the time is the simulator's: velocity limit, forward kinematics, interaction
-//! rules, stage checks). `step+observe/*` adds the policy's and the program's observation at every
+//! rules, stage checks). `step+observe/*` adds the policy's observation and the camera view at every
 //! step, as the steering loop does. `render` is one 224x224 frame.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -43,7 +43,7 @@ fn steps(c: &mut Criterion) {
                 for a in &actions {
                     arena.step(a);
                     sum += arena.policy_observation()[0];
-                    sum += arena.program_observation().keypoints.len() as f32;
+                    sum += arena.camera().in_view.len() as f32;
                 }
                 sum
             });

@@ -1,14 +1,19 @@
-//! One episode of one task: the simulator loop, its three views and its metrics.
+//! One episode of one task: the simulator loop, what the robot senses, and the ground truth.
+//!
+//! What a program or a policy may read (the environment's side): [`Arena::joints`], the policy's
+//! observation, [`Arena::camera`] (the items in view now and the cue card's text while shown),
+//! [`Arena::render`]. What only reports read (the scorer's side): [`Arena::ground_truth`], the
+//! stages, CSR, the goal, [`Arena::vlm_truth`]. Both sides use the one visibility function
+//! (`World::visible`).
 
+use hymes_env::{CameraView, Sighting, VlmTruth};
 use hymes_so101::{Action, GRIPPER_JAW_LIMITS_RAD};
-use nalgebra::Vector3;
 
 use crate::{
-    catalog::{ITEM_COUNT, Item, Kind},
+    catalog::{Item, Kind},
     observation::{
-        CUE_AT, GroundTruth, INSTRUCTION_AT, INSTRUCTION_DIM, ItemTruth, Keypoint, POLICY_OBS_DIM,
-        PolicyObservation, ProgramObservation, Proprio, SLOT_DIM, SLOTS_AT, hashed_normal,
-        instruction_embedding,
+        CUE_AT, GroundTruth, INSTRUCTION_AT, INSTRUCTION_DIM, ItemTruth, POLICY_OBS_DIM,
+        PolicyObservation, SLOT_DIM, SLOTS_AT, instruction_embedding,
     },
     setup::{CUE_STEPS, Cue, Setup},
     stage::{Progress, Stage},
@@ -28,8 +33,6 @@ pub struct Arena {
     world: World,
     progress: Progress,
     step: u32,
-    last_seen: [Vector3<f64>; ITEM_COUNT],
-    keypoint_noise_m: f64,
     instruction: [f32; INSTRUCTION_DIM],
 }
 
@@ -42,34 +45,29 @@ impl Arena {
             world.place(*item, *xy, *container);
         }
         world.pour_targets = setup.pour_targets.clone();
-        let progress = Progress::new(setup.stages.clone(), setup.goal.clone());
+        let progress = Progress::new(
+            setup.stages.clone(),
+            setup.goal.clone(),
+            setup.goal_after_stages,
+        );
         Self {
             instruction: instruction_embedding(&task.instruction),
             task: task.clone(),
             seed,
-            last_seen: world.pos,
             setup,
             world,
             progress,
             step: 0,
-            keypoint_noise_m: 0.0,
         }
-    }
-
-    /// Perturb the program's keypoints with Gaussian noise of this standard deviation, metres.
-    pub fn with_keypoint_noise(mut self, sigma_m: f64) -> Self {
-        self.keypoint_noise_m = sigma_m.max(0.0);
-        self
     }
 
     /// Apply one joint-position action (five joints then the jaw, radians), velocity-limited.
     pub fn step(&mut self, action: &Action) {
         self.world.step(action);
         self.step += 1;
-        for item in Item::ALL {
-            if self.world.visible(item) {
-                self.last_seen[item.slot()] = self.world.pos[item.slot()];
-            }
+        if self.step >= CUE_STEPS {
+            // the cue card is taken off the table
+            self.world.present[Item::CueCard.slot()] = false;
         }
         self.progress.update(&self.world, self.step);
     }
@@ -108,15 +106,39 @@ impl Arena {
         self.world.q
     }
 
+    /// The tool centre point now, metres (base frame).
+    pub fn tcp(&self) -> [f64; 3] {
+        self.world.tcp.into()
+    }
+
+    /// The gripper opening now, 0..1 (0 closed).
+    pub fn gripper(&self) -> f64 {
+        self.world.opening
+    }
+
     /// The cue on the table now, if any.
     pub fn cue(&self) -> Option<Cue> {
         self.setup.cue.filter(|_| self.step < CUE_STEPS)
     }
 
-    fn item_visible(&self, item: Item) -> bool {
-        match item {
-            Item::CueCard => self.world.present[item.slot()] && self.step < CUE_STEPS,
-            _ => self.world.visible(item),
+    /// Whether `item` is in view now (the one visibility function; see the `world` module).
+    pub fn visible(&self, item: Item) -> bool {
+        self.world.visible(item)
+    }
+
+    /// What the cameras show now: every item in view at its true position (perception adds the
+    /// noise and the memory of what was seen), and the cue card's text while it is on the table.
+    pub fn camera(&self) -> CameraView {
+        CameraView {
+            in_view: Item::ALL
+                .into_iter()
+                .filter(|i| self.world.visible(*i))
+                .map(|item| Sighting {
+                    name: item.name().to_string(),
+                    position_m: self.world.pos[item.slot()].into(),
+                })
+                .collect(),
+            text: self.cue().map(Cue::text),
         }
     }
 
@@ -141,7 +163,7 @@ impl Arena {
             o[6 + k] = w.tcp[k] as f32;
         }
         for item in Item::ALL {
-            if self.item_visible(item) {
+            if w.visible(item) {
                 let at = SLOTS_AT + item.slot() * SLOT_DIM;
                 let p = w.pos[item.slot()];
                 o[at..at + 4].copy_from_slice(&[p.x as f32, p.y as f32, p.z as f32, 1.0]);
@@ -161,51 +183,6 @@ impl Arena {
         }
         o[INSTRUCTION_AT..].copy_from_slice(instruction);
         o
-    }
-
-    fn proprio(&self) -> Proprio {
-        let q = self.world.q;
-        Proprio {
-            joints_rad: [q[0], q[1], q[2], q[3], q[4]],
-            ee_position_m: self.world.tcp.into(),
-            gripper: self.world.opening,
-        }
-    }
-
-    /// The program's observation: keypoints as perception grounds them, the cue text while shown.
-    pub fn program_observation(&self) -> ProgramObservation {
-        let keypoints = Item::ALL
-            .into_iter()
-            .filter(|i| self.world.present[i.slot()])
-            .map(|item| {
-                let visible = self.item_visible(item);
-                let base = if visible {
-                    self.world.pos[item.slot()]
-                } else {
-                    self.last_seen[item.slot()]
-                };
-                let mut p: [f64; 3] = base.into();
-                if self.keypoint_noise_m > 0.0 && visible {
-                    for (axis, v) in p.iter_mut().enumerate() {
-                        *v += self.keypoint_noise_m
-                            * hashed_normal(self.seed, self.step, item.slot(), axis);
-                    }
-                }
-                Keypoint {
-                    name: item.name().to_string(),
-                    position_m: p,
-                    visible,
-                    confidence: if visible { 1.0 } else { 0.5 },
-                }
-            })
-            .collect();
-        ProgramObservation {
-            step: self.step,
-            time_s: self.time_s(),
-            proprio: self.proprio(),
-            keypoints,
-            cue: self.cue().map(Cue::text),
-        }
     }
 
     /// The ground truth (stage checks, the simulated VLM, reports).
@@ -229,7 +206,7 @@ impl Arena {
                 ItemTruth {
                     name: item.name().into(),
                     position_m: w.pos[i].into(),
-                    visible: self.item_visible(item),
+                    visible: self.world.visible(item),
                     support,
                     opening_m: matches!(item.kind(), Kind::Handle { .. }).then_some(w.rail_m[i]),
                 }
@@ -279,9 +256,25 @@ impl Arena {
         self.progress.csr()
     }
 
-    /// Whether the final goal holds now.
+    /// Whether the task's goal predicate holds now (a finished task; TSR is this at the end).
     pub fn goal_reached(&self) -> bool {
         self.progress.goal_reached(&self.world)
+    }
+
+    /// What a judge looking at the cameras now could tell about the stage named `stage`:
+    /// `Occluded` while the item its check is about is out of view, else `Visible` with whether
+    /// the stage is completed (in order); `Unknown` for a name that is not one of this episode's
+    /// stages.
+    pub fn vlm_truth(&self, stage: &str) -> VlmTruth {
+        let Some(k) = self.progress.stages.iter().position(|s| s.name == stage) else {
+            return VlmTruth::Unknown;
+        };
+        match self.progress.stages[k].check.subject() {
+            Some(item) if !self.world.visible(item) => VlmTruth::Occluded,
+            _ => VlmTruth::Visible {
+                done: k < self.progress.completed(),
+            },
+        }
     }
 
     /// Task success of this episode as 0 or 1 (averaged over episodes it is the TSR).
@@ -332,20 +325,13 @@ mod tests {
         assert_eq!(slot(&o, Item::Butter), [0.0; 4], "inside cabinet 1");
         assert_eq!(slot(&o, Item::Cabinet1)[3], 1.0);
         assert_eq!(slot(&o, Item::Popcorn), [0.0; 4], "not in this scene");
-        let kp = arena.program_observation();
-        let butter = kp
-            .keypoints
-            .iter()
-            .find(|k| k.name == "butter")
-            .expect("a keypoint");
-        assert!(
-            !butter.visible && butter.confidence < 1.0,
-            "the program gets the last known position"
-        );
+        let view = arena.camera();
+        let names: Vec<&str> = view.in_view.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(names, ["cabinet 1", "cabinet 2"], "the camera agrees");
 
         let task = Task::by_id("real-observe-pick").expect("registered");
         let mut arena = Arena::new(&task, 0);
-        assert!(arena.program_observation().cue.is_some());
+        assert!(arena.camera().text.is_some());
         let cue_at = POLICY_OBS_LAYOUT[4].1;
         assert_eq!(
             arena.policy_observation()[cue_at..cue_at + 7]
@@ -357,7 +343,8 @@ mod tests {
         for _ in 0..CUE_STEPS {
             arena.step(&hold);
         }
-        assert_eq!(arena.program_observation().cue, None);
+        assert_eq!(arena.camera().text, None);
+        assert!(!arena.camera().in_view.iter().any(|s| s.name == "cue card"));
         assert!(
             arena.policy_observation()[cue_at..cue_at + 7]
                 .iter()
@@ -390,6 +377,48 @@ mod tests {
         let mut exact = Arena::new(&two, 0);
         exact.step_chunk(&expert_actions(&two, 0));
         assert!(exact.goal_reached());
+    }
+
+    #[test]
+    fn the_pouring_goal_is_exactly_n_pours_then_the_bottle_in_the_drainer() {
+        let task = Task::by_id("count-sauce-cookies-drainer").expect("registered");
+        // an expert that remembers one pour more than the task asks (same layout)
+        let mut arena = Arena::new(&task, 0);
+        let extra = arena.misremembered(|t, _| {
+            if let crate::tasks::TaskKind::Pour { pours, .. } = &mut t.kind {
+                *pours += 1;
+            }
+        });
+        let mut expert = Expert::new(&extra);
+        crate::expert::run_expert(&mut arena, &mut expert);
+        assert_eq!(arena.ground_truth().pours["cookies"], 3);
+        assert_eq!(arena.csr(), 1.0, "every ordered stage was passed");
+        assert!(!arena.goal_reached(), "one pour too many");
+
+        let mut arena = Arena::new(&task, 0);
+        let mut expert = Expert::new(&arena);
+        let mut poured_but_held = false;
+        while !expert.is_finished() && !arena.is_done() {
+            if arena.ground_truth().pours["cookies"] == 2
+                && arena.world().held == Some(Item::TomatoSauce)
+            {
+                poured_but_held = true;
+                assert!(!arena.goal_reached(), "the bottle is still held");
+            }
+            let a = expert.act(&arena);
+            arena.step(&a);
+        }
+        assert!(poured_but_held);
+        assert!(arena.goal_reached(), "two pours, the bottle in the drainer");
+    }
+
+    #[test]
+    fn put_back_needs_the_trip_to_the_tray() {
+        let task = Task::by_id("real-put-back").expect("registered");
+        let mut arena = Arena::new(&task, 0);
+        assert!(!arena.goal_reached(), "the block starts on its pad");
+        arena.step_chunk(&expert_actions(&task, 0));
+        assert!(arena.goal_reached());
     }
 
     #[test]

@@ -48,8 +48,9 @@ pub enum Kind {
     /// Graspable. `half_height_m`: its grasp point (centre) sits this far above what supports it.
     Object { half_height_m: f64, pourable: bool },
     /// Holds what is released over its footprint. `floor_m`: height of its inner floor above the
-    /// table; `rim_m`: height of its rim. `occluding`: the camera cannot see what lies inside.
-    /// `door`: the item whose rail must be open for the inside to be reachable and visible.
+    /// table; `rim_m`: height of its rim. `occluding`: its walls hide what lies inside from the
+    /// scene camera (the wrist camera still sees in from above the opening). `door`: the item whose
+    /// rail must be at least half open for the inside to be reachable and visible.
     Container {
         half_extent_m: [f64; 2],
         floor_m: f64,
@@ -170,15 +171,19 @@ impl Item {
                 half_height_m: 0.015,
                 pourable: false,
             },
-            // The plates stand on the cupboard's lower shelf, out of the fixed camera's view.
+            // Plates stand on the table: what lies on them is in view (RoboMemArena).
             Item::Plate1 | Item::Plate2 => Kind::Container {
                 half_extent_m: [0.05, 0.05],
                 floor_m: 0.01,
                 rim_m: 0.02,
-                occluding: true,
+                occluding: false,
                 door: None,
             },
-            Item::Basket | Item::Cabinet1 | Item::Cabinet2 => box_container(true),
+            // An open basket shows its contents (RoboMemArena).
+            Item::Basket => box_container(false),
+            // The cabinets are open-top boxes without a door: their walls hide the contents from
+            // the scene camera; the wrist camera sees in from above (`World::visible`).
+            Item::Cabinet1 | Item::Cabinet2 => box_container(true),
             Item::Microwave => Kind::Container {
                 half_extent_m: [0.045, 0.045],
                 floor_m: 0.01,

@@ -1,14 +1,21 @@
 //! The built-in memory arena: an SO-101 tabletop simulator with 15 memory-dependent tasks.
 //!
 //! hymes must run its main job on a machine with no robot and no external simulator, and every
-//! claim of the paper (memory as code fixes aliased decisions) must be measurable here. So the
-//! tasks are built to need memory: the policy's observation does not reveal the task state at the
-//! decision points (tests find aliasing witnesses on expert trajectories for every task).
+//! claim of the paper (memory as code fixes aliased decisions) must be measurable here. The
+//! tasks need memory: the policy's observation does not reveal the task state at the decision
+//! points (tests find aliasing witnesses on expert trajectories, for every task where
+//! RoboMemArena's visibility leaves the state hidden; `tests/aliasing.rs` lists the others).
 //!
 //! - [`catalog`]: the items (objects and fixtures), each with a fixed observation slot;
-//! - `world`: the physics-lite rules (grasp, release, pour, press, rails, visibility);
+//! - `world`: the physics-lite rules (grasp, release, pour, press, rails) and the one visibility
+//!   function (RoboMemArena's: plates and open containers show their contents, a shut microwave
+//!   hides them, a cabinet hides them from the scene camera but not from the wrist camera above
+//!   its opening);
 //! - [`tasks`]: the registry of 15 tasks and their configurable parameters;
-//! - [`Arena`]: one episode: `step`, the three views, stage progress, CSR and TSR, `render`;
+//! - [`Arena`]: one episode: `step`, the policy's observation, the camera view, the ground truth,
+//!   stage progress, CSR, the goal predicate (TSR), `render`;
+//! - [`ArenaSimulator`], [`ArenaEnvironment`], [`ArenaScorer`]: the arena behind hymes-env's
+//!   `Simulator`, `Environment` and `Scorer` (what the loop drives);
 //! - [`Expert`]: scripted privileged experts;
 //! - [`demo`]: the on-disk demonstration format (JSON lines), its writer and reader.
 //!
@@ -17,17 +24,20 @@
 //! at [`CONTROL_HZ`] and velocity-limited per step.
 //!
 //! ```no_run
-//! use hymes_arena::{Arena, Expert, Task};
+//! use hymes_arena::{ArenaSimulator, Task};
+//! use hymes_env::{Perception, PerceptionConfig, SimulatedDetector, Simulator};
 //! let task = Task::by_id("count-sauce-cookies-drainer").expect("registered");
-//! let mut arena = Arena::new(&task, 0);
-//! let mut expert = Expert::new(&arena);
-//! while !arena.is_done() && !expert.is_finished() {
-//!     let _policy_input = arena.policy_observation(); // [f32; POLICY_OBS_DIM]
-//!     let _program_input = arena.program_observation(); // maps onto the WIT observation
-//!     let action = expert.act(&arena);
-//!     arena.step(&action);
+//! let sim = ArenaSimulator::new(vec![task.clone()]);
+//! let mut episode = sim.episode(&task.spec(), 0).expect("a registered task");
+//! let mut detector = SimulatedDetector::new(PerceptionConfig::default(), 0);
+//! let env = &mut episode.environment;
+//! while !env.step_limit_reached() && !episode.scorer.goal_reached() {
+//!     let _policy_input = env.policy_input(&task.instruction); // 144 f32
+//!     let _percept = detector.perceive(env.step_index(), &env.camera()); // seen-once keypoints
+//!     let row = episode.scorer.expert(1).expect("the arena has an expert");
+//!     env.execute(&row);
 //! }
-//! assert!(arena.goal_reached());
+//! assert!(episode.scorer.goal_reached());
 //! ```
 //!
 //! Measured (`cargo bench -p hymes-arena --bench steps`, one core of the 2-core development
@@ -42,6 +52,7 @@ mod expert;
 mod observation;
 mod render;
 mod setup;
+mod sim;
 mod stage;
 pub mod tasks;
 mod world;
@@ -50,10 +61,11 @@ pub use arena::{Arena, CONTROL_HZ};
 pub use catalog::Item;
 pub use expert::{EXPERT_NOISE_M, Expert, ExpertScore, run_expert, score_expert};
 pub use observation::{
-    GroundTruth, INSTRUCTION_DIM, ItemTruth, Keypoint, POLICY_OBS_DIM, POLICY_OBS_LAYOUT,
-    PolicyObservation, ProgramObservation, Proprio, SLOT_DIM, instruction_embedding,
+    GroundTruth, INSTRUCTION_DIM, ItemTruth, POLICY_OBS_DIM, POLICY_OBS_LAYOUT, PolicyObservation,
+    SLOT_DIM, instruction_embedding,
 };
 pub use render::{FRAME_SIZE, RenderError, RgbImage};
 pub use setup::{CUE_STEPS, Cue};
+pub use sim::{ArenaEnvironment, ArenaScorer, ArenaSimulator};
 pub use stage::{Check, Stage};
 pub use tasks::{Category, Task, TaskKind, registry};

@@ -1,25 +1,30 @@
-//! The three views of the world: the policy's, the program's, the ground truth.
+//! The policy's observation vector and the ground truth.
 //!
 //! The policy's observation is a fixed-size `f32` vector (a small MLP flow-matching policy trains
-//! on it). It is Markovian and honest: no step counter, no pour or press count, hidden objects are
-//! zeros with a 0 flag, the cue is there only while the card is.
+//! on it). It is Markovian and honest: no step counter, no pour or press count. An item's slot
+//! holds its position only while it is in view, by the same visibility function that decides what
+//! the camera view (and so perception) reports (`World::visible`): objects on plates, in the
+//! basket, tray, frypan, drainer and an open microwave are in view; objects inside a cabinet only
+//! while the wrist camera looks in from above; inside a shut microwave never. Out of view the slot
+//! is zeros with a 0 flag (no memory: the policy is Markovian). The cue is there only while the
+//! card is.
 //!
 //! | entries | name | content |
 //! |---|---|---|
 //! | 0..5 | `joints_rad` | the five arm joints |
 //! | 5 | `gripper` | opening 0..1 (0 closed) |
 //! | 6..9 | `ee_position_m` | TCP x, y, z |
-//! | 9..121 | `slots` | per item of [`Item::ALL`](crate::Item::ALL) (28): x, y, z, visible (1/0); zeros when not seen |
+//! | 9..121 | `slots` | per item of [`Item::ALL`](crate::Item::ALL) (28): x, y, z, visible (1/0); zeros while out of view |
 //! | 121..128 | `cue` | colour one-hot (red, green, blue), count one-hot (1..4); zeros without a card |
 //! | 128..144 | `instruction` | a 16-d embedding of the instruction text ([`instruction_embedding`]) |
 //!
-//! The program's observation mirrors the WIT `observation` record (hymes:program@0.1.0) as plain
-//! Rust structs; another crate converts. Keypoints are what perception would ground: positions with
-//! optional Gaussian noise, `visible` false with the last seen position when hidden.
+//! Programs get no observation from here: they read the environment (proprioception, the camera
+//! view) through `hymes-env`, and keypoints from perception (`hymes_env::SimulatedDetector`), which
+//! reports an item only once the camera has shown it.
 
 use std::collections::BTreeMap;
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use crate::catalog::ITEM_COUNT;
 
@@ -69,47 +74,6 @@ pub fn instruction_embedding(text: &str) -> [f32; INSTRUCTION_DIM] {
     }
     let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
     v.map(|x| (x / norm) as f32)
-}
-
-/// A standard normal draw from a hash of (seed, step, slot, axis): the same query gives the same
-/// noise, so observing twice changes nothing.
-pub(crate) fn hashed_normal(seed: u64, step: u32, slot: usize, axis: usize) -> f64 {
-    let mut s = seed ^ (u64::from(step) << 20) ^ ((slot as u64) << 8) ^ axis as u64;
-    let u1 = ((splitmix(&mut s) >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
-    let u2 = (splitmix(&mut s) >> 11) as f64 / (1u64 << 53) as f64;
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-}
-
-/// The robot's own sensing (WIT `proprio`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Proprio {
-    pub joints_rad: [f64; 5],
-    pub ee_position_m: [f64; 3],
-    /// Opening 0..1, 0 closed.
-    pub gripper: f64,
-}
-
-/// A named scene point as perception grounds it (WIT `keypoint`): an object's grasp point, a
-/// container's opening (centre at rim height), a handle, a button's top, a pad's centre.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Keypoint {
-    pub name: String,
-    /// Position now when visible, else the last seen position.
-    pub position_m: [f64; 3],
-    pub visible: bool,
-    pub confidence: f32,
-}
-
-/// What the program sees at a control step (WIT `observation`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ProgramObservation {
-    pub step: u32,
-    pub time_s: f64,
-    pub proprio: Proprio,
-    /// In [`Item::ALL`](crate::Item::ALL) order, the items of this task's scene.
-    pub keypoints: Vec<Keypoint>,
-    /// The cue card's text while the card is on the table.
-    pub cue: Option<String>,
 }
 
 /// One item's true state.
@@ -165,15 +129,5 @@ mod tests {
         let norm: f32 = a.iter().map(|x| x * x).sum::<f32>().sqrt();
         assert!((norm - 1.0).abs() < 1e-5);
         assert_ne!(a, b);
-    }
-
-    #[test]
-    fn hashed_noise_is_repeatable_and_roughly_standard() {
-        assert_eq!(hashed_normal(1, 2, 3, 0), hashed_normal(1, 2, 3, 0));
-        let n = 4000;
-        let xs: Vec<f64> = (0..n).map(|i| hashed_normal(7, i, 0, 0)).collect();
-        let mean = xs.iter().sum::<f64>() / n as f64;
-        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
-        assert!(mean.abs() < 0.1 && (var - 1.0).abs() < 0.1, "{mean} {var}");
     }
 }

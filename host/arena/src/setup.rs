@@ -16,8 +16,11 @@ use crate::{
     tasks::{Task, TaskKind},
 };
 
-/// Steps during which a cue card is on the table.
+/// Steps during which a cue card is on the table (then it is removed).
 pub const CUE_STEPS: u32 = 15;
+
+/// The button task's rest: the TCP within this of the home pose's TCP, metres.
+const REST_WITHIN_M: f64 = 0.03;
 
 /// What a cue card shows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,7 +43,11 @@ impl Cue {
 pub(crate) struct Setup {
     pub placements: Vec<(Item, [f64; 2], Option<Item>)>,
     pub stages: Vec<Stage>,
+    /// The goal predicate's checks (TSR), see [`Progress`](crate::stage::Progress).
     pub goal: Vec<Check>,
+    /// The goal holds only once this many ordered stages are complete (the history a final state
+    /// cannot show: a sequence's order, a block that went to the tray and came back).
+    pub goal_after_stages: usize,
     pub cue: Option<Cue>,
     pub pour_targets: Vec<Item>,
     /// The task state that must be remembered, by name (for reports and the aliasing tests).
@@ -96,6 +103,7 @@ impl Setup {
             placements: Vec::new(),
             stages: Vec::new(),
             goal: Vec::new(),
+            goal_after_stages: 0,
             cue: None,
             pour_targets: Vec::new(),
             hidden: BTreeMap::new(),
@@ -105,7 +113,10 @@ impl Setup {
         };
         match &task.kind {
             TaskKind::Transfer {
-                objects, from, to, ..
+                objects,
+                from,
+                to,
+                ordered,
             } => {
                 let from_xy = jitter(&mut rng, [0.21, 0.10], 0.006);
                 let to_xy = jitter(&mut rng, [0.21, -0.10], 0.006);
@@ -126,6 +137,12 @@ impl Setup {
                         Check::Inside(*o, *to),
                     ));
                     s.goal.push(Check::Inside(*o, *to));
+                }
+                // Goal: every object in the destination, not held. A sequence also asks for its
+                // ordered stages: object k+1 counts as picked and placed only after object k was
+                // placed, so the goal holds only if they went in in the listed order.
+                if *ordered {
+                    s.goal_after_stages = s.stages.len();
                 }
                 s.hidden.insert("objects".into(), objects.len().to_string());
             }
@@ -269,7 +286,12 @@ impl Setup {
                     s.stages
                         .push(Stage::new(format!("press {k}"), Check::PressesAtLeast(k)));
                 }
+                // Goal: exactly n presses and the arm back at rest, so that passing through n
+                // presses on the way to more is not a finished task.
                 s.goal.push(Check::PressesExactly(n));
+                s.goal.push(Check::AtRest {
+                    within_m: REST_WITHIN_M,
+                });
                 s.hidden.insert("cue".into(), n.to_string());
             }
             TaskKind::PutBack => {
@@ -298,7 +320,10 @@ impl Setup {
                     format!("put red block back on {}", pad.name()),
                     back.clone(),
                 ));
+                // Goal: the block back on its pad, not held, after it went to the tray (without the
+                // first two stages the untouched start would already be "back").
                 s.goal.push(back);
+                s.goal_after_stages = 2;
                 s.hidden.insert("origin".into(), pad.name().into());
             }
         }

@@ -2,15 +2,19 @@
 //!
 //! A task's stages are ordered; the arena advances through them as each check first holds (the
 //! RoboMemArena rule: a stage counts only once every earlier stage has). CSR is the share of stages
-//! completed, TSR whether the final goal holds: every stage done and every goal check true now
-//! (objects still where they belong, counts exact).
+//! completed. TSR is the goal predicate alone at the episode's end (RoboMemArena's definition):
+//! every goal check true now (objects where they belong and not held, counts exact, the arm back
+//! at rest). A goal describes a finished task, so a memoryless policy cannot satisfy it by passing
+//! through it. Where the finished state alone does not say the task was done (a sequence's order,
+//! a block put back where it already stood), the goal also asks for the first
+//! `goal_after_stages` ordered stages, which record that history.
 
 use nalgebra::Vector3;
 use serde::Serialize;
 
 use crate::{
     catalog::{Item, Kind},
-    world::{Support, World},
+    world::{REARM_LIFT_M, Support, World},
 };
 
 /// A ground-truth predicate on the world.
@@ -40,6 +44,11 @@ pub enum Check {
     Shut(Item),
     /// The object is still where it started and not held.
     Untouched(Item, [f64; 3]),
+    /// The arm back at rest: the TCP within `within_m` of the home pose's TCP and not touching
+    /// the button (over its top and less than `REARM_LIFT_M` above it).
+    AtRest {
+        within_m: f64,
+    },
 }
 
 impl Check {
@@ -65,8 +74,40 @@ impl Check {
             Check::Untouched(item, p) => {
                 w.held != Some(item) && (w.pos[item.slot()] - Vector3::from(p)).norm() < 1e-6
             }
+            Check::AtRest { within_m } => {
+                let home = hymes_so101::tcp_position(&hymes_so101::HOME_RAD);
+                (w.tcp - home).norm() <= within_m && !touching_button(w)
+            }
         }
     }
+
+    /// The item whose state the check is about (what a judge must see to tell): `None` for the
+    /// arm's own pose.
+    pub fn subject(&self) -> Option<Item> {
+        match *self {
+            Check::Holding(item)
+            | Check::Lifted(item, _)
+            | Check::Inside(item, _)
+            | Check::RestingNear { item, .. }
+            | Check::Untouched(item, _)
+            | Check::PoursAtLeast(item, _)
+            | Check::PoursExactly(item, _)
+            | Check::Opened(item)
+            | Check::Shut(item) => Some(item),
+            Check::PressesAtLeast(_) | Check::PressesExactly(_) => Some(Item::Button),
+            Check::AtRest { .. } => None,
+        }
+    }
+}
+
+fn touching_button(w: &World) -> bool {
+    let b = Item::Button;
+    let Kind::Button { radius_m, top_m } = b.kind() else {
+        return false;
+    };
+    w.present[b.slot()]
+        && (w.tcp.xy() - w.pos[b.slot()].xy()).norm() < radius_m
+        && w.tcp.z < top_m + REARM_LIFT_M
 }
 
 fn rail_fraction(w: &World, handle: Item) -> f64 {
@@ -97,13 +138,16 @@ impl Stage {
 pub(crate) struct Progress {
     pub stages: Vec<Stage>,
     pub goal: Vec<Check>,
+    /// The goal holds only once this many ordered stages are complete (0 for most tasks).
+    pub goal_after_stages: usize,
     /// Stages completed in order; `done_at[k]` is the step at which stage k completed.
     pub done_at: Vec<u32>,
 }
 
 impl Progress {
-    pub fn new(stages: Vec<Stage>, goal: Vec<Check>) -> Self {
+    pub fn new(stages: Vec<Stage>, goal: Vec<Check>, goal_after_stages: usize) -> Self {
         Self {
+            goal_after_stages: goal_after_stages.min(stages.len()),
             stages,
             goal,
             done_at: Vec::new(),
@@ -131,8 +175,9 @@ impl Progress {
         self.completed() as f64 / self.stages.len() as f64
     }
 
+    /// The goal predicate now: every goal check, after the required ordered stages.
     pub fn goal_reached(&self, w: &World) -> bool {
-        self.completed() == self.stages.len() && self.goal.iter().all(|c| c.holds(w))
+        self.completed() >= self.goal_after_stages && self.goal.iter().all(|c| c.holds(w))
     }
 }
 
@@ -150,6 +195,7 @@ mod tests {
                 Stage::new("place popcorn in basket", Check::Inside(p, basket)),
             ],
             vec![Check::Inside(b, basket), Check::Inside(p, basket)],
+            4,
         )
     }
 
@@ -192,5 +238,32 @@ mod tests {
         w.support[Item::Butter.slot()] = Support::Table;
         assert!(!progress.goal_reached(&w));
         assert_eq!(progress.csr(), 1.0);
+    }
+
+    #[test]
+    fn without_required_stages_the_goal_is_the_final_state_alone() {
+        let mut w = World::new(0.0);
+        let mut progress = sequence();
+        progress.goal_after_stages = 0;
+        // popcorn first, then butter: no stage counts, yet both end in the basket
+        w.support[Item::Popcorn.slot()] = Support::In(Item::Basket);
+        w.support[Item::Butter.slot()] = Support::In(Item::Basket);
+        progress.update(&w, 1);
+        assert_eq!(progress.completed(), 0);
+        assert!(progress.goal_reached(&w));
+        w.held = Some(Item::Butter);
+        w.support[Item::Butter.slot()] = Support::Held;
+        assert!(!progress.goal_reached(&w), "held is not in the basket");
+    }
+
+    #[test]
+    fn at_rest_is_near_home_and_off_the_button() {
+        let mut w = World::new(0.0);
+        let rest = Check::AtRest { within_m: 0.03 };
+        assert!(rest.holds(&w), "the arm starts at home");
+        w.tcp += Vector3::new(0.0, 0.0, 0.05);
+        assert!(!rest.holds(&w));
+        assert_eq!(rest.subject(), None);
+        assert_eq!(Check::PressesExactly(2).subject(), Some(Item::Button));
     }
 }

@@ -9,7 +9,7 @@
 //! | pour | a held pourable object turned more than `POUR_TILT_RAD` (wrist roll since the grasp) within `POUR_RADIUS_M` of a pour target, for `POUR_STEPS` steps | one pour counted; re-arms once turned back below `REARM_TILT_RAD` |
 //! | press | the TCP `PRESS_DEPTH_M` below the button top, within its radius | one press counted; re-arms once `REARM_LIFT_M` above the top |
 //! | rail | a held handle | its opening is the TCP's travel along the rail, clamped to 0..travel |
-//! | visibility | an object inside an occluding container, or inside one whose door is less than half open | hidden from the camera |
+//! | visibility | an object inside a container whose door is less than half open, or inside an occluding container (the cabinets) unless the TCP is over its opening within `WRIST_VIEW_ABOVE_RIM_M` of the rim (the wrist camera looks in) | hidden from every camera; everything else present is in view (objects on plates, in the basket, tray, frypan, drainer, an open microwave) |
 
 use hymes_so101::{
     Action, HOME_RAD, MAX_ACTION_STEP_RAD, gripper_opening, limit_step, tcp_position,
@@ -27,6 +27,9 @@ pub(crate) const POUR_RADIUS_M: f64 = 0.06;
 pub(crate) const POUR_STEPS: u32 = 10;
 pub(crate) const PRESS_DEPTH_M: f64 = 0.01;
 pub(crate) const REARM_LIFT_M: f64 = 0.02;
+/// The wrist (eye-in-hand) camera sees into an open-top occluding container while the TCP is over
+/// its opening and at most this far above its rim, metres.
+pub(crate) const WRIST_VIEW_ABOVE_RIM_M: f64 = 0.12;
 
 /// What holds an object up.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -134,7 +137,15 @@ impl World {
         }
     }
 
-    /// Whether the camera (and a grasp) can reach the item.
+    /// Whether any camera shows the item now: the one visibility function behind the policy's
+    /// observation, the camera view perception reads and the rendered frame (RoboMemArena's
+    /// rule: open containers show their contents, closed ones hide them).
+    ///
+    /// An absent item is not in view. An object inside a container with a door less than half
+    /// open is hidden. An object inside an occluding container (an open-top cabinet) is hidden
+    /// from the scene camera, and in view only while the wrist camera looks in: the TCP over the
+    /// container's opening (within its half extents in x and y) and no higher than
+    /// `WRIST_VIEW_ABOVE_RIM_M` above its rim. Everything else present is in view.
     pub fn visible(&self, item: Item) -> bool {
         let i = item.slot();
         if !self.present[i] {
@@ -142,7 +153,23 @@ impl World {
         }
         match self.support[i] {
             Support::In(c) if item.is_object() => match c.kind() {
-                Kind::Container { occluding, .. } => !occluding && self.door_open(c),
+                Kind::Container {
+                    occluding,
+                    half_extent_m,
+                    rim_m,
+                    ..
+                } => {
+                    if !self.door_open(c) {
+                        return false;
+                    }
+                    if !occluding {
+                        return true;
+                    }
+                    let opening = self.pos[c.slot()];
+                    (self.tcp.x - opening.x).abs() <= half_extent_m[0]
+                        && (self.tcp.y - opening.y).abs() <= half_extent_m[1]
+                        && self.tcp.z <= rim_m + WRIST_VIEW_ABOVE_RIM_M
+                }
                 _ => true,
             },
             _ => true,
@@ -365,8 +392,50 @@ mod tests {
         go(&mut w, [0.22, -0.1, 0.09], jaw_rad_from_opening(0.8));
         assert_eq!(w.held, None);
         assert_eq!(w.support[Item::Butter.slot()], Support::In(Item::Basket));
-        assert!(!w.visible(Item::Butter), "the basket hides it");
+        assert!(w.visible(Item::Butter), "an open basket shows its contents");
         assert!(w.reachable(Item::Butter));
+    }
+
+    #[test]
+    fn cabinets_hide_their_contents_except_from_the_wrist_camera_above_them() {
+        let mut w = World::new(OPEN);
+        w.place(Item::Cabinet1, [0.21, 0.10], None);
+        w.place(Item::Butter, [0.21, 0.10], Some(Item::Cabinet1));
+        w.place(Item::Plate1, [0.21, -0.10], None);
+        w.place(Item::CreamCheese, [0.21, -0.10], Some(Item::Plate1));
+        assert!(
+            !w.visible(Item::Butter),
+            "from home the cabinet's walls hide it"
+        );
+        assert!(w.visible(Item::Cabinet1));
+        assert!(
+            w.visible(Item::CreamCheese),
+            "a plate shows what lies on it"
+        );
+        let Kind::Container { rim_m, .. } = Item::Cabinet1.kind() else {
+            unreachable!()
+        };
+        go(&mut w, [0.21, 0.10, rim_m + 0.08], OPEN);
+        assert!(w.visible(Item::Butter), "the wrist camera looks in");
+        go(
+            &mut w,
+            [0.21, 0.10, rim_m + WRIST_VIEW_ABOVE_RIM_M + 0.03],
+            OPEN,
+        );
+        assert!(!w.visible(Item::Butter), "too high above the rim");
+        go(&mut w, [0.21, 0.16, rim_m + 0.08], OPEN);
+        assert!(!w.visible(Item::Butter), "beside the opening");
+    }
+
+    #[test]
+    fn a_shut_microwave_hides_its_contents_even_from_above() {
+        let mut w = scene();
+        w.place(Item::Cookies, [0.2, 0.1], Some(Item::Microwave));
+        assert!(!w.visible(Item::Cookies));
+        go(&mut w, [0.2, 0.1, 0.12], OPEN);
+        assert!(!w.visible(Item::Cookies), "the door is shut");
+        w.rail_m[Item::MicrowaveDoor.slot()] = 0.05;
+        assert!(w.visible(Item::Cookies), "more than half open");
     }
 
     #[test]

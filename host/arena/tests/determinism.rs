@@ -5,7 +5,7 @@ use hymes_arena::{Arena, Expert, Task, registry};
 
 /// Every step's policy observation (as bits) and ground truth (as JSON) for an action sequence.
 fn trajectory(task: &Task, seed: u64, actions: &[[f64; 6]]) -> (Vec<Vec<u32>>, Vec<String>) {
-    let mut arena = Arena::new(task, seed).with_keypoint_noise(0.003);
+    let mut arena = Arena::new(task, seed);
     let mut obs = Vec::new();
     let mut truth = Vec::new();
     for a in actions {
@@ -18,7 +18,7 @@ fn trajectory(task: &Task, seed: u64, actions: &[[f64; 6]]) -> (Vec<Vec<u32>>, V
                 .collect(),
         );
         let mut t = serde_json::to_string(&arena.ground_truth()).expect("serialises");
-        t.push_str(&serde_json::to_string(&arena.program_observation()).expect("serialises"));
+        t.push_str(&serde_json::to_string(&arena.camera()).expect("serialises"));
         truth.push(t);
     }
     (obs, truth)
