@@ -5,10 +5,37 @@
 //! The moments come from running the experts (with their usual transit noise) on the task's
 //! evaluation seeds; nothing is constructed. Each category's witness must differ in the state that
 //! the task says must be remembered.
+//!
+//! Visibility is RoboMemArena's (objects on plates and in the open basket are in view; cabinets
+//! hide their contents from the scene camera; a shut microwave hides its contents). Under it some
+//! tasks leave their memory state in plain sight: they are listed in [`NO_WITNESS`] with the
+//! reason, and the test checks that they really have no witness (so the list cannot hide a
+//! regression, nor go stale when the arena changes).
 
 use std::collections::HashMap;
 
 use hymes_arena::{Arena, Category, Expert, GroundTruth, Task, TaskKind, registry};
+
+/// Tasks whose memory state the policy's observation shows, so no aliasing witness exists on
+/// expert trajectories. Occlusion is not faked to give them one.
+const NO_WITNESS: [(&str, &str); 4] = [
+    (
+        "transfer-butter-cheese-plate",
+        "both objects lie on plates, which show what is on them: which object was transferred is in view",
+    ),
+    (
+        "transfer-pudding-cheese-plate",
+        "both objects lie on plates, which show what is on them: which object was transferred is in view",
+    ),
+    (
+        "sequence-butter-popcorn-basket",
+        "the open basket shows what was placed; the order is the instruction's, so the next object follows from what is in view",
+    ),
+    (
+        "sequence-cheese-pudding-basket",
+        "the open basket shows what was placed; the order is the instruction's, so the next object follows from what is in view",
+    ),
+];
 
 struct Moment {
     seed: u64,
@@ -108,15 +135,26 @@ fn find_witness(task: &Task) -> Option<String> {
 }
 
 #[test]
-fn every_task_has_an_aliasing_witness_on_expert_trajectories() {
+fn every_task_with_hidden_memory_state_has_an_aliasing_witness_on_expert_trajectories() {
     let mut missing = Vec::new();
+    let mut unexpected = Vec::new();
     for task in registry() {
-        match find_witness(&task) {
-            Some(w) => println!("{w}"),
-            None => missing.push(task.id.clone()),
+        let exempt = NO_WITNESS.iter().find(|(id, _)| *id == task.id);
+        match (find_witness(&task), exempt) {
+            (Some(w), None) => println!("{w}"),
+            (None, Some((_, why))) => println!("{}: no witness ({why})", task.id),
+            (None, None) => missing.push(task.id.clone()),
+            (Some(w), Some(_)) => unexpected.push(w),
         }
     }
     assert!(missing.is_empty(), "no aliasing witness for {missing:?}");
+    assert!(
+        unexpected.is_empty(),
+        "listed as having no witness, yet aliased (take them off NO_WITNESS): {unexpected:?}"
+    );
+    for (id, _) in NO_WITNESS {
+        assert!(Task::by_id(id).is_some(), "{id} is not a registry task");
+    }
 }
 
 #[test]

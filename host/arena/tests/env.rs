@@ -48,88 +48,115 @@ fn run_expert(
     all
 }
 
-#[test]
-fn perception_names_an_item_only_after_the_camera_showed_it() {
-    // 50 seeds of every task; episodes are cut at 450 steps, past the start and the first search
-    // (the first object out of its cabinet, the cue, the first pour).
-    const STEPS: u32 = 450;
+/// One episode of the perception check (see the test below); whether it checked a cabinet
+/// search (an object hidden at the start came into view later).
+fn perceive_episode(task: &Task, seed: u64, steps: u32) -> bool {
     let slots_at = POLICY_OBS_LAYOUT[3].1;
-    let mut searched = 0;
-    for task in registry() {
-        for seed in 0..50 {
-            let (mut env, mut scorer) = start(&task, seed);
-            let mut detector = SimulatedDetector::new(PerceptionConfig::default(), seed);
-            let mut first_seen: HashMap<String, u32> = HashMap::new();
-            let hidden_at_start: Vec<String> = scorer
-                .ground_truth()
-                .items
-                .iter()
-                .filter(|i| !i.visible)
-                .map(|i| i.name.clone())
-                .collect();
-            while env.step_index() < STEPS && !env.step_limit_reached() {
-                let step = env.step_index();
-                let view = env.camera();
-                // one visibility function: the camera shows exactly the policy's flagged slots
-                let obs = env.policy_input(&task.instruction);
-                for item in Item::ALL {
-                    let at = slots_at + item.slot() * SLOT_DIM;
-                    let seen = view.in_view.iter().find(|s| s.name == item.name());
-                    assert_eq!(
-                        obs[at + 3] == 1.0,
-                        seen.is_some(),
-                        "{} seed {seed} step {step}: {} in the policy's view and the camera's",
-                        task.id,
-                        item.name()
-                    );
-                    if let Some(s) = seen {
-                        assert_eq!(obs[at], s.position_m[0] as f32);
-                    }
-                }
-                for s in &view.in_view {
-                    first_seen.entry(s.name.clone()).or_insert(step);
-                }
-                let percept = detector.perceive(step, &view);
-                for k in &percept.keypoints {
-                    let first = first_seen.get(&k.name).copied();
-                    assert!(
-                        first.is_some_and(|f| f <= step),
-                        "{} seed {seed} step {step}: perception names {} (first in view {first:?})",
-                        task.id,
-                        k.name
-                    );
-                }
-                if step == 0 {
-                    for name in &hidden_at_start {
-                        assert!(
-                            percept.keypoints.iter().all(|k| &k.name != name),
-                            "{} seed {seed}: {name} starts hidden yet is reported",
-                            task.id
-                        );
-                    }
-                }
-                let rows = scorer.expert(5).expect("the arena has an expert");
-                execute(&mut env, &rows);
-            }
-            // the first search found what started hidden in a cabinet
-            if task.id.contains("cabinet") || task.category.as_str() == "sequence" {
-                let first = ["chocolate pudding", "butter", "cream cheese"]
-                    .into_iter()
-                    .find(|n| {
-                        task.instruction.contains(n) && hidden_at_start.iter().any(|h| h == n)
-                    });
-                if let Some(name) = first {
-                    assert!(
-                        first_seen.get(name).is_some_and(|s| *s > 0),
-                        "{} seed {seed}: {name} never came into view",
-                        task.id
-                    );
-                    searched += 1;
-                }
+    let (mut env, mut scorer) = start(task, seed);
+    let mut detector = SimulatedDetector::new(PerceptionConfig::default(), seed);
+    let mut first_seen: HashMap<String, u32> = HashMap::new();
+    let hidden_at_start: Vec<String> = scorer
+        .ground_truth()
+        .items
+        .iter()
+        .filter(|i| !i.visible)
+        .map(|i| i.name.clone())
+        .collect();
+    while env.step_index() < steps && !env.step_limit_reached() {
+        let step = env.step_index();
+        let view = env.camera();
+        // one visibility function: the camera shows exactly the policy's flagged slots
+        let obs = env.policy_input(&task.instruction);
+        for item in Item::ALL {
+            let at = slots_at + item.slot() * SLOT_DIM;
+            let seen = view.in_view.iter().find(|s| s.name == item.name());
+            assert_eq!(
+                obs[at + 3] == 1.0,
+                seen.is_some(),
+                "{} seed {seed} step {step}: {} in the policy's view and the camera's",
+                task.id,
+                item.name()
+            );
+            if let Some(s) = seen {
+                assert_eq!(obs[at], s.position_m[0] as f32);
             }
         }
+        for s in &view.in_view {
+            first_seen.entry(s.name.clone()).or_insert(step);
+        }
+        let percept = detector.perceive(step, &view);
+        for k in &percept.keypoints {
+            let first = first_seen.get(&k.name).copied();
+            assert!(
+                first.is_some_and(|f| f <= step),
+                "{} seed {seed} step {step}: perception names {} (first in view {first:?})",
+                task.id,
+                k.name
+            );
+        }
+        if step == 0 {
+            for name in &hidden_at_start {
+                assert!(
+                    percept.keypoints.iter().all(|k| &k.name != name),
+                    "{} seed {seed}: {name} starts hidden yet is reported",
+                    task.id
+                );
+            }
+        }
+        let rows = scorer.expert(10).expect("the arena has an expert");
+        execute(&mut env, &rows);
     }
-    assert!(searched >= 150, "cabinet searches checked: {searched}");
+    // the first search found what started hidden in a cabinet
+    if task.id.contains("cabinet") || task.category.as_str() == "sequence" {
+        let first = ["chocolate pudding", "butter", "cream cheese"]
+            .into_iter()
+            .find(|n| task.instruction.contains(n) && hidden_at_start.iter().any(|h| h == n));
+        if let Some(name) = first {
+            assert!(
+                first_seen.get(name).is_some_and(|s| *s > 0),
+                "{} seed {seed}: {name} never came into view",
+                task.id
+            );
+            return true;
+        }
+    }
+    false
+}
+
+#[test]
+fn perception_names_an_item_only_after_the_camera_showed_it() {
+    // 50 seeds of every task; episodes are cut at 200 steps, past the start and the first search
+    // (the first object out of its cabinet and into the second, the cue, the first pours, the
+    // microwave opened). Planning the 750 experts is most of the time: seeds are split over
+    // threads.
+    const STEPS: u32 = 200;
+    const SEEDS: u64 = 50;
+    let threads = std::thread::available_parallelism().map_or(2, |n| n.get().clamp(2, 4)) as u64;
+    let tasks = registry();
+    let searched: usize = std::thread::scope(|s| {
+        let workers: Vec<_> = (0..threads)
+            .map(|k| {
+                let tasks = &tasks;
+                s.spawn(move || {
+                    let mut n = 0;
+                    for task in tasks {
+                        for seed in (k..SEEDS).step_by(threads as usize) {
+                            n += usize::from(perceive_episode(task, seed, STEPS));
+                        }
+                    }
+                    n
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .map(|w| w.join().expect("a perception worker panicked"))
+            .sum()
+    });
+    assert_eq!(
+        searched, 150,
+        "cabinet searches checked (3 tasks x 50 seeds)"
+    );
 }
 
 #[test]
