@@ -42,7 +42,9 @@
 //!
 //! Measured (`cargo bench -p hymes-arena --bench steps`, one core of the 2-core development
 //! machine): about 7 million simulator steps/s (`step/*`), about 4 million with both observations
-//! built at every step (`step+observe/*`), a 224x224 frame in about 115 microseconds (`render`).
+//! built at every step (`step+observe/*`; measured when the second one was the program's
+//! observation, now the camera view, not re-measured), a 224x224 frame in about 115 microseconds
+//! (`render`).
 //! The experts reach TSR 1.0 on all 15 tasks over the paper's episodes (`hymes expert --task all`).
 
 mod arena;

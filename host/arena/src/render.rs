@@ -2,9 +2,10 @@
 //!
 //! A fixed oblique projection (no perspective): image u grows to the robot's right (-y), image v
 //! grows toward the robot and downward. Footprints are drawn as quadrilaterals with a front face up
-//! to the rim, objects as discs, the arm as a polyline through its joint frames. The camera sees
-//! what the policy sees: hidden objects are not drawn, the cue card only while it is on the table
-//! (a coloured square for a colour, dots for a count). Frames are for VLM queries and traces.
+//! to the rim, objects as discs, the arm as a polyline through its joint frames. The frame shows
+//! what the policy sees, by the same visibility function (`World::visible`): objects out of view
+//! are not drawn (an object in a cabinet appears while the wrist camera looks into it), the cue
+//! card only while it is on the table (a coloured square for a colour, dots for a count). Frames are for VLM queries and traces.
 
 use hymes_so101::frame_positions;
 use nalgebra::Vector3;

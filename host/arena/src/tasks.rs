@@ -5,9 +5,19 @@
 //! [`Task::with_objects`]. [`Task::demo_variant`] is the configuration demonstrations are recorded
 //! on: it never shows the evaluation's memory configurations (one pour, at most two presses).
 //!
-//! Where a RoboMemArena task left its state in plain sight, the arena hides it, so that the task
-//! needs memory (each category's aliasing test proves it): the transfer and sequence sources and
-//! destinations are occluding (cabinets, the cupboard shelf the plates stand on, an opaque basket).
+//! Visibility is RoboMemArena's (rule 1 of `EVALUATION.md`): plates, the basket, the tray, the
+//! frypan and the drainer show what they hold; the cabinets hide it from the scene camera (the
+//! wrist camera sees in from above); a shut microwave hides it. So the plate transfers and the
+//! basket sequences leave their progress in plain sight (`tests/aliasing.rs` lists them), while
+//! the cabinet transfer, the counts, the microwave's original spot, the removed cue and the
+//! put-back pad must be remembered.
+//!
+//! Each task's goal predicate (TSR) describes the finished task, see `setup.rs`: every object in
+//! its destination and not held; exactly N pours and the bottle in the drainer; exactly N presses
+//! and the arm back at rest; the second object where the first was, the first inside, the door
+//! shut; the right block lifted; the block back on its pad after the tray. A sequence's order and
+//! the put-back's trip to the tray are history, kept by requiring the ordered stages that record
+//! them.
 
 use serde::Serialize;
 
