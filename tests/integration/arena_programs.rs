@@ -1,8 +1,7 @@
 //! The example program against the real arena: its first observations (with the cue card still on
 //! the table) are enough for `init` to build the right plan.
 
-use hymes_arena::{Arena, registry};
-use hymes_loop::convert;
+use hymes_arena::registry;
 
 fn task(id: &str) -> hymes_arena::Task {
     registry().into_iter().find(|t| t.id == id).unwrap()
@@ -14,8 +13,7 @@ fn counting_program_reads_the_count_from_the_cue_card() {
     let task = task("real-button-count");
     let mut counts = Vec::new();
     for seed in 0..10 {
-        let arena = Arena::new(&task, seed);
-        let obs = convert::observation(&arena.program_observation());
+        let obs = crate::seams::first_observation(&task, seed);
         let cue = obs.cue.clone().expect("the card shows at the start");
         let memory = program.init(&task.instruction, &obs).cloned().unwrap();
         let presses = memory
@@ -40,8 +38,7 @@ fn counting_program_reads_the_count_from_the_cue_card() {
 fn counting_program_reads_the_count_from_the_instruction() {
     let mut program = crate::hostile::load("counting", crate::hostile::relaxed()).unwrap();
     let task = task("count-sauce-cookies-drainer");
-    let arena = Arena::new(&task, 0);
-    let obs = convert::observation(&arena.program_observation());
+    let obs = crate::seams::first_observation(&task, 0);
     let memory = program.init(&task.instruction, &obs).cloned().unwrap();
     let names: Vec<&str> = memory.plan.iter().map(|s| s.name.as_str()).collect();
     assert_eq!(

@@ -1,7 +1,7 @@
 //! The episode loop (hymes-loop): failure handling, determinism, modes. Needs ONNX Runtime
 //! (scripts/setup-onnxruntime) for the committed arena policy.
 
-use hymes_arena::Task;
+use hymes_arena::{ArenaSimulator, Task};
 use hymes_loop::record::Mode;
 use hymes_loop::{Actor, Job, LoopConfig, LoopError, RunSetup, jobs, run};
 use hymes_runtime::Program;
@@ -21,12 +21,14 @@ fn short(task: Task, steps: u32) -> Task {
 }
 
 fn setup<'a>(
+    simulator: &'a ArenaSimulator,
     program: Option<&'a Program>,
     mode: Mode,
     actor: Actor,
     config: &'a LoopConfig,
 ) -> RunSetup<'a> {
     RunSetup {
+        simulator,
         policy_dir: POLICY.get_or_init(hymes_policy::arena_policy_dir),
         program,
         mode,
@@ -41,10 +43,12 @@ static POLICY: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::ne
 fn a_program_failure_ends_its_episode_and_the_run_goes_on() {
     let program = load("midway", relaxed()).unwrap();
     let config = LoopConfig::default();
-    let jobs = jobs(&[short(transfer(), 120)], Some(8), 0);
+    let task = short(transfer(), 120);
+    let sim = ArenaSimulator::new(vec![task.clone()]);
+    let jobs = jobs(&[task.spec()], Some(8), 0);
     let mut seen = 0;
     let outcomes = run(
-        setup(Some(&program), Mode::Hymes, Actor::Policy, &config),
+        setup(&sim, Some(&program), Mode::Hymes, Actor::Policy, &config),
         &jobs,
         |_| {
             seen += 1;
@@ -85,9 +89,10 @@ fn an_episode_is_the_same_whatever_runs_beside_it() {
         batch: 4,
         ..LoopConfig::default()
     };
-    let all = jobs(std::slice::from_ref(&task), Some(6), 0);
+    let sim = ArenaSimulator::new(vec![task.clone()]);
+    let all = jobs(&[task.spec()], Some(6), 0);
     let together = run(
-        setup(Some(&program), Mode::Hymes, Actor::Policy, &config),
+        setup(&sim, Some(&program), Mode::Hymes, Actor::Policy, &config),
         &all,
         |_| {},
     )
@@ -102,7 +107,7 @@ fn an_episode_is_the_same_whatever_runs_beside_it() {
     };
     for k in [0, 5] {
         let again = run(
-            setup(Some(&program), Mode::Hymes, Actor::Policy, &single),
+            setup(&sim, Some(&program), Mode::Hymes, Actor::Policy, &single),
             &[alone(k)],
             |_| {},
         )
@@ -117,16 +122,18 @@ fn an_episode_is_the_same_whatever_runs_beside_it() {
 #[test]
 fn hymes_mode_needs_a_program_the_baseline_none() {
     let config = LoopConfig::default();
-    let jobs = jobs(&[short(transfer(), 40)], Some(2), 0);
+    let task = short(transfer(), 40);
+    let sim = ArenaSimulator::new(vec![task.clone()]);
+    let jobs = jobs(&[task.spec()], Some(2), 0);
     let err = run(
-        setup(None, Mode::Hymes, Actor::Policy, &config),
+        setup(&sim, None, Mode::Hymes, Actor::Policy, &config),
         &jobs,
         |_| {},
     )
     .unwrap_err();
     assert!(matches!(err, LoopError::NoProgram), "{err}");
     let outcomes = run(
-        setup(None, Mode::Baseline, Actor::Policy, &config),
+        setup(&sim, None, Mode::Baseline, Actor::Policy, &config),
         &jobs,
         |_| {},
     )
@@ -142,8 +149,11 @@ fn hymes_mode_needs_a_program_the_baseline_none() {
 #[test]
 fn a_missing_policy_is_a_clear_error() {
     let config = LoopConfig::default();
-    let jobs = jobs(&[short(transfer(), 40)], Some(1), 0);
+    let task = short(transfer(), 40);
+    let sim = ArenaSimulator::new(vec![task.clone()]);
+    let jobs = jobs(&[task.spec()], Some(1), 0);
     let setup = RunSetup {
+        simulator: &sim,
         policy_dir: std::path::Path::new("no/such/policy"),
         program: None,
         mode: Mode::Baseline,

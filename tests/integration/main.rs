@@ -9,3 +9,22 @@ mod hostile;
 mod programs;
 mod sandbox;
 mod versions;
+
+/// The arena through the loop's seams, as the loop sees it.
+pub(crate) mod seams {
+    use hymes_arena::{ArenaSimulator, Task};
+    use hymes_env::{Perception, PerceptionConfig, SimulatedDetector};
+    use hymes_runtime::types::Observation;
+
+    /// o_1 of `task` at `seed`: the environment's proprioception and what the default simulated
+    /// detector reports of the first camera view (nothing not yet seen).
+    pub(crate) fn first_observation(task: &Task, seed: u64) -> Observation {
+        let (env, _) = ArenaSimulator::new(vec![task.clone()])
+            .start(&task.spec(), seed)
+            .unwrap();
+        let env: &dyn hymes_env::Environment = &env;
+        let percept =
+            SimulatedDetector::new(PerceptionConfig::default(), seed).perceive(0, &env.camera());
+        hymes_loop::convert::observation(env.step_index(), env.time_s(), &env.proprio(), &percept)
+    }
+}

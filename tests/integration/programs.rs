@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use hymes_arena::{Arena, Item, Task, TaskKind, registry};
 use hymes_loop::record::Mode;
-use hymes_loop::{Actor, Finished, Job, LoopConfig, RunSetup, convert, jobs, run};
+use hymes_loop::{Actor, Finished, Job, LoopConfig, RunSetup, jobs, run};
 use hymes_runtime::types::{Constraint, Memory, Observation, Target, TermKind, Value, Vec3};
 use hymes_runtime::{Program, Sandbox};
 use hymes_tests::fixtures;
@@ -124,7 +124,7 @@ fn binding_for(task: &Task, key: &str) -> &'static str {
 
 fn assert_init(task: &Task, seed: u64, program: &mut Program, label: &str) -> Memory {
     let arena = Arena::new(task, seed);
-    let obs = convert::observation(&arena.program_observation());
+    let obs = crate::seams::first_observation(task, seed);
     let memory = program
         .init(&task.instruction, &obs)
         .cloned()
@@ -187,7 +187,7 @@ fn every_program_plans_the_arenas_stages_and_binds_what_must_be_remembered() {
 #[test]
 fn programs_refuse_instructions_of_other_families() {
     let task = Task::by_id("transfer-butter-cheese-plate").unwrap();
-    let obs = convert::observation(&Arena::new(&task, 0).program_observation());
+    let obs = crate::seams::first_observation(&task, 0);
     for family in ["counting", "microwave", "observe-pick", "put-back"] {
         let mut program = load(family, false);
         assert!(
@@ -342,12 +342,14 @@ fn judge_episode(task: &Task, f: &Finished) -> Vec<String> {
 /// `jobs` run by the loop with `program` steering and the arena's expert moving the arm, in job
 /// order.
 pub(crate) fn expert_episodes(
+    simulator: &dyn hymes_env::Simulator,
     program: &Program,
     jobs: &[Job],
     config: &LoopConfig,
 ) -> Vec<Finished> {
     let policy_dir = hymes_policy::arena_policy_dir();
     let setup = RunSetup {
+        simulator,
         policy_dir: &policy_dir,
         program: Some(program),
         mode: Mode::Hymes,
@@ -382,12 +384,14 @@ fn programs_run_by_the_loop_with_the_expert_follow_its_stages_and_steer_where_it
             .filter(|t| family(t) == name)
             .cloned()
             .collect();
-        let jobs = jobs(&mine, Some(EXPERT_EPISODES), 0);
-        let finished = expert_episodes(&program, &jobs, &config);
+        let sim = hymes_arena::ArenaSimulator::new(mine.clone());
+        let specs: Vec<_> = mine.iter().map(Task::spec).collect();
+        let jobs = jobs(&specs, Some(EXPERT_EPISODES), 0);
+        let finished = expert_episodes(&sim, &program, &jobs, &config);
         assert_eq!(finished.len(), jobs.len());
         for f in &finished {
             episodes += 1;
-            let task = &jobs[f.meta.index as usize].task;
+            let task = sim.task(&jobs[f.meta.index as usize].task.id).unwrap();
             for why in judge_episode(task, f) {
                 failures.push(format!("{} seed {}: {why}", task.id, f.meta.seed));
             }

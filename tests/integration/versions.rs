@@ -133,11 +133,13 @@ fn sending_only_what_changed_gives_the_same_episodes_as_sending_everything() {
         .take(2)
         .collect();
     assert_eq!(tasks.len(), 2);
-    let jobs = jobs(&tasks, Some(2), 0);
+    let sim = hymes_arena::ArenaSimulator::new(tasks.clone());
+    let specs: Vec<_> = tasks.iter().map(hymes_arena::Task::spec).collect();
+    let jobs = jobs(&specs, Some(2), 0);
     let bytes = fixtures().bytes("counting");
     let episodes = |limits: Limits| {
         let program: Program = Sandbox::new(limits).unwrap().load(&bytes).unwrap();
-        expert_episodes(&program, &jobs, &config)
+        expert_episodes(&sim, &program, &jobs, &config)
     };
     let kept = episodes(relaxed());
     let resent = episodes(Limits {

@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use hymes_arena::{Item, Task, TaskKind, registry};
+use hymes_arena::{ArenaSimulator, Category, Item, Task, TaskKind, registry};
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
 use hymes_loop::{Actor, Finished, LoopConfig, PaceConfig, RunSetup, Sources, jobs};
 use hymes_runtime::{Limits, Program, Sandbox};
@@ -63,6 +63,10 @@ pub struct Common {
     /// Which PACE evidence counts.
     #[arg(long, value_enum, default_value_t = PaceSources::Both)]
     pace: PaceSources,
+    /// Keypoint noise of the simulated detector, metres (standard deviation per axis; 0 turns it
+    /// off).
+    #[arg(long, default_value_t = hymes_loop::PerceptionConfig::default().noise_m)]
+    keypoint_noise: f64,
     /// Let the arena's scripted expert move the arm instead of the policy (tests programs).
     #[arg(long)]
     expert: bool,
@@ -241,6 +245,10 @@ fn config(common: &Common, record: bool, frame_every: Option<u32>) -> LoopConfig
             sources: common.pace.into(),
             ..PaceConfig::default()
         },
+        perception: hymes_loop::PerceptionConfig {
+            noise_m: common.keypoint_noise,
+            ..hymes_loop::PerceptionConfig::default()
+        },
         workers: common.workers,
         record_steps: record,
         frame_every,
@@ -289,6 +297,7 @@ fn score<'a>(outcomes: impl IntoIterator<Item = &'a EpisodeOutcome>) -> Score {
 
 #[derive(Debug, Serialize)]
 struct RunReport<'a> {
+    protocol: hymes_loop::Protocol,
     task: &'a str,
     mode: Mode,
     program: Option<&'a Identity>,
@@ -341,9 +350,11 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         ),
         None => None,
     };
-    let jobs = jobs(std::slice::from_ref(&task), args.episodes, args.seed);
+    let simulator = ArenaSimulator::new(vec![task.clone()]);
+    let jobs = jobs(&[task.spec()], args.episodes, args.seed);
     let bar = progress(jobs.len(), args.common.quiet, mode.as_str());
     let setup = RunSetup {
+        simulator: &simulator,
         policy_dir: &policy_dir,
         program: loaded.as_ref().map(|l| &l.program),
         mode,
@@ -409,7 +420,22 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         }
     }
     if let Some(path) = &args.report {
+        let n = args.episodes.unwrap_or(task.episodes);
+        let protocol = hymes_loop::Protocol::new(
+            &config,
+            setup.actor,
+            vec![hymes_loop::TaskProtocol {
+                id: task.id.clone(),
+                category: task.category.as_str().into(),
+                episodes: n,
+                seeds: [args.seed, args.seed + u64::from(n.max(1)) - 1],
+                step_limit: task.step_limit,
+                policy: policy.clone(),
+                program: loaded.as_ref().map(|l| l.identity.clone()),
+            }],
+        );
         let report = RunReport {
+            protocol,
             task: &task.id,
             mode,
             program: loaded.as_ref().map(|l| &l.identity),
@@ -463,15 +489,20 @@ fn run_arm(
     } else {
         Actor::Policy
     };
-    let all = jobs(tasks, episodes, seed);
+    let simulator = ArenaSimulator::new(tasks.to_vec());
+    let specs: Vec<_> = tasks.iter().map(Task::spec).collect();
+    let all = jobs(&specs, episodes, seed);
     let bar = progress(all.len(), common.quiet, &arm.label);
     let mut outcomes = Vec::with_capacity(all.len());
     // One loop run per (program family, policy): every episode of a run shares one loaded
     // program and one policy, each task its own fine-tuned policy.
     let mut groups: Vec<(&'static str, PathBuf, Vec<hymes_loop::Job>)> = Vec::new();
     for job in &all {
-        let fam = family(&job.task);
-        let dir = policy_for(&job.task, common.policy.as_deref());
+        let task = simulator
+            .task(&job.task.id)
+            .with_context(|| format!("no task {:?}", job.task.id))?;
+        let fam = family(task);
+        let dir = policy_for(task, common.policy.as_deref());
         match groups.iter_mut().find(|(f, d, _)| *f == fam && *d == dir) {
             Some((_, _, g)) => g.push(job.clone()),
             None => groups.push((fam, dir, vec![job.clone()])),
@@ -491,6 +522,7 @@ fn run_arm(
             }
         };
         let setup = RunSetup {
+            simulator: &simulator,
             policy_dir,
             program,
             mode: arm.mode,
@@ -526,11 +558,30 @@ struct Overall {
     hymes: Score,
 }
 
+/// The real-robot analogue tasks: their own table, never pooled into `overall`.
+#[derive(Debug, Serialize)]
+struct RealTable {
+    rows: Vec<Row>,
+    overall: Overall,
+}
+
 #[derive(Debug, Serialize)]
 struct Table {
+    /// The simulated memory tasks (the paper's 12 tasks, 160 episodes in its protocol).
     rows: Vec<Row>,
     categories: Vec<CategoryRow>,
+    /// Over the simulated tasks' episodes only.
     overall: Overall,
+    /// The real-robot analogues, when the run had any.
+    real: Option<RealTable>,
+}
+
+/// A bench report: how it was made, then its table.
+#[derive(Debug, Serialize)]
+struct BenchReport<'a> {
+    protocol: &'a hymes_loop::Protocol,
+    #[serde(flatten)]
+    table: &'a Table,
 }
 
 fn table(tasks: &[Task], baseline: &[EpisodeOutcome], hymes: &[EpisodeOutcome]) -> Table {
@@ -538,21 +589,21 @@ fn table(tasks: &[Task], baseline: &[EpisodeOutcome], hymes: &[EpisodeOutcome]) 
         let picked: Vec<&EpisodeOutcome> = outcomes.iter().filter(|o| pred(o)).collect();
         (picked.len(), score(picked))
     };
-    let rows = tasks
-        .iter()
-        .map(|t| {
-            let (n, b) = of(baseline, &|o| o.task == t.id);
-            let (_, h) = of(hymes, &|o| o.task == t.id);
-            Row {
-                task: t.id.clone(),
-                category: t.category.as_str().into(),
-                episodes: n,
-                baseline: b,
-                hymes: h,
-            }
-        })
-        .collect();
-    let mut categories: Vec<&str> = tasks.iter().map(|t| t.category.as_str()).collect();
+    let is_real = |category: &str| category == Category::Real.as_str();
+    let row = |t: &Task| {
+        let (n, b) = of(baseline, &|o| o.task == t.id);
+        let (_, h) = of(hymes, &|o| o.task == t.id);
+        Row {
+            task: t.id.clone(),
+            category: t.category.as_str().into(),
+            episodes: n,
+            baseline: b,
+            hymes: h,
+        }
+    };
+    let (real, sim): (Vec<&Task>, Vec<&Task>) =
+        tasks.iter().partition(|t| t.category == Category::Real);
+    let mut categories: Vec<&str> = sim.iter().map(|t| t.category.as_str()).collect();
     categories.dedup();
     let categories = categories
         .into_iter()
@@ -563,60 +614,98 @@ fn table(tasks: &[Task], baseline: &[EpisodeOutcome], hymes: &[EpisodeOutcome]) 
         })
         .collect();
     Table {
-        rows,
+        rows: sim.iter().map(|t| row(t)).collect(),
         categories,
         overall: Overall {
-            baseline: score(baseline),
-            hymes: score(hymes),
+            baseline: of(baseline, &|o| !is_real(&o.category)).1,
+            hymes: of(hymes, &|o| !is_real(&o.category)).1,
         },
+        real: (!real.is_empty()).then(|| RealTable {
+            rows: real.iter().map(|t| row(t)).collect(),
+            overall: Overall {
+                baseline: of(baseline, &|o| is_real(&o.category)).1,
+                hymes: of(hymes, &|o| is_real(&o.category)).1,
+            },
+        }),
     }
 }
 
 fn print_table(t: &Table, left: &str, right: &str) {
     let pct = |x: f64| format!("{:5.1}", 100.0 * x);
-    println!(
-        "{:<40} {:<13} {:>4}   {:^13}   {:^13}",
-        "task", "category", "eps", left, right
-    );
-    println!(
-        "{:<40} {:<13} {:>4}   {:>5}  {:>5}   {:>5}  {:>5}",
-        "", "", "", "CSR", "TSR", "CSR", "TSR"
-    );
-    for r in &t.rows {
+    let line = |name: &str, category: &str, eps: String, b: &Score, h: &Score| {
         println!(
             "{:<40} {:<13} {:>4}   {}  {}   {}  {}",
-            r.task,
-            r.category,
-            r.episodes,
-            pct(r.baseline.csr),
-            pct(r.baseline.tsr),
-            pct(r.hymes.csr),
-            pct(r.hymes.tsr)
+            name,
+            category,
+            eps,
+            pct(b.csr),
+            pct(b.tsr),
+            pct(h.csr),
+            pct(h.tsr)
         );
-    }
-    println!();
-    for c in &t.categories {
+    };
+    let header = || {
         println!(
-            "{:<40} {:<13} {:>4}   {}  {}   {}  {}",
-            format!("[{}]", c.category),
+            "{:<40} {:<13} {:>4}   {:^13}   {:^13}",
+            "task", "category", "eps", left, right
+        );
+        println!(
+            "{:<40} {:<13} {:>4}   {:>5}  {:>5}   {:>5}  {:>5}",
+            "", "", "", "CSR", "TSR", "CSR", "TSR"
+        );
+    };
+    if !t.rows.is_empty() {
+        header();
+        for r in &t.rows {
+            line(
+                &r.task,
+                &r.category,
+                r.episodes.to_string(),
+                &r.baseline,
+                &r.hymes,
+            );
+        }
+        println!();
+        for c in &t.categories {
+            line(
+                &format!("[{}]", c.category),
+                "",
+                String::new(),
+                &c.baseline,
+                &c.hymes,
+            );
+        }
+        let n: usize = t.rows.iter().map(|r| r.episodes).sum();
+        line(
+            "[overall]",
             "",
-            "",
-            pct(c.baseline.csr),
-            pct(c.baseline.tsr),
-            pct(c.hymes.csr),
-            pct(c.hymes.tsr)
+            n.to_string(),
+            &t.overall.baseline,
+            &t.overall.hymes,
         );
     }
-    println!(
-        "{:<40} {:<13} {:>4}   {}  {}   {}  {}",
-        "[overall]",
-        "",
-        t.rows.iter().map(|r| r.episodes).sum::<usize>(),
-        pct(t.overall.baseline.csr),
-        pct(t.overall.baseline.tsr),
-        pct(t.overall.hymes.csr),
-        pct(t.overall.hymes.tsr)
-    );
+    if let Some(real) = &t.real {
+        println!();
+        println!("real-robot analogues (not part of the overall row):");
+        header();
+        for r in &real.rows {
+            line(
+                &r.task,
+                &r.category,
+                r.episodes.to_string(),
+                &r.baseline,
+                &r.hymes,
+            );
+        }
+        let n: usize = real.rows.iter().map(|r| r.episodes).sum();
+        line(
+            "[real]",
+            "",
+            n.to_string(),
+            &real.overall.baseline,
+            &real.overall.hymes,
+        );
+    }
 }
 
 /// The tasks of the generalisation table: counts 3 and 4 of every counting task and of the
@@ -738,7 +827,18 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
             started.elapsed().as_secs_f64()
         );
         if let Some(path) = &args.report {
-            write_json(path, &serde_json::json!({ "ablation": rows }))?;
+            let protocol = bench_protocol(
+                &tasks,
+                args.episodes,
+                args.seed,
+                &programs,
+                "",
+                &args.common,
+            )?;
+            write_json(
+                path,
+                &serde_json::json!({ "protocol": protocol, "ablation": rows }),
+            )?;
         }
         return Ok(ExitCode::SUCCESS);
     }
@@ -770,7 +870,21 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         args.seed
     );
     if let Some(path) = &args.report {
-        write_json(path, &t)?;
+        let protocol = bench_protocol(
+            &tasks,
+            args.episodes,
+            args.seed,
+            &programs,
+            "",
+            &args.common,
+        )?;
+        write_json(
+            path,
+            &BenchReport {
+                protocol: &protocol,
+                table: &t,
+            },
+        )?;
         println!("report: {}", path.display());
     }
     let chart = args.chart.clone().unwrap_or_else(|| match &args.report {
@@ -781,6 +895,43 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         .with_context(|| format!("cannot draw {}", chart.display()))?;
     println!("chart: {}", chart.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// The protocol of a bench or run over `tasks` (rule 6): seeds, episodes, step limits, policy and
+/// program digests per task, and the loop's settings.
+fn bench_protocol(
+    tasks: &[Task],
+    episodes: Option<u32>,
+    seed: u64,
+    programs: &BTreeMap<String, Loaded>,
+    variant: &str,
+    common: &Common,
+) -> Result<hymes_loop::Protocol> {
+    let mut out = Vec::with_capacity(tasks.len());
+    for t in tasks {
+        let n = episodes.unwrap_or(t.episodes);
+        out.push(hymes_loop::TaskProtocol {
+            id: t.id.clone(),
+            category: t.category.as_str().into(),
+            episodes: n,
+            seeds: [seed, seed + u64::from(n.max(1)) - 1],
+            step_limit: t.step_limit,
+            policy: policy_identity(&policy_for(t, common.policy.as_deref()))?,
+            program: programs
+                .get(&format!("{}{variant}", family(t)))
+                .map(|l| l.identity.clone()),
+        });
+    }
+    let actor = if common.expert {
+        Actor::Expert
+    } else {
+        Actor::Policy
+    };
+    Ok(hymes_loop::Protocol::new(
+        &config(common, false, None),
+        actor,
+        out,
+    ))
 }
 
 /// Six tasks for the ablation, as the paper's Table 3 uses six: two transfers, two counting, one
@@ -807,11 +958,20 @@ impl Table {
         self.categories
             .iter()
             .map(|c| (c.category.clone(), c.baseline.tsr, c.hymes.tsr))
-            .chain([(
-                "overall".to_string(),
-                self.overall.baseline.tsr,
-                self.overall.hymes.tsr,
-            )])
+            .chain((!self.rows.is_empty()).then(|| {
+                (
+                    "overall".to_string(),
+                    self.overall.baseline.tsr,
+                    self.overall.hymes.tsr,
+                )
+            }))
+            .chain(self.real.as_ref().map(|r| {
+                (
+                    "real".to_string(),
+                    r.overall.baseline.tsr,
+                    r.overall.hymes.tsr,
+                )
+            }))
             .collect()
     }
 }

@@ -23,7 +23,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use hymes_arena::{Task, registry};
+use hymes_arena::{ArenaSimulator, Task, registry};
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode};
 use hymes_loop::{Actor, Job, LoopConfig, RunSetup, jobs};
 use hymes_runtime::{Limits, Program, Sandbox};
@@ -454,7 +454,9 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
         workers: args.workers,
         ..LoopConfig::default()
     };
-    let all = jobs(&tasks, args.episodes, args.seed);
+    let simulator = ArenaSimulator::new(tasks.clone());
+    let specs: Vec<_> = tasks.iter().map(Task::spec).collect();
+    let all = jobs(&specs, args.episodes, args.seed);
     let shard = args.shard.unwrap_or(Shard { index: 1, count: 1 });
     let mine = shard_jobs(&all, base.batch, shard);
     let actor = if args.expert {
@@ -469,7 +471,10 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
         // One loop run per policy, jobs in their order.
         let mut groups: Vec<(std::path::PathBuf, Vec<Job>)> = Vec::new();
         for job in jobs {
-            let dir = policy_of(&job.task);
+            let task = simulator
+                .task(&job.task.id)
+                .with_context(|| format!("no task {:?}", job.task.id))?;
+            let dir = policy_of(task);
             match groups.iter_mut().find(|(d, _)| *d == dir) {
                 Some((_, g)) => g.push(job.clone()),
                 None => groups.push((dir, vec![job.clone()])),
@@ -478,6 +483,7 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
         let mut outcomes = Vec::with_capacity(jobs.len());
         for (dir, group) in &groups {
             let setup = RunSetup {
+                simulator: &simulator,
                 policy_dir: dir,
                 program: Some(program),
                 mode: Mode::Hymes,
@@ -1027,7 +1033,7 @@ mod tests {
 
     #[test]
     fn shards_partition_the_jobs_by_whole_blocks() {
-        let tasks: Vec<Task> = registry().into_iter().take(3).collect();
+        let tasks: Vec<_> = registry().iter().take(3).map(Task::spec).collect();
         let all = jobs(&tasks, Some(20), 3);
         for n in 1..=5 {
             let mut seen: Vec<u32> = Vec::new();

@@ -91,7 +91,6 @@ impl LoopConfig {
                     false_positive: f64::NAN,
                     false_negative: f64::NAN,
                     latency_steps: 0,
-                    ..VlmErrorModel::default()
                 },
             },
             keypoint_noise_m: self.perception.noise_m,

@@ -27,7 +27,12 @@ pub fn keypoint(k: &EnvKeypoint) -> Keypoint {
 }
 
 /// WIT `observation`: the robot's proprioception and what perception reports, nothing else.
-pub fn observation(step: u32, time_s: f64, proprio_now: &EnvProprio, percept: &Percept) -> Observation {
+pub fn observation(
+    step: u32,
+    time_s: f64,
+    proprio_now: &EnvProprio,
+    percept: &Percept,
+) -> Observation {
     Observation {
         step,
         time_s,
@@ -64,7 +69,10 @@ mod tests {
         assert_eq!(w.keypoints.len(), 1);
         let k = &w.keypoints[0];
         assert_eq!(k.name, "plate 1");
-        assert_eq!([k.position.x, k.position.y, k.position.z], [0.21, 0.1, 0.02]);
+        assert_eq!(
+            [k.position.x, k.position.y, k.position.z],
+            [0.21, 0.1, 0.02]
+        );
         assert!(!k.visible);
         assert_eq!(k.confidence, 0.4);
         assert_eq!(w.cue.as_deref(), Some("3"));

@@ -426,7 +426,11 @@ impl Slot {
         active: u32,
         stage: &wit::Stage,
         setup: RunSetup<'_>,
-    ) -> (Vec<crate::VlmAnswer>, Option<wit::VlmVerdict>, Option<String>) {
+    ) -> (
+        Vec<crate::VlmAnswer>,
+        Option<wit::VlmVerdict>,
+        Option<String>,
+    ) {
         let step = self.control_step;
         let Some(vlm) = self.judge.vlm.as_mut() else {
             return (Vec::new(), None, None);
@@ -517,13 +521,15 @@ impl Slot {
         );
         self.note_cost();
         let query_record = |query: Option<crate::stage_switch::Query>| {
-            query.zip(evidence.clone()).map(|(q, evidence)| QueryRecord {
-                evidence,
-                judgment: q.judgment,
-                vlm_asked: asked.clone(),
-                vlm_answers: answers.clone(),
-                decision: q.decision,
-            })
+            query
+                .zip(evidence.clone())
+                .map(|(q, evidence)| QueryRecord {
+                    evidence,
+                    judgment: q.judgment,
+                    vlm_asked: asked.clone(),
+                    vlm_answers: answers.clone(),
+                    decision: q.decision,
+                })
         };
         match switched {
             Ok(s) => {

@@ -26,6 +26,7 @@ mod episode;
 mod ground;
 mod openai;
 mod pace;
+pub mod protocol;
 pub mod record;
 mod replay;
 mod run;
@@ -35,17 +36,18 @@ mod vlm;
 mod worker;
 
 pub use config::{Actor, LoopConfig, VlmBackend};
+pub use ground::{GroundError, ground};
 pub use hymes_env::{
     ActionSpace, CameraView, EnvError, Environment, Keypoint, Percept, Perception,
     PerceptionConfig, Scorer, SimulatedDetector, Simulator, SimulatorEpisode, TaskSpec, VlmTruth,
 };
-pub use run::{Finished, Job, LoopError, RunSetup, blocks, jobs, run};
-pub use ground::{GroundError, ground};
 pub use openai::{OpenAiConfig, OpenAiVlm, parse_verdict, request_body};
 pub use pace::{Evidence as PaceEvidence, Pace, PaceConfig, PaceDecision, Sources, Vote};
+pub use protocol::{Protocol, TaskProtocol, VlmProtocol};
 pub use replay::{
     ActiveStage, Divergence, ReplayError, ReplayReport, Start, Transition, replay, replay_from,
 };
+pub use run::{Finished, Job, LoopError, RunSetup, blocks, jobs, run};
 pub use trace::{
     RecordedEpisode, Recovered, Trace, TraceError, TraceReader, TraceSummary, TraceWriter,
 };

@@ -57,7 +57,9 @@ pub struct Finished {
 pub enum LoopError {
     #[error("cannot load the policy from {dir}: {message}")]
     Policy { dir: PathBuf, message: String },
-    #[error("the policy's actions ({dim} numbers a row) do not fit the environment's {space} ({expected})")]
+    #[error(
+        "the policy's actions ({dim} numbers a row) do not fit the environment's {space} ({expected})"
+    )]
     ActionSpace {
         dim: usize,
         space: String,

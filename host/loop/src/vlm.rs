@@ -87,8 +87,12 @@ impl Vlm for SimulatedVlm {
         // Draw at ask time so answers do not depend on when the loop polls.
         let flip: f64 = self.rng.random();
         let (done, note) = match query.truth {
-            VlmTruth::Visible { done: true } => (Some(flip >= self.model.false_negative), "simulated"),
-            VlmTruth::Visible { done: false } => (Some(flip < self.model.false_positive), "simulated"),
+            VlmTruth::Visible { done: true } => {
+                (Some(flip >= self.model.false_negative), "simulated")
+            }
+            VlmTruth::Visible { done: false } => {
+                (Some(flip < self.model.false_positive), "simulated")
+            }
             VlmTruth::Occluded => (None, "simulated VLM: the stage's object is out of view"),
             VlmTruth::Unknown => (None, "simulated VLM has no ground truth for this question"),
         };

@@ -77,7 +77,7 @@ fn query(step: u32) -> VlmQuery {
         stage: 2,
         question: "Is the butter on plate 2?".into(),
         frames: vec![vec![0x89, b'P', b'N', b'G'], vec![1, 2, 3]],
-        truth: None,
+        truth: hymes_loop::VlmTruth::Unknown,
     }
 }
 

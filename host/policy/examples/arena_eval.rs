@@ -86,6 +86,8 @@ fn holds(check: &Check, truth: &GroundTruth) -> bool {
         Check::PressesExactly(n) => truth.presses == *n,
         Check::Opened(h) => rail(h) >= 0.8,
         Check::Shut(h) => rail(h) <= 0.1,
+        // Only the button's goal uses it, never a stage this example scores.
+        Check::AtRest { .. } => false,
         Check::Untouched(i, p) => {
             !held(i)
                 && item(i).is_some_and(|t| {

@@ -60,22 +60,19 @@ fn record(program: &mut Program, run: &RunMeta) -> RecordedEpisode {
         };
         let verdict = stage.verify.question.as_deref().map(|q| (q, z < 0.01));
         let evidence = evidence(i, z, verdict);
-        let judgment = program.verify(&evidence).expect("verify");
-        let decision = pace.judge(
-            memory.active,
-            stage.verify.k,
-            stage.verify.w,
-            PaceEvidence {
-                program_done: judgment.done,
-                proprio: judgment.proprio,
-                vlm: evidence.vlm.as_ref().map(|v| v.done),
-            },
-        );
         let obs = observation(i + 1, z);
-        let next = program
-            .update(decision.event, &obs)
-            .expect("update")
-            .clone();
+        let switched = crate::stage_switch::stage_switch(
+            program,
+            &mut pace,
+            memory.active,
+            &stage,
+            Some(&evidence),
+            &obs,
+        )
+        .expect("verify and update");
+        let next = switched.next;
+        let query = switched.query.expect("a query");
+        let (judgment, decision) = (query.judgment, query.decision);
         let mut s = step(i, &memory, &next, z);
         s.event = decision.event;
         s.observation = obs;
@@ -165,12 +162,27 @@ fn a_program_that_never_advances_differs_at_the_first_recorded_event() {
 
 #[test]
 fn a_verdict_about_another_question_is_dropped() {
+    use crate::stage_switch::evidence_for;
+    let mut program = load("counting", relaxed());
+    let meta = episode_meta(0);
+    let memory = program
+        .init(&meta.instruction, &meta.first_observation)
+        .expect("init")
+        .clone();
+    let mut stage = memory.plan[0].clone();
+    let asking = |stage: &mut hymes_runtime::types::Stage, q: Option<&str>| {
+        stage.verify.question = q.map(str::to_string);
+        stage.clone()
+    };
     let recorded = evidence(3, 0.02, Some((QUESTION, true)));
-    assert_eq!(evidence_for(&recorded, Some(QUESTION)), recorded);
-    assert_eq!(evidence_for(&recorded, Some("Is the jar open?")).vlm, None);
-    assert_eq!(evidence_for(&recorded, None).vlm, None);
+    let same = asking(&mut stage, Some(QUESTION));
+    assert_eq!(evidence_for(&same, recorded.clone()), recorded);
+    let other = asking(&mut stage, Some("Is the jar open?"));
+    assert_eq!(evidence_for(&other, recorded.clone()).vlm, None);
+    let none = asking(&mut stage, None);
+    assert_eq!(evidence_for(&none, recorded.clone()).vlm, None);
     let unanswered = evidence(3, 0.02, None);
-    assert_eq!(evidence_for(&unanswered, Some(QUESTION)), unanswered);
+    assert_eq!(evidence_for(&same, unanswered.clone()), unanswered);
 }
 
 #[test]
