@@ -153,11 +153,7 @@ fn episode(program: &mut Program, run: &RunMeta, index: u32) -> (EpisodeMeta, Ve
             memory.active,
             stage.verify.k,
             stage.verify.w,
-            PaceEvidence {
-                program_done: judgment.done,
-                proprio: judgment.proprio,
-                vlm: evidence.vlm.as_ref().map(|v| v.done),
-            },
+            PaceEvidence::of_query(&stage.verify, judgment.done, &evidence),
         );
         let obs = observation(i + 1, z);
         let next = program.update(decision.event, &obs).unwrap().clone();

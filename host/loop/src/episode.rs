@@ -18,6 +18,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 
 use hymes_arena::{Arena, Expert, Task};
+use hymes_env::VlmTruth;
 use hymes_policy::constraint as native;
 use hymes_policy::{
     ActionAdapter, AdaptiveSchedule, Episode, Guidance, GuidanceOptions, GuidedSampler,
@@ -143,6 +144,7 @@ impl LoopConfig {
                     false_positive: f64::NAN,
                     false_negative: f64::NAN,
                     latency_steps: 0,
+                    ..VlmErrorModel::default()
                 },
             },
             keypoint_noise_m: self.keypoint_noise_m,
@@ -800,7 +802,7 @@ impl Slot {
                         a.done.map(|done| wit::VlmVerdict {
                             question: a.question.clone(),
                             done,
-                            confidence: 1.0,
+                            confidence: a.confidence,
                         })
                     });
                 if let Some(question) = &stage.verify.question
@@ -813,7 +815,8 @@ impl Slot {
                         .iter()
                         .zip(self.arena.stage_progress())
                         .find(|(s, _)| s.name == stage.name)
-                        .map(|(_, done)| done);
+                        // Not yet what a camera could see (rule 5): the scorer's vlm_truth will be.
+                        .map_or(VlmTruth::Unknown, |(_, done)| VlmTruth::Visible { done });
                     let frames = match &setup.config.vlm {
                         VlmBackend::OpenAi(_) => {
                             if let Ok(png) = self.arena.render().to_png() {
@@ -859,11 +862,7 @@ impl Slot {
                     active,
                     stage.verify.k,
                     stage.verify.w,
-                    PaceEvidence {
-                        program_done: judgment.done,
-                        proprio: judgment.proprio,
-                        vlm: evidence.vlm.as_ref().map(|v| v.done),
-                    },
+                    PaceEvidence::of_query(&stage.verify, judgment.done, &evidence),
                 );
                 event = decision.event;
                 record.query = Some(QueryRecord {

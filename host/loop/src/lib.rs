@@ -5,15 +5,21 @@
 //! that are the host's own:
 //!
 //! - [`Vote`] and [`Pace`]: Proprioception-And-Completion-driven stagE-switching. Each periodic
-//!   query yields a judgment d_r = e_prop OR e_vlm (eq. 10); the stage event fires when at least k
-//!   of the last w judgments agree (eq. 11); the vote resets when the stage advances.
-//! - [`Vlm`] backends: [`SimulatedVlm`] reads the arena's ground truth through a seeded error model
-//!   (false positives, false negatives, latency). Answers arrive later than questions: the control
-//!   loop never waits for a VLM. [`OpenAiVlm`] asks an OpenAI-compatible chat-completions server
-//!   (vLLM, llama.cpp, Ollama) on a worker thread.
+//!   query yields a judgment d_r (eq. 10) under the enabled [`Sources`]: with all of them
+//!   (proprio, perception, vision; the default) the program's own d_r, otherwise the host's from
+//!   exactly the enabled ones ([`rule_evidence`] splits a stage's rule into proprio and
+//!   perception parts). The stage event fires when at least k of the last w judgments agree
+//!   (eq. 11; 3 of 5 by default); the vote resets when the stage advances.
+//! - [`Vlm`] backends: [`SimulatedVlm`] answers from what a camera could see when asked (the
+//!   scorer's `VlmTruth`) through a seeded error model: time-correlated false positives and
+//!   negatives, low-confidence guesses about occluded stages, a confidence on every answer,
+//!   latency. Answers arrive later than questions: the control loop never waits for a VLM.
+//!   [`OpenAiVlm`] asks an OpenAI-compatible chat-completions server (vLLM, llama.cpp, Ollama)
+//!   on a worker thread. [`VlmBackend`] parses `--vlm` (`simulated`, `none`, `openai:<url>`).
 //! - [`convert`]: the arena's views as the interface's types; [`ground`]: a program's symbolic
 //!   constraint as the policy crate's numeric one (keypoints resolved to positions).
 
+mod choice;
 pub mod convert;
 pub mod episode;
 mod ground;
@@ -24,10 +30,14 @@ mod replay;
 pub mod trace;
 mod vlm;
 
+pub use choice::{VLM_API_KEY_VAR, VLM_MODEL_VAR, VlmChoiceError, VlmEnv};
 pub use episode::{Actor, Finished, Job, LoopConfig, LoopError, RunSetup, VlmBackend, jobs, run};
 pub use ground::{GroundError, ground};
 pub use openai::{OpenAiConfig, OpenAiVlm, parse_verdict, request_body};
-pub use pace::{Evidence as PaceEvidence, Pace, PaceConfig, PaceDecision, Sources, Vote};
+pub use pace::{
+    DEFAULT_K, DEFAULT_W, Evidence as PaceEvidence, Pace, PaceConfig, PaceDecision, RuleEvidence,
+    Source, Sources, SourcesError, Vote, judgment_under, rule_evidence,
+};
 pub use replay::{
     ActiveStage, Divergence, ReplayError, ReplayReport, Start, Transition, replay, replay_from,
 };

@@ -99,7 +99,7 @@ impl Vlm for OpenAiVlm {
             Err(TrySendError::Disconnected(q)) => (q, "VLM worker unavailable"),
         };
         // Answered (as "no answer") at the next poll.
-        self.refused.push(answer(query, 0, None, note.into()));
+        self.refused.push(answer(query, 0, None, 0.0, note.into()));
     }
 
     fn poll(&mut self, step: u32) -> Vec<VlmAnswer> {
@@ -117,22 +117,30 @@ impl Vlm for OpenAiVlm {
                     query,
                     step,
                     Some(done),
+                    confidence,
                     format!("vlm confidence {confidence:.2}"),
                 ),
-                Err(note) => answer(query, step, None, note),
+                Err(note) => answer(query, step, None, 0.0, note),
             });
         }
         out
     }
 }
 
-fn answer(q: VlmQuery, answered_step: u32, done: Option<bool>, note: String) -> VlmAnswer {
+fn answer(
+    q: VlmQuery,
+    answered_step: u32,
+    done: Option<bool>,
+    confidence: f32,
+    note: String,
+) -> VlmAnswer {
     VlmAnswer {
         asked_step: q.step,
         answered_step,
         stage: q.stage,
         question: q.question,
         done,
+        confidence,
         note,
     }
 }

@@ -229,11 +229,7 @@ fn walk(
                 current.active,
                 stage.verify.k,
                 stage.verify.w,
-                PaceEvidence {
-                    program_done: judgment.done,
-                    proprio: judgment.proprio,
-                    vlm: evidence.vlm.as_ref().map(|v| v.done),
-                },
+                PaceEvidence::of_query(&stage.verify, judgment.done, &evidence),
             );
             event = decision.event;
         }

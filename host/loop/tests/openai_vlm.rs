@@ -10,13 +10,14 @@ use std::sync::mpsc;
 use std::thread;
 use std::time::{Duration, Instant};
 
-use hymes_loop::{OpenAiConfig, OpenAiVlm, Vlm, VlmAnswer, VlmQuery};
+use hymes_loop::{OpenAiConfig, OpenAiVlm, Vlm, VlmAnswer, VlmBackend, VlmEnv, VlmQuery};
 
 /// One canned reply: (status, body, delay before replying).
 type Reply = (u16, String, Duration);
 
-/// Serve `replies` in order, one connection each; returns the base URL and the request bodies seen.
-fn serve(replies: Vec<Reply>) -> (String, mpsc::Receiver<String>) {
+/// Serve `replies` in order, one connection each; returns the base URL and the requests seen
+/// (head lines, body).
+fn serve(replies: Vec<Reply>) -> (String, mpsc::Receiver<(String, String)>) {
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();
     let url = format!("http://{}/v1", listener.local_addr().unwrap());
     let (seen, requests) = mpsc::channel();
@@ -30,11 +31,13 @@ fn serve(replies: Vec<Reply>) -> (String, mpsc::Receiver<String>) {
                 .unwrap();
             let mut reader = BufReader::new(stream);
             let mut length = 0;
+            let mut head = String::new();
             loop {
                 let mut line = String::new();
                 if reader.read_line(&mut line).unwrap_or(0) == 0 || line == "\r\n" {
                     break;
                 }
+                head.push_str(&line);
                 if let Some(v) = line.to_ascii_lowercase().strip_prefix("content-length:") {
                     length = v.trim().parse().unwrap_or(0);
                 }
@@ -43,7 +46,7 @@ fn serve(replies: Vec<Reply>) -> (String, mpsc::Receiver<String>) {
             if reader.read_exact(&mut request).is_err() {
                 continue;
             }
-            let _ = seen.send(String::from_utf8_lossy(&request).into_owned());
+            let _ = seen.send((head, String::from_utf8_lossy(&request).into_owned()));
             thread::sleep(delay);
             let mut stream = reader.into_inner();
             let head = format!(
@@ -77,12 +80,12 @@ fn query(step: u32) -> VlmQuery {
         stage: 2,
         question: "Is the butter on plate 2?".into(),
         frames: vec![vec![0x89, b'P', b'N', b'G'], vec![1, 2, 3]],
-        truth: None,
+        truth: hymes_env::VlmTruth::Unknown,
     }
 }
 
 /// Poll until an answer arrives (bounded).
-fn wait(vlm: &mut OpenAiVlm) -> VlmAnswer {
+fn wait(vlm: &mut dyn Vlm) -> VlmAnswer {
     let started = Instant::now();
     loop {
         if let Some(a) = vlm.poll(99).pop() {
@@ -115,7 +118,7 @@ fn a_good_answer_arrives_and_the_request_is_well_formed() {
     );
     let a = wait(&mut vlm);
     assert_eq!((a.asked_step, a.stage, a.done), (7, 2, Some(true)));
-    let body: serde_json::Value = serde_json::from_str(&requests.recv().unwrap()).unwrap();
+    let body: serde_json::Value = serde_json::from_str(&requests.recv().unwrap().1).unwrap();
     assert_eq!(body["temperature"], 0);
     assert_eq!(body["response_format"]["type"], "json_schema");
     let parts = body["messages"][1]["content"].as_array().unwrap();
@@ -211,5 +214,46 @@ fn a_full_queue_drops_the_query_at_once() {
         now.iter()
             .all(|a| a.done.is_none() && a.note.starts_with("VLM busy")),
         "{now:?}"
+    );
+}
+
+#[test]
+fn a_backend_parsed_from_openai_url_reaches_the_server_with_the_key_and_model() {
+    let (url, requests) = serve(vec![(
+        200,
+        chat(r#"{"done": false, "confidence": 0.35}"#),
+        Duration::ZERO,
+    )]);
+    let env = VlmEnv {
+        model: Some("test-model".into()),
+        api_key: Some("sekret-key".into()),
+    };
+    let backend = VlmBackend::parse(&format!("openai:{url}"), &env).unwrap();
+    assert_eq!(backend.to_string(), format!("openai:{url}"));
+    let mut vlm = backend.start(0).unwrap();
+    vlm.ask(query(4));
+    let a = wait(vlm.as_mut());
+    assert_eq!((a.asked_step, a.done), (4, Some(false)));
+    assert!((a.confidence - 0.35).abs() < 1e-6, "{}", a.confidence);
+    let (head, body) = requests.recv().unwrap();
+    let head = head.to_ascii_lowercase();
+    assert!(head.starts_with("post /v1/chat/completions "), "{head}");
+    assert!(
+        head.lines()
+            .any(|l| l.trim_end() == "authorization: bearer sekret-key"),
+        "{head}"
+    );
+    let body: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(body["model"], "test-model");
+    // Without a key, no authorization header.
+    let (url, requests) = serve(vec![(200, chat("yes"), Duration::ZERO)]);
+    let backend = VlmBackend::parse(&format!("openai:{url}"), &VlmEnv::default()).unwrap();
+    let mut vlm = backend.start(0).unwrap();
+    vlm.ask(query(1));
+    assert_eq!(wait(vlm.as_mut()).done, Some(true));
+    let (head, _) = requests.recv().unwrap();
+    assert!(
+        !head.to_ascii_lowercase().contains("authorization:"),
+        "{head}"
     );
 }

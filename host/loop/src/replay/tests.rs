@@ -65,11 +65,7 @@ fn record(program: &mut Program, run: &RunMeta) -> RecordedEpisode {
             memory.active,
             stage.verify.k,
             stage.verify.w,
-            PaceEvidence {
-                program_done: judgment.done,
-                proprio: judgment.proprio,
-                vlm: evidence.vlm.as_ref().map(|v| v.done),
-            },
+            PaceEvidence::of_query(&stage.verify, judgment.done, &evidence),
         );
         let obs = observation(i + 1, z);
         let next = program

@@ -176,6 +176,7 @@ pub(crate) fn step(control_step: u32, before: &Memory, after: &Memory, ee_z: f64
                 stage: before.active,
                 question: "Is the button pressed down right now?".into(),
                 done: None,
+                confidence: 0.0,
                 note: "simulated".into(),
             }],
             decision: PaceDecision {
