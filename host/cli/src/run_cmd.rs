@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use hymes_arena::{Item, Task, TaskKind, registry};
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
-use hymes_loop::{Actor, Finished, LoopConfig, PaceConfig, RunSetup, Sources, jobs};
+use hymes_loop::{Actor, Finished, LoopConfig, PaceConfig, RunSetup, Sources, VlmBackend, jobs};
 use hymes_runtime::{Limits, Program, Sandbox};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -60,9 +60,16 @@ pub struct Common {
     /// Refuse a program that is not an intact artifact signed by a key in this folder.
     #[arg(long)]
     trust: Option<PathBuf>,
-    /// Which PACE evidence counts.
-    #[arg(long, value_enum, default_value_t = PaceSources::Both)]
-    pace: PaceSources,
+    /// Which PACE evidence counts: all (proprio, perception and vision: the program's own
+    /// judgment), both (proprio + vision), proprio-only, vision-only, perception, or a comma
+    /// list of proprio, perception, vision.
+    #[arg(long, default_value_t = Sources::ALL)]
+    pace: Sources,
+    /// Where VLM verdicts come from: simulated, none, or openai:<url> (an OpenAI-compatible
+    /// server, e.g. openai:http://127.0.0.1:8080/v1; model from HYMES_VLM_MODEL, bearer key from
+    /// HYMES_VLM_API_KEY).
+    #[arg(long, default_value = "simulated")]
+    vlm: VlmBackend,
     /// Let the arena's scripted expert move the arm instead of the policy (tests programs).
     #[arg(long)]
     expert: bool,
@@ -72,23 +79,6 @@ pub struct Common {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum PaceSources {
-    Both,
-    ProprioOnly,
-    VisionOnly,
-}
-
-impl From<PaceSources> for Sources {
-    fn from(s: PaceSources) -> Sources {
-        match s {
-            PaceSources::Both => Sources::Both,
-            PaceSources::ProprioOnly => Sources::ProprioOnly,
-            PaceSources::VisionOnly => Sources::VisionOnly,
-        }
-    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -238,9 +228,10 @@ pub fn policy_identity(dir: &Path) -> Result<Identity> {
 fn config(common: &Common, record: bool, frame_every: Option<u32>) -> LoopConfig {
     LoopConfig {
         pace: PaceConfig {
-            sources: common.pace.into(),
+            sources: common.pace,
             ..PaceConfig::default()
         },
+        vlm: common.vlm.clone(),
         workers: common.workers,
         record_steps: record,
         frame_every,
@@ -699,10 +690,11 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     };
     if args.ablation {
         let arms = [
-            hymes("one-shot P(0)", "-draft", Sources::Both),
-            hymes("vision-only", "", Sources::VisionOnly),
-            hymes("proprio-only", "", Sources::ProprioOnly),
-            hymes("full", "", Sources::Both),
+            hymes("one-shot P(0)", "-draft", Sources::ALL),
+            hymes("vision-only", "", Sources::VISION_ONLY),
+            hymes("proprio-only", "", Sources::PROPRIO_ONLY),
+            hymes("both", "", Sources::BOTH),
+            hymes("full", "", Sources::ALL),
         ];
         let mut rows = Vec::new();
         for arm in &arms {
@@ -746,9 +738,9 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         label: "baseline".into(),
         mode: Mode::Baseline,
         variant: "",
-        sources: Sources::Both,
+        sources: Sources::ALL,
     })?;
-    let steered = run(&hymes("hymes", "", args.common.pace.into()))?;
+    let steered = run(&hymes("hymes", "", args.common.pace))?;
     let t = table(&tasks, &baseline, &steered);
     print_table(&t, "baseline", "HyMeS");
     let failures: Vec<&EpisodeOutcome> = steered.iter().filter(|o| o.failure.is_some()).collect();

@@ -25,7 +25,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use hymes_arena::{Task, registry};
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode};
-use hymes_loop::{Actor, Job, LoopConfig, RunSetup, jobs};
+use hymes_loop::{Actor, Job, LoopConfig, RunSetup, VlmBackend, jobs};
 use hymes_runtime::{Limits, Program, Sandbox};
 use serde::{Deserialize, Serialize};
 
@@ -73,6 +73,11 @@ pub struct ValidateArgs {
     /// Worker threads (default: one per core).
     #[arg(long, default_value_t = 0)]
     workers: usize,
+    /// Where VLM verdicts come from: simulated, none, or openai:<url> (an OpenAI-compatible
+    /// server; model from HYMES_VLM_MODEL, bearer key from HYMES_VLM_API_KEY). A real VLM is not
+    /// deterministic: the `determinism` check then compares answers that may differ.
+    #[arg(long, default_value = "simulated")]
+    vlm: VlmBackend,
     /// Bound on compiling the candidate, seconds: it compiles in a child process first, killed
     /// past this (a hostile component can make compiling hang or blow up).
     #[arg(long, default_value_t = 30.0, value_parser = parse_seconds)]
@@ -452,6 +457,7 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
 
     let base = LoopConfig {
         workers: args.workers,
+        vlm: args.vlm.clone(),
         ..LoopConfig::default()
     };
     let all = jobs(&tasks, args.episodes, args.seed);
