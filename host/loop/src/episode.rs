@@ -26,12 +26,12 @@ use hymes_runtime::types::{self as wit, Constraint, Evidence, Memory, Observatio
 use hymes_runtime::{Program, ProgramError};
 use sha2::{Digest, Sha256};
 
+use crate::Pace;
 use crate::config::{Actor, VlmBackend};
 use crate::record::{EpisodeMeta, EpisodeOutcome, Failure, Mode, QueryRecord, StepRecord};
 use crate::run::{Finished, Job, LoopError, RunSetup};
 use crate::stage_switch::{SwitchError, evidence_for, stage_switch};
 use crate::vlm::{Vlm, VlmQuery};
-use crate::{OpenAiVlm, Pace, SimulatedVlm};
 
 /// A sampled chunk, denormalised, with R on it and the lambda it was steered with.
 pub(crate) struct Sampled {
@@ -151,12 +151,9 @@ impl Slot {
             scorer: parts.scorer,
         };
         let observation = world.observe();
-        let vlm: Option<Box<dyn Vlm>> = match (&config.vlm, setup.mode) {
-            (_, Mode::Baseline) | (VlmBackend::None, _) => None,
-            (VlmBackend::Simulated(m), _) => {
-                Some(Box::new(SimulatedVlm::new(*m, stream_seed(job, "vlm"))))
-            }
-            (VlmBackend::OpenAi(c), _) => Some(Box::new(OpenAiVlm::new(c.clone()))),
+        let vlm: Option<Box<dyn Vlm>> = match setup.mode {
+            Mode::Baseline => None,
+            Mode::Hymes => config.vlm.start(stream_seed(job, "vlm")),
         };
         let meta = EpisodeMeta {
             index: job.index,
@@ -444,7 +441,7 @@ impl Slot {
                 a.done.map(|done| wit::VlmVerdict {
                     question: a.question.clone(),
                     done,
-                    confidence: 1.0,
+                    confidence: a.confidence,
                 })
             });
         let mut asked = None;

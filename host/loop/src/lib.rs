@@ -5,21 +5,27 @@
 //! that are the host's own:
 //!
 //! - [`Vote`] and [`Pace`]: Proprioception-And-Completion-driven stagE-switching. Each periodic
-//!   query yields a judgment d_r = e_prop OR e_vlm (eq. 10); the stage event fires when at least k
-//!   of the last w judgments agree (eq. 11); the vote resets when the stage advances.
+//!   query yields a judgment d_r (eq. 10) under the enabled [`Sources`]: with all of them
+//!   (proprio, perception, vision; the default) the program's own d_r, otherwise the host's from
+//!   exactly the enabled ones ([`rule_evidence`] splits a stage's rule into proprio and
+//!   perception parts). The stage event fires when at least k of the last w judgments agree
+//!   (eq. 11; 3 of 5 by default); the vote resets when the stage advances.
 //! - The seams (crate hymes-env, re-exported): the loop drives an [`Environment`], sees the world
 //!   through [`Perception`] and scores with a [`Scorer`] that nothing of the program's or the
 //!   policy's reaches; a [`Simulator`] starts each episode's environment and scorer. The loop does
 //!   not know which simulator (or robot) it runs.
 //! - `run` ([`run()`]: lockstep batches on worker threads), `episode` (one episode's control
 //!   step), `stage_switch` (verify -> vote -> update, shared with [`replay()`]).
-//! - [`Vlm`] backends: [`SimulatedVlm`] answers from what the scorer says a camera could see,
-//!   through a seeded error model (false positives, false negatives, latency). Answers arrive later than questions: the control
-//!   loop never waits for a VLM. [`OpenAiVlm`] asks an OpenAI-compatible chat-completions server
-//!   (vLLM, llama.cpp, Ollama) on a worker thread.
+//! - [`Vlm`] backends: [`SimulatedVlm`] answers from what a camera could see when asked (the
+//!   scorer's [`VlmTruth`]) through a seeded error model: time-correlated false positives and
+//!   negatives, low-confidence guesses about occluded stages, a confidence on every answer,
+//!   latency. Answers arrive later than questions: the control loop never waits for a VLM.
+//!   [`OpenAiVlm`] asks an OpenAI-compatible chat-completions server (vLLM, llama.cpp, Ollama)
+//!   on a worker thread. [`VlmBackend`] parses `--vlm` (`simulated`, `none`, `openai:<url>`).
 //! - [`convert`]: the seams' views as the interface's types; [`ground`]: a program's symbolic
 //!   constraint as the policy crate's numeric one (keypoints resolved to positions).
 
+mod choice;
 mod config;
 pub mod convert;
 mod episode;
@@ -35,6 +41,7 @@ pub mod trace;
 mod vlm;
 mod worker;
 
+pub use choice::{VLM_API_KEY_VAR, VLM_MODEL_VAR, VlmChoiceError, VlmEnv};
 pub use config::{Actor, LoopConfig, VlmBackend};
 pub use ground::{GroundError, ground};
 pub use hymes_env::{
@@ -42,7 +49,10 @@ pub use hymes_env::{
     PerceptionConfig, Scorer, SimulatedDetector, Simulator, SimulatorEpisode, TaskSpec, VlmTruth,
 };
 pub use openai::{OpenAiConfig, OpenAiVlm, parse_verdict, request_body};
-pub use pace::{Evidence as PaceEvidence, Pace, PaceConfig, PaceDecision, Sources, Vote};
+pub use pace::{
+    DEFAULT_K, DEFAULT_W, Evidence as PaceEvidence, Pace, PaceConfig, PaceDecision, RuleEvidence,
+    Source, Sources, SourcesError, Vote, judgment_under, rule_evidence,
+};
 pub use protocol::{Protocol, TaskProtocol, VlmProtocol};
 pub use replay::{
     ActiveStage, Divergence, ReplayError, ReplayReport, Start, Transition, replay, replay_from,

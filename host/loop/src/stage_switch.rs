@@ -65,11 +65,7 @@ pub(crate) fn stage_switch(
             active,
             stage.verify.k,
             stage.verify.w,
-            PaceEvidence {
-                program_done: judgment.done,
-                proprio: judgment.proprio,
-                vlm: evidence.vlm.as_ref().map(|v| v.done),
-            },
+            PaceEvidence::of_query(&stage.verify, judgment.done, evidence),
         );
         event = decision.event;
         query = Some(Query { judgment, decision });
