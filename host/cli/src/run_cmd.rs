@@ -1046,4 +1046,46 @@ mod tests {
         }
         assert!(json["rows"][0]["baseline"]["csr"].is_number());
     }
+
+    #[test]
+    fn the_overall_row_is_the_simulated_tasks_and_the_real_analogues_a_table_of_their_own() {
+        let tasks = registry();
+        let sim: Vec<&Task> = tasks
+            .iter()
+            .filter(|t| t.category != Category::Real)
+            .collect();
+        assert_eq!(sim.iter().map(|t| t.episodes).sum::<u32>(), 160);
+        let real = tasks
+            .iter()
+            .find(|t| t.category == Category::Real)
+            .expect("a real task");
+        let (s0, cat) = (&sim[0].id, sim[0].category.as_str());
+        // The simulated task fails in both arms, the real one succeeds: pooling would give 0.5.
+        let base = vec![
+            outcome(s0, cat, 0.0, 0.0),
+            outcome(&real.id, "real", 1.0, 1.0),
+        ];
+        let ours = base.clone();
+        let t = table(&tasks, &base, &ours);
+        assert_eq!(t.overall.baseline, Score::default());
+        assert_eq!(t.overall.hymes, Score::default());
+        assert!(t.rows.iter().all(|r| r.category != "real"));
+        let real_table = t.real.as_ref().expect("a real table");
+        assert_eq!(real_table.overall.hymes, Score { csr: 1.0, tsr: 1.0 });
+        assert_eq!(real_table.rows.len(), 3);
+        let protocol = hymes_loop::Protocol::new(&LoopConfig::default(), Actor::Policy, vec![]);
+        let json = serde_json::to_value(BenchReport {
+            protocol: &protocol,
+            table: &t,
+        })
+        .expect("json");
+        for key in ["protocol", "rows", "categories", "overall", "real"] {
+            assert!(json.get(key).is_some(), "{key}");
+        }
+        assert_eq!(json["protocol"]["perception"]["noise_m"], 0.005);
+        assert_eq!(json["protocol"]["pace"]["sources"], "all");
+        assert_eq!(json["real"]["overall"]["hymes"]["tsr"], 1.0);
+        // without real tasks there is no real table
+        assert!(table(&tasks[..1], &base, &ours).real.is_none());
+    }
 }

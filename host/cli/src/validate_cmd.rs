@@ -195,6 +195,8 @@ pub struct Settings {
     pub min_tsr: f64,
     pub min_csr: f64,
     pub max_regression: Option<f64>,
+    /// How the scores were made (seeds, step limits, perception, VLM, PACE, digests).
+    pub protocol: hymes_loop::Protocol,
 }
 
 /// One determinism re-run: the episode's digest in the run and on its own.
@@ -558,6 +560,22 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
         min_tsr: args.min_tsr,
         min_csr: args.min_csr,
         max_regression: args.reference.as_ref().map(|_| args.max_regression),
+        protocol: {
+            let mut per_task = Vec::with_capacity(tasks.len());
+            for t in &tasks {
+                let n = args.episodes.unwrap_or(t.episodes);
+                per_task.push(hymes_loop::TaskProtocol {
+                    id: t.id.clone(),
+                    category: t.category.as_str().into(),
+                    episodes: n,
+                    seeds: [args.seed, args.seed + u64::from(n.max(1)) - 1],
+                    step_limit: t.step_limit,
+                    policy: policy_identity(&policy_of(t))?,
+                    program: Some(program_identity.clone()),
+                });
+            }
+            hymes_loop::Protocol::new(&base, actor, per_task)
+        },
     };
     let report = assemble(Parts {
         program: program_identity,
@@ -1095,6 +1113,7 @@ mod tests {
                 min_tsr: 0.0,
                 min_csr: 0.0,
                 max_regression: None,
+                protocol: hymes_loop::Protocol::new(&LoopConfig::default(), Actor::Policy, vec![]),
             },
             passed: false,
             checks: vec![check.clone()],

@@ -2,14 +2,14 @@
 //! reports with different protocols are never compared by mistake.
 
 use hymes_env::PerceptionConfig;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::config::{Actor, LoopConfig, VlmBackend};
 use crate::record::Identity;
 use crate::{PaceConfig, VlmErrorModel};
 
 /// One task's share of a protocol.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TaskProtocol {
     pub id: String,
     pub category: String,
@@ -23,7 +23,7 @@ pub struct TaskProtocol {
 }
 
 /// Which VLM answered PACE's questions.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "backend", rename_all = "kebab-case")]
 pub enum VlmProtocol {
     /// The simulator's scorer through what a camera could see, with this error model.
@@ -38,7 +38,7 @@ pub enum VlmProtocol {
 }
 
 /// How a report's numbers were made.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Protocol {
     pub hymes_version: String,
     /// Who moved the arm: `policy` or `expert` (a program test, not a policy score).
@@ -46,21 +46,21 @@ pub struct Protocol {
     pub tasks: Vec<TaskProtocol>,
     pub episodes: u32,
     /// What ends an episode, for every arm alike.
-    pub episode_end: &'static str,
-    pub tsr: &'static str,
-    pub csr: &'static str,
+    pub episode_end: String,
+    pub tsr: String,
+    pub csr: String,
     pub perception: PerceptionConfig,
     pub vlm: VlmProtocol,
     /// A VLM question every this many control steps while a stage has one.
     pub vlm_every: u32,
     pub pace: PaceConfig,
     /// The k-of-w vote: each stage declares its own; the SDK's default is k = 3, w = 5.
-    pub vote: &'static str,
+    pub vote: String,
     /// Environment steps executed from each sampled chunk before re-planning.
     pub execute_steps: usize,
     /// Eq. 9's schedule of the guidance scale.
     pub guidance: [f64; 3],
-    pub safety_envelope: &'static str,
+    pub safety_envelope: String,
 }
 
 impl Protocol {
@@ -75,9 +75,9 @@ impl Protocol {
             .into(),
             episodes: tasks.iter().map(|t| t.episodes).sum(),
             tasks,
-            episode_end: "the task's goal predicate holds, the step limit, the program's own claim that its plan is done, or a program failure",
-            tsr: "share of episodes whose goal predicate holds at the end",
-            csr: "ordered stages completed / stages, averaged over episodes",
+            episode_end: "the task's goal predicate holds, the step limit, the program's own claim that its plan is done, or a program failure".into(),
+            tsr: "share of episodes whose goal predicate holds at the end".into(),
+            csr: "ordered stages completed / stages, averaged over episodes".into(),
             perception: config.perception,
             vlm: match &config.vlm {
                 VlmBackend::Simulated(m) => VlmProtocol::Simulated { model: *m },
@@ -89,14 +89,14 @@ impl Protocol {
             },
             vlm_every: config.vlm_every,
             pace: config.pace.clone(),
-            vote: "per stage as the program declares it (SDK default k = 3 of w = 5)",
+            vote: "per stage as the program declares it (SDK default k = 3 of w = 5)".into(),
             execute_steps: config.execute_steps,
             guidance: [
                 config.schedule.lambda0,
                 config.schedule.beta,
                 config.schedule.p_mid,
             ],
-            safety_envelope: "the action space's envelope (SO-101: joint limits, step limits, table clearance)",
+            safety_envelope: "the action space's envelope (SO-101: joint limits, step limits, table clearance)".into(),
         }
     }
 }
