@@ -19,6 +19,9 @@
 //! - scene helpers ([`Observation::position`], [`Vec3::raised`], [`nearest`]), last-seen
 //!   bindings ([`Memory::remember_position`], [`Memory::locate`]) and re-arming latches
 //!   ([`Memory::armed`], [`Memory::disarm`], [`Memory::rearm_when`]);
+//! - honest perception (an item exists only once seen, positions are noisy): averaged positions of
+//!   fixtures and resting objects ([`Memory::track_fixture`], [`Memory::track_resting`]) and the
+//!   search pose over a container's opening ([`over_opening`]);
 //! - the stage vocabulary of tabletop memory tasks ([`Skill`]: "pick butter", "place butter in
 //!   plate 2", "pour 1", ...), a stage builder for it ([`skill_stage`]), the steering term the arena
 //!   policy follows ([`reach_above`]) and evidence rules ([`holding`], [`released_in`],
@@ -73,6 +76,7 @@ mod constraint;
 pub mod glue;
 mod log;
 mod memory;
+mod perception;
 mod plan;
 mod program;
 mod scene;
@@ -90,12 +94,13 @@ pub use bindings::hymes::program::types::{
 pub use constraint::{avoid, gripper, keep_above, reach, vec3, via};
 pub use log::{debug, error, info, warn};
 pub use memory::SEEN_PREFIX;
+pub use perception::{FIXTURE_PREFIX, FIXTURE_SAMPLES, over_opening};
 pub use plan::{DEFAULT_K, DEFAULT_W, StageBuilder, stage};
 pub use program::{__panic_hook, Program};
 pub use scene::{WRIST_ROLL, nearest};
 pub use skills::{
-    GRIPPER_RELEASED, GRIPPER_SHUT, Skill, holding, let_go_elsewhere, pressed, reach_above,
-    released_in, resting_near, skill_stage, tipped, travel,
+    GRIPPER_RELEASED, GRIPPER_SHUT, REST_STAGE, Skill, holding, let_go_elsewhere, pressed,
+    reach_above, released_in, resting_near, skill_stage, tipped, travel,
 };
 pub use text::{after, between, mentions, parse_count, split_list, strip_article};
 pub use types::{Evidence, Keypoint, Memory, Observation};

@@ -17,11 +17,16 @@
 
 use crate::{Evidence, Memory, Observation, StageBuilder, Term, Vec3, reach, stage};
 
-/// Gripper opening (0 closed .. 1 open) at or below which the jaw counts as shut. The arena grasps
-/// what lies within reach when the opening falls below 0.35.
+/// Gripper opening (0 closed .. 1 open) at or below which the jaw counts as shut. The robot's own
+/// knowledge of its gripper: the SO-101's jaw spans about 10 cm wide open, so an opening of 0.3
+/// (about 3 cm) is closed onto anything the tabletop tasks handle.
 pub const GRIPPER_SHUT: f64 = 0.3;
-/// Gripper opening at or above which a held object counts as let go. The arena releases above 0.5.
+/// Gripper opening at or above which a held object counts as let go: more than half open (about
+/// 5 cm), wider than any object the tasks handle, so nothing stays pinched in the jaw.
 pub const GRIPPER_RELEASED: f64 = 0.55;
+
+/// The name of [`Skill::Rest`]'s stage.
+pub const REST_STAGE: &str = "return to rest";
 
 /// What a stage does, read from (and written as) its name.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -46,6 +51,9 @@ pub enum Skill {
     Open { thing: String },
     /// "close X".
     Close { thing: String },
+    /// "return to rest": bring the arm back to the pose it started the episode in (a finished task
+    /// leaves the arm at rest, not on the button it last pressed).
+    Rest,
     /// Any other name.
     Other(String),
 }
@@ -110,6 +118,9 @@ impl Skill {
                 thing: owned(thing),
             };
         }
+        if name == REST_STAGE {
+            return Skill::Rest;
+        }
         if let Some(thing) = name.strip_prefix("close ") {
             return Skill::Close {
                 thing: owned(thing),
@@ -131,6 +142,7 @@ impl Skill {
             Skill::Press { n } => format!("press {n}"),
             Skill::Open { thing } => format!("open {thing}"),
             Skill::Close { thing } => format!("close {thing}"),
+            Skill::Rest => REST_STAGE.to_string(),
             Skill::Other(name) => name.clone(),
         }
     }
@@ -173,6 +185,7 @@ impl Skill {
             }
             Skill::Open { thing } => format!("Is the {thing} open?"),
             Skill::Close { thing } => format!("Is the {thing} closed?"),
+            Skill::Rest => "Is the arm back at rest?".to_string(),
             Skill::Other(_) => return None,
         })
     }
@@ -365,6 +378,7 @@ mod tests {
             Skill::Close {
                 thing: "microwave".into(),
             },
+            Skill::Rest,
             Skill::Other("wave".into()),
         ];
         for skill in skills {
