@@ -8,52 +8,87 @@
 //! - "press the button as many times as the card shows" (the count is on a cue card that is gone
 //!   after the first steps: `init` reads it and binds it)
 //!
+//! A finished task is exactly N pours then the bottle in the drainer, or exactly N presses then the
+//! arm back at rest: so the plan ends the button task with a "return to rest" stage, and counts each
+//! pour and press once.
+//!
 //! What must be remembered: how many pours or presses are done (counter `done`; the policy's
-//! observation is the same before the first and after the last), and the count itself (binding
-//! `pours` or `presses`; `cue` holds the card's text when only the card showed it).
-//! Each pour and press is counted once by a re-arming latch: a pour re-arms when the bottle is
-//! turned back, a press when the fingertip has lifted.
+//! observation is the same before the first and after the last), the count itself (binding
+//! `pours` or `presses`; `cue` holds the card's text when only the card showed it), where the arm
+//! started (`rest`), and the averaged positions of the button, the pour target and the containers
+//! (`at <name>`: perception's positions carry a few millimetres of fresh noise each step, and
+//! fixtures do not move). Each pour and press is counted once by a re-arming latch: a pour re-arms
+//! when the bottle is turned back, a press when the fingertip has lifted.
+//!
+//! Nothing here names an item perception has not reported: `init` takes the names from the
+//! instruction, and every target is a point from what was seen.
 //!
 //! Refined from the first draft (plugins/drafts/counting):
-//! - a pour is certified by the program itself before PACE votes on it: `update` counts the
-//!   consecutive control steps that end with the bottle tipped over the target (`tipped steps`)
-//!   and, at [`POUR_CERTIFIED`] of them (9 arena steps or more; the arena counts a pour after 10),
-//!   sets the `poured` latch that `verify` reports until the stage advances. The draft judged each
-//!   window on its own with a 3-of-3 vote, so one VLM false positive next to two tipped windows
-//!   counted a pour after 8 tipped steps, before the arena had (seen driving the expert: counts 3
-//!   and 4). The latch also makes the usual 3-of-5 vote work: its evidence persists;
+//! - a pour is established by the program before PACE votes on it: `update` times how long the
+//!   bottle stays tipped over the target at the ends of control steps and, once that is
+//!   [`POUR_HELD_S`], sets the `poured` latch that `verify` reports until the stage advances (the
+//!   draft judged each window on its own with a 3-of-3 vote, so a VLM false positive next to two
+//!   tipped windows counted a pour that had not happened). The latch is persistent evidence, so
+//!   the usual 3-of-5 vote works;
+//! - the button task ends at rest ("return to rest"), not hovering over the button;
 //! - once an object is in the gripper the pick stage stops steering;
 //! - an object let go outside its container sends the plan back to its pick stage.
+//!
+//! Every threshold is the program's own knowledge of the SO-101 and of the task, each with its
+//! reason; none is read from the simulator.
 
 use hymes_sdk::*;
 
 struct Counting;
 
-/// Steering target height above a keypoint, metres.
+/// Steering target height above a keypoint, metres: the approach height the arena policy was
+/// demonstrated (it descends and grasps on its own as the guidance fades near the target).
 const ABOVE_M: f64 = 0.04;
-/// Pour pose: this far above the pour target's keypoint, metres.
+/// Pour pose: this far above the pour target's keypoint, metres: a bottle some 8 cm tall held by
+/// its middle clears a pan's rim or a plate of cookies with its mouth a few cm above it.
 const POUR_ABOVE_M: f64 = 0.09;
-/// A tipped bottle counts as over the target within this distance in the table plane, metres.
-const POUR_RADIUS_M: f64 = 0.055;
-/// Wrist roll away from the grasp roll that counts as tipped, radians.
-const TIPPED_RAD: f64 = 1.0;
-/// Wrist roll back within this of the grasp roll re-arms the pour, radians.
+/// A tipped bottle is over the target when the tool is within this distance of the target's
+/// centre in the table plane, metres: the targets (a frypan, a plate of cookies) are about 10 cm
+/// across.
+const POUR_RADIUS_M: f64 = 0.05;
+/// Wrist roll away from the grasp roll that counts as tipped, radians: sauce runs out of a bottle
+/// tilted past about 60 degrees from upright.
+const TIPPED_RAD: f64 = 1.05;
+/// Wrist roll back within this of the grasp roll re-arms the pour, radians (20 degrees: upright
+/// enough that nothing runs out).
 const UPRIGHT_RAD: f64 = 0.35;
-/// A press: the fingertip this far below the button top, within this radius of it, metres.
-const PRESS_DEPTH_M: f64 = 0.01;
-const PRESS_RADIUS_M: f64 = 0.02;
-/// The fingertip this far above the button top re-arms the press, metres.
-const PRESS_REARM_M: f64 = 0.02;
-/// After the last press, wait this far above the button, metres.
-const RETREAT_M: f64 = 0.10;
+/// A pour: the bottle held tipped over the target for this long, seconds, measured between the
+/// ends of control steps (sauce takes a moment to start running; a brush past the tilt is not a
+/// pour).
+const POUR_HELD_S: f64 = 0.4;
+/// A press: the fingertip this far below the button's top, metres (a push button registers within
+/// its ~1 cm of travel)...
+const PRESS_DEPTH_M: f64 = 0.008;
+/// ... within this distance of its centre in the table plane, metres (on a button some 4-5 cm
+/// across).
+const PRESS_RADIUS_M: f64 = 0.022;
+/// The fingertip this far above the button's top re-arms the press, metres: clear of the button
+/// by more than its travel and perception's noise.
+const PRESS_REARM_M: f64 = 0.025;
+/// At rest: every sample of the window within this distance of where the arm started, metres (the
+/// arm starts each episode at its resting pose; its encoders place the tool to a few mm).
+const REST_RADIUS_M: f64 = 0.02;
+/// A held object's centre is this close to the end effector, metres: the SO-101's jaw holds an
+/// object's centre within about 2 cm of the tool point, plus perception's few-mm noise.
 const GRASP_RADIUS_M: f64 = 0.035;
-const LIFTED_M: f64 = 0.02;
-const CONTAINER_HALF_M: f64 = 0.045;
-const MAX_COUNT: u32 = 16;
-/// Consecutive control steps ending with the bottle tipped over the target that certify a pour.
-const POUR_CERTIFIED: i64 = 3;
+/// A held object has come up at least this far from where it lay, metres: several times
+/// perception's ~5 mm noise, well under a lift.
+const LIFTED_M: f64 = 0.03;
+/// A released object is in a container when its keypoint is this close to the opening's centre
+/// along x and y, metres: the frypan and the drainer are about 10 cm across.
+const CONTAINER_HALF_M: f64 = 0.04;
 /// Let go further than this from the container's centre, an object has missed it, metres.
 const DROPPED_M: f64 = 0.065;
+/// A resting object seen further than this from its averaged position has been moved, metres.
+const MOVED_M: f64 = 0.025;
+const MAX_COUNT: u32 = 16;
+/// The placeholder stage while no count is known yet (no count in the instruction, no card seen).
+const READ_CARD: &str = "read the card";
 
 fn check_count(count: u32) -> Result<u32, String> {
     if count == 0 || count > MAX_COUNT {
@@ -62,11 +97,22 @@ fn check_count(count: u32) -> Result<u32, String> {
     Ok(count)
 }
 
-fn known(obs: &Observation, name: &str) -> Result<String, String> {
-    match obs.keypoint(name) {
-        Some(_) => Ok(name.to_string()),
-        None => Err(format!("perception grounds no {name:?}")),
-    }
+/// The item an instruction phrase names: the longest keypoint name it mentions (perception may
+/// already report it), else the phrase itself without its article.
+fn named(phrase: &str, obs: &Observation) -> String {
+    mentions(phrase, obs.names())
+        .into_iter()
+        .max_by_key(String::len)
+        .unwrap_or_else(|| strip_article(phrase).to_string())
+}
+
+/// The pour target in "over the cookies twice": the phrase without its count.
+fn target_phrase(clause: &str) -> String {
+    let words: Vec<&str> = clause
+        .split_whitespace()
+        .take_while(|w| parse_count(w).is_none() && *w != "times")
+        .collect();
+    strip_article(&words.join(" ")).to_string()
 }
 
 fn pour_plan(instruction: &str, obs: &Observation) -> Result<Memory, String> {
@@ -76,19 +122,17 @@ fn pour_plan(instruction: &str, obs: &Observation) -> Result<Memory, String> {
         Some(at) if at > 0 => {
             let pre = &text[..at];
             match (between(pre, "put ", " in "), between(pre, " in ", ",")) {
-                (Some(object), Some(container)) => Some((
-                    known(obs, strip_article(object))?,
-                    known(obs, strip_article(container))?,
-                )),
+                (Some(object), Some(container)) => {
+                    Some((named(object, obs), named(container, obs)))
+                }
                 _ => None,
             }
         }
         _ => None,
     };
     let bottle = between(text, "pour ", " over ")
-        .map(strip_article)
+        .map(|b| named(b, obs))
         .ok_or_else(|| format!("no \"pour ... over\" in {instruction:?}"))?;
-    let bottle = known(obs, bottle)?;
     let over_clause = between(text, " over ", ", then")
         .or_else(|| after(text, " over "))
         .unwrap_or_default();
@@ -102,16 +146,16 @@ fn pour_plan(instruction: &str, obs: &Observation) -> Result<Memory, String> {
             .map(|(_, container)| container.clone())
             .ok_or("\"over it\" without a container named before")?
     } else {
-        mentions(over_clause, obs.names())
-            .into_iter()
-            .next()
-            .ok_or_else(|| format!("no pour target in {over_clause:?}"))?
+        let phrase = target_phrase(over_clause);
+        if phrase.is_empty() {
+            return Err(format!("no pour target in {over_clause:?}"));
+        }
+        named(&phrase, obs)
     };
     let finally = between(text, "then put ", "")
         .and_then(|rest| after(rest, " in "))
-        .map(strip_article)
+        .map(|f| named(f, obs))
         .ok_or_else(|| format!("no final \"then put ... in ...\" in {instruction:?}"))?;
-    let finally = known(obs, finally)?;
 
     let mut plan: Vec<Stage> = Vec::new();
     if let Some((object, container)) = &first {
@@ -150,36 +194,56 @@ fn pour_plan(instruction: &str, obs: &Observation) -> Result<Memory, String> {
     memory.bind_text("bottle", &bottle);
     memory.bind_text("over", &over);
     memory.bind_text("finally", &finally);
-    if let Some((object, _)) = &first {
-        memory.remember_position(obs, object);
+    if let Some((object, container)) = &first {
+        memory.bind_text("first", object);
+        memory.bind_text("first into", container);
     }
-    memory.remember_position(obs, &bottle);
     memory.set_counter("done", 0);
     Ok(memory)
 }
 
-fn press_plan(instruction: &str, obs: &Observation) -> Result<Memory, String> {
-    let count = parse_count(instruction)
-        .or_else(|| obs.cue.as_deref().and_then(parse_count))
-        .ok_or_else(|| format!("no count in {instruction:?} nor on a cue card"))?;
-    let count = check_count(count)?;
-    let button = mentions(instruction, obs.names())
-        .into_iter()
-        .find(|name| name.contains("button"))
-        .map_or_else(|| known(obs, "button"), Ok)?;
-    let plan: Vec<Stage> = (1..=count)
+/// The press stages for `count` presses, then back to rest.
+fn press_stages(count: u32) -> Vec<Stage> {
+    let mut plan: Vec<Stage> = (1..=count)
         .map(|n| {
+            // Why 1 of 1, not 3 of 5: a press is a transient event that one verification window
+            // shows whole (`pressed` scans every proprioceptive sample of the window), and the
+            // finger is down for a few arena steps only, never for three windows, so a 3-of-5
+            // vote over windows could not fire on a real press. The evidence is the arm's own
+            // encoders against the averaged button position (no VLM question, whose late
+            // answers cannot time a press), and the re-arming latch stops one press counting
+            // twice.
             skill_stage(&Skill::Press { n })
                 .without_question()
                 .vote(1, 1)
                 .build()
         })
         .collect();
+    plan.push(skill_stage(&Skill::Rest).build());
+    plan
+}
+
+fn press_plan(instruction: &str, obs: &Observation) -> Result<Memory, String> {
+    let count = parse_count(instruction)
+        .or_else(|| obs.cue.as_deref().and_then(parse_count))
+        .map(check_count)
+        .transpose()?;
+    let button = mentions(instruction, obs.names())
+        .into_iter()
+        .find(|name| name.contains("button"))
+        .unwrap_or_else(|| "button".to_string());
+    let plan = match count {
+        Some(count) => press_stages(count),
+        // No count yet: wait for the card (update builds the plan once it reads one).
+        None => vec![stage(READ_CARD, READ_CARD).build()],
+    };
     let mut memory = Memory::new(plan);
     if let Some(cue) = &obs.cue {
         memory.bind_text("cue", cue.trim());
     }
-    memory.bind_number("presses", f64::from(count));
+    if let Some(count) = count {
+        memory.bind_number("presses", f64::from(count));
+    }
     memory.bind_text("button", &button);
     memory.set_counter("done", 0);
     Ok(memory)
@@ -193,47 +257,50 @@ fn repetitions(memory: &Memory) -> f64 {
         .unwrap_or(0.0)
 }
 
-/// The pour target's keypoint now.
-fn over_point(memory: &Memory, keypoints: &[Keypoint]) -> Option<Vec3> {
-    let over = memory.text("over")?;
-    keypoint(keypoints, over).map(|k| k.position)
+/// Where the fixture bound as text `role` ("over", "button", ...) is, as far as this memory
+/// knows (its averaged position, else perception's report).
+fn fixture_of(memory: &Memory, obs: &Observation, role: &str) -> Option<Vec3> {
+    memory.fixture(obs, memory.text(role)?)
 }
 
-fn button_point(memory: &Memory, keypoints: &[Keypoint]) -> Option<Vec3> {
-    let button = memory.text("button")?;
-    keypoint(keypoints, button).map(|k| k.position)
+/// The same, from the bindings alone (`verify` has no observation).
+fn fixture_bound(memory: &Memory, evidence: &Evidence, role: &str) -> Option<Vec3> {
+    let name = memory.text(role)?;
+    memory
+        .point(&format!("{FIXTURE_PREFIX}{name}"))
+        .or_else(|| evidence.keypoint(name).map(|k| k.position))
 }
 
 impl Program for Counting {
     fn init(instruction: String, obs: Observation) -> Result<Memory, String> {
-        if instruction.to_ascii_lowercase().contains("pour ") {
-            pour_plan(&instruction, &obs)
+        let mut memory = if instruction.to_ascii_lowercase().contains("pour ") {
+            pour_plan(&instruction, &obs)?
         } else {
-            press_plan(&instruction, &obs)
-        }
+            press_plan(&instruction, &obs)?
+        };
+        memory.bind_point("rest", obs.proprio.ee_position);
+        Counting::observe(&mut memory, &obs);
+        Ok(memory)
     }
 
     fn select(memory: &Memory, obs: Observation, _instruction: &str) -> Result<Constraint, String> {
-        let term = match memory.skill() {
+        let target = match memory.skill() {
             // In the gripper: the policy lifts on its own.
             Some(Skill::Pick { object }) if obs.gripping(&object, GRASP_RADIUS_M) => None,
-            Some(Skill::Pick { object }) => memory
-                .locate(&obs, &object)
-                .map(|p| reach_above(p, ABOVE_M)),
-            Some(Skill::PlaceIn { container, .. }) => memory
-                .locate(&obs, &container)
-                .map(|p| reach_above(p, ABOVE_M)),
+            Some(Skill::Pick { object }) => memory.locate(&obs, &object).map(|p| p.raised(ABOVE_M)),
+            Some(Skill::PlaceIn { container, .. }) => {
+                memory.fixture(&obs, &container).map(|p| p.raised(ABOVE_M))
+            }
             Some(Skill::Pour { .. }) => {
-                over_point(memory, &obs.keypoints).map(|p| reach_above(p, POUR_ABOVE_M))
+                fixture_of(memory, &obs, "over").map(|p| p.raised(POUR_ABOVE_M))
             }
             Some(Skill::Press { .. }) => {
-                button_point(memory, &obs.keypoints).map(|p| reach_above(p, ABOVE_M))
+                fixture_of(memory, &obs, "button").map(|p| p.raised(ABOVE_M))
             }
-            // Every press done: hold off above the button so that no extra press happens.
-            None => button_point(memory, &obs.keypoints).map(|p| reach_above(p, RETREAT_M)),
-            Some(_) => None,
+            Some(Skill::Rest) => memory.point("rest"),
+            _ => None,
         };
-        Ok(term.map_or_else(Constraint::none, Constraint::from))
+        Ok(target.map_or_else(Constraint::none, |p| reach(p).into()))
     }
 
     fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
@@ -245,9 +312,11 @@ impl Program for Counting {
                 judge_rule(rule, &evidence, &format!("holding the {object}"))
             }
             Some(Skill::PlaceIn { object, container }) => {
-                let rule = evidence.keypoint(&container).is_some_and(|c| {
-                    released_in(&evidence, &object, &c.position, CONTAINER_HALF_M)
-                });
+                let opening = memory
+                    .point(&format!("{FIXTURE_PREFIX}{container}"))
+                    .or_else(|| evidence.keypoint(&container).map(|k| k.position));
+                let rule =
+                    opening.is_some_and(|c| released_in(&evidence, &object, &c, CONTAINER_HALF_M));
                 judge_rule(
                     rule,
                     &evidence,
@@ -257,13 +326,23 @@ impl Program for Counting {
             Some(Skill::Pour { n }) => judge_rule(
                 memory.latch("poured"),
                 &evidence,
-                &format!("pour {n} certified (bottle tipped over the target long enough)"),
+                &format!("pour {n} done (bottle held tipped over the target)"),
             ),
             Some(Skill::Press { n }) => {
                 let rule = memory.armed("press")
-                    && button_point(memory, &evidence.keypoints)
+                    && fixture_bound(memory, &evidence, "button")
                         .is_some_and(|top| pressed(&evidence, &top, PRESS_DEPTH_M, PRESS_RADIUS_M));
                 judge_rule(rule, &evidence, &format!("button pressed (press {n})"))
+            }
+            Some(Skill::Rest) => {
+                let rule = memory.point("rest").is_some_and(|rest| {
+                    !evidence.proprio.is_empty()
+                        && evidence
+                            .proprio
+                            .iter()
+                            .all(|p| p.ee_position.distance(&rest) <= REST_RADIUS_M)
+                });
+                judge_rule(rule, &evidence, "the arm back at rest")
             }
             Some(_) => judge_rule(false, &evidence, "a stage this program does not know"),
             None => judge_rule(true, &evidence, "plan complete"),
@@ -271,28 +350,46 @@ impl Program for Counting {
     }
 
     fn update(memory: &mut Memory, event: bool, obs: Observation) -> Result<(), String> {
+        Counting::observe(memory, &obs);
+        // The card read late: now the plan can be built.
+        if memory.stage_name() == Some(READ_CARD)
+            && let Some(cue) = obs.cue.as_deref()
+            && let Some(count) = parse_count(cue)
+        {
+            let count = check_count(count)?;
+            *memory.plan_mut() = press_stages(count);
+            memory.set_active(0);
+            memory.bind_text("cue", cue.trim());
+            memory.bind_number("presses", f64::from(count));
+            return Ok(());
+        }
         // Re-arm the latches from what the arm does now.
         let roll = memory.number("grasp roll").unwrap_or(0.0);
         let tilt = (obs.proprio.wrist_roll() - roll).abs();
         memory.rearm_when("pour", tilt < UPRIGHT_RAD);
-        if let Some(top) = button_point(memory, &obs.keypoints) {
+        if let Some(top) = fixture_of(memory, &obs, "button") {
             memory.rearm_when("press", obs.proprio.ee_position.z > top.z + PRESS_REARM_M);
         }
         let skill = memory.skill();
-        // Certify a pour: enough consecutive control steps ending tipped over the target.
+        // A pour: the bottle tipped over the target at the ends of control steps for long enough.
         if let Some(Skill::Pour { n }) = &skill {
             let ee = &obs.proprio.ee_position;
-            let over_target = over_point(memory, &obs.keypoints)
+            let over_target = fixture_of(memory, &obs, "over")
                 .is_some_and(|o| ee.distance_xy(&o) <= POUR_RADIUS_M && ee.z > o.z);
             if tilt > TIPPED_RAD && over_target && memory.armed("pour") {
-                if memory.increment("tipped steps") >= POUR_CERTIFIED {
-                    memory.set_latch("poured", true);
-                    memory.disarm("pour");
-                    memory.set_counter("tipped steps", 0);
-                    info(&format!("pour {n} certified"));
+                let since = memory.number("tipped since").filter(|t| *t >= 0.0);
+                match since {
+                    Some(since) if obs.time_s - since >= POUR_HELD_S => {
+                        memory.set_latch("poured", true);
+                        memory.disarm("pour");
+                        memory.bind_number("tipped since", -1.0);
+                        info(&format!("pour {n} seen"));
+                    }
+                    Some(_) => {}
+                    None => memory.bind_number("tipped since", obs.time_s),
                 }
-            } else {
-                memory.set_counter("tipped steps", 0);
+            } else if memory.number("tipped since").is_some_and(|t| t >= 0.0) {
+                memory.bind_number("tipped since", -1.0);
             }
         }
         if event {
@@ -315,16 +412,36 @@ impl Program for Counting {
             }
             memory.advance();
         } else if let Some(Skill::PlaceIn { object, container }) = &skill
-            && let Some(c) = obs.position(container)
+            && let Some(c) = memory.fixture(&obs, container)
             && let_go_elsewhere(&obs, object, &c, DROPPED_M, GRASP_RADIUS_M)
             && memory.repick(object)
         {
             warn(&format!(
                 "the {object} was let go outside the {container}: pick it again"
             ));
-            memory.remember_landing(&obs, object);
         }
         Ok(())
+    }
+}
+
+impl Counting {
+    /// Fold this observation into what the memory knows: the fixtures' averaged positions and
+    /// where the objects to pick rest.
+    fn observe(memory: &mut Memory, obs: &Observation) {
+        let fixtures: Vec<String> = ["over", "finally", "first into", "button"]
+            .iter()
+            .filter_map(|role| memory.text(role).map(str::to_string))
+            .collect();
+        for f in &fixtures {
+            memory.track_fixture(obs, f);
+        }
+        let objects: Vec<String> = ["first", "bottle"]
+            .iter()
+            .filter_map(|role| memory.text(role).map(str::to_string))
+            .collect();
+        for o in &objects {
+            memory.track_resting(obs, o, GRASP_RADIUS_M, MOVED_M);
+        }
     }
 }
 

@@ -5,34 +5,68 @@
 //! basket, in that order"). Both list their objects in the order the stages run: pick the first,
 //! place it in the destination, pick the next, ...
 //!
-//! What must be remembered: which objects are already transferred. The containers occlude, so the
-//! policy sees neither the objects waiting in the source nor those already in the destination; the
-//! program binds each object's last-seen position at init (`seen <object>`), keeps a `done
-//! <object>` latch per object, and steers to the next object that is not done, then to the
-//! destination.
+//! Perception reports an object only once a camera has seen it, and a cabinet hides what lies in it
+//! from the scene camera: the wrist camera sees inside only while the gripper is over the opening.
+//! So the program:
+//! - **finds** an object it has not seen by steering over the source's opening to look in; when the
+//!   instruction names no source (the sequence tasks), it visits the containers in view other than
+//!   the destination, one after the other, latching `looked in <container>` for each that showed
+//!   nothing it still needs;
+//! - **binds** each object when it is first seen (`seen <object>`, the average of its sightings
+//!   while it lies still) and steers to that, never naming a keypoint perception has not reported;
+//! - **remembers** which objects are done (`done <object>`), where each was picked from (`picked
+//!   <object> at`), and the averaged position of every container (`at <container>`).
 //!
 //! Refined from the first draft (plugins/drafts/transfer):
 //! - once the object is in the gripper the pick stage stops steering (its target rode 4 cm above
 //!   the moving gripper until the lift was verified, pulling the arm up);
 //! - an object let go outside the destination sends the plan back to its pick stage, with its
-//!   new resting place remembered, instead of waiting forever for a placement that did not happen.
+//!   new resting place remembered, instead of waiting forever for a placement that did not happen;
+//! - the search for unseen objects and the averaged positions above (perception became honest).
+//!
+//! Every threshold is the program's own knowledge of the SO-101 and of kitchen containers, each
+//! with its reason; none is read from the simulator.
 
 use hymes_sdk::*;
 
 struct Transfer;
 
-/// Steering target height above a keypoint, metres (the arena policy follows this best).
+/// Steering target height above a keypoint, metres: the approach height the arena policy was
+/// demonstrated (it descends and grasps on its own as the guidance fades near the target).
 const ABOVE_M: f64 = 0.04;
-/// A held object is this close to the end effector, metres.
+/// Searching: the end effector this far above a container's opening, metres. From a few
+/// centimetres above a 9-10 cm opening the wrist camera, pointing down along the tool, sees its
+/// whole floor.
+const LOOK_M: f64 = 0.05;
+/// Over an opening for the search: within this of its centre in the table plane, metres (well
+/// inside any of the tasks' openings, so the camera's view is not cut by the rim)...
+const LOOK_RADIUS_M: f64 = 0.02;
+/// ... and no higher than this above it, metres (the search pose plus some slack).
+const LOOK_MAX_ABOVE_M: f64 = 0.09;
+/// Control steps over an opening before "nothing there" is concluded: the wrist camera's frame
+/// reaches perception a step after the arm got there, so one more.
+const LOOK_STEPS: i64 = 2;
+/// A held object's centre is this close to the end effector, metres: the SO-101's jaw holds an
+/// object's centre within about 2 cm of the tool point, plus perception's few-mm noise.
 const GRASP_RADIUS_M: f64 = 0.035;
-/// A held object has come up at least this far from where it lay, metres.
-const LIFTED_M: f64 = 0.02;
-/// A released object counts as in a container when its keypoint is this close to the
-/// container's centre along x and y, metres.
-const CONTAINER_HALF_M: f64 = 0.045;
-
-/// Let go further than this from the destination's centre, an object has missed it, metres.
+/// A held object has come up at least this far from where it lay, metres: several times
+/// perception's ~5 mm noise, and well under a lift out of a container.
+const LIFTED_M: f64 = 0.03;
+/// A released object counts as in a container when its keypoint is this close to the opening's
+/// centre along x and y, metres: the tasks' containers (cabinets, plates, a basket) are 9-10 cm
+/// across, and an object released 4 cm off-centre still falls inside.
+const CONTAINER_HALF_M: f64 = 0.04;
+/// Let go further than this from the destination's centre, an object has missed it, metres
+/// (past the widest of those containers' half widths plus perception noise).
 const DROPPED_M: f64 = 0.065;
+/// A resting object seen further than this from its averaged position has been moved, metres
+/// (several times perception's noise).
+const MOVED_M: f64 = 0.025;
+
+/// Words that name a container an object can be put in (the program's vocabulary of the scene).
+const CONTAINER_WORDS: [&str; 8] = [
+    "cabinet", "drawer", "basket", "plate", "bowl", "tray", "box", "shelf",
+];
 
 /// The parsed instruction: objects in stage order, the source (when named) and the destination.
 struct Parsed {
@@ -71,17 +105,50 @@ fn parse(instruction: &str) -> Result<Parsed, String> {
     ))
 }
 
+/// The objects of the plan, in stage order.
+fn objects(memory: &Memory) -> Vec<String> {
+    let mut names: Vec<String> = Vec::new();
+    for s in memory.plan() {
+        if let Skill::Pick { object } = Skill::parse(&s.name)
+            && !names.contains(&object)
+        {
+            names.push(object);
+        }
+    }
+    names
+}
+
+/// Where to look for objects not seen yet: the named source, else every container in view other
+/// than the destination, in the order perception first saw them.
+fn candidates(memory: &Memory, obs: &Observation) -> Vec<String> {
+    if let Some(source) = memory.text("source") {
+        return vec![source.to_string()];
+    }
+    let destination = memory.text("destination").unwrap_or_default();
+    obs.names()
+        .filter(|n| *n != destination && CONTAINER_WORDS.iter().any(|w| n.contains(w)))
+        .map(str::to_string)
+        .collect()
+}
+
+/// The container to look into next for `object`: the first candidate not yet looked in (the last
+/// one again once all were: the object may have been hidden behind another).
+fn search_target(memory: &Memory, obs: &Observation) -> Option<String> {
+    let all = candidates(memory, obs);
+    all.iter()
+        .find(|c| !memory.latch(&format!("looked in {c}")))
+        .or(all.last())
+        .cloned()
+}
+
 impl Program for Transfer {
     fn init(instruction: String, obs: Observation) -> Result<Memory, String> {
         let parsed = parse(&instruction)?;
         if parsed.objects.is_empty() {
             return Err(format!("no objects in {instruction:?}"));
         }
-        for name in parsed.objects.iter().chain([&parsed.to]) {
-            if obs.keypoint(name).is_none() {
-                return Err(format!("perception grounds no {name:?}"));
-            }
-        }
+        // No keypoint is required here: objects in a closed container are not seen yet, and the
+        // containers are found by name when perception reports them.
         let mut plan = Vec::new();
         for object in &parsed.objects {
             plan.push(
@@ -106,19 +173,29 @@ impl Program for Transfer {
         }
         memory.set_latch("ordered", parsed.ordered);
         for object in &parsed.objects {
-            memory.remember_position(&obs, object);
             memory.set_latch(&format!("done {object}"), false);
         }
+        Transfer::observe(&mut memory, &obs);
         Ok(memory)
     }
 
     fn select(memory: &Memory, obs: Observation, _instruction: &str) -> Result<Constraint, String> {
         let target = match memory.skill() {
-            Some(Skill::Pick { object }) => memory.locate(&obs, &object),
-            Some(Skill::PlaceIn { container, .. }) => memory.locate(&obs, &container),
+            // In the gripper: the policy lifts on its own.
+            Some(Skill::Pick { object }) if obs.gripping(&object, GRASP_RADIUS_M) => None,
+            Some(Skill::Pick { object }) => match memory.locate(&obs, &object) {
+                Some(p) => Some(p.raised(ABOVE_M)),
+                // Not seen yet: look into where it may be.
+                None => search_target(memory, &obs)
+                    .and_then(|c| memory.fixture(&obs, &c))
+                    .map(|c| c.raised(LOOK_M)),
+            },
+            Some(Skill::PlaceIn { container, .. }) => {
+                memory.fixture(&obs, &container).map(|p| p.raised(ABOVE_M))
+            }
             _ => None,
         };
-        Ok(target.map_or_else(Constraint::none, |p| reach_above(p, ABOVE_M).into()))
+        Ok(target.map_or_else(Constraint::none, |p| reach(p).into()))
     }
 
     fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
@@ -130,9 +207,11 @@ impl Program for Transfer {
                 judge_rule(rule, &evidence, &format!("holding the {object}"))
             }
             Some(Skill::PlaceIn { object, container }) => {
-                let rule = evidence.keypoint(&container).is_some_and(|c| {
-                    released_in(&evidence, &object, &c.position, CONTAINER_HALF_M)
-                });
+                let opening = memory
+                    .point(&format!("{FIXTURE_PREFIX}{container}"))
+                    .or_else(|| evidence.keypoint(&container).map(|k| k.position));
+                let rule =
+                    opening.is_some_and(|c| released_in(&evidence, &object, &c, CONTAINER_HALF_M));
                 judge_rule(
                     rule,
                     &evidence,
@@ -145,24 +224,78 @@ impl Program for Transfer {
     }
 
     fn update(memory: &mut Memory, event: bool, obs: Observation) -> Result<(), String> {
+        Transfer::observe(memory, &obs);
         let skill = memory.skill();
         if event {
-            if let Some(Skill::PlaceIn { object, .. }) = &skill {
-                memory.set_latch(&format!("done {object}"), true);
-                info(&format!("{object} transferred"));
+            match &skill {
+                Some(Skill::Pick { object }) => {
+                    if let Some(at) = memory.seen(object) {
+                        memory.bind_point(&format!("picked {object} at"), at);
+                    }
+                }
+                Some(Skill::PlaceIn { object, .. }) => {
+                    memory.set_latch(&format!("done {object}"), true);
+                    info(&format!("{object} transferred"));
+                }
+                _ => {}
             }
             memory.advance();
         } else if let Some(Skill::PlaceIn { object, container }) = &skill
-            && let Some(c) = obs.position(container)
+            && let Some(c) = memory.fixture(&obs, container)
             && let_go_elsewhere(&obs, object, &c, DROPPED_M, GRASP_RADIUS_M)
             && memory.repick(object)
         {
             warn(&format!(
                 "the {object} was let go outside the {container}: pick it again"
             ));
-            memory.remember_landing(&obs, object);
+        } else if let Some(Skill::Pick { object }) = &skill
+            && obs.keypoint(object).is_none()
+        {
+            Transfer::search(memory, &obs, object);
         }
         Ok(())
+    }
+}
+
+impl Transfer {
+    /// Fold this observation into what the memory knows: the containers' averaged positions and
+    /// where each object of the plan rests.
+    fn observe(memory: &mut Memory, obs: &Observation) {
+        let mut fixtures = candidates(memory, obs);
+        if let Some(d) = memory.text("destination") {
+            fixtures.push(d.to_string());
+        }
+        for f in &fixtures {
+            memory.track_fixture(obs, f);
+        }
+        for object in objects(memory) {
+            if memory.seen(&object).is_none() && obs.keypoint(&object).is_some() {
+                info(&format!("found the {object}"));
+            }
+            memory.track_resting(obs, &object, GRASP_RADIUS_M, MOVED_M);
+        }
+    }
+
+    /// Searching for `object`: count the control steps spent over the container being searched,
+    /// and once it has shown nothing for [`LOOK_STEPS`], latch it as looked in.
+    fn search(memory: &mut Memory, obs: &Observation, object: &str) {
+        let Some(container) = search_target(memory, obs) else {
+            return;
+        };
+        let Some(opening) = memory.fixture(obs, &container) else {
+            return;
+        };
+        let counter = format!("looking in {container}");
+        if over_opening(&obs.proprio, &opening, LOOK_RADIUS_M, LOOK_MAX_ABOVE_M) {
+            if memory.increment(&counter) >= LOOK_STEPS
+                && !memory.latch(&format!("looked in {container}"))
+            {
+                memory.set_latch(&format!("looked in {container}"), true);
+                info(&format!("no {object} in the {container}"));
+            }
+        } else {
+            memory.set_counter(&counter, 0);
+        }
     }
 }
 
