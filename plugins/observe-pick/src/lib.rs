@@ -1,28 +1,48 @@
 //! # Observe and pick: pick up the block of the colour a card showed
 //!
 //! The memory program for the real-robot task "look at the card, then pick up the block of the
-//! colour it shows". The card is on the table for the first steps only; `init` reads its colour
-//! (`cue`) and binds the block it names (`target`) with its position, and every later stage steers
-//! to that block, which the policy alone cannot tell from the others once the card is gone.
+//! colour it shows". The card is on the table for the first steps only; the program reads its
+//! colour (`cue`, at `init` or as soon as perception reads the card) and binds the block it names
+//! (`target`) once perception reports a block of that colour. It remembers where that block rests
+//! (`seen <block>`, averaged over its sightings) and, when the pick is verified, where it was
+//! picked from (`picked at`), which the lift stage steers above: the policy alone cannot tell the
+//! target from the other blocks once the card is gone.
+//!
+//! Nothing is required of the first observation but the card: a block not reported yet is bound
+//! when it is, and no keypoint is named before perception reports it.
 //!
 //! Refined from the first draft (plugins/drafts/observe-pick): once the block is in the gripper
-//! the pick stage stops steering (the lift stage then steers up).
+//! the pick stage stops steering (the lift stage then steers up); positions are averaged over
+//! noisy sightings; the card and the block may be seen after the first step.
+//!
+//! Every threshold is the program's own knowledge of the SO-101 and of the task, each with its
+//! reason; none is read from the simulator.
 
 use hymes_sdk::*;
 
 struct ObservePick;
 
+/// Steering target height above a keypoint, metres: the approach height the arena policy was
+/// demonstrated (it descends and grasps on its own as the guidance fades near the target).
 const ABOVE_M: f64 = 0.04;
-/// The lift stage's target: this far above where the block lay, metres.
-const LIFT_ABOVE_M: f64 = 0.10;
+/// The lift stage's target: this far above where the block lay, metres (clear of the other
+/// blocks, comfortably inside the SO-101's reach).
+const LIFT_ABOVE_M: f64 = 0.12;
+/// A held block's centre is this close to the end effector, metres: the SO-101's jaw holds an
+/// object's centre within about 2 cm of the tool point, plus perception's few-mm noise.
 const GRASP_RADIUS_M: f64 = 0.035;
-const LIFTED_M: f64 = 0.02;
-/// "Lifted": the block at least this far above where it lay, metres (the arena asks for its grasp
-/// point above 8 cm).
-const HELD_UP_M: f64 = 0.07;
+/// Picked: the block at least this far above where it lay, metres (several times perception's
+/// noise).
+const LIFTED_M: f64 = 0.03;
+/// Lifted: the block at least this far above where it lay, metres: held up well clear of the
+/// table and the other blocks (a block is 3 cm tall), not just off the pad. The plan ends on this
+/// stage, so it asks for a clear lift.
+const HELD_UP_M: f64 = 0.085;
+/// A resting block seen further than this from its averaged position has been moved, metres.
+const MOVED_M: f64 = 0.025;
 
 /// The keypoint the cue names: "green" -> "green block" (a name that has the cue as a word, a block
-/// preferred).
+/// preferred), among what perception reports.
 fn block_for(cue: &str, obs: &Observation) -> Option<String> {
     let colour = cue.trim().to_ascii_lowercase();
     let named: Vec<&str> = obs
@@ -36,41 +56,42 @@ fn block_for(cue: &str, obs: &Observation) -> Option<String> {
         .map(|name| name.to_string())
 }
 
+/// The plan for the target block.
+fn plan_for(target: &str) -> Vec<Stage> {
+    [
+        Skill::Pick {
+            object: target.to_string(),
+        },
+        Skill::Lift {
+            object: target.to_string(),
+        },
+    ]
+    .iter()
+    .map(|s| skill_stage(s).build())
+    .collect()
+}
+
+/// The placeholder stage until the card was read and its block seen.
+const FIND: &str = "find the block the card shows";
+
 impl Program for ObservePick {
     fn init(_instruction: String, obs: Observation) -> Result<Memory, String> {
-        let cue = obs
-            .cue
-            .clone()
-            .ok_or("no cue card in the first observation: nothing says which colour")?;
-        let target = block_for(&cue, &obs)
-            .ok_or_else(|| format!("no block of the colour {cue:?} in the scene"))?;
-        let plan = [
-            Skill::Pick {
-                object: target.clone(),
-            },
-            Skill::Lift {
-                object: target.clone(),
-            },
-        ]
-        .iter()
-        .map(|s| skill_stage(s).build())
-        .collect::<Vec<_>>();
-        let mut memory = Memory::new(plan);
-        memory.bind_text("cue", cue.trim());
-        memory.bind_text("target", &target);
-        memory.remember_position(&obs, &target);
+        let mut memory = Memory::new([stage(FIND, FIND).build()]);
+        ObservePick::observe(&mut memory, &obs);
         Ok(memory)
     }
 
-    fn select(
-        memory: &Memory,
-        _obs: Observation,
-        _instruction: &str,
-    ) -> Result<Constraint, String> {
-        let rest = memory.text("target").and_then(|t| memory.seen(t));
-        let term = match (memory.skill(), rest) {
-            (Some(Skill::Pick { .. }), Some(rest)) => Some(reach_above(rest, ABOVE_M)),
-            (Some(Skill::Lift { .. }), Some(rest)) => Some(reach_above(rest, LIFT_ABOVE_M)),
+    fn select(memory: &Memory, obs: Observation, _instruction: &str) -> Result<Constraint, String> {
+        let target = memory.text("target");
+        let term = match (memory.skill(), target) {
+            (Some(Skill::Pick { object }), _) if obs.gripping(&object, GRASP_RADIUS_M) => None,
+            (Some(Skill::Pick { object }), _) => memory
+                .locate(&obs, &object)
+                .map(|p| reach_above(p, ABOVE_M)),
+            (Some(Skill::Lift { .. }), Some(t)) => memory
+                .point("picked at")
+                .or_else(|| memory.seen(t))
+                .map(|p| reach_above(p, LIFT_ABOVE_M)),
             _ => None,
         };
         Ok(term.map_or_else(Constraint::none, Constraint::from))
@@ -79,7 +100,8 @@ impl Program for ObservePick {
     fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
         let held = |object: &str, lifted: f64| {
             memory
-                .seen(object)
+                .point("picked at")
+                .or_else(|| memory.seen(object))
                 .is_some_and(|rest| holding(&evidence, object, &rest, lifted, GRASP_RADIUS_M))
         };
         Ok(match memory.skill() {
@@ -93,9 +115,50 @@ impl Program for ObservePick {
                 &evidence,
                 &format!("holding the {object} up"),
             ),
-            Some(_) => judge_rule(false, &evidence, "a stage this program does not know"),
+            // Finding is the program's own bookkeeping (update replaces this stage).
+            Some(_) => Judgment {
+                done: false,
+                proprio: false,
+                reason: "the card's block not found yet".into(),
+            },
             None => judge_rule(true, &evidence, "plan complete"),
         })
+    }
+
+    fn update(memory: &mut Memory, event: bool, obs: Observation) -> Result<(), String> {
+        ObservePick::observe(memory, &obs);
+        if event {
+            if let Some(Skill::Pick { object }) = memory.skill()
+                && let Some(at) = memory.seen(&object)
+            {
+                memory.bind_point("picked at", at);
+            }
+            memory.advance();
+        }
+        Ok(())
+    }
+}
+
+impl ObservePick {
+    /// Read the card when it shows, bind its block when perception reports one, build the plan
+    /// then, and keep where the block rests.
+    fn observe(memory: &mut Memory, obs: &Observation) {
+        if memory.text("cue").is_none()
+            && let Some(cue) = obs.cue.as_deref().map(str::trim).filter(|c| !c.is_empty())
+        {
+            memory.bind_text("cue", cue);
+        }
+        if memory.text("target").is_none()
+            && let Some(cue) = memory.text("cue").map(str::to_string)
+            && let Some(block) = block_for(&cue, obs)
+        {
+            memory.bind_text("target", &block);
+            *memory.plan_mut() = plan_for(&block);
+            memory.set_active(0);
+        }
+        if let Some(target) = memory.text("target").map(str::to_string) {
+            memory.track_resting(obs, &target, GRASP_RADIUS_M, MOVED_M);
+        }
     }
 }
 

@@ -68,7 +68,10 @@ impl Program for Transfer {
         if parsed.objects.is_empty() {
             return Err(format!("no objects in {instruction:?}"));
         }
-        for name in parsed.objects.iter().chain([&parsed.to]) {
+        // Forced by honest perception (not a refinement): objects inside a closed container are
+        // not reported until a camera sees them, so only the destination (a fixture, in view from
+        // the start) is required here; the objects' positions are bound when first seen (update).
+        for name in [&parsed.to] {
             if obs.keypoint(name).is_none() {
                 return Err(format!("perception grounds no {name:?}"));
             }
@@ -135,7 +138,19 @@ impl Program for Transfer {
         })
     }
 
-    fn update(memory: &mut Memory, event: bool, _obs: Observation) -> Result<(), String> {
+    fn update(memory: &mut Memory, event: bool, obs: Observation) -> Result<(), String> {
+        // Forced by honest perception: bind an object's position when it is first seen (init
+        // could not, it was hidden), as init did for every object before.
+        let objects: Vec<String> = memory
+            .plan()
+            .iter()
+            .filter_map(|s| Skill::parse(&s.name).object().map(str::to_string))
+            .collect();
+        for object in objects {
+            if memory.seen(&object).is_none() {
+                memory.remember_position(&obs, &object);
+            }
+        }
         if event {
             if let Some(Skill::PlaceIn { object, .. }) = memory.skill() {
                 memory.set_latch(&format!("done {object}"), true);
