@@ -1,12 +1,19 @@
 //! The task programs (plugins/transfer, counting, microwave, observe-pick, put-back, and their
-//! first drafts in plugins/drafts) against the arena:
+//! first drafts in plugins/drafts) against the arena, under honest perception (an item is
+//! reported only once a camera has seen it; positions are noisy):
 //!
-//! - `init` on the arena's first program observation builds exactly the arena's stages, for every
-//!   registry task and seed, counts 3 and 4 and three-object transfers, and binds what must be
-//!   remembered (the arena's `ground_truth().hidden`);
+//! - `init` on the arena's first program observation builds exactly the arena's stages (the
+//!   button task's plan ends at rest), for every registry task and seed, counts 3 and 4 and
+//!   three-object transfers, and binds what must be remembered (the arena's
+//!   `ground_truth().hidden`; positions within perception's noise); it binds no position of an
+//!   object perception has not shown;
+//! - `init` runs on an observation without any object's keypoint (all still hidden), and what
+//!   `select` then steers to names no keypoint perception has not reported;
 //! - run by the episode loop (hymes-loop) with the arena's expert as the actor (PACE with the
-//!   simulated VLM, the loop's defaults), a program's active stage follows the arena's (never
-//!   ahead, a few control steps behind) and its reach target is what the expert goes for.
+//!   simulated VLM, the loop's defaults), on development seeds [`EXPERT_SEED`].., a program
+//!   completes its task, its active stage follows the arena's (never ahead, a few control steps
+//!   behind) and, once it has seen what a stage is about, its reach target is what the expert
+//!   goes for.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -14,16 +21,28 @@ use std::path::{Path, PathBuf};
 use hymes_arena::{Arena, Item, Task, TaskKind, registry};
 use hymes_loop::record::Mode;
 use hymes_loop::{Actor, Finished, Job, LoopConfig, RunSetup, convert, jobs, run};
-use hymes_runtime::types::{Constraint, Memory, Observation, Target, TermKind, Value, Vec3};
+use hymes_runtime::types::{
+    Constraint, Memory, Observation, Sphere, Target, TermKind, Value, Vec3, Via,
+};
 use hymes_runtime::{Program, Sandbox};
 use hymes_tests::fixtures;
 
+/// The name of the refined button plan's last stage (hymes-sdk's `REST_STAGE`).
+const REST_STAGE: &str = "return to rest";
+
 /// Episodes per configuration in the expert runs.
 const EXPERT_EPISODES: u32 = 3;
+/// The expert runs' first seed: development seeds (EVALUATION.md rule 4), apart from the
+/// 10000.. the programs were refined on (plugins/README.md), so the test checks unseen episodes.
+const EXPERT_SEED: u64 = 20_000;
+/// A position bound at init must be within this of the truth, metres: it comes from one sighting,
+/// and perception's noise is ~5 mm per axis (this is four standard deviations in the plane).
+const POSITION_M: f64 = 0.02;
 /// How far a program may trail the arena on one stage, control steps.
 const MAX_LAG: u32 = 16;
-/// A reach target must be within this of what the expert goes for, in the table plane, metres.
-const TARGET_XY_M: f64 = 0.015;
+/// A reach target must be within this of what the expert goes for, in the table plane, metres:
+/// the reference is one noisy sighting (~5 mm per axis), the target an average of several.
+const TARGET_XY_M: f64 = 0.025;
 
 /// The program family that serves a task.
 fn family(task: &Task) -> &'static str {
@@ -102,6 +121,12 @@ fn rendered(value: &Value) -> String {
     }
 }
 
+/// A `hidden` value that is a position ("0.180,0.060").
+fn point_of(value: &str) -> Option<[f64; 2]> {
+    let (x, y) = value.split_once(',')?;
+    Some([x.trim().parse().ok()?, y.trim().parse().ok()?])
+}
+
 fn binding<'a>(memory: &'a Memory, name: &str) -> Option<&'a Value> {
     memory
         .bindings
@@ -130,36 +155,42 @@ fn assert_init(task: &Task, seed: u64, program: &mut Program, label: &str) -> Me
         .cloned()
         .unwrap_or_else(|e| panic!("{label} {} seed {seed}: init: {e}", task.id));
     let plan: Vec<&str> = memory.plan.iter().map(|s| s.name.as_str()).collect();
-    let stages: Vec<&str> = arena.stages().iter().map(|s| s.name.as_str()).collect();
+    let mut stages: Vec<&str> = arena.stages().iter().map(|s| s.name.as_str()).collect();
+    // The button task's goal is the presses then the arm at rest: the refined plan has a stage
+    // for it (the draft does not).
+    if matches!(task.kind, TaskKind::PressCount { .. })
+        && label == "program"
+        && stages.last() != Some(&REST_STAGE)
+    {
+        stages.push(REST_STAGE);
+    }
     assert_eq!(plan, stages, "{label} {} seed {seed}", task.id);
     for (key, value) in &arena.ground_truth().hidden {
         let name = binding_for(task, key);
-        let bound = binding(&memory, name).map(rendered);
-        assert_eq!(
-            bound.as_deref(),
-            Some(value.as_str()),
-            "{label} {} seed {seed}: hidden {key:?} should be bound as {name:?}: {:?}",
-            task.id,
-            memory.bindings
+        let bound = binding(&memory, name);
+        let same = match (bound, point_of(value)) {
+            // A position: as perception saw it, within its noise.
+            (Some(Value::Point(p)), Some([x, y])) => {
+                ((p.x - x).powi(2) + (p.y - y).powi(2)).sqrt() <= POSITION_M
+            }
+            (Some(v), _) => rendered(v) == *value,
+            (None, _) => false,
+        };
+        assert!(
+            same,
+            "{label} {} seed {seed}: hidden {key:?} = {value:?} should be bound as {name:?}: {:?}",
+            task.id, memory.bindings
         );
     }
-    // Hidden objects: their positions are remembered where perception last saw them.
-    if let TaskKind::Transfer { objects, .. } = &task.kind {
-        let truth = arena.ground_truth();
-        for o in objects {
-            let item = truth.items.iter().find(|i| i.name == o.name()).unwrap();
-            let seen = binding(&memory, &format!("seen {}", o.name()));
-            let Some(Value::Point(p)) = seen else {
-                panic!(
-                    "{label} {}: no seen {}: {:?}",
-                    task.id,
-                    o.name(),
-                    memory.bindings
-                )
-            };
-            assert!(!item.visible, "{} starts hidden", o.name());
-            let [x, y, z] = item.position_m;
-            assert!((p.x - x).abs() + (p.y - y).abs() + (p.z - z).abs() < 1e-9);
+    // No position is bound for an object perception has not shown (it is found and bound later).
+    for k in &obs.keypoints {
+        if !k.visible
+            && let Some(Value::Point(p)) = binding(&memory, &format!("seen {}", k.name))
+        {
+            panic!(
+                "{label} {} seed {seed}: {} is hidden but bound at {p:?}",
+                task.id, k.name
+            );
         }
     }
     program.select(&obs, &task.instruction).unwrap();
@@ -198,6 +229,59 @@ fn programs_refuse_instructions_of_other_families() {
     }
 }
 
+/// The keypoints a constraint names (a reach, via or avoid target by name).
+fn named_keypoints(c: &Constraint) -> Vec<String> {
+    c.terms
+        .iter()
+        .filter_map(|t| match &t.kind {
+            TermKind::Reach(target)
+            | TermKind::ViaPoint(Via { target, .. })
+            | TermKind::Avoid(Sphere { center: target, .. }) => match target {
+                Target::Keypoint(n) => Some(n.clone()),
+                Target::Point(_) => None,
+            },
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn init_runs_before_any_object_is_seen_and_select_names_only_reported_keypoints() {
+    let tasks = configurations();
+    for draft in [false, true] {
+        let mut programs: BTreeMap<&str, Program> = BTreeMap::new();
+        for task in &tasks {
+            let program = programs
+                .entry(family(task))
+                .or_insert_with(|| load(family(task), draft));
+            let arena = Arena::new(task, EXPERT_SEED);
+            let mut obs = convert::observation(&arena.program_observation());
+            // Nothing movable seen yet: only the fixtures are reported.
+            obs.keypoints.retain(|k| {
+                Item::from_name(&k.name).is_some_and(|i| !i.is_object())
+            });
+            let memory = program.init(&task.instruction, &obs).cloned();
+            if draft && matches!(task.kind, TaskKind::ObservePick | TaskKind::PutBack) {
+                // The drafts pick the block named at init; without one they may refuse.
+                continue;
+            }
+            let memory = memory.unwrap_or_else(|e| {
+                panic!("{} {}: init without objects: {e}", family(task), task.id)
+            });
+            assert!(!memory.plan.is_empty(), "{}: an empty plan", task.id);
+            let constraint = program.select(&obs, &task.instruction).unwrap();
+            for name in named_keypoints(&constraint) {
+                assert!(
+                    obs.keypoints.iter().any(|k| k.name == name),
+                    "{} {}: select names {name:?}, not reported",
+                    family(task),
+                    task.id
+                );
+            }
+        }
+    }
+}
+
 /// The point a constraint reaches for, if it has a reach term at a point.
 fn reach_point(c: &Constraint) -> Option<Vec3> {
     c.terms.iter().find_map(|t| match &t.kind {
@@ -221,6 +305,7 @@ fn expert_goes_for(
     first: &Observation,
 ) -> Option<[f64; 2]> {
     if let Some(rest) = name.strip_prefix("pick ") {
+        // Not seen yet: the program searches (it cannot know where the expert is going).
         return xy(now, rest.trim_end_matches(" again"));
     }
     if let Some(rest) = name.strip_prefix("lift ") {
@@ -301,7 +386,8 @@ fn judge_episode(task: &Task, f: &Finished) -> Vec<String> {
             for done in program_done.iter_mut().take(after.active as usize) {
                 done.get_or_insert(step.control_step);
             }
-            if after.active as usize > completed {
+            // The refined button plan's last stage (back at rest) is not one of the arena's.
+            if (after.active as usize).min(stages) > completed {
                 why.push(format!(
                     "ahead of the arena at control step {}: stage {} of {completed} done",
                     step.control_step, after.active
@@ -382,7 +468,7 @@ fn programs_run_by_the_loop_with_the_expert_follow_its_stages_and_steer_where_it
             .filter(|t| family(t) == name)
             .cloned()
             .collect();
-        let jobs = jobs(&mine, Some(EXPERT_EPISODES), 0);
+        let jobs = jobs(&mine, Some(EXPERT_EPISODES), EXPERT_SEED);
         let finished = expert_episodes(&program, &jobs, &config);
         assert_eq!(finished.len(), jobs.len());
         for f in &finished {
