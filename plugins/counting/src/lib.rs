@@ -287,7 +287,10 @@ impl Program for Counting {
         let target = match memory.skill() {
             // In the gripper: the policy lifts on its own.
             Some(Skill::Pick { object }) if obs.gripping(&object, GRASP_RADIUS_M) => None,
-            Some(Skill::Pick { object }) => memory.locate(&obs, &object).map(|p| p.raised(ABOVE_M)),
+            Some(Skill::Pick { object }) => memory
+                .seen(&object)
+                .or_else(|| memory.locate(&obs, &object))
+                .map(|p| p.raised(ABOVE_M)),
             Some(Skill::PlaceIn { container, .. }) => {
                 memory.fixture(&obs, &container).map(|p| p.raised(ABOVE_M))
             }

@@ -139,7 +139,9 @@ impl Program for Microwave {
         let target = match memory.skill() {
             // In the gripper: the policy lifts on its own.
             Some(Skill::Pick { object }) if obs.gripping(&object, GRASP_RADIUS_M) => None,
-            Some(Skill::Pick { object }) => memory.locate(&obs, &object),
+            Some(Skill::Pick { object }) => memory
+                .seen(&object)
+                .or_else(|| memory.locate(&obs, &object)),
             Some(Skill::PlaceIn { container, .. }) => memory.fixture(&obs, &container),
             Some(Skill::PlaceWhere { .. }) => memory.point("origin"),
             // Opening and closing are not aliased: the policy does them on its own.

@@ -118,9 +118,9 @@ impl Program for PutBack {
             {
                 None
             }
-            Some(Skill::Pick { object } | Skill::PickAgain { object }) => {
-                memory.locate(&obs, &object)
-            }
+            Some(Skill::Pick { object } | Skill::PickAgain { object }) => memory
+                .seen(&object)
+                .or_else(|| memory.locate(&obs, &object)),
             Some(Skill::PlaceIn { container, .. }) => memory.fixture(&obs, &container),
             Some(Skill::PutBack { .. }) => memory.point("origin position"),
             _ => None,

@@ -183,7 +183,10 @@ impl Program for Transfer {
         let target = match memory.skill() {
             // In the gripper: the policy lifts on its own.
             Some(Skill::Pick { object }) if obs.gripping(&object, GRASP_RADIUS_M) => None,
-            Some(Skill::Pick { object }) => match memory.locate(&obs, &object) {
+            Some(Skill::Pick { object }) => match memory
+                .seen(&object)
+                .or_else(|| memory.locate(&obs, &object))
+            {
                 Some(p) => Some(p.raised(ABOVE_M)),
                 // Not seen yet: look into where it may be.
                 None => search_target(memory, &obs)
