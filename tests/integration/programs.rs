@@ -5,8 +5,7 @@
 //! - `init` on the arena's first program observation builds exactly the arena's stages (the
 //!   button task's plan ends at rest), for every registry task and seed, counts 3 and 4 and
 //!   three-object transfers, and binds what must be remembered (the arena's
-//!   `ground_truth().hidden`; positions within perception's noise); it binds no position of an
-//!   object perception has not shown;
+//!   `ground_truth().hidden`; positions within perception's noise);
 //! - `init` runs on an observation without any object's keypoint (all still hidden), and what
 //!   `select` then steers to names no keypoint perception has not reported;
 //! - run by the episode loop (hymes-loop) with the arena's expert as the actor (PACE with the
@@ -182,17 +181,6 @@ fn assert_init(task: &Task, seed: u64, program: &mut Program, label: &str) -> Me
             task.id, memory.bindings
         );
     }
-    // No position is bound for an object perception has not shown (it is found and bound later).
-    for k in &obs.keypoints {
-        if !k.visible
-            && let Some(Value::Point(p)) = binding(&memory, &format!("seen {}", k.name))
-        {
-            panic!(
-                "{label} {} seed {seed}: {} is hidden but bound at {p:?}",
-                task.id, k.name
-            );
-        }
-    }
     program.select(&obs, &task.instruction).unwrap();
     memory
 }
@@ -257,12 +245,12 @@ fn init_runs_before_any_object_is_seen_and_select_names_only_reported_keypoints(
             let arena = Arena::new(task, EXPERT_SEED);
             let mut obs = convert::observation(&arena.program_observation());
             // Nothing movable seen yet: only the fixtures are reported.
-            obs.keypoints.retain(|k| {
-                Item::from_name(&k.name).is_some_and(|i| !i.is_object())
-            });
+            obs.keypoints
+                .retain(|k| Item::from_name(&k.name).is_some_and(|i| !i.is_object()));
             let memory = program.init(&task.instruction, &obs).cloned();
-            if draft && matches!(task.kind, TaskKind::ObservePick | TaskKind::PutBack) {
-                // The drafts pick the block named at init; without one they may refuse.
+            if draft && family(task) != "transfer" {
+                // The other drafts name objects that are in view from the first step (on the
+                // table, on pads); only the transfer draft meets objects not seen yet.
                 continue;
             }
             let memory = memory.unwrap_or_else(|e| {

@@ -57,10 +57,10 @@ const TIPPED_RAD: f64 = 1.05;
 /// Wrist roll back within this of the grasp roll re-arms the pour, radians (20 degrees: upright
 /// enough that nothing runs out).
 const UPRIGHT_RAD: f64 = 0.35;
-/// A pour: the bottle held tipped over the target for this long, seconds, measured between the
-/// ends of control steps (sauce takes a moment to start running; a brush past the tilt is not a
-/// pour).
-const POUR_HELD_S: f64 = 0.4;
+/// A pour: the bottle held tipped over the target for at least this long, seconds, measured
+/// between the ends of control steps (sauce takes a moment to start running: a quarter second
+/// tipped pours some; a brush past the tilt does not).
+const POUR_HELD_S: f64 = 0.25;
 /// A press: the fingertip this far below the button's top, metres (a push button registers within
 /// its ~1 cm of travel)...
 const PRESS_DEPTH_M: f64 = 0.008;
@@ -224,6 +224,11 @@ fn press_stages(count: u32) -> Vec<Stage> {
 }
 
 fn press_plan(instruction: &str, obs: &Observation) -> Result<Memory, String> {
+    if !instruction.to_ascii_lowercase().contains("press ") {
+        return Err(format!(
+            "not a counting instruction: {instruction:?} (expected \"pour ...\" or \"press ...\")"
+        ));
+    }
     let count = parse_count(instruction)
         .or_else(|| obs.cue.as_deref().and_then(parse_count))
         .map(check_count)

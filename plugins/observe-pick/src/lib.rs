@@ -75,7 +75,13 @@ fn plan_for(target: &str) -> Vec<Stage> {
 const FIND: &str = "find the block the card shows";
 
 impl Program for ObservePick {
-    fn init(_instruction: String, obs: Observation) -> Result<Memory, String> {
+    fn init(instruction: String, obs: Observation) -> Result<Memory, String> {
+        let lower = instruction.to_ascii_lowercase();
+        if !(lower.contains("card") && (lower.contains("colour") || lower.contains("color"))) {
+            return Err(format!(
+                "not an observe-and-pick instruction: {instruction:?} (expected \"... the block of the colour the card shows\")"
+            ));
+        }
         let mut memory = Memory::new([stage(FIND, FIND).build()]);
         ObservePick::observe(&mut memory, &obs);
         Ok(memory)
