@@ -105,6 +105,6 @@ pub use skills::{
 pub use text::{after, between, mentions, parse_count, split_list, strip_article};
 pub use types::{Evidence, Keypoint, Memory, Observation};
 pub use verify::{
-    check, ee_above, ee_below, ee_near, gripper_above, gripper_below, judge, judge_rule, keypoint,
-    vote,
+    check, ee_above, ee_below, ee_near, gripper_above, gripper_below, judge, judge_confident,
+    judge_rule, keypoint, vote,
 };

@@ -98,6 +98,20 @@ pub fn judge_rule(rule: bool, evidence: &Evidence, what: &str) -> Judgment {
     }
 }
 
+/// [`judge_rule`], trusting the VLM's "done" only when its confidence is at least
+/// `min_confidence`: a VLM asked about something it cannot see (occluded) answers with a guess at
+/// a low confidence, and a guess is no evidence of completion.
+pub fn judge_confident(
+    rule: bool,
+    evidence: &Evidence,
+    what: &str,
+    min_confidence: f32,
+) -> Judgment {
+    let mut trusted = evidence.clone();
+    trusted.vlm = trusted.vlm.filter(|v| v.confidence >= min_confidence);
+    judge_rule(rule, &trusted, what)
+}
+
 /// The k-of-w vote (paper eq. 11): true when at least `k` of the last `w` judgments are true.
 /// With fewer than `w` judgments so far, the ones present are counted.
 pub fn vote(k: u32, w: u32, judgments: &[bool]) -> bool {
@@ -182,6 +196,21 @@ mod tests {
         assert!(!own.done && !own.proprio && own.reason == "not yet: bottle tipped");
         let own = judge_rule(true, &e, "bottle tipped");
         assert!(own.done && own.proprio);
+        e.vlm = Some(VlmVerdict {
+            question: "done?".into(),
+            done: true,
+            confidence: 0.2,
+        });
+        assert!(
+            judge_rule(false, &e, "x").done,
+            "judge_rule trusts any verdict"
+        );
+        assert!(
+            !judge_confident(false, &e, "x", 0.5).done,
+            "a low-confidence guess"
+        );
+        assert!(judge_confident(false, &e, "x", 0.1).done);
+        e.vlm = None;
         // An empty rule never counts as proprioceptive evidence.
         let none = Verification { rule: vec![], ..v };
         assert!(!judge(&none, &e).proprio);

@@ -61,15 +61,20 @@ const UPRIGHT_RAD: f64 = 0.35;
 /// between the ends of control steps (sauce takes a moment to start running: a quarter second
 /// tipped pours some; a brush past the tilt does not).
 const POUR_HELD_S: f64 = 0.25;
-/// A press: the fingertip this far below the button's top, metres (a push button registers within
-/// its ~1 cm of travel)...
-const PRESS_DEPTH_M: f64 = 0.008;
+/// A press: the fingertip this far below the button's top, metres: past most of a push button's
+/// 1-2 cm of travel, so that only an unambiguous press counts (a shallow one may not have
+/// registered; counting it would end the task one press short). On development seeds
+/// 10000-10009 a shallower 8 mm counted presses that did not register.
+const PRESS_DEPTH_M: f64 = 0.012;
 /// ... within this distance of its centre in the table plane, metres (on a button some 4-5 cm
 /// across).
 const PRESS_RADIUS_M: f64 = 0.022;
 /// The fingertip this far above the button's top re-arms the press, metres: clear of the button
 /// by more than its travel and perception's noise.
 const PRESS_REARM_M: f64 = 0.025;
+/// Returning to rest, the fingertip is kept this far above the button's top, metres (twice the
+/// re-arming height: well clear of another press).
+const CLEAR_OF_BUTTON_M: f64 = 0.05;
 /// At rest: every sample of the window within this distance of where the arm started, metres (the
 /// arm starts each episode at its resting pose; its encoders place the tool to a few mm).
 const REST_RADIUS_M: f64 = 0.02;
@@ -276,6 +281,15 @@ fn fixture_bound(memory: &Memory, evidence: &Evidence, role: &str) -> Option<Vec
         .or_else(|| evidence.keypoint(name).map(|k| k.position))
 }
 
+/// The VLM's "done" counts only at this confidence or more, the program's choice: the simulated
+/// VLM (like a real one) answers about what it cannot see with a low-confidence guess.
+const MIN_VLM_CONFIDENCE: f32 = 0.5;
+
+/// d_r = the program's rule OR a confident VLM verdict.
+fn judged(rule: bool, evidence: &Evidence, what: &str) -> Judgment {
+    judge_confident(rule, evidence, what, MIN_VLM_CONFIDENCE)
+}
+
 impl Program for Counting {
     fn init(instruction: String, obs: Observation) -> Result<Memory, String> {
         let mut memory = if instruction.to_ascii_lowercase().contains("pour ") {
@@ -305,7 +319,18 @@ impl Program for Counting {
             Some(Skill::Press { .. }) => {
                 fixture_of(memory, &obs, "button").map(|p| p.raised(ABOVE_M))
             }
-            Some(Skill::Rest) => memory.point("rest"),
+            Some(Skill::Rest) => {
+                // Back to rest, and never down onto the button again on the way (a press after
+                // the last one is a task failed).
+                let Some(rest) = memory.point("rest") else {
+                    return Ok(Constraint::none());
+                };
+                let mut c = Constraint::from(reach(rest));
+                if let Some(top) = fixture_of(memory, &obs, "button") {
+                    c = c.and(keep_above(top.z + CLEAR_OF_BUTTON_M));
+                }
+                return Ok(c);
+            }
             _ => None,
         };
         Ok(target.map_or_else(Constraint::none, |p| reach(p).into()))
@@ -317,7 +342,7 @@ impl Program for Counting {
                 let rule = memory.seen(&object).is_some_and(|rest| {
                     holding(&evidence, &object, &rest, LIFTED_M, GRASP_RADIUS_M)
                 });
-                judge_rule(rule, &evidence, &format!("holding the {object}"))
+                judged(rule, &evidence, &format!("holding the {object}"))
             }
             Some(Skill::PlaceIn { object, container }) => {
                 let opening = memory
@@ -325,13 +350,13 @@ impl Program for Counting {
                     .or_else(|| evidence.keypoint(&container).map(|k| k.position));
                 let rule =
                     opening.is_some_and(|c| released_in(&evidence, &object, &c, CONTAINER_HALF_M));
-                judge_rule(
+                judged(
                     rule,
                     &evidence,
                     &format!("the {object} let go over the {container}"),
                 )
             }
-            Some(Skill::Pour { n }) => judge_rule(
+            Some(Skill::Pour { n }) => judged(
                 memory.latch("poured"),
                 &evidence,
                 &format!("pour {n} done (bottle held tipped over the target)"),
@@ -340,7 +365,7 @@ impl Program for Counting {
                 let rule = memory.armed("press")
                     && fixture_bound(memory, &evidence, "button")
                         .is_some_and(|top| pressed(&evidence, &top, PRESS_DEPTH_M, PRESS_RADIUS_M));
-                judge_rule(rule, &evidence, &format!("button pressed (press {n})"))
+                judged(rule, &evidence, &format!("button pressed (press {n})"))
             }
             Some(Skill::Rest) => {
                 let rule = memory.point("rest").is_some_and(|rest| {
@@ -350,10 +375,10 @@ impl Program for Counting {
                             .iter()
                             .all(|p| p.ee_position.distance(&rest) <= REST_RADIUS_M)
                 });
-                judge_rule(rule, &evidence, "the arm back at rest")
+                judged(rule, &evidence, "the arm back at rest")
             }
-            Some(_) => judge_rule(false, &evidence, "a stage this program does not know"),
-            None => judge_rule(true, &evidence, "plan complete"),
+            Some(_) => judged(false, &evidence, "a stage this program does not know"),
+            None => judged(true, &evidence, "plan complete"),
         })
     }
 

@@ -97,6 +97,15 @@ fn door_travel(memory: &Memory, keypoints: &[Keypoint]) -> Option<f64> {
     keypoint(keypoints, door).map(|k| k.position.distance_xy(&shut))
 }
 
+/// The VLM's "done" counts only at this confidence or more, the program's choice: the simulated
+/// VLM (like a real one) answers about what it cannot see with a low-confidence guess.
+const MIN_VLM_CONFIDENCE: f32 = 0.5;
+
+/// d_r = the program's rule OR a confident VLM verdict.
+fn judged(rule: bool, evidence: &Evidence, what: &str) -> Judgment {
+    judge_confident(rule, evidence, what, MIN_VLM_CONFIDENCE)
+}
+
 impl Program for Microwave {
     fn init(instruction: String, obs: Observation) -> Result<Memory, String> {
         let p = parse(&instruction)?;
@@ -158,7 +167,7 @@ impl Program for Microwave {
             Some(Skill::Open { thing }) => {
                 let rule = released
                     && door_travel(memory, &evidence.keypoints).is_some_and(|d| d >= OPENED_M);
-                judge_rule(
+                judged(
                     rule,
                     &evidence,
                     &format!("the {thing} door open and let go"),
@@ -168,7 +177,7 @@ impl Program for Microwave {
                 let rule = memory.seen(&object).is_some_and(|rest| {
                     holding(&evidence, &object, &rest, LIFTED_M, GRASP_RADIUS_M)
                 });
-                judge_rule(rule, &evidence, &format!("holding the {object}"))
+                judged(rule, &evidence, &format!("holding the {object}"))
             }
             Some(Skill::PlaceIn { object, container }) => {
                 let opening = memory
@@ -176,7 +185,7 @@ impl Program for Microwave {
                     .or_else(|| evidence.keypoint(&container).map(|k| k.position));
                 let rule =
                     opening.is_some_and(|c| released_in(&evidence, &object, &c, CONTAINER_HALF_M));
-                judge_rule(
+                judged(
                     rule,
                     &evidence,
                     &format!("the {object} let go in the {container}"),
@@ -186,7 +195,7 @@ impl Program for Microwave {
                 let rule = memory.point("origin").is_some_and(|origin| {
                     resting_near(&evidence, &object, &origin, ORIGIN_RADIUS_M, RESTING_RISE_M)
                 });
-                judge_rule(
+                judged(
                     rule,
                     &evidence,
                     &format!("the {object} resting where the {other} was"),
@@ -194,10 +203,10 @@ impl Program for Microwave {
             }
             Some(Skill::Close { thing }) => {
                 let rule = door_travel(memory, &evidence.keypoints).is_some_and(|d| d <= SHUT_M);
-                judge_rule(rule, &evidence, &format!("the {thing} door shut"))
+                judged(rule, &evidence, &format!("the {thing} door shut"))
             }
-            Some(_) => judge_rule(false, &evidence, "a stage this program does not know"),
-            None => judge_rule(true, &evidence, "plan complete"),
+            Some(_) => judged(false, &evidence, "a stage this program does not know"),
+            None => judged(true, &evidence, "plan complete"),
         })
     }
 

@@ -74,6 +74,15 @@ fn plan_for(target: &str) -> Vec<Stage> {
 /// The placeholder stage until the card was read and its block seen.
 const FIND: &str = "find the block the card shows";
 
+/// The VLM's "done" counts only at this confidence or more, the program's choice: the simulated
+/// VLM (like a real one) answers about what it cannot see with a low-confidence guess.
+const MIN_VLM_CONFIDENCE: f32 = 0.5;
+
+/// d_r = the program's rule OR a confident VLM verdict.
+fn judged(rule: bool, evidence: &Evidence, what: &str) -> Judgment {
+    judge_confident(rule, evidence, what, MIN_VLM_CONFIDENCE)
+}
+
 impl Program for ObservePick {
     fn init(instruction: String, obs: Observation) -> Result<Memory, String> {
         let lower = instruction.to_ascii_lowercase();
@@ -111,12 +120,12 @@ impl Program for ObservePick {
                 .is_some_and(|rest| holding(&evidence, object, &rest, lifted, GRASP_RADIUS_M))
         };
         Ok(match memory.skill() {
-            Some(Skill::Pick { object }) => judge_rule(
+            Some(Skill::Pick { object }) => judged(
                 held(&object, LIFTED_M),
                 &evidence,
                 &format!("holding the {object}"),
             ),
-            Some(Skill::Lift { object }) => judge_rule(
+            Some(Skill::Lift { object }) => judged(
                 held(&object, HELD_UP_M),
                 &evidence,
                 &format!("holding the {object} up"),
@@ -127,7 +136,7 @@ impl Program for ObservePick {
                 proprio: false,
                 reason: "the card's block not found yet".into(),
             },
-            None => judge_rule(true, &evidence, "plan complete"),
+            None => judged(true, &evidence, "plan complete"),
         })
     }
 

@@ -95,6 +95,15 @@ fn plan_for(block: &str, tray: &str) -> Vec<Stage> {
     .collect()
 }
 
+/// The VLM's "done" counts only at this confidence or more, the program's choice: the simulated
+/// VLM (like a real one) answers about what it cannot see with a low-confidence guess.
+const MIN_VLM_CONFIDENCE: f32 = 0.5;
+
+/// d_r = the program's rule OR a confident VLM verdict.
+fn judged(rule: bool, evidence: &Evidence, what: &str) -> Judgment {
+    judge_confident(rule, evidence, what, MIN_VLM_CONFIDENCE)
+}
+
 impl Program for PutBack {
     fn init(instruction: String, obs: Observation) -> Result<Memory, String> {
         let text = instruction.trim().trim_end_matches('.');
@@ -134,14 +143,14 @@ impl Program for PutBack {
                 let rule = memory.seen(&object).is_some_and(|rest| {
                     holding(&evidence, &object, &rest, LIFTED_M, GRASP_RADIUS_M)
                 });
-                judge_rule(rule, &evidence, &format!("holding the {object}"))
+                judged(rule, &evidence, &format!("holding the {object}"))
             }
             Some(Skill::PlaceIn { object, container }) => {
                 let tray = memory
                     .point(&format!("{FIXTURE_PREFIX}{container}"))
                     .or_else(|| evidence.keypoint(&container).map(|k| k.position));
                 let rule = tray.is_some_and(|c| released_in(&evidence, &object, &c, TRAY_HALF_M));
-                judge_rule(
+                judged(
                     rule,
                     &evidence,
                     &format!("the {object} let go in the {container}"),
@@ -151,14 +160,14 @@ impl Program for PutBack {
                 let rule = memory.point("origin position").is_some_and(|origin| {
                     resting_near(&evidence, &object, &origin, PAD_RADIUS_M, RESTING_RISE_M)
                 });
-                judge_rule(rule, &evidence, &format!("the {object} back on {place}"))
+                judged(rule, &evidence, &format!("the {object} back on {place}"))
             }
             Some(_) => Judgment {
                 done: false,
                 proprio: false,
                 reason: "the block not found yet".into(),
             },
-            None => judge_rule(true, &evidence, "plan complete"),
+            None => judged(true, &evidence, "plan complete"),
         })
     }
 

@@ -141,6 +141,15 @@ fn search_target(memory: &Memory, obs: &Observation) -> Option<String> {
         .cloned()
 }
 
+/// The VLM's "done" counts only at this confidence or more, the program's choice: the simulated
+/// VLM (like a real one) answers about what it cannot see with a low-confidence guess.
+const MIN_VLM_CONFIDENCE: f32 = 0.5;
+
+/// d_r = the program's rule OR a confident VLM verdict.
+fn judged(rule: bool, evidence: &Evidence, what: &str) -> Judgment {
+    judge_confident(rule, evidence, what, MIN_VLM_CONFIDENCE)
+}
+
 impl Program for Transfer {
     fn init(instruction: String, obs: Observation) -> Result<Memory, String> {
         let parsed = parse(&instruction)?;
@@ -207,7 +216,7 @@ impl Program for Transfer {
                 let rule = memory.seen(&object).is_some_and(|rest| {
                     holding(&evidence, &object, &rest, LIFTED_M, GRASP_RADIUS_M)
                 });
-                judge_rule(rule, &evidence, &format!("holding the {object}"))
+                judged(rule, &evidence, &format!("holding the {object}"))
             }
             Some(Skill::PlaceIn { object, container }) => {
                 let opening = memory
@@ -215,14 +224,14 @@ impl Program for Transfer {
                     .or_else(|| evidence.keypoint(&container).map(|k| k.position));
                 let rule =
                     opening.is_some_and(|c| released_in(&evidence, &object, &c, CONTAINER_HALF_M));
-                judge_rule(
+                judged(
                     rule,
                     &evidence,
                     &format!("the {object} let go over the {container}"),
                 )
             }
-            Some(_) => judge_rule(false, &evidence, "a stage this program does not know"),
-            None => judge_rule(true, &evidence, "plan complete"),
+            Some(_) => judged(false, &evidence, "a stage this program does not know"),
+            None => judged(true, &evidence, "plan complete"),
         })
     }
 
