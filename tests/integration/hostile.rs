@@ -44,7 +44,8 @@ fn then_serves_good(program: &mut Program) {
         .init("press the button twice", &obs)
         .cloned()
         .expect("init");
-    assert_eq!(memory.plan.len(), 2);
+    // two presses, then the arm back at rest
+    assert_eq!(memory.plan.len(), 3);
     good.select(&obs, "press the button twice").expect("select");
     good.verify(&smoke::evidence(1)).expect("verify");
     let next = good.update(true, &obs).cloned().expect("update");

@@ -48,7 +48,7 @@ fn build_then_check_the_example_program() {
         stdout.contains("interface  hymes:program@0.2.0"),
         "{stdout}"
     );
-    assert!(stdout.contains("plan       2 stages"), "{stdout}");
+    assert!(stdout.contains("plan       3 stages"), "{stdout}");
     for function in ["init", "select", "verify", "update"] {
         assert!(
             stdout.contains(&format!("smoke      {function}")),

@@ -137,7 +137,8 @@ fn a_candidate_that_traps_in_one_episode_fails_naming_it() {
     let report = dir.join("report.json");
     let junit = dir.join("report.xml");
     // `midway` panics in select from arena step 40 in the episodes whose first keypoint lies at
-    // an even millimetre: seed 0 of this task, not seed 1.
+    // an even millimetre, as perception reports it (noise included): seed 4 of this task, not
+    // seed 5.
     let run = hymes(&[
         "validate".into(),
         s(&fixtures().path("midway")),
@@ -145,6 +146,8 @@ fn a_candidate_that_traps_in_one_episode_fails_naming_it() {
         "count-sauce-cookies-drainer".into(),
         "--episodes".into(),
         "2".into(),
+        "--seed".into(),
+        "4".into(),
         "--report".into(),
         s(&report),
         "--junit".into(),
@@ -158,7 +161,7 @@ fn a_candidate_that_traps_in_one_episode_fails_naming_it() {
     let reason = limits["reason"].as_str().unwrap();
     assert!(
         reason.contains("1 of 2 episodes")
-            && reason.contains("count-sauce-cookies-drainer seed 0 (episode 0): panic")
+            && reason.contains("count-sauce-cookies-drainer seed 4 (episode 0): panic")
             && reason.contains("midway through the episode"),
         "{reason}"
     );

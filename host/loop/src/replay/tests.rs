@@ -227,9 +227,9 @@ fn program_errors_are_reported_with_their_step() {
         Some(ReplayError::NoInitialMemory { episode: 0 })
     );
 
-    // A program whose init refuses the instruction.
+    // A program whose init refuses the instruction (another family's).
     let mut countless = episode;
-    countless.meta.instruction = "press the button".into();
+    countless.meta.instruction = "move the butter from plate 1 to plate 2".into();
     countless.meta.first_observation.cue = None;
     let report = replay(&mut program, &run, &countless);
     assert!(
