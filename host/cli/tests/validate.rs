@@ -218,8 +218,9 @@ fn a_candidate_that_refuses_or_panics_at_init_fails_limits() {
 fn scores_and_the_reference_are_checked_against_their_thresholds() {
     let dir = scratch("scores");
     let (counting, midway) = (fixtures().path("counting"), fixtures().path("midway"));
-    // The scripted expert moves the arm: the counting program then presses the count (TSR 1),
-    // midway never completes a stage (TSR 0).
+    // The scripted expert moves the arm: the counting program then presses the count (TSR 1);
+    // midway panics mid-episode at seeds 3 and 4 (its doomed seeds under perception noise), so
+    // the arm holds short of the goal (TSR 0).
     let validate = |program: &Path, extra: &[&str], report: &Path| {
         let mut args: Vec<String> = vec![
             "validate".into(),
@@ -228,6 +229,8 @@ fn scores_and_the_reference_are_checked_against_their_thresholds() {
             "real-button-count".into(),
             "--episodes".into(),
             "2".into(),
+            "--seed".into(),
+            "3".into(),
             "--expert".into(),
             "--report".into(),
             s(report),

@@ -6,8 +6,8 @@ use std::rc::Rc;
 
 use hymes_loop::record::Mode;
 use hymes_loop::{
-    ActionSpace, Actor, CameraView, EnvError, Environment, LoopConfig, RunSetup, Scorer,
-    Simulator, SimulatorEpisode, TaskSpec, VlmTruth, jobs, run,
+    ActionSpace, Actor, CameraView, EnvError, Environment, LoopConfig, RunSetup, Scorer, Simulator,
+    SimulatorEpisode, TaskSpec, VlmTruth, jobs, run,
 };
 
 /// A still arm; a cup in view from step `CUP_AT`; the goal holds once the arm has held still for
@@ -176,5 +176,8 @@ fn a_task_the_simulator_does_not_know_is_a_clear_error() {
         panic!("an unknown task ran");
     };
     let text = err.to_string();
-    assert!(text.contains("nope") && text.contains("unknown task"), "{text}");
+    assert!(
+        text.contains("nope") && text.contains("unknown task"),
+        "{text}"
+    );
 }
