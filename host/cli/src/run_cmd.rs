@@ -777,6 +777,14 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         variant,
         sources,
     };
+    let protocol = bench_protocol(
+        &tasks,
+        args.episodes,
+        args.seed,
+        &programs,
+        "",
+        &args.common,
+    )?;
     if args.ablation {
         let arms = [
             hymes("one-shot P(0)", "-draft", Sources::ALL),
@@ -791,6 +799,12 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
             let s = score(&outcomes);
             rows.push(AblationRow {
                 variant: arm.label.clone(),
+                program: if arm.variant.is_empty() {
+                    "refined"
+                } else {
+                    "first draft P(0)"
+                },
+                sources: arm.sources.to_string(),
                 episodes: outcomes.len(),
                 csr: s.csr,
                 tsr: s.tsr,
@@ -819,14 +833,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
             started.elapsed().as_secs_f64()
         );
         if let Some(path) = &args.report {
-            let protocol = bench_protocol(
-                &tasks,
-                args.episodes,
-                args.seed,
-                &programs,
-                "",
-                &args.common,
-            )?;
+            // The shared protocol; each row names its own program variant and PACE sources.
             write_json(
                 path,
                 &serde_json::json!({ "protocol": protocol, "ablation": rows }),
@@ -862,14 +869,6 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         args.seed
     );
     if let Some(path) = &args.report {
-        let protocol = bench_protocol(
-            &tasks,
-            args.episodes,
-            args.seed,
-            &programs,
-            "",
-            &args.common,
-        )?;
         write_json(
             path,
             &BenchReport {
@@ -940,6 +939,8 @@ const ABLATION_TASKS: [&str; 6] = [
 #[derive(Debug, Serialize)]
 struct AblationRow {
     variant: String,
+    program: &'static str,
+    sources: String,
     episodes: usize,
     csr: f64,
     tsr: f64,
