@@ -15,7 +15,10 @@
 //! [`reach_above`] is the steering term the arena policy follows best: a reach target some
 //! centimetres above a keypoint, over every chunk step.
 
-use crate::{Evidence, Memory, Observation, StageBuilder, Term, Vec3, reach, stage};
+use crate::{
+    Evidence, Memory, Observation, ProprioCheck, StageBuilder, Term, Vec3, ee_above, ee_near,
+    gripper_above, gripper_below, reach, stage,
+};
 
 /// Gripper opening (0 closed .. 1 open) at or below which the jaw counts as shut. The robot's own
 /// knowledge of its gripper: the SO-101's jaw spans about 10 cm wide open, so an opening of 0.3
@@ -214,6 +217,58 @@ impl Memory {
         }
         picks
     }
+}
+
+impl Memory {
+    /// Declare `rule` as the verification rule (`verify.rule`) of every stage named `stage`: the
+    /// checks the host can judge from one evidence source at a time (PACE's ablation arms). The
+    /// plan is written back only when a rule changes.
+    pub fn declare(&mut self, stage: &str, rule: &[ProprioCheck]) {
+        let stale = self
+            .plan
+            .iter()
+            .any(|s| s.name == stage && s.verify.rule != rule);
+        if stale {
+            for s in self.plan_mut().iter_mut().filter(|s| s.name == stage) {
+                s.verify.rule = rule.to_vec();
+            }
+        }
+    }
+}
+
+/// The declarable part of [`holding`], for a stage's rule: the jaw shut (at or below
+/// [`GRIPPER_SHUT`]) and the end effector at least `lifted_m` above where the object lay (`rest`;
+/// a held object rides with the tool point, so the tool point's lift stands for the object's),
+/// both proprioceptive; and the end effector within `radius_m` of `object`'s keypoint
+/// (perception). Declare it only once perception has reported `object`.
+pub fn holding_rule(object: &str, rest: &Vec3, lifted_m: f64, radius_m: f64) -> Vec<ProprioCheck> {
+    vec![
+        gripper_below(GRIPPER_SHUT),
+        ee_above(rest.z + lifted_m),
+        ee_near(object, radius_m),
+    ]
+}
+
+/// The declarable part of [`released_in`] and [`resting_near`], for a stage's rule: the gripper
+/// let go (at or above [`GRIPPER_RELEASED`]) with the end effector within `above_m +
+/// half_extent_m` of `spot`, a fixed point (both proprioceptive): the release pose is at most
+/// `above_m` over the spot (the height a program steers to before letting go) and, for the
+/// object to land within `half_extent_m` of it, about that far off it in the table plane. With
+/// `keypoint` (the spot's reported keypoint), the same distance to its live position
+/// (perception). The object's own keypoint is not checked: the rule's checks are on the end
+/// effector.
+pub fn released_at_rule(
+    spot: &Vec3,
+    keypoint: Option<&str>,
+    above_m: f64,
+    half_extent_m: f64,
+) -> Vec<ProprioCheck> {
+    let within = above_m + half_extent_m;
+    let mut rule = vec![gripper_above(GRIPPER_RELEASED), ee_near(*spot, within)];
+    if let Some(name) = keypoint {
+        rule.push(ee_near(name, within));
+    }
+    rule
 }
 
 /// A stage for `skill`: its name, the same text as the policy's sub-instruction (the arena's demos
