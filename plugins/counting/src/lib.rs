@@ -299,6 +299,7 @@ impl Program for Counting {
         };
         memory.bind_point("rest", obs.proprio.ee_position);
         Counting::observe(&mut memory, &obs);
+        Counting::declare(&mut memory);
         Ok(memory)
     }
 
@@ -394,6 +395,7 @@ impl Program for Counting {
             memory.set_active(0);
             memory.bind_text("cue", cue.trim());
             memory.bind_number("presses", f64::from(count));
+            Counting::declare(memory);
             return Ok(());
         }
         // Re-arm the latches from what the arm does now.
@@ -453,11 +455,47 @@ impl Program for Counting {
                 "the {object} was let go outside the {container}: pick it again"
             ));
         }
+        Counting::declare(memory);
         Ok(())
     }
 }
 
 impl Counting {
+    /// Declare each stage's rule (`verify.rule`) from what the memory knows, so the host's
+    /// one-source judgments (PACE's ablation arms) judge the same checks as `verify` where the
+    /// check vocabulary can say them. A stage gets its rule once what it names is seen.
+    /// - pick: [`holding_rule`], once the object is seen; place: [`released_at_rule`] over the
+    ///   container, once it is seen; return to rest: the end effector within [`REST_RADIUS_M`] of
+    ///   where it started (proprio; `verify` asks it of every sample of the window, the rule of
+    ///   the latest);
+    /// - pour and press: none. A pour is the bottle held tipped (the wrist's roll, which no check
+    ///   reads) and each is counted once by a latch; a press is counted once by its re-arming
+    ///   latch: a rule on the arm's pose alone would count one pour or press over and over.
+    fn declare(memory: &mut Memory) {
+        let skills: Vec<Skill> = memory
+            .plan()
+            .iter()
+            .map(|s| Skill::parse(&s.name))
+            .collect();
+        for skill in skills {
+            let rule = match &skill {
+                Skill::Pick { object } => memory
+                    .seen(object)
+                    .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+                Skill::PlaceIn { container, .. } => memory
+                    .point(&format!("{FIXTURE_PREFIX}{container}"))
+                    .map(|at| released_at_rule(&at, Some(container), ABOVE_M, CONTAINER_HALF_M)),
+                Skill::Rest => memory
+                    .point("rest")
+                    .map(|rest| vec![ee_near(rest, REST_RADIUS_M)]),
+                _ => None,
+            };
+            if let Some(rule) = rule {
+                memory.declare(&skill.name(), &rule);
+            }
+        }
+    }
+
     /// Fold this observation into what the memory knows: the fixtures' averaged positions and
     /// where the objects to pick rest.
     fn observe(memory: &mut Memory, obs: &Observation) {

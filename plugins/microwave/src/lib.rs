@@ -141,6 +141,7 @@ impl Program for Microwave {
         memory.bind_text("second", &p.second);
         memory.bind_text("door", &door);
         Microwave::observe(&mut memory, &obs);
+        Microwave::declare(&mut memory);
         Ok(memory)
     }
 
@@ -231,11 +232,47 @@ impl Program for Microwave {
                 "the {object} was let go in the wrong place: pick it again"
             ));
         }
+        Microwave::declare(memory);
         Ok(())
     }
 }
 
 impl Microwave {
+    /// Declare each stage's rule (`verify.rule`) from what the memory knows, so the host's
+    /// one-source judgments (PACE's ablation arms) judge the same checks as `verify` where the
+    /// check vocabulary can say them. A stage gets its rule once what it names is seen.
+    /// - pick: [`holding_rule`], once the object is seen; place in the microwave:
+    ///   [`released_at_rule`] over it, once it is seen; place where the first one was:
+    ///   [`released_at_rule`] over the remembered `origin` (proprio only: nothing there is a
+    ///   keypoint);
+    /// - open and close: none. The door is judged by how far its handle's keypoint has moved
+    ///   from where it was shut, a keypoint-to-point distance no check can say; and a let-go
+    ///   gripper alone (open's other half) already holds before the door is touched.
+    fn declare(memory: &mut Memory) {
+        let skills: Vec<Skill> = memory
+            .plan()
+            .iter()
+            .map(|s| Skill::parse(&s.name))
+            .collect();
+        for skill in skills {
+            let rule = match &skill {
+                Skill::Pick { object } => memory
+                    .seen(object)
+                    .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+                Skill::PlaceIn { container, .. } => memory
+                    .point(&format!("{FIXTURE_PREFIX}{container}"))
+                    .map(|at| released_at_rule(&at, Some(container), ABOVE_M, CONTAINER_HALF_M)),
+                Skill::PlaceWhere { .. } => memory
+                    .point("origin")
+                    .map(|at| released_at_rule(&at, None, ABOVE_M, ORIGIN_RADIUS_M)),
+                _ => None,
+            };
+            if let Some(rule) = rule {
+                memory.declare(&skill.name(), &rule);
+            }
+        }
+    }
+
     /// Fold this observation into what the memory knows: the microwave's averaged position, where
     /// the door handle stood shut (while the arm is not at it and the door not yet opened), where
     /// the objects rest, and, until the first object is picked, the origin.

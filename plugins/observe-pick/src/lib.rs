@@ -93,6 +93,7 @@ impl Program for ObservePick {
         }
         let mut memory = Memory::new([stage(FIND, FIND).build()]);
         ObservePick::observe(&mut memory, &obs);
+        ObservePick::declare(&mut memory);
         Ok(memory)
     }
 
@@ -150,11 +151,42 @@ impl Program for ObservePick {
             }
             memory.advance();
         }
+        ObservePick::declare(memory);
         Ok(())
     }
 }
 
 impl ObservePick {
+    /// Declare each stage's rule (`verify.rule`) from what the memory knows, so the host's
+    /// one-source judgments (PACE's ablation arms) judge the same checks as `verify` where the
+    /// check vocabulary can say them. A stage gets its rule once what it names is seen.
+    /// - pick: [`holding_rule`] lifted [`LIFTED_M`], lift: [`holding_rule`] lifted
+    ///   [`HELD_UP_M`], both from where the block was picked (or rests), once it is seen;
+    /// - finding the card's block: none (the program's own bookkeeping; update replaces it).
+    fn declare(memory: &mut Memory) {
+        let skills: Vec<Skill> = memory
+            .plan()
+            .iter()
+            .map(|s| Skill::parse(&s.name))
+            .collect();
+        for skill in skills {
+            let rule = match &skill {
+                Skill::Pick { object } => memory
+                    .point("picked at")
+                    .or_else(|| memory.seen(object))
+                    .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+                Skill::Lift { object } => memory
+                    .point("picked at")
+                    .or_else(|| memory.seen(object))
+                    .map(|rest| holding_rule(object, &rest, HELD_UP_M, GRASP_RADIUS_M)),
+                _ => None,
+            };
+            if let Some(rule) = rule {
+                memory.declare(&skill.name(), &rule);
+            }
+        }
+    }
+
     /// Read the card when it shows, bind its block when perception reports one, build the plan
     /// then, and keep where the block rests.
     fn observe(memory: &mut Memory, obs: &Observation) {

@@ -116,6 +116,7 @@ impl Program for PutBack {
         memory.bind_text("tray", &tray);
         memory.bind_text("instruction", text);
         PutBack::observe(&mut memory, &obs)?;
+        PutBack::declare(&mut memory);
         Ok(memory)
     }
 
@@ -199,11 +200,47 @@ impl Program for PutBack {
                 "the {object} was let go in the wrong place: pick it again"
             ));
         }
+        PutBack::declare(memory);
         Ok(())
     }
 }
 
 impl PutBack {
+    /// Declare each stage's rule (`verify.rule`) from what the memory knows, so the host's
+    /// one-source judgments (PACE's ablation arms) judge the same checks as `verify` where the
+    /// check vocabulary can say them. A stage gets its rule once what it names is seen.
+    /// - pick and pick again: [`holding_rule`], once the block is seen;
+    /// - place in the tray: [`released_at_rule`] over the tray, once it is seen;
+    /// - put back: [`released_at_rule`] over the remembered `origin position`, and over the
+    ///   pad's keypoint when the block stood on that (seen) pad.
+    fn declare(memory: &mut Memory) {
+        let skills: Vec<Skill> = memory
+            .plan()
+            .iter()
+            .map(|s| Skill::parse(&s.name))
+            .collect();
+        for skill in skills {
+            let rule = match &skill {
+                Skill::Pick { object } | Skill::PickAgain { object } => memory
+                    .seen(object)
+                    .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+                Skill::PlaceIn { container, .. } => memory
+                    .point(&format!("{FIXTURE_PREFIX}{container}"))
+                    .map(|at| released_at_rule(&at, Some(container), ABOVE_M, TRAY_HALF_M)),
+                Skill::PutBack { place, .. } => memory.point("origin position").map(|at| {
+                    let pad = (memory.text("origin") == Some(place.as_str())
+                        && memory.point(&format!("{FIXTURE_PREFIX}{place}")).is_some())
+                    .then_some(place.as_str());
+                    released_at_rule(&at, pad, ABOVE_M, PAD_RADIUS_M)
+                }),
+                _ => None,
+            };
+            if let Some(rule) = rule {
+                memory.declare(&skill.name(), &rule);
+            }
+        }
+    }
+
     /// Fold this observation into what the memory knows: bind the block when first reported
     /// (building the plan), the pad it stands on and where, until it is picked, the tray's and
     /// the pads' averaged positions, and where the block rests.

@@ -185,6 +185,7 @@ impl Program for Transfer {
             memory.set_latch(&format!("done {object}"), false);
         }
         Transfer::observe(&mut memory, &obs);
+        Transfer::declare(&mut memory);
         Ok(memory)
     }
 
@@ -265,11 +266,41 @@ impl Program for Transfer {
         {
             Transfer::search(memory, &obs, object);
         }
+        Transfer::declare(memory);
         Ok(())
     }
 }
 
 impl Transfer {
+    /// Declare each stage's rule (`verify.rule`) from what the memory knows, so the host's
+    /// one-source judgments (PACE's ablation arms) judge the same checks as `verify` where the
+    /// check vocabulary can say them. A stage gets its rule once what it names is seen.
+    /// - pick: [`holding_rule`] (jaw shut and the tool point lifted, proprio; the tool point at
+    ///   the object's keypoint, perception), once the object is seen;
+    /// - place: [`released_at_rule`] (let go at the release pose over the destination's averaged
+    ///   position, proprio; the same distance to its keypoint, perception), once it is seen.
+    fn declare(memory: &mut Memory) {
+        let skills: Vec<Skill> = memory
+            .plan()
+            .iter()
+            .map(|s| Skill::parse(&s.name))
+            .collect();
+        for skill in skills {
+            let rule = match &skill {
+                Skill::Pick { object } => memory
+                    .seen(object)
+                    .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+                Skill::PlaceIn { container, .. } => memory
+                    .point(&format!("{FIXTURE_PREFIX}{container}"))
+                    .map(|at| released_at_rule(&at, Some(container), ABOVE_M, CONTAINER_HALF_M)),
+                _ => None,
+            };
+            if let Some(rule) = rule {
+                memory.declare(&skill.name(), &rule);
+            }
+        }
+    }
+
     /// Fold this observation into what the memory knows: the containers' averaged positions and
     /// where each object of the plan rests.
     fn observe(memory: &mut Memory, obs: &Observation) {
