@@ -234,6 +234,20 @@ impl Memory {
             }
         }
     }
+
+    /// [`declare`](Memory::declare) the rule `rule_for` gives each stage of the plan, read as a
+    /// [`Skill`]; a stage it gives none keeps the rule it has.
+    pub fn declare_rules(
+        &mut self,
+        rule_for: impl Fn(&Memory, &Skill) -> Option<Vec<ProprioCheck>>,
+    ) {
+        let skills: Vec<Skill> = self.plan.iter().map(|s| Skill::parse(&s.name)).collect();
+        for skill in skills {
+            if let Some(rule) = rule_for(self, &skill) {
+                self.declare(&skill.name(), &rule);
+            }
+        }
+    }
 }
 
 /// The declarable part of [`holding`], for a stage's rule: the jaw shut (at or below

@@ -472,28 +472,18 @@ impl Counting {
     ///   reads) and each is counted once by a latch; a press is counted once by its re-arming
     ///   latch: a rule on the arm's pose alone would count one pour or press over and over.
     fn declare(memory: &mut Memory) {
-        let skills: Vec<Skill> = memory
-            .plan()
-            .iter()
-            .map(|s| Skill::parse(&s.name))
-            .collect();
-        for skill in skills {
-            let rule = match &skill {
-                Skill::Pick { object } => memory
-                    .seen(object)
-                    .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
-                Skill::PlaceIn { container, .. } => memory
-                    .point(&format!("{FIXTURE_PREFIX}{container}"))
-                    .map(|at| released_at_rule(&at, Some(container), ABOVE_M, CONTAINER_HALF_M)),
-                Skill::Rest => memory
-                    .point("rest")
-                    .map(|rest| vec![ee_near(rest, REST_RADIUS_M)]),
-                _ => None,
-            };
-            if let Some(rule) = rule {
-                memory.declare(&skill.name(), &rule);
-            }
-        }
+        memory.declare_rules(|memory, skill| match skill {
+            Skill::Pick { object } => memory
+                .seen(object)
+                .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+            Skill::PlaceIn { container, .. } => memory
+                .point(&format!("{FIXTURE_PREFIX}{container}"))
+                .map(|at| released_at_rule(&at, Some(container), ABOVE_M, CONTAINER_HALF_M)),
+            Skill::Rest => memory
+                .point("rest")
+                .map(|rest| vec![ee_near(rest, REST_RADIUS_M)]),
+            _ => None,
+        });
     }
 
     /// Fold this observation into what the memory knows: the fixtures' averaged positions and

@@ -249,28 +249,18 @@ impl Microwave {
     ///   from where it was shut, a keypoint-to-point distance no check can say; and a let-go
     ///   gripper alone (open's other half) already holds before the door is touched.
     fn declare(memory: &mut Memory) {
-        let skills: Vec<Skill> = memory
-            .plan()
-            .iter()
-            .map(|s| Skill::parse(&s.name))
-            .collect();
-        for skill in skills {
-            let rule = match &skill {
-                Skill::Pick { object } => memory
-                    .seen(object)
-                    .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
-                Skill::PlaceIn { container, .. } => memory
-                    .point(&format!("{FIXTURE_PREFIX}{container}"))
-                    .map(|at| released_at_rule(&at, Some(container), ABOVE_M, CONTAINER_HALF_M)),
-                Skill::PlaceWhere { .. } => memory
-                    .point("origin")
-                    .map(|at| released_at_rule(&at, None, ABOVE_M, ORIGIN_RADIUS_M)),
-                _ => None,
-            };
-            if let Some(rule) = rule {
-                memory.declare(&skill.name(), &rule);
-            }
-        }
+        memory.declare_rules(|memory, skill| match skill {
+            Skill::Pick { object } => memory
+                .seen(object)
+                .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+            Skill::PlaceIn { container, .. } => memory
+                .point(&format!("{FIXTURE_PREFIX}{container}"))
+                .map(|at| released_at_rule(&at, Some(container), ABOVE_M, CONTAINER_HALF_M)),
+            Skill::PlaceWhere { .. } => memory
+                .point("origin")
+                .map(|at| released_at_rule(&at, None, ABOVE_M, ORIGIN_RADIUS_M)),
+            _ => None,
+        });
     }
 
     /// Fold this observation into what the memory knows: the microwave's averaged position, where

@@ -164,27 +164,17 @@ impl ObservePick {
     ///   [`HELD_UP_M`], both from where the block was picked (or rests), once it is seen;
     /// - finding the card's block: none (the program's own bookkeeping; update replaces it).
     fn declare(memory: &mut Memory) {
-        let skills: Vec<Skill> = memory
-            .plan()
-            .iter()
-            .map(|s| Skill::parse(&s.name))
-            .collect();
-        for skill in skills {
-            let rule = match &skill {
-                Skill::Pick { object } => memory
-                    .point("picked at")
-                    .or_else(|| memory.seen(object))
-                    .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
-                Skill::Lift { object } => memory
-                    .point("picked at")
-                    .or_else(|| memory.seen(object))
-                    .map(|rest| holding_rule(object, &rest, HELD_UP_M, GRASP_RADIUS_M)),
-                _ => None,
-            };
-            if let Some(rule) = rule {
-                memory.declare(&skill.name(), &rule);
-            }
-        }
+        memory.declare_rules(|memory, skill| match skill {
+            Skill::Pick { object } => memory
+                .point("picked at")
+                .or_else(|| memory.seen(object))
+                .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+            Skill::Lift { object } => memory
+                .point("picked at")
+                .or_else(|| memory.seen(object))
+                .map(|rest| holding_rule(object, &rest, HELD_UP_M, GRASP_RADIUS_M)),
+            _ => None,
+        });
     }
 
     /// Read the card when it shows, bind its block when perception reports one, build the plan

@@ -214,31 +214,21 @@ impl PutBack {
     /// - put back: [`released_at_rule`] over the remembered `origin position`, and over the
     ///   pad's keypoint when the block stood on that (seen) pad.
     fn declare(memory: &mut Memory) {
-        let skills: Vec<Skill> = memory
-            .plan()
-            .iter()
-            .map(|s| Skill::parse(&s.name))
-            .collect();
-        for skill in skills {
-            let rule = match &skill {
-                Skill::Pick { object } | Skill::PickAgain { object } => memory
-                    .seen(object)
-                    .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
-                Skill::PlaceIn { container, .. } => memory
-                    .point(&format!("{FIXTURE_PREFIX}{container}"))
-                    .map(|at| released_at_rule(&at, Some(container), ABOVE_M, TRAY_HALF_M)),
-                Skill::PutBack { place, .. } => memory.point("origin position").map(|at| {
-                    let pad = (memory.text("origin") == Some(place.as_str())
-                        && memory.point(&format!("{FIXTURE_PREFIX}{place}")).is_some())
-                    .then_some(place.as_str());
-                    released_at_rule(&at, pad, ABOVE_M, PAD_RADIUS_M)
-                }),
-                _ => None,
-            };
-            if let Some(rule) = rule {
-                memory.declare(&skill.name(), &rule);
-            }
-        }
+        memory.declare_rules(|memory, skill| match skill {
+            Skill::Pick { object } | Skill::PickAgain { object } => memory
+                .seen(object)
+                .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+            Skill::PlaceIn { container, .. } => memory
+                .point(&format!("{FIXTURE_PREFIX}{container}"))
+                .map(|at| released_at_rule(&at, Some(container), ABOVE_M, TRAY_HALF_M)),
+            Skill::PutBack { place, .. } => memory.point("origin position").map(|at| {
+                let pad = (memory.text("origin") == Some(place.as_str())
+                    && memory.point(&format!("{FIXTURE_PREFIX}{place}")).is_some())
+                .then_some(place.as_str());
+                released_at_rule(&at, pad, ABOVE_M, PAD_RADIUS_M)
+            }),
+            _ => None,
+        });
     }
 
     /// Fold this observation into what the memory knows: bind the block when first reported

@@ -280,25 +280,15 @@ impl Transfer {
     /// - place: [`released_at_rule`] (let go at the release pose over the destination's averaged
     ///   position, proprio; the same distance to its keypoint, perception), once it is seen.
     fn declare(memory: &mut Memory) {
-        let skills: Vec<Skill> = memory
-            .plan()
-            .iter()
-            .map(|s| Skill::parse(&s.name))
-            .collect();
-        for skill in skills {
-            let rule = match &skill {
-                Skill::Pick { object } => memory
-                    .seen(object)
-                    .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
-                Skill::PlaceIn { container, .. } => memory
-                    .point(&format!("{FIXTURE_PREFIX}{container}"))
-                    .map(|at| released_at_rule(&at, Some(container), ABOVE_M, CONTAINER_HALF_M)),
-                _ => None,
-            };
-            if let Some(rule) = rule {
-                memory.declare(&skill.name(), &rule);
-            }
-        }
+        memory.declare_rules(|memory, skill| match skill {
+            Skill::Pick { object } => memory
+                .seen(object)
+                .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+            Skill::PlaceIn { container, .. } => memory
+                .point(&format!("{FIXTURE_PREFIX}{container}"))
+                .map(|at| released_at_rule(&at, Some(container), ABOVE_M, CONTAINER_HALF_M)),
+            _ => None,
+        });
     }
 
     /// Fold this observation into what the memory knows: the containers' averaged positions and
