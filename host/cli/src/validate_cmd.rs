@@ -304,29 +304,10 @@ fn pick_tasks(requested: &[String], path: &Path, bytes: &[u8]) -> Result<Vec<Tas
     Ok(out)
 }
 
-/// The whole validation's jobs cut into lockstep blocks, in job order.
-fn blocks(all: &[Job], batch: usize) -> Vec<Vec<Job>> {
-    let mut out: Vec<Vec<Job>> = Vec::new();
-    let key = |j: &Job| {
-        (
-            j.task.id.clone(),
-            j.task.instruction.clone(),
-            j.seed / batch as u64,
-        )
-    };
-    for job in all {
-        match out.iter_mut().find(|b| key(&b[0]) == key(job)) {
-            Some(b) => b.push(job.clone()),
-            None => out.push(vec![job.clone()]),
-        }
-    }
-    out
-}
-
 /// The jobs of `shard`: whole blocks, block k to shard k mod N + 1. A pure function of the job
 /// list (tasks, episodes, seed), the batch and the shard.
 pub fn shard_jobs(all: &[Job], batch: usize, shard: Shard) -> Vec<Job> {
-    let mut out: Vec<Job> = blocks(all, batch.max(1))
+    let mut out: Vec<Job> = hymes_loop::blocks(all, batch.max(1))
         .into_iter()
         .enumerate()
         .filter(|(k, _)| *k as u64 % u64::from(shard.count) == u64::from(shard.index - 1))
