@@ -72,7 +72,8 @@ pub struct Common {
     vlm: VlmBackend,
     /// Keypoint noise of the simulated detector, metres (standard deviation per axis; 0 turns it
     /// off).
-    #[arg(long, default_value_t = hymes_loop::PerceptionConfig::default().noise_m)]
+    #[arg(long, default_value_t = hymes_loop::PerceptionConfig::default().noise_m,
+          value_parser = parse_noise_m, allow_hyphen_values = true)]
     keypoint_noise: f64,
     /// Let the arena's scripted expert move the arm instead of the policy (tests programs).
     #[arg(long)]
@@ -83,6 +84,16 @@ pub struct Common {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+}
+
+/// A noise level in metres: finite, at least 0, below a metre.
+fn parse_noise_m(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(x) if x.is_finite() && (0.0..1.0).contains(&x) => Ok(x),
+        _ => Err(format!(
+            "{text:?} is not a noise level in metres (a number from 0 up to, not including, 1)"
+        )),
+    }
 }
 
 #[derive(Debug, clap::Args)]

@@ -133,3 +133,23 @@ fn build_of_a_folder_without_a_crate_says_so() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("has no Cargo.toml"));
 }
+
+#[test]
+fn a_bad_keypoint_noise_is_refused_naming_it() {
+    for bad in ["-0.01", "NaN", "inf", "5", "lots"] {
+        let out = hymes(&[
+            "run",
+            "--task",
+            "real-button-count",
+            "--baseline",
+            "--keypoint-noise",
+            bad,
+        ]);
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains(bad) && stderr.contains("noise level in metres"),
+            "{bad}: {stderr}"
+        );
+    }
+}
