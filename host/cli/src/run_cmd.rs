@@ -14,6 +14,7 @@ use anyhow::{Context, Result, bail};
 use hymes_arena::{ArenaSimulator, Category, Item, Task, TaskKind, registry};
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
 use hymes_loop::{Actor, Finished, LoopConfig, PaceConfig, RunSetup, Sources, VlmBackend, jobs};
+use hymes_policy::AdaptiveSchedule;
 use hymes_runtime::{Limits, Program, Sandbox};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -75,6 +76,10 @@ pub struct Common {
     #[arg(long, default_value_t = hymes_loop::PerceptionConfig::default().noise_m,
           value_parser = parse_noise_m, allow_hyphen_values = true)]
     keypoint_noise: f64,
+    /// Eq. 9's guidance schedule as `lambda0,beta,p_mid` (default: the loop's, 700,15,0.4, chosen
+    /// on development seeds; see BENCHMARKS.md). For tuning on development seeds.
+    #[arg(long, value_parser = parse_guidance, allow_hyphen_values = true)]
+    guidance: Option<AdaptiveSchedule>,
     /// Let the arena's scripted expert move the arm instead of the policy (tests programs).
     #[arg(long)]
     expert: bool,
@@ -94,6 +99,33 @@ fn parse_noise_m(text: &str) -> Result<f64, String> {
             "{text:?} is not a noise level in metres (a number from 0 up to, not including, 1)"
         )),
     }
+}
+
+/// Eq. 9's `lambda0,beta,p_mid`: lambda0 and beta finite and at least 0, p_mid within 0..=1.
+fn parse_guidance(text: &str) -> Result<AdaptiveSchedule, String> {
+    let bad = || {
+        format!(
+            "{text:?} is not a guidance schedule: expected lambda0,beta,p_mid (e.g. 700,15,0.4; \
+             lambda0 and beta finite and >= 0, p_mid from 0 to 1)"
+        )
+    };
+    let parts: Vec<f64> = text
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| bad())?;
+    let [lambda0, beta, p_mid] = parts[..] else {
+        return Err(bad());
+    };
+    let fine = |x: f64| x.is_finite() && x >= 0.0;
+    if !(fine(lambda0) && fine(beta) && (0.0..=1.0).contains(&p_mid)) {
+        return Err(bad());
+    }
+    Ok(AdaptiveSchedule {
+        lambda0,
+        beta,
+        p_mid,
+    })
 }
 
 #[derive(Debug, clap::Args)]
@@ -254,6 +286,9 @@ fn config(common: &Common, record: bool, frame_every: Option<u32>) -> LoopConfig
         workers: common.workers,
         record_steps: record,
         frame_every,
+        schedule: common
+            .guidance
+            .unwrap_or_else(|| LoopConfig::default().schedule),
         ..LoopConfig::default()
     }
 }

@@ -153,3 +153,30 @@ fn a_bad_keypoint_noise_is_refused_naming_it() {
         );
     }
 }
+
+#[test]
+fn a_bad_guidance_schedule_is_refused_naming_it() {
+    for bad in [
+        "700,15",
+        "700,15,0.4,1",
+        "-1,15,0.4",
+        "700,NaN,0.4",
+        "700,15,1.5",
+        "a,b,c",
+    ] {
+        let out = hymes(&[
+            "run",
+            "--task",
+            "real-button-count",
+            "--baseline",
+            "--guidance",
+            bad,
+        ]);
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains(bad) && stderr.contains("not a guidance schedule"),
+            "{bad}: {stderr}"
+        );
+    }
+}
