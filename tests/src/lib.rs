@@ -17,7 +17,8 @@ pub fn workspace_root() -> PathBuf {
         .unwrap_or_default()
 }
 
-/// Built components by name: `loop` for `tests/fixtures/loop`, `counting` for `plugins/counting`.
+/// Built components by name: `loop` for `tests/fixtures/loop`, `counting` and `observe-pick` for
+/// their crates in `plugins/`.
 #[derive(Debug)]
 pub struct Fixtures {
     dir: PathBuf,
@@ -27,7 +28,7 @@ impl Fixtures {
     /// Path of a built component.
     pub fn path(&self, name: &str) -> PathBuf {
         let file = match name {
-            "counting" => "hymes_plugin_counting".to_string(),
+            "counting" | "observe-pick" => format!("hymes_plugin_{}", name.replace('-', "_")),
             other => format!("hostile_{}", other.replace('-', "_")),
         };
         self.dir.join(format!("{file}.wasm"))

@@ -251,6 +251,16 @@ impl Arena {
             .collect()
     }
 
+    /// Per stage, in order: its check holds on the world now (not latched: a block picked and
+    /// dropped again is complete but not held).
+    pub fn stages_now(&self) -> Vec<bool> {
+        self.progress
+            .stages
+            .iter()
+            .map(|s| s.check.holds(&self.world))
+            .collect()
+    }
+
     /// Cumulative success rate of this episode: completed stages / stages, 0..1.
     pub fn csr(&self) -> f64 {
         self.progress.csr()

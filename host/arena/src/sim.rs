@@ -9,6 +9,7 @@
 //! | `Environment::camera` | the items in view now at their true positions (`World::visible`), the cue card's text while shown |
 //! | `Environment::execute` | one SO-101 joint-position row, velocity-limited |
 //! | `Scorer::stages`, `csr`, `goal_reached` | the ordered stages, CSR, the goal predicate (TSR at the end) |
+//! | `Scorer::stages_now` | each stage's check on the world now (the oracle-memory judge's truth) |
 //! | `Scorer::vlm_truth` | [`Arena::vlm_truth`]: `Occluded` while the stage's item is out of view |
 //! | `Scorer::expert` | the scripted [`Expert`]'s next rows, run on a copy of the episode |
 
@@ -198,6 +199,10 @@ impl Scorer for ArenaScorer {
             .zip(a.stage_progress())
             .map(|(s, done)| (s.name.clone(), done))
             .collect()
+    }
+
+    fn stages_now(&self) -> Vec<bool> {
+        self.arena.borrow().stages_now()
     }
 
     fn csr(&self) -> f64 {

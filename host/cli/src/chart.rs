@@ -1,17 +1,29 @@
-//! The bench's bar chart: baseline vs HyMeS per group, as SVG (plotters).
+//! The bench's bar chart: one bar per arm in each group, as SVG (plotters).
 
 use std::path::Path;
 
 use anyhow::{Context, Result};
 use plotters::prelude::*;
 
-/// Draws grouped bars (label, baseline, hymes), values 0..1 shown as percent.
-pub fn bars(path: &Path, groups: &[(String, f64, f64)], title: &str) -> Result<()> {
+/// One bar of every group: its legend and colour.
+#[derive(Debug, Clone, Copy)]
+pub struct Series<'a> {
+    pub label: &'a str,
+    pub rgb: (u8, u8, u8),
+}
+
+/// Draws grouped bars: per group (label, one value per series), values 0..1 shown as percent.
+pub fn bars(
+    path: &Path,
+    series: &[Series<'_>],
+    groups: &[(String, Vec<f64>)],
+    title: &str,
+) -> Result<()> {
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent)
             .with_context(|| format!("cannot create {}", parent.display()))?;
     }
-    let width = 120 + 110 * groups.len() as u32;
+    let width = 120 + (40 + 35 * series.len() as u32) * groups.len() as u32;
     let root = SVGBackend::new(path, (width, 420)).into_drawing_area();
     root.fill(&WHITE)?;
     let n = groups.len().max(1) as f64;
@@ -31,26 +43,27 @@ pub fn bars(path: &Path, groups: &[(String, f64, f64)], title: &str) -> Result<(
         })
         .y_desc("%")
         .draw()?;
-    let baseline = RGBColor(150, 150, 150);
-    let hymes = RGBColor(31, 119, 180);
-    for (i, (_, b, h)) in groups.iter().enumerate() {
-        let x = i as f64;
-        chart.draw_series([
-            Rectangle::new([(x + 0.12, 0.0), (x + 0.48, 100.0 * b)], baseline.filled()),
-            Rectangle::new([(x + 0.52, 0.0), (x + 0.88, 100.0 * h)], hymes.filled()),
-        ])?;
+    // The bars of a group share 0.76 of its width, from 0.12.
+    let bar = 0.76 / series.len().max(1) as f64;
+    for (i, (_, values)) in groups.iter().enumerate() {
+        let x = i as f64 + 0.12;
+        chart.draw_series(series.iter().zip(values).enumerate().map(|(k, (s, v))| {
+            let left = x + bar * k as f64;
+            let (r, g, b) = s.rgb;
+            Rectangle::new(
+                [(left + 0.02, 0.0), (left + bar - 0.02, 100.0 * v)],
+                RGBColor(r, g, b).filled(),
+            )
+        }))?;
     }
-    chart
-        .draw_series([Rectangle::new(
-            [(0.0, -1.0), (0.0, -1.0)],
-            baseline.filled(),
-        )])?
-        .label("baseline (same policy, unsteered)")
-        .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], baseline.filled()));
-    chart
-        .draw_series([Rectangle::new([(0.0, -1.0), (0.0, -1.0)], hymes.filled())])?
-        .label("HyMeS")
-        .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], hymes.filled()));
+    for s in series {
+        let (r, g, b) = s.rgb;
+        let colour = RGBColor(r, g, b);
+        chart
+            .draw_series([Rectangle::new([(0.0, -1.0), (0.0, -1.0)], colour.filled())])?
+            .label(s.label)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled()));
+    }
     chart
         .configure_series_labels()
         .border_style(BLACK)
@@ -70,12 +83,29 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("hymes-chart-{}", std::process::id()));
         let path = dir.join("chart.svg");
         let groups = vec![
-            ("counting".to_string(), 0.2, 0.5),
-            ("overall".to_string(), 0.4, 0.6),
+            ("counting".to_string(), vec![0.2, 0.5, 0.9]),
+            ("overall".to_string(), vec![0.4, 0.6, 1.0]),
         ];
-        bars(&path, &groups, "TSR").expect("chart");
+        let series = [
+            Series {
+                label: "baseline",
+                rgb: (150, 150, 150),
+            },
+            Series {
+                label: "HyMeS",
+                rgb: (31, 119, 180),
+            },
+            Series {
+                label: "oracle",
+                rgb: (255, 127, 14),
+            },
+        ];
+        bars(&path, &series, &groups, "TSR").expect("chart");
         let svg = std::fs::read_to_string(&path).expect("read");
-        assert!(svg.starts_with("<svg") && svg.contains("counting") && svg.contains("HyMeS"));
+        assert!(svg.starts_with("<svg") && svg.contains("counting"));
+        for label in ["baseline", "HyMeS", "oracle"] {
+            assert!(svg.contains(label), "{label}");
+        }
         std::fs::remove_dir_all(&dir).ok();
     }
 }

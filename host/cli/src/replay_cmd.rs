@@ -6,7 +6,8 @@
 //! header gives (next to the trace, as given, then among the bundled programs `hymes run` builds)
 //! and accepted only when its sha256 matches.
 //! With `--program` another file may be given: when its digest differs, a warning says so and the
-//! replay starts from that program's own `init`. Exit 0: every episode replays the same
+//! replay starts from that program's own `init`. The replay judges stage events as the run did
+//! (its header's PACE settings, or the oracle against each step's recorded truth). Exit 0: every episode replays the same
 //! transitions; 1: some episode differs; 2: the replay cannot run.
 
 use std::path::{Path, PathBuf};
@@ -14,7 +15,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use hymes_loop::record::Identity;
-use hymes_loop::{ReplayReport, Start, Trace, TraceError, TraceReader, replay_from};
+use hymes_loop::{ReplayReport, StageJudge, Start, Trace, TraceError, TraceReader, replay_from};
 use hymes_policy::policy::sha256_hex;
 use hymes_runtime::{Limits, Sandbox};
 
@@ -84,12 +85,18 @@ pub fn run(args: Args) -> Result<ExitCode> {
     if args.json {
         let out = serde_json::json!({
             "trace": args.trace,
+            "judge": trace.run.judge,
             "program": chosen,
             "episodes": reports,
             "matching": matching,
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
+        if trace.run.judge == StageJudge::Oracle {
+            println!(
+                "stage events judged by the oracle, as the run was: against its recorded truth"
+            );
+        }
         print!("{}", text(&reports));
     }
     Ok(if matching == reports.len() {

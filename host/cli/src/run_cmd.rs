@@ -1,9 +1,11 @@
 //! `hymes run` and `hymes bench`: the closed HyMeS loop on the built-in arena.
 //!
 //! `run` plays one task's episodes, with a program (the task's bundled one unless `--program`
-//! names another) or `--baseline` (the same policy, unsteered). `bench` plays every task both
-//! ways with the same weights and prints the paper's Table 1; `--ablation` prints Table 3 and
-//! `--generalisation` the configurations absent from the demonstrations.
+//! names another), `--baseline` (the same policy, unsteered) or `--oracle` (the program with the
+//! oracle judge deciding its stage events). `bench` plays every task under each arm (`--arms`:
+//! baseline, HyMeS, oracle) with the same weights and prints the paper's Table 1 with the oracle
+//! arm as the motor ceiling; `--ablation` prints Table 3 and `--generalisation` the
+//! configurations absent from the demonstrations.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -11,13 +13,17 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use hymes_arena::{ArenaSimulator, Category, Item, Task, TaskKind, registry};
+use hymes_arena::{ArenaSimulator, Item, Task, TaskKind, registry};
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
-use hymes_loop::{Actor, Finished, LoopConfig, PaceConfig, RunSetup, Sources, VlmBackend, jobs};
+use hymes_loop::{
+    Actor, Arm, Finished, LoopConfig, PaceConfig, RunSetup, Sources, VlmBackend, jobs,
+};
 use hymes_policy::AdaptiveSchedule;
 use hymes_runtime::{Limits, Program, Sandbox};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
+
+use crate::bench_table::{self, BenchReport, score};
 
 /// Where the bundled programs are built.
 const PROGRAMS_TARGET: &str = "target/programs";
@@ -33,6 +39,10 @@ pub struct RunArgs {
     /// Run the same policy unsteered, with no program.
     #[arg(long)]
     baseline: bool,
+    /// The oracle-memory arm: the program's stage events come from the arena's ground truth
+    /// where it knows the stage (the motor ceiling), not from PACE.
+    #[arg(long, conflicts_with = "baseline")]
+    oracle: bool,
     /// Episodes (default: the task's protocol count).
     #[arg(long)]
     episodes: Option<u32>,
@@ -151,6 +161,11 @@ pub struct BenchArgs {
     /// Configurations absent from the demonstrations: counts 3 and 4, three-object transfers.
     #[arg(long)]
     generalisation: bool,
+    /// The arms to run (comma-separated): baseline (the policy alone), hymes (the program, PACE
+    /// judging its stages), oracle (the program, the arena's truth judging them: the motor
+    /// ceiling). Tables show them in that order whatever the order given.
+    #[arg(long, value_delimiter = ',', default_value = "baseline,hymes,oracle")]
+    arms: Vec<Arm>,
     #[command(flatten)]
     common: Common,
 }
@@ -309,33 +324,11 @@ fn progress(total: usize, quiet: bool, label: &str) -> ProgressBar {
     bar
 }
 
-/// CSR and TSR of a set of episodes, as fractions.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
-pub struct Score {
-    pub csr: f64,
-    pub tsr: f64,
-}
-
-fn score<'a>(outcomes: impl IntoIterator<Item = &'a EpisodeOutcome>) -> Score {
-    let (mut n, mut csr, mut tsr) = (0.0, 0.0, 0.0);
-    for o in outcomes {
-        n += 1.0;
-        csr += o.csr;
-        tsr += o.tsr;
-    }
-    if n == 0.0 {
-        return Score::default();
-    }
-    Score {
-        csr: csr / n,
-        tsr: tsr / n,
-    }
-}
-
 #[derive(Debug, Serialize)]
 struct RunReport<'a> {
     protocol: hymes_loop::Protocol,
     task: &'a str,
+    arm: Arm,
     mode: Mode,
     program: Option<&'a Identity>,
     policy: &'a Identity,
@@ -352,11 +345,12 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     };
     let policy_dir = policy_for(&task, args.common.policy.as_deref());
     let policy = policy_identity(&policy_dir)?;
-    let mode = if args.baseline {
-        Mode::Baseline
-    } else {
-        Mode::Hymes
+    let arm = match (args.baseline, args.oracle) {
+        (true, _) => Arm::Baseline,
+        (_, true) => Arm::Oracle,
+        _ => Arm::Hymes,
     };
+    let mode = arm.mode();
     let loaded = match (mode, &args.program) {
         (Mode::Baseline, _) => None,
         (_, Some(path)) => Some(load_program(path, args.common.trust.as_deref())?),
@@ -368,14 +362,16 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             Some(load_program(path, args.common.trust.as_deref())?)
         }
     };
-    let config = config(
+    let mut config = config(
         &args.common,
         args.record.is_some(),
         args.record.as_ref().map(|_| args.frame_every),
     );
+    config.judge = arm.judge();
     let meta = RunMeta {
         hymes_version: env!("CARGO_PKG_VERSION").into(),
         mode,
+        judge: config.judge,
         policy: policy.clone(),
         program: loaded.as_ref().map(|l| l.identity.clone()),
         settings: config.settings(),
@@ -389,7 +385,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     };
     let simulator = ArenaSimulator::new(vec![task.clone()]);
     let jobs = jobs(&[task.spec()], args.episodes, args.seed);
-    let bar = progress(jobs.len(), args.common.quiet, mode.as_str());
+    let bar = progress(jobs.len(), args.common.quiet, arm.as_str());
     let setup = RunSetup {
         simulator: &simulator,
         policy_dir: &policy_dir,
@@ -436,7 +432,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     let failures = outcomes.iter().filter(|o| o.failure.is_some()).count();
     println!(
         "{} {} episodes of {} in {:.1}s: CSR {:.1}  TSR {:.1}{}",
-        mode.as_str(),
+        arm.as_str(),
         outcomes.len(),
         task.id,
         started.elapsed().as_secs_f64(),
@@ -470,10 +466,12 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
                 policy: policy.clone(),
                 program: loaded.as_ref().map(|l| l.identity.clone()),
             }],
-        );
+        )
+        .with_arms(&[arm]);
         let report = RunReport {
             protocol,
             task: &task.id,
+            arm,
             mode,
             program: loaded.as_ref().map(|l| &l.identity),
             policy: &policy,
@@ -500,11 +498,11 @@ fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
     std::fs::write(path, text + "\n").with_context(|| format!("cannot write {}", path.display()))
 }
 
-/// One arm of a comparison: a label, its program (by family name) or none, and PACE sources.
+/// One run of a comparison: a label, its arm, its program variant and PACE sources.
 #[derive(Debug, Clone)]
-struct Arm {
+struct ArmRun {
     label: String,
-    mode: Mode,
+    arm: Arm,
     /// Program suffix: "" for the refined program, "-draft" for P(0).
     variant: &'static str,
     sources: Sources,
@@ -512,7 +510,7 @@ struct Arm {
 
 /// Runs `tasks` under one arm; outcomes in job order.
 fn run_arm(
-    arm: &Arm,
+    arm: &ArmRun,
     tasks: &[Task],
     episodes: Option<u32>,
     seed: u64,
@@ -521,6 +519,7 @@ fn run_arm(
 ) -> Result<Vec<EpisodeOutcome>> {
     let mut config = config(common, false, None);
     config.pace.sources = arm.sources;
+    config.judge = arm.arm.judge();
     let actor = if common.expert {
         Actor::Expert
     } else {
@@ -546,7 +545,7 @@ fn run_arm(
         }
     }
     for (fam, policy_dir, jobs) in &groups {
-        let program = match arm.mode {
+        let program = match arm.arm.mode() {
             Mode::Baseline => None,
             Mode::Hymes => {
                 let key = format!("{fam}{}", arm.variant);
@@ -562,7 +561,7 @@ fn run_arm(
             simulator: &simulator,
             policy_dir,
             program,
-            mode: arm.mode,
+            mode: arm.arm.mode(),
             actor,
             config: &config,
         };
@@ -571,178 +570,6 @@ fn run_arm(
     bar.finish_and_clear();
     outcomes.sort_by_key(|o| o.index);
     Ok(outcomes)
-}
-
-#[derive(Debug, Serialize)]
-struct Row {
-    task: String,
-    category: String,
-    episodes: usize,
-    baseline: Score,
-    hymes: Score,
-}
-
-#[derive(Debug, Serialize)]
-struct CategoryRow {
-    category: String,
-    baseline: Score,
-    hymes: Score,
-}
-
-#[derive(Debug, Serialize)]
-struct Overall {
-    baseline: Score,
-    hymes: Score,
-}
-
-/// The real-robot analogue tasks: their own table, never pooled into `overall`.
-#[derive(Debug, Serialize)]
-struct RealTable {
-    rows: Vec<Row>,
-    overall: Overall,
-}
-
-#[derive(Debug, Serialize)]
-struct Table {
-    /// The simulated memory tasks (the paper's 12 tasks, 160 episodes in its protocol).
-    rows: Vec<Row>,
-    categories: Vec<CategoryRow>,
-    /// Over the simulated tasks' episodes only.
-    overall: Overall,
-    /// The real-robot analogues, when the run had any.
-    real: Option<RealTable>,
-}
-
-/// A bench report: how it was made, then its table.
-#[derive(Debug, Serialize)]
-struct BenchReport<'a> {
-    protocol: &'a hymes_loop::Protocol,
-    #[serde(flatten)]
-    table: &'a Table,
-}
-
-fn table(tasks: &[Task], baseline: &[EpisodeOutcome], hymes: &[EpisodeOutcome]) -> Table {
-    let of = |outcomes: &[EpisodeOutcome], pred: &dyn Fn(&EpisodeOutcome) -> bool| {
-        let picked: Vec<&EpisodeOutcome> = outcomes.iter().filter(|o| pred(o)).collect();
-        (picked.len(), score(picked))
-    };
-    let is_real = |category: &str| category == Category::Real.as_str();
-    let row = |t: &Task| {
-        let (n, b) = of(baseline, &|o| o.task == t.id);
-        let (_, h) = of(hymes, &|o| o.task == t.id);
-        Row {
-            task: t.id.clone(),
-            category: t.category.as_str().into(),
-            episodes: n,
-            baseline: b,
-            hymes: h,
-        }
-    };
-    let (real, sim): (Vec<&Task>, Vec<&Task>) =
-        tasks.iter().partition(|t| t.category == Category::Real);
-    let mut categories: Vec<&str> = sim.iter().map(|t| t.category.as_str()).collect();
-    categories.dedup();
-    let categories = categories
-        .into_iter()
-        .map(|c| CategoryRow {
-            category: c.into(),
-            baseline: of(baseline, &|o| o.category == c).1,
-            hymes: of(hymes, &|o| o.category == c).1,
-        })
-        .collect();
-    Table {
-        rows: sim.iter().map(|t| row(t)).collect(),
-        categories,
-        overall: Overall {
-            baseline: of(baseline, &|o| !is_real(&o.category)).1,
-            hymes: of(hymes, &|o| !is_real(&o.category)).1,
-        },
-        real: (!real.is_empty()).then(|| RealTable {
-            rows: real.iter().map(|t| row(t)).collect(),
-            overall: Overall {
-                baseline: of(baseline, &|o| is_real(&o.category)).1,
-                hymes: of(hymes, &|o| is_real(&o.category)).1,
-            },
-        }),
-    }
-}
-
-fn print_table(t: &Table, left: &str, right: &str) {
-    let pct = |x: f64| format!("{:5.1}", 100.0 * x);
-    let line = |name: &str, category: &str, eps: String, b: &Score, h: &Score| {
-        println!(
-            "{:<40} {:<13} {:>4}   {}  {}   {}  {}",
-            name,
-            category,
-            eps,
-            pct(b.csr),
-            pct(b.tsr),
-            pct(h.csr),
-            pct(h.tsr)
-        );
-    };
-    let header = || {
-        println!(
-            "{:<40} {:<13} {:>4}   {:^13}   {:^13}",
-            "task", "category", "eps", left, right
-        );
-        println!(
-            "{:<40} {:<13} {:>4}   {:>5}  {:>5}   {:>5}  {:>5}",
-            "", "", "", "CSR", "TSR", "CSR", "TSR"
-        );
-    };
-    if !t.rows.is_empty() {
-        header();
-        for r in &t.rows {
-            line(
-                &r.task,
-                &r.category,
-                r.episodes.to_string(),
-                &r.baseline,
-                &r.hymes,
-            );
-        }
-        println!();
-        for c in &t.categories {
-            line(
-                &format!("[{}]", c.category),
-                "",
-                String::new(),
-                &c.baseline,
-                &c.hymes,
-            );
-        }
-        let n: usize = t.rows.iter().map(|r| r.episodes).sum();
-        line(
-            "[overall]",
-            "",
-            n.to_string(),
-            &t.overall.baseline,
-            &t.overall.hymes,
-        );
-    }
-    if let Some(real) = &t.real {
-        println!();
-        println!("real-robot analogues (not part of the overall row):");
-        header();
-        for r in &real.rows {
-            line(
-                &r.task,
-                &r.category,
-                r.episodes.to_string(),
-                &r.baseline,
-                &r.hymes,
-            );
-        }
-        let n: usize = real.rows.iter().map(|r| r.episodes).sum();
-        line(
-            "[real]",
-            "",
-            n.to_string(),
-            &real.overall.baseline,
-            &real.overall.hymes,
-        );
-    }
 }
 
 /// The tasks of the generalisation table: counts 3 and 4 of every counting task and of the
@@ -807,7 +634,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
             load_program(path, args.common.trust.as_deref())?,
         );
     }
-    let run = |arm: &Arm| {
+    let run = |arm: &ArmRun| {
         run_arm(
             arm,
             &tasks,
@@ -817,9 +644,13 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
             &args.common,
         )
     };
-    let hymes = |label: &str, variant, sources| Arm {
+    // Tables show the arms in their fixed order, each once.
+    let mut arms = args.arms.clone();
+    arms.sort();
+    arms.dedup();
+    let of = |label: &str, arm, variant, sources| ArmRun {
         label: label.into(),
-        mode: Mode::Hymes,
+        arm,
         variant,
         sources,
     };
@@ -830,27 +661,39 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         &programs,
         "",
         &args.common,
-    )?;
+    )?
+    .with_arms(&arms);
     if args.ablation {
-        let arms = [
-            hymes("one-shot P(0)", "-draft", Sources::ALL),
-            hymes("vision-only", "", Sources::VISION_ONLY),
-            hymes("proprio-only", "", Sources::PROPRIO_ONLY),
-            hymes("both", "", Sources::BOTH),
-            hymes("full", "", Sources::ALL),
-        ];
-        let mut rows = Vec::new();
+        // Table 3's variants are HyMeS arms; the baseline and the oracle (the refined program,
+        // every source, the oracle judging its stages: the ceiling) frame them when asked for.
+        let mut variants = Vec::new();
         for arm in &arms {
-            let outcomes = run(arm)?;
+            match arm {
+                Arm::Baseline => variants.push(of("baseline", Arm::Baseline, "", Sources::ALL)),
+                Arm::Hymes => variants.extend([
+                    of("one-shot P(0)", Arm::Hymes, "-draft", Sources::ALL),
+                    of("vision-only", Arm::Hymes, "", Sources::VISION_ONLY),
+                    of("proprio-only", Arm::Hymes, "", Sources::PROPRIO_ONLY),
+                    of("both", Arm::Hymes, "", Sources::BOTH),
+                    of("full", Arm::Hymes, "", Sources::ALL),
+                ]),
+                Arm::Oracle => variants.push(of("oracle", Arm::Oracle, "", Sources::ALL)),
+            }
+        }
+        let mut rows = Vec::new();
+        for variant in &variants {
+            let outcomes = run(variant)?;
             let s = score(&outcomes);
+            let steered = variant.arm != Arm::Baseline;
             rows.push(AblationRow {
-                variant: arm.label.clone(),
-                program: if arm.variant.is_empty() {
-                    "refined"
-                } else {
-                    "first draft P(0)"
+                variant: variant.label.clone(),
+                arm: variant.arm,
+                program: match (steered, variant.variant.is_empty()) {
+                    (false, _) => "none",
+                    (true, true) => "refined",
+                    (true, false) => "first draft P(0)",
                 },
-                sources: arm.sources.to_string(),
+                sources: steered.then(|| variant.sources.to_string()),
                 episodes: outcomes.len(),
                 csr: s.csr,
                 tsr: s.tsr,
@@ -879,7 +722,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
             started.elapsed().as_secs_f64()
         );
         if let Some(path) = &args.report {
-            // The shared protocol; each row names its own program variant and PACE sources.
+            // The shared protocol; each row names its own arm, program variant and PACE sources.
             write_json(
                 path,
                 &serde_json::json!({ "protocol": protocol, "ablation": rows }),
@@ -887,20 +730,26 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         }
         return Ok(ExitCode::SUCCESS);
     }
-    let baseline = run(&Arm {
-        label: "baseline".into(),
-        mode: Mode::Baseline,
-        variant: "",
-        sources: Sources::ALL,
-    })?;
-    let steered = run(&hymes("hymes", "", args.common.pace))?;
-    let t = table(&tasks, &baseline, &steered);
-    print_table(&t, "baseline", "HyMeS");
-    let failures: Vec<&EpisodeOutcome> = steered.iter().filter(|o| o.failure.is_some()).collect();
-    if !failures.is_empty() {
+    let mut runs = Vec::with_capacity(arms.len());
+    for &arm in &arms {
+        let sources = match arm {
+            Arm::Baseline => Sources::ALL,
+            Arm::Hymes | Arm::Oracle => args.common.pace,
+        };
+        runs.push((arm, run(&of(arm.as_str(), arm, "", sources))?));
+    }
+    let t = bench_table::table(&tasks, &runs);
+    print!("{}", bench_table::render(&t));
+    for (arm, outcomes) in &runs {
+        let failures: Vec<&EpisodeOutcome> =
+            outcomes.iter().filter(|o| o.failure.is_some()).collect();
+        if failures.is_empty() {
+            continue;
+        }
         println!(
-            "{} HyMeS episodes ended by a program failure:",
-            failures.len()
+            "{} {} episodes ended by a program failure:",
+            failures.len(),
+            bench_table::heading(*arm)
         );
         for o in failures.iter().take(10) {
             if let Some(f) = &o.failure {
@@ -910,7 +759,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     }
     println!(
         "{} episodes in {:.1}s (seed {})",
-        baseline.len() + steered.len(),
+        runs.iter().map(|(_, o)| o.len()).sum::<usize>(),
         started.elapsed().as_secs_f64(),
         args.seed
     );
@@ -928,7 +777,22 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         Some(r) => r.with_extension("svg"),
         None => PathBuf::from("target/bench.svg"),
     });
-    crate::chart::bars(&chart, &t.categories_for_chart(), "TSR by category (%)")
+    let series: Vec<crate::chart::Series<'_>> = arms
+        .iter()
+        .map(|arm| crate::chart::Series {
+            label: match arm {
+                Arm::Baseline => "baseline (same policy, unsteered)",
+                Arm::Hymes => "HyMeS",
+                Arm::Oracle => "oracle memory (motor ceiling)",
+            },
+            rgb: match arm {
+                Arm::Baseline => (150, 150, 150),
+                Arm::Hymes => (31, 119, 180),
+                Arm::Oracle => (255, 127, 14),
+            },
+        })
+        .collect();
+    crate::chart::bars(&chart, &series, &t.tsr_groups(), "TSR by category (%)")
         .with_context(|| format!("cannot draw {}", chart.display()))?;
     println!("chart: {}", chart.display());
     Ok(ExitCode::SUCCESS)
@@ -985,34 +849,14 @@ const ABLATION_TASKS: [&str; 6] = [
 #[derive(Debug, Serialize)]
 struct AblationRow {
     variant: String,
+    arm: Arm,
+    /// `refined`, `first draft P(0)`, or `none` (the baseline).
     program: &'static str,
-    sources: String,
+    /// PACE's sources; none for the baseline.
+    sources: Option<String>,
     episodes: usize,
     csr: f64,
     tsr: f64,
-}
-
-impl Table {
-    fn categories_for_chart(&self) -> Vec<(String, f64, f64)> {
-        self.categories
-            .iter()
-            .map(|c| (c.category.clone(), c.baseline.tsr, c.hymes.tsr))
-            .chain((!self.rows.is_empty()).then(|| {
-                (
-                    "overall".to_string(),
-                    self.overall.baseline.tsr,
-                    self.overall.hymes.tsr,
-                )
-            }))
-            .chain(self.real.as_ref().map(|r| {
-                (
-                    "real".to_string(),
-                    r.overall.baseline.tsr,
-                    r.overall.hymes.tsr,
-                )
-            }))
-            .collect()
-    }
 }
 
 #[cfg(test)]
@@ -1032,107 +876,5 @@ mod tests {
                 |t| matches!(&t.kind, TaskKind::Transfer { objects, .. } if objects.len() == 3)
             )
         );
-    }
-
-    fn outcome(task: &str, category: &str, csr: f64, tsr: f64) -> EpisodeOutcome {
-        EpisodeOutcome {
-            index: 0,
-            task: task.into(),
-            category: category.into(),
-            seed: 0,
-            mode: Mode::Hymes,
-            csr,
-            tsr,
-            stages: vec![],
-            control_steps: 0,
-            arena_steps: 0,
-            ended: "goal".into(),
-            failure: None,
-            transitions: vec![],
-            fuel_peak: 0,
-            memory_peak: 0,
-            held_chunks: 0,
-            clamped_chunks: 0,
-            digest: String::new(),
-        }
-    }
-
-    #[test]
-    fn table_averages_per_task_category_and_overall() {
-        let tasks: Vec<Task> = registry().into_iter().take(2).collect();
-        let (a, b) = (&tasks[0].id, &tasks[1].id);
-        let c = tasks[0].category.as_str();
-        let base = vec![outcome(a, c, 0.5, 0.0), outcome(b, c, 1.0, 1.0)];
-        let ours = vec![
-            outcome(a, c, 1.0, 1.0),
-            outcome(a, c, 0.5, 0.0),
-            outcome(b, c, 1.0, 1.0),
-        ];
-        let t = table(&tasks, &base, &ours);
-        assert_eq!(t.rows[0].episodes, 1);
-        assert_eq!(
-            t.rows[0].hymes,
-            Score {
-                csr: 0.75,
-                tsr: 0.5
-            }
-        );
-        assert_eq!(t.categories.len(), 1);
-        assert_eq!(
-            t.overall.baseline,
-            Score {
-                csr: 0.75,
-                tsr: 0.5
-            }
-        );
-        let third = 2.0 / 3.0;
-        assert!((t.overall.hymes.tsr - third).abs() < 1e-12);
-        let json = serde_json::to_value(&t).expect("json");
-        for key in ["rows", "categories", "overall"] {
-            assert!(json.get(key).is_some(), "{key}");
-        }
-        assert!(json["rows"][0]["baseline"]["csr"].is_number());
-    }
-
-    #[test]
-    fn the_overall_row_is_the_simulated_tasks_and_the_real_analogues_a_table_of_their_own() {
-        let tasks = registry();
-        let sim: Vec<&Task> = tasks
-            .iter()
-            .filter(|t| t.category != Category::Real)
-            .collect();
-        assert_eq!(sim.iter().map(|t| t.episodes).sum::<u32>(), 160);
-        let real = tasks
-            .iter()
-            .find(|t| t.category == Category::Real)
-            .expect("a real task");
-        let (s0, cat) = (&sim[0].id, sim[0].category.as_str());
-        // The simulated task fails in both arms, the real one succeeds: pooling would give 0.5.
-        let base = vec![
-            outcome(s0, cat, 0.0, 0.0),
-            outcome(&real.id, "real", 1.0, 1.0),
-        ];
-        let ours = base.clone();
-        let t = table(&tasks, &base, &ours);
-        assert_eq!(t.overall.baseline, Score::default());
-        assert_eq!(t.overall.hymes, Score::default());
-        assert!(t.rows.iter().all(|r| r.category != "real"));
-        let real_table = t.real.as_ref().expect("a real table");
-        assert_eq!(real_table.overall.hymes, Score { csr: 1.0, tsr: 1.0 });
-        assert_eq!(real_table.rows.len(), 3);
-        let protocol = hymes_loop::Protocol::new(&LoopConfig::default(), Actor::Policy, vec![]);
-        let json = serde_json::to_value(BenchReport {
-            protocol: &protocol,
-            table: &t,
-        })
-        .expect("json");
-        for key in ["protocol", "rows", "categories", "overall", "real"] {
-            assert!(json.get(key).is_some(), "{key}");
-        }
-        assert_eq!(json["protocol"]["perception"]["noise_m"], 0.005);
-        assert_eq!(json["protocol"]["pace"]["sources"], "all");
-        assert_eq!(json["real"]["overall"]["hymes"]["tsr"], 1.0);
-        // without real tasks there is no real table
-        assert!(table(&tasks[..1], &base, &ours).real.is_none());
     }
 }

@@ -180,3 +180,101 @@ fn a_bad_guidance_schedule_is_refused_naming_it() {
         );
     }
 }
+
+#[test]
+fn bench_refuses_an_unknown_arm_naming_the_accepted_ones() {
+    for bad in ["pace", "baseline,pace", "Oracle"] {
+        let out = hymes(&["bench", "--arms", bad]);
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains("unknown arm") && stderr.contains("expected baseline, hymes or oracle"),
+            "{bad}: {stderr}"
+        );
+    }
+}
+
+#[test]
+fn run_takes_one_arm() {
+    let out = hymes(&[
+        "run",
+        "--task",
+        "real-button-count",
+        "--baseline",
+        "--oracle",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("--baseline") && stderr.contains("--oracle"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn an_oracle_run_says_so_and_its_trace_replays_under_the_oracle() {
+    let dir = workspace_root().join("target/fixtures/cli-oracle");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let program = fixtures().path("counting");
+    let (trace, report) = (dir.join("oracle.mcap"), dir.join("oracle.json"));
+    // The scripted expert moves the arm: no policy session, and every press happens.
+    let out = hymes(&[
+        "run",
+        "--task",
+        "real-button-count",
+        "--oracle",
+        "--expert",
+        "--episodes",
+        "2",
+        "--seed",
+        "20000",
+        "--quiet",
+        "--program",
+        program.to_str().unwrap(),
+        "--record",
+        trace.to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.starts_with("oracle 2 episodes of real-button-count"),
+        "{stdout}"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(json["arm"], "oracle");
+    assert_eq!(json["protocol"]["arms"][0]["arm"], "oracle");
+    assert_eq!(json["protocol"]["arms"][0]["stage_events"], "oracle");
+    for o in json["outcomes"].as_array().unwrap() {
+        // every press the arena counted moved the program on
+        let presses = o["stages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|s| s[0].as_str().unwrap().starts_with("press") && s[1] == true)
+            .count();
+        let left = o["transitions"].as_array().unwrap().len();
+        assert!(presses > 0 && left >= presses, "{o}");
+    }
+    // The trace says who judged, and replay judges the same way.
+    let read = hymes(&[
+        "replay",
+        trace.to_str().unwrap(),
+        "--program",
+        program.to_str().unwrap(),
+    ]);
+    let replayed = String::from_utf8_lossy(&read.stdout);
+    assert_eq!(read.status.code(), Some(0), "{replayed}");
+    assert!(
+        replayed.ends_with("2 of 2 episodes replay the same transitions\n"),
+        "{replayed}"
+    );
+}

@@ -14,7 +14,7 @@ use std::time::Duration;
 use hymes_loop::record::{
     EpisodeMeta, EpisodeOutcome, Identity, LoopSettings, Mode, QueryRecord, RunMeta, StepRecord,
 };
-use hymes_loop::{Pace, PaceConfig, PaceEvidence, TraceWriter, VlmErrorModel};
+use hymes_loop::{LoopConfig, Pace, PaceEvidence, PerceptionConfig, StageJudge, TraceWriter};
 use hymes_runtime::types::{Evidence, Observation, Vec3, VlmVerdict};
 use hymes_runtime::{Limits, Program, Sandbox, smoke};
 use hymes_tests::fixtures;
@@ -71,16 +71,16 @@ fn run_meta(program: &Path) -> RunMeta {
             name: "counting.wasm".into(),
             digest: sha256_hex(&std::fs::read(program).unwrap()),
         }),
-        settings: LoopSettings {
+        judge: StageJudge::Pace,
+        settings: LoopSettings::of(&LoopConfig {
             execute_steps: 4,
-            lambda0: 1.0,
-            beta: 10.0,
-            p_mid: 0.5,
-            pace: PaceConfig::default(),
             vlm_every: 1,
-            vlm: VlmErrorModel::default(),
-            keypoint_noise_m: 0.0,
-        },
+            perception: PerceptionConfig {
+                noise_m: 0.0,
+                ..PerceptionConfig::default()
+            },
+            ..LoopConfig::default()
+        }),
     }
 }
 
@@ -182,6 +182,8 @@ fn episode(program: &mut Program, run: &RunMeta, index: u32) -> (EpisodeMeta, Ve
             memory_after: Some(next.clone()),
             observation: obs,
             truth: Vec::new(),
+            truth_now: Vec::new(),
+            oracle: None,
             frame: None,
         });
         memory = next;
@@ -345,5 +347,23 @@ fn a_trace_cut_by_a_crash_replays_with_recover() {
     assert!(
         stdout.contains("episode 0 real-button-count: same transitions"),
         "{stdout}"
+    );
+}
+
+#[test]
+fn a_trace_of_format_1_replays() {
+    // Written before the run header carried the VLM backend and the judge (see the fixture's
+    // README); with `--vlm none` its header holds `null` numbers that reader refused.
+    let trace = hymes_tests::workspace_root()
+        .join("host/loop/tests/fixtures/format-1-observe-pick-vlm-none.mcap");
+    let program = fixtures().path("observe-pick");
+    let (code, stdout, stderr) = hymes(&["replay", arg(&trace), "--program", arg(&program)]);
+    // It reads and replays to the end (exit 0 or 1: whether today's observe-pick program makes
+    // the recorded transitions is the program's business, not the reader's).
+    assert_ne!(code, 2, "{stdout}{stderr}");
+    assert!(stdout.contains("episode 0 real-observe-pick"), "{stdout}");
+    assert!(
+        stdout.ends_with(" of 1 episodes replay the same transitions\n"),
+        "{stdout}{stderr}"
     );
 }

@@ -17,6 +17,13 @@ pub enum VlmTruth {
 pub trait Scorer {
     /// The task's ordered stages with whether each is complete (completed in order).
     fn stages(&self) -> Vec<(String, bool)>;
+    /// Whether each stage's own check holds right now, in the order of [`Scorer::stages`]: not
+    /// latched (an object picked and then dropped is complete but no longer held). The
+    /// oracle-memory judge reads it. Default: the completion itself, for a scorer that keeps no
+    /// such state.
+    fn stages_now(&self) -> Vec<bool> {
+        self.stages().into_iter().map(|(_, done)| done).collect()
+    }
     /// Cumulative success rate of the episode so far: ordered stages completed / stages, 0..1.
     fn csr(&self) -> f64;
     /// The task's goal predicate (a finished task) holds now. TSR is this at the episode's end.

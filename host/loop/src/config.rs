@@ -1,9 +1,11 @@
-//! What shapes a run besides its jobs: who moves the arm, the VLM, guidance, PACE, perception.
+//! What shapes a run besides its jobs: who moves the arm, the VLM, guidance, PACE, perception,
+//! who decides stage events.
 
 use hymes_env::PerceptionConfig;
 use hymes_policy::{AdaptiveSchedule, GuidanceOptions};
 
-use crate::record::LoopSettings;
+use crate::oracle::StageJudge;
+use crate::protocol::LoopSettings;
 use crate::{OpenAiConfig, PaceConfig, VlmErrorModel};
 
 /// Who moves the arm.
@@ -36,6 +38,9 @@ pub struct LoopConfig {
     pub schedule: AdaptiveSchedule,
     pub options: GuidanceOptions,
     pub pace: PaceConfig,
+    /// Who decides the program's stage events: PACE (the HyMeS arm) or the scorer's truth (the
+    /// oracle-memory arm, [`crate::oracle`]).
+    pub judge: StageJudge,
     /// A VLM question every this many control steps while the stage has one.
     pub vlm_every: u32,
     pub vlm: VlmBackend,
@@ -64,6 +69,7 @@ impl Default for LoopConfig {
             },
             options: GuidanceOptions::default(),
             pace: PaceConfig::default(),
+            judge: StageJudge::Pace,
             vlm_every: 2,
             vlm: VlmBackend::Simulated(VlmErrorModel::default()),
             perception: PerceptionConfig::default(),
@@ -76,25 +82,8 @@ impl Default for LoopConfig {
 }
 
 impl LoopConfig {
-    /// The settings a trace header records.
+    /// The settings reports and trace headers record.
     pub fn settings(&self) -> LoopSettings {
-        LoopSettings {
-            execute_steps: self.execute_steps,
-            lambda0: self.schedule.lambda0,
-            beta: self.schedule.beta,
-            p_mid: self.schedule.p_mid,
-            pace: self.pace.clone(),
-            vlm_every: self.vlm_every,
-            vlm: match &self.vlm {
-                VlmBackend::Simulated(m) => *m,
-                _ => VlmErrorModel {
-                    false_positive: f64::NAN,
-                    false_negative: f64::NAN,
-                    latency_steps: 0,
-                    ..VlmErrorModel::default()
-                },
-            },
-            keypoint_noise_m: self.perception.noise_m,
-        }
+        LoopSettings::of(self)
     }
 }

@@ -8,8 +8,9 @@
 //!
 //! An episode is four parts that do not reach into each other:
 //! - [`World`]: the environment (what the robot senses and does), perception (keypoints of what
-//!   the cameras have shown) and the scorer (ground truth, for the outcome, the simulated VLM and
-//!   the expert arm only: nothing from it reaches the program or the policy);
+//!   the cameras have shown) and the scorer (ground truth, for the outcome, the simulated VLM,
+//!   the expert arm and the oracle judge's events only: nothing else from it reaches the program
+//!   or the policy);
 //! - [`Judge`]: PACE's vote and the VLM traffic;
 //! - [`Steering`]: the selected constraint, the noise stream and eq. 9's schedule state;
 //! - [`Ledger`]: what is recorded (steps, digest, transitions, costs, the end).
@@ -28,9 +29,10 @@ use sha2::{Digest, Sha256};
 
 use crate::Pace;
 use crate::config::{Actor, VlmBackend};
+use crate::oracle::StageJudge;
 use crate::record::{EpisodeMeta, EpisodeOutcome, Failure, Mode, QueryRecord, StepRecord};
 use crate::run::{Finished, Job, LoopError, RunSetup};
-use crate::stage_switch::{SwitchError, evidence_for, stage_switch};
+use crate::stage_switch::{OracleTruth, SwitchError, evidence_for, stage_switch};
 use crate::vlm::{Vlm, VlmQuery};
 
 /// A sampled chunk, denormalised, with R on it and the lambda it was steered with.
@@ -66,9 +68,14 @@ impl World {
         crate::convert::observation(step, self.env.time_s(), &self.env.proprio(), &percept)
     }
 
-    /// The scorer's stages with their progress (reports and traces only).
+    /// The scorer's stages with their progress (reports, traces and the oracle judge only).
     fn truth(&self) -> Vec<(String, bool)> {
         self.scorer.stages()
+    }
+
+    /// Whether each stage's check holds now (traces and the oracle judge only).
+    fn truth_now(&self) -> Vec<bool> {
+        self.scorer.stages_now()
     }
 }
 
@@ -412,6 +419,8 @@ impl Slot {
             memory_after: None,
             observation,
             truth: Vec::new(),
+            truth_now: Vec::new(),
+            oracle: None,
             frame,
         });
     }
@@ -504,6 +513,11 @@ impl Slot {
                 },
             )
         });
+        // The oracle judge reads the scorer's truth after this step's execution.
+        let truth = match setup.config.judge {
+            StageJudge::Oracle => Some((self.world.truth(), self.world.truth_now())),
+            StageJudge::Pace => None,
+        };
         let Some(program) = self.program.as_mut() else {
             self.push(record);
             return;
@@ -515,6 +529,9 @@ impl Slot {
             &stage,
             evidence.as_ref(),
             &record.observation,
+            truth
+                .as_ref()
+                .map(|(stages, now)| OracleTruth { stages, now }),
         );
         self.note_cost();
         let query_record = |query: Option<crate::stage_switch::Query>| {
@@ -535,6 +552,7 @@ impl Slot {
                 }
                 record.query = query_record(s.query);
                 record.event = s.event;
+                record.oracle = s.oracle;
                 record.memory_after = Some(s.next);
             }
             Err(SwitchError::Verify(e)) => self.fail(&e),
@@ -542,9 +560,11 @@ impl Slot {
                 error,
                 query,
                 event,
+                oracle,
             }) => {
                 record.query = query_record(query);
                 record.event = event;
+                record.oracle = oracle;
                 self.fail(&error);
             }
         }
@@ -554,6 +574,7 @@ impl Slot {
     /// Digest and keep a finished step, advance the clock, decide whether the episode ends.
     fn push(&mut self, mut record: StepRecord) {
         record.truth = self.world.truth();
+        record.truth_now = self.world.truth_now();
         let ledger = &mut self.ledger;
         for v in &record.executed {
             ledger.digest.update(v.to_le_bytes());

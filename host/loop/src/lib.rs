@@ -16,6 +16,9 @@
 //!   not know which simulator (or robot) it runs.
 //! - `run` ([`run()`]: lockstep batches on worker threads), `episode` (one episode's control
 //!   step), `stage_switch` (verify -> vote -> update, shared with [`replay()`]).
+//! - [`oracle`]: the oracle-memory judge, the motor ceiling (EVALUATION.md rule 3): the scorer's
+//!   truth decides a program's stage events instead of PACE ([`StageJudge`]); [`Arm`] names the
+//!   bench's arms (baseline, hymes, oracle).
 //! - [`Vlm`] backends: [`SimulatedVlm`] answers from what a camera could see when asked (the
 //!   scorer's [`VlmTruth`]) through a seeded error model: time-correlated false positives and
 //!   negatives, low-confidence guesses about occluded stages, a confidence on every answer,
@@ -25,12 +28,14 @@
 //! - [`convert`]: the seams' views as the interface's types; [`ground`]: a program's symbolic
 //!   constraint as the policy crate's numeric one (keypoints resolved to positions).
 
+mod arm;
 mod choice;
 mod config;
 pub mod convert;
 mod episode;
 mod ground;
 mod openai;
+pub mod oracle;
 mod pace;
 pub mod protocol;
 pub mod record;
@@ -41,6 +46,7 @@ pub mod trace;
 mod vlm;
 mod worker;
 
+pub use arm::{Arm, ArmError};
 pub use choice::{VLM_API_KEY_VAR, VLM_MODEL_VAR, VlmChoiceError, VlmEnv};
 pub use config::{Actor, LoopConfig, VlmBackend};
 pub use ground::{GroundError, ground};
@@ -49,11 +55,12 @@ pub use hymes_env::{
     PerceptionConfig, Scorer, SimulatedDetector, Simulator, SimulatorEpisode, TaskSpec, VlmTruth,
 };
 pub use openai::{OpenAiConfig, OpenAiVlm, parse_verdict, request_body};
+pub use oracle::{OracleDecision, StageJudge, oracle_decision};
 pub use pace::{
     DEFAULT_K, DEFAULT_W, Evidence as PaceEvidence, Pace, PaceConfig, PaceDecision, RuleEvidence,
     Source, Sources, SourcesError, Vote, judgment_under, rule_evidence,
 };
-pub use protocol::{Protocol, TaskProtocol, VlmProtocol};
+pub use protocol::{ArmProtocol, LoopSettings, Protocol, TaskProtocol, VlmProtocol};
 pub use replay::{
     ActiveStage, Divergence, ReplayError, ReplayReport, Start, Transition, replay, replay_from,
 };

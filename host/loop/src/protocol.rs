@@ -1,10 +1,16 @@
 //! A report's protocol (EVALUATION.md rule 6): everything that made its numbers, so that two
 //! reports with different protocols are never compared by mistake.
+//!
+//! [`LoopSettings`] is the loop's share of it (perception, the VLM, PACE, guidance, execution):
+//! every report's [`Protocol`] carries it flattened, and every trace's run header carries it as
+//! its `settings`, so a trace says how it was made as a report does.
 
 use hymes_env::PerceptionConfig;
 use serde::{Deserialize, Serialize};
 
+use crate::arm::Arm;
 use crate::config::{Actor, LoopConfig, VlmBackend};
+use crate::oracle::StageJudge;
 use crate::record::Identity;
 use crate::{PaceConfig, VlmErrorModel};
 
@@ -22,7 +28,8 @@ pub struct TaskProtocol {
     pub program: Option<Identity>,
 }
 
-/// Which VLM answered PACE's questions.
+/// Which VLM answered PACE's questions. An OpenAI-compatible server is named by its url and
+/// model; its api key is never recorded.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "backend", rename_all = "kebab-case")]
 pub enum VlmProtocol {
@@ -35,6 +42,87 @@ pub enum VlmProtocol {
         model: String,
     },
     None,
+    /// Read from a trace of format 1 whose VLM was not the simulated one: that format recorded
+    /// only the simulated VLM's error model, so which backend ran is not known.
+    NotRecorded,
+}
+
+impl VlmProtocol {
+    /// How `backend` is recorded.
+    pub fn of(backend: &VlmBackend) -> VlmProtocol {
+        match backend {
+            VlmBackend::Simulated(m) => VlmProtocol::Simulated { model: *m },
+            VlmBackend::OpenAi(c) => VlmProtocol::OpenAi {
+                url: c.base_url.clone(),
+                model: c.model.clone(),
+            },
+            VlmBackend::None => VlmProtocol::None,
+        }
+    }
+}
+
+/// How stage votes are sized: the program declares each stage's k and w.
+pub const VOTE: &str = "per stage as the program declares it (SDK default k = 3 of w = 5)";
+/// What the safety envelope is.
+pub const SAFETY_ENVELOPE: &str =
+    "the action space's envelope (SO-101: joint limits, step limits, table clearance)";
+
+/// The loop's settings that shape every episode, as reports and trace headers record them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LoopSettings {
+    /// The simulated detector: keypoint noise, confidences.
+    pub perception: PerceptionConfig,
+    pub vlm: VlmProtocol,
+    /// A VLM question every this many control steps while a stage has one.
+    pub vlm_every: u32,
+    /// PACE's query period and evidence sources.
+    pub pace: PaceConfig,
+    /// The k-of-w vote: each stage declares its own; the SDK's default is k = 3, w = 5.
+    pub vote: String,
+    /// Environment steps executed from each sampled chunk before re-planning.
+    pub execute_steps: usize,
+    /// Eq. 9's schedule of the guidance scale: lambda_0, beta, p_mid.
+    pub guidance: [f64; 3],
+    pub safety_envelope: String,
+}
+
+impl LoopSettings {
+    /// The settings of `config`.
+    pub fn of(config: &LoopConfig) -> LoopSettings {
+        LoopSettings {
+            perception: config.perception,
+            vlm: VlmProtocol::of(&config.vlm),
+            vlm_every: config.vlm_every,
+            pace: config.pace.clone(),
+            vote: VOTE.into(),
+            execute_steps: config.execute_steps,
+            guidance: [
+                config.schedule.lambda0,
+                config.schedule.beta,
+                config.schedule.p_mid,
+            ],
+            safety_envelope: SAFETY_ENVELOPE.into(),
+        }
+    }
+}
+
+/// One arm a report compares.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ArmProtocol {
+    pub arm: Arm,
+    /// Who decided the program's stage events; None when no program ran.
+    pub stage_events: Option<StageJudge>,
+    pub description: String,
+}
+
+impl ArmProtocol {
+    pub fn of(arm: Arm) -> ArmProtocol {
+        ArmProtocol {
+            arm,
+            stage_events: (arm != Arm::Baseline).then(|| arm.judge()),
+            description: arm.description().into(),
+        }
+    }
 }
 
 /// How a report's numbers were made.
@@ -43,28 +131,21 @@ pub struct Protocol {
     pub hymes_version: String,
     /// Who moved the arm: `policy` or `expert` (a program test, not a policy score).
     pub actor: String,
+    /// The arms the report's numbers come from, in table order.
+    pub arms: Vec<ArmProtocol>,
     pub tasks: Vec<TaskProtocol>,
     pub episodes: u32,
     /// What ends an episode, for every arm alike.
     pub episode_end: String,
     pub tsr: String,
     pub csr: String,
-    pub perception: PerceptionConfig,
-    pub vlm: VlmProtocol,
-    /// A VLM question every this many control steps while a stage has one.
-    pub vlm_every: u32,
-    pub pace: PaceConfig,
-    /// The k-of-w vote: each stage declares its own; the SDK's default is k = 3, w = 5.
-    pub vote: String,
-    /// Environment steps executed from each sampled chunk before re-planning.
-    pub execute_steps: usize,
-    /// Eq. 9's schedule of the guidance scale.
-    pub guidance: [f64; 3],
-    pub safety_envelope: String,
+    #[serde(flatten)]
+    pub settings: LoopSettings,
 }
 
 impl Protocol {
-    /// The protocol of a run of `tasks` under `config`.
+    /// The protocol of a run of `tasks` under `config`: one steered arm, judged as `config`
+    /// says ([`Protocol::with_arms`] names others).
     pub fn new(config: &LoopConfig, actor: Actor, tasks: Vec<TaskProtocol>) -> Protocol {
         Protocol {
             hymes_version: env!("CARGO_PKG_VERSION").into(),
@@ -73,30 +154,69 @@ impl Protocol {
                 Actor::Expert => "expert",
             }
             .into(),
+            arms: vec![ArmProtocol::of(Arm::of(
+                crate::record::Mode::Hymes,
+                config.judge,
+            ))],
             episodes: tasks.iter().map(|t| t.episodes).sum(),
             tasks,
             episode_end: "the task's goal predicate holds, the step limit, the program's own claim that its plan is done, or a program failure".into(),
             tsr: "share of episodes whose goal predicate holds at the end".into(),
             csr: "ordered stages completed / stages, averaged over episodes".into(),
-            perception: config.perception,
-            vlm: match &config.vlm {
-                VlmBackend::Simulated(m) => VlmProtocol::Simulated { model: *m },
-                VlmBackend::OpenAi(c) => VlmProtocol::OpenAi {
-                    url: c.base_url.clone(),
-                    model: c.model.clone(),
-                },
-                VlmBackend::None => VlmProtocol::None,
-            },
-            vlm_every: config.vlm_every,
-            pace: config.pace.clone(),
-            vote: "per stage as the program declares it (SDK default k = 3 of w = 5)".into(),
-            execute_steps: config.execute_steps,
-            guidance: [
-                config.schedule.lambda0,
-                config.schedule.beta,
-                config.schedule.p_mid,
-            ],
-            safety_envelope: "the action space's envelope (SO-101: joint limits, step limits, table clearance)".into(),
+            settings: LoopSettings::of(config),
         }
+    }
+
+    /// The same protocol for these arms (in the order given).
+    pub fn with_arms(mut self, arms: &[Arm]) -> Protocol {
+        self.arms = arms.iter().copied().map(ArmProtocol::of).collect();
+        self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_protocol_keeps_its_json_keys_and_names_its_arms() {
+        let p = Protocol::new(&LoopConfig::default(), Actor::Policy, vec![])
+            .with_arms(&[Arm::Baseline, Arm::Oracle]);
+        let json = serde_json::to_value(&p).expect("json");
+        for key in [
+            "perception",
+            "vlm",
+            "vlm_every",
+            "pace",
+            "vote",
+            "execute_steps",
+            "guidance",
+            "safety_envelope",
+            "arms",
+        ] {
+            assert!(json.get(key).is_some(), "{key}");
+        }
+        assert_eq!(json["vlm"]["backend"], "simulated");
+        assert_eq!(json["arms"][0]["arm"], "baseline");
+        assert!(json["arms"][0]["stage_events"].is_null());
+        assert_eq!(json["arms"][1]["stage_events"], "oracle");
+        let back: Protocol = serde_json::from_value(json).expect("reads back");
+        assert_eq!(back, p);
+    }
+
+    #[test]
+    fn an_openai_vlm_is_recorded_by_url_and_model_only() {
+        let config = LoopConfig {
+            vlm: VlmBackend::OpenAi(crate::OpenAiConfig {
+                base_url: "http://127.0.0.1:8080/v1".into(),
+                model: "qwen".into(),
+                api_key: Some("secret-key".into()),
+                ..crate::OpenAiConfig::default()
+            }),
+            ..LoopConfig::default()
+        };
+        let text = serde_json::to_string(&LoopSettings::of(&config)).expect("json");
+        assert!(text.contains("open-ai") && text.contains("qwen"), "{text}");
+        assert!(!text.contains("secret-key"), "{text}");
     }
 }

@@ -6,8 +6,11 @@
 use hymes_runtime::types::{Constraint, Evidence, Judgment, Memory, Observation};
 use serde::{Deserialize, Serialize};
 
-use crate::pace::{PaceConfig, PaceDecision};
-use crate::vlm::{VlmAnswer, VlmErrorModel};
+pub use crate::protocol::LoopSettings;
+
+use crate::oracle::{OracleDecision, StageJudge};
+use crate::pace::PaceDecision;
+use crate::vlm::VlmAnswer;
 
 /// Whether the program steered the policy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -37,28 +40,14 @@ pub struct Identity {
     pub digest: String,
 }
 
-/// Settings of the loop that shape every episode.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct LoopSettings {
-    /// Arena steps executed from each sampled chunk.
-    pub execute_steps: usize,
-    /// Eq. 9: lambda_0, beta, p_mid.
-    pub lambda0: f64,
-    pub beta: f64,
-    pub p_mid: f64,
-    pub pace: PaceConfig,
-    /// A VLM question every this many control steps (while the stage has one).
-    pub vlm_every: u32,
-    pub vlm: VlmErrorModel,
-    /// Gaussian noise on keypoint positions, metres (perception error).
-    pub keypoint_noise_m: f64,
-}
-
 /// The run's header.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunMeta {
     pub hymes_version: String,
     pub mode: Mode,
+    /// Who decided the program's stage events (traces of format 1: PACE, the only judge then).
+    #[serde(default)]
+    pub judge: StageJudge,
     pub policy: Identity,
     pub program: Option<Identity>,
     pub settings: LoopSettings,
@@ -131,8 +120,16 @@ pub struct StepRecord {
     pub memory_after: Option<Memory>,
     /// o_{t+1}: what update saw, and what the next step's select sees.
     pub observation: Observation,
-    /// The arena's stage verdicts after execution, in order.
+    /// The scorer's stages after execution, in order, with whether each is complete.
     pub truth: Vec<(String, bool)>,
+    /// Whether each stage's check holds now (not latched), in `truth`'s order: with `truth`,
+    /// what the oracle judge reads (empty in traces of format 1).
+    #[serde(default)]
+    pub truth_now: Vec<bool>,
+    /// What the oracle judge decided about the active stage, when it judged this run and knew
+    /// the stage; e_t (`event`) is then its decision, and `query` what PACE would have said.
+    #[serde(default)]
+    pub oracle: Option<OracleDecision>,
     /// A PNG frame of the scene after execution, when the run records frames.
     pub frame: Option<Vec<u8>>,
 }

@@ -9,6 +9,10 @@
 //! replay cannot show is how the *world* would have changed had the program steered
 //! differently: after the first divergence the evidence is the recorded program's, not its own.
 //!
+//! Replay judges as the run did (its header's settings and judge): a run judged by the oracle is
+//! replayed with the oracle reading each step's recorded truth (`truth`, `truth_now`), so a
+//! program with other stage names meets the same truth.
+//!
 //! A VLM verdict answers one stage's question. When the replayed program's active stage asks
 //! another question (or none), the recorded verdict is dropped: it is not evidence about that stage.
 
@@ -16,9 +20,10 @@ use hymes_runtime::types::Memory;
 use hymes_runtime::{Program, ProgramError};
 use serde::Serialize;
 
+use crate::oracle::StageJudge;
 use crate::pace::Pace;
 use crate::record::{RunMeta, StepRecord};
-use crate::stage_switch::{SwitchError, evidence_for, stage_switch};
+use crate::stage_switch::{OracleTruth, SwitchError, evidence_for, stage_switch};
 use crate::trace::RecordedEpisode;
 
 /// Where the replayed memory starts.
@@ -218,6 +223,10 @@ fn walk(
             .query
             .as_ref()
             .map(|q| evidence_for(stage, q.evidence.clone()));
+        let oracle = (run.judge == StageJudge::Oracle).then_some(OracleTruth {
+            stages: &step.truth,
+            now: &step.truth_now,
+        });
         let switched = stage_switch(
             program,
             &mut pace,
@@ -225,6 +234,7 @@ fn walk(
             stage,
             evidence.as_ref(),
             &step.observation,
+            oracle,
         );
         let next = match switched {
             Ok(s) => s.next,

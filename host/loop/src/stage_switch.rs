@@ -1,10 +1,21 @@
 //! The stage switch, verify (V) -> k-of-w vote -> update (U): the one function the episode loop
-//! and [`replay`](crate::replay()) both call, so that a replay is faithful by construction.
+//! and [`replay`](crate::replay()) both call, so that a replay is faithful by construction. Under
+//! the oracle judge ([`crate::oracle`]) the event comes from the scorer's truth where it knows the
+//! active stage; verify and the vote still run when a query is due (recorded, not deciding).
 
 use hymes_runtime::types::{Evidence, Judgment, Memory, Observation, Stage};
 use hymes_runtime::{Program, ProgramError};
 
+use crate::oracle::{OracleDecision, oracle_decision};
 use crate::pace::{Evidence as PaceEvidence, Pace, PaceDecision};
+
+/// The scorer's truth at one step, for the oracle judge: its ordered stages with their
+/// completion, and whether each check holds now.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct OracleTruth<'a> {
+    pub stages: &'a [(String, bool)],
+    pub now: &'a [bool],
+}
 
 /// One query's verdicts: the program's judgment and what the vote made of it.
 #[derive(Debug, Clone, PartialEq)]
@@ -18,8 +29,10 @@ pub(crate) struct Query {
 pub(crate) struct Switched {
     /// The query, when one was due.
     pub query: Option<Query>,
-    /// e_t: the vote fired.
+    /// e_t: the vote fired, or the oracle's decision where it judged.
     pub event: bool,
+    /// The oracle's decision, when it judged the active stage.
+    pub oracle: Option<OracleDecision>,
     /// s_{t+1}.
     pub next: Memory,
 }
@@ -34,6 +47,7 @@ pub(crate) enum SwitchError {
         error: ProgramError,
         query: Option<Query>,
         event: bool,
+        oracle: Option<OracleDecision>,
     },
 }
 
@@ -48,7 +62,9 @@ pub(crate) fn evidence_for(stage: &Stage, mut evidence: Evidence) -> Evidence {
 
 /// verify -> vote -> update for the active stage `active` (`stage` is the plan's entry there).
 /// `evidence` is the query's when one is due at this step (already passed through
-/// [`evidence_for`]); without it the vote is not touched and `update` sees no event.
+/// [`evidence_for`]); without it the vote is not touched and `update` sees no event. With
+/// `oracle` (the run's judge is the oracle) a stage the scorer knows by name takes its event from
+/// the truth at every step, due query or not.
 pub(crate) fn stage_switch(
     program: &mut Program,
     pace: &mut Pace,
@@ -56,6 +72,7 @@ pub(crate) fn stage_switch(
     stage: &Stage,
     evidence: Option<&Evidence>,
     observation: &Observation,
+    oracle: Option<OracleTruth<'_>>,
 ) -> Result<Switched, SwitchError> {
     let mut query = None;
     let mut event = false;
@@ -70,16 +87,22 @@ pub(crate) fn stage_switch(
         event = decision.event;
         query = Some(Query { judgment, decision });
     }
+    let oracle = oracle.and_then(|t| oracle_decision(&stage.name, t.stages, t.now));
+    if let Some(decision) = &oracle {
+        event = decision.event;
+    }
     match program.update(event, observation) {
         Ok(next) => Ok(Switched {
             query,
             event,
+            oracle,
             next: next.clone(),
         }),
         Err(error) => Err(SwitchError::Update {
             error,
             query,
             event,
+            oracle,
         }),
     }
 }

@@ -1,7 +1,7 @@
 //! Traces: one MCAP file per run that Foxglove opens and [`crate::replay`] reads back.
 //!
 //! ```text
-//! magic | header | metadata hymes.run (RunMeta)
+//! magic | header | metadata hymes.run (RunMeta: mode, judge, policy, program, the loop's settings)
 //!       | metadata hymes.episode 0 | chunk: /hymes/episode start, per step: robot, camera, hymes.* views, /hymes/step | chunk ... | flush
 //!       | metadata hymes.episode 1 | ...                                                                                       | flush
 //!       | data end | summary (schemas, channels, statistics, chunk and metadata indexes) | footer | magic
@@ -23,8 +23,8 @@
 //! | `/hymes/memory` | `hymes.Memory`: s_t and s_{t+1} | step |
 //! | `/hymes/constraint` | `hymes.Constraint`: R_t, its value, lambda_t | step |
 //! | `/hymes/pace` | `hymes.Pace`: the [`QueryRecord`](crate::record::QueryRecord) | step with a query |
-//! | `/hymes/event` | `hymes.Event`: the stage left | step where e_t fired |
-//! | `/hymes/truth` | `hymes.Truth`: the arena's stage verdicts | step |
+//! | `/hymes/event` | `hymes.Event`: the stage left, and who decided it (PACE or the oracle) | step where e_t fired |
+//! | `/hymes/truth` | `hymes.Truth`: the scorer's stage verdicts, done (latched) and holding now | step |
 //! | `/hymes/episode` | `hymes.Episode`: EpisodeMeta at start, EpisodeOutcome at end | episode |
 //! | `/hymes/step` | `hymes.Step`: the whole [`StepRecord`](crate::record::StepRecord) but its frame | step |
 //!
@@ -38,6 +38,7 @@
 use std::path::{Path, PathBuf};
 
 mod finite;
+mod legacy;
 mod read;
 mod schema;
 #[cfg(test)]
@@ -49,8 +50,10 @@ pub use write::{TraceSummary, TraceWriter};
 
 use crate::record::{EpisodeMeta, EpisodeOutcome, StepRecord};
 
-/// Version of the layout above, in the run header's `format` entry; a reader refuses others.
-pub const TRACE_FORMAT: &str = "1";
+/// Version of the layout above, in the run header's `format` entry. The reader also reads format
+/// 1 (before the header carried the VLM backend, the whole perception config and the judge, and
+/// steps their `truth_now` and `oracle`) and refuses any other.
+pub const TRACE_FORMAT: &str = "2";
 
 /// One episode as a trace holds it.
 #[derive(Debug, Clone, PartialEq)]

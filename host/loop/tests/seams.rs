@@ -1,24 +1,36 @@
 //! The loop runs any world behind the seams, not only the arena: a toy simulator (a cup that
-//! comes into view at step 6, a goal the scorer alone decides) driven end to end.
+//! comes into view at step 6, a goal the scorer alone decides) driven end to end; and the oracle
+//! judge moves a program on exactly when the toy's scorer says.
 
 use std::cell::RefCell;
 use std::rc::Rc;
 
 use hymes_loop::record::Mode;
 use hymes_loop::{
-    ActionSpace, Actor, CameraView, EnvError, Environment, LoopConfig, RunSetup, Scorer, Simulator,
-    SimulatorEpisode, TaskSpec, VlmTruth, jobs, run,
+    ActionSpace, Actor, CameraView, EnvError, Environment, Finished, LoopConfig, RunSetup, Scorer,
+    Simulator, SimulatorEpisode, StageJudge, TaskSpec, VlmTruth, jobs, run,
 };
+use hymes_runtime::{Limits, Program, Sandbox};
 
 /// A still arm; a cup in view from step `CUP_AT`; the goal holds once the arm has held still for
 /// `GOAL_AT` steps.
 const CUP_AT: u32 = 6;
 const GOAL_AT: u32 = 21;
 
+/// Task `toy-stages`: stage `first` is complete from step `FIRST_AT` but its check holds only
+/// through step `FIRST_AT + 1`, then again from `FIRST_BACK`; `second` holds from `SECOND_AT`; the
+/// goal from `STAGES_GOAL_AT`.
+const FIRST_AT: u32 = 6;
+const FIRST_BACK: u32 = 12;
+const SECOND_AT: u32 = 16;
+const STAGES_GOAL_AT: u32 = 40;
+
 #[derive(Debug, Default)]
 struct Toy {
     step: u32,
     joints: [f64; 6],
+    /// The `toy-stages` task.
+    stages: bool,
 }
 
 struct ToyEnv(Rc<RefCell<Toy>>);
@@ -76,13 +88,30 @@ impl Environment for ToyEnv {
 
 impl Scorer for ToyScorer {
     fn stages(&self) -> Vec<(String, bool)> {
-        vec![("wait".into(), self.goal_reached())]
+        let t = self.0.borrow();
+        if t.stages {
+            return vec![
+                ("first".into(), t.step >= FIRST_AT),
+                ("second".into(), t.step >= SECOND_AT),
+            ];
+        }
+        vec![("wait".into(), t.step >= GOAL_AT)]
+    }
+    fn stages_now(&self) -> Vec<bool> {
+        let t = self.0.borrow();
+        if t.stages {
+            let first = (FIRST_AT..=FIRST_AT + 1).contains(&t.step) || t.step >= FIRST_BACK;
+            return vec![first, t.step >= SECOND_AT];
+        }
+        vec![t.step >= GOAL_AT]
     }
     fn csr(&self) -> f64 {
-        if self.goal_reached() { 1.0 } else { 0.0 }
+        let done = self.stages();
+        done.iter().filter(|(_, d)| *d).count() as f64 / done.len() as f64
     }
     fn goal_reached(&self) -> bool {
-        self.0.borrow().step >= GOAL_AT
+        let t = self.0.borrow();
+        t.step >= if t.stages { STAGES_GOAL_AT } else { GOAL_AT }
     }
     fn vlm_truth(&self, _stage: &str) -> VlmTruth {
         VlmTruth::Unknown
@@ -97,10 +126,13 @@ struct ToySimulator;
 
 impl Simulator for ToySimulator {
     fn episode(&self, task: &TaskSpec, _seed: u64) -> Result<SimulatorEpisode, EnvError> {
-        if task.id != "toy" {
+        if task.id != "toy" && task.id != "toy-stages" {
             return Err(EnvError::UnknownTask(task.id.clone()));
         }
-        let toy = Rc::new(RefCell::new(Toy::default()));
+        let toy = Rc::new(RefCell::new(Toy {
+            stages: task.id == "toy-stages",
+            ..Toy::default()
+        }));
         Ok(SimulatorEpisode {
             environment: Box::new(ToyEnv(toy.clone())),
             scorer: Box::new(ToyScorer(toy)),
@@ -179,5 +211,86 @@ fn a_task_the_simulator_does_not_know_is_a_clear_error() {
     assert!(
         text.contains("nope") && text.contains("unknown task"),
         "{text}"
+    );
+}
+
+/// The stubborn fixture (its own verification never says done) run on `toy-stages` under `judge`.
+fn stubborn_under(judge: StageJudge) -> Vec<Finished> {
+    let bytes = hymes_tests::fixtures().bytes("stubborn");
+    let program: Program = Sandbox::new(Limits::default())
+        .and_then(|s| s.load(&bytes))
+        .expect("the stubborn fixture loads");
+    let config = LoopConfig {
+        record_steps: true,
+        judge,
+        ..LoopConfig::default()
+    };
+    let policy_dir = hymes_policy::arena_policy_dir();
+    let setup = RunSetup {
+        simulator: &ToySimulator,
+        policy_dir: &policy_dir,
+        program: Some(&program),
+        mode: Mode::Hymes,
+        actor: Actor::Expert,
+        config: &config,
+    };
+    let mut finished = Vec::new();
+    run(setup, &jobs(&[toy("toy-stages")], Some(1), 0), |f| {
+        finished.push(f.clone())
+    })
+    .expect("runs");
+    finished
+}
+
+/// The active stage after each control step's update.
+fn active_after(f: &Finished) -> Vec<u32> {
+    f.steps
+        .iter()
+        .map(|s| s.memory_after.as_ref().expect("a memory").active)
+        .collect()
+}
+
+#[test]
+fn under_pace_a_program_whose_verify_never_fires_stays_put() {
+    let finished = stubborn_under(StageJudge::Pace);
+    let f = &finished[0];
+    assert_eq!(f.outcome.ended, "goal");
+    assert!(
+        f.outcome.transitions.is_empty(),
+        "{:?}",
+        f.outcome.transitions
+    );
+    assert!(active_after(f).iter().all(|a| *a == 0));
+    assert!(f.steps.iter().all(|s| s.oracle.is_none()));
+}
+
+#[test]
+fn under_the_oracle_the_same_program_follows_the_scorer() {
+    let finished = stubborn_under(StageJudge::Oracle);
+    let f = &finished[0];
+    // Four rows a control step: control step c ends at arena step 4 (c + 1). `first` is complete
+    // from step 6 but its check no longer holds at step 8, so it waits for step 12 (control step
+    // 2); `second` holds from step 16 (control step 3); `idle` is no scorer stage: PACE keeps it.
+    assert_eq!(
+        f.outcome.transitions,
+        [(2, "first".to_string()), (3, "second".to_string())]
+    );
+    assert_eq!(active_after(f)[..5], [0, 0, 1, 2, 2]);
+    assert!(active_after(f)[4..].iter().all(|a| *a == 2));
+    assert_eq!(f.outcome.ended, "goal");
+    let at = |c: usize| f.steps[c].oracle.clone().expect("judged by the oracle");
+    assert!(!at(0).completed && !at(0).event, "nothing done at step 4");
+    assert!(at(1).completed && !at(1).holds && !at(1).event);
+    assert!(at(2).event && at(2).scorer_stage == 0);
+    assert!(at(3).event && at(3).scorer_stage == 1);
+    assert!(
+        f.steps[4..].iter().all(|s| s.oracle.is_none()),
+        "idle is PACE's"
+    );
+    // Every step records the truth the oracle read.
+    assert!(
+        f.steps
+            .iter()
+            .all(|s| s.truth.len() == 2 && s.truth_now.len() == 2)
     );
 }

@@ -7,6 +7,7 @@ use hymes_runtime::types::VlmVerdict;
 use hymes_runtime::{Limits, Program, Sandbox};
 
 use super::*;
+use crate::oracle::StageJudge;
 use crate::pace::Pace;
 use crate::record::{EpisodeMeta, QueryRecord, RunMeta};
 use crate::trace::tests::{episode_meta, evidence, observation, run_meta, step};
@@ -68,6 +69,7 @@ fn record(program: &mut Program, run: &RunMeta) -> RecordedEpisode {
             &stage,
             Some(&evidence),
             &obs,
+            None,
         )
         .expect("verify and update");
         let next = switched.next;
@@ -239,4 +241,30 @@ fn program_errors_are_reported_with_their_step() {
         ),
         "{report:#?}"
     );
+}
+
+#[test]
+fn a_run_judged_by_the_oracle_replays_with_the_recorded_truth() {
+    // The stubborn fixture never judges its stages done; the recorded truth has `first` complete
+    // from control step 2 and `second` from step 4 (the steps' own memories are another
+    // program's: the replay starts from the stubborn program's init).
+    let mut program = load("stubborn", relaxed());
+    let mut episode = record(&mut load("counting", relaxed()), &run_meta());
+    for s in &mut episode.steps {
+        let c = s.control_step;
+        s.truth = vec![("first".into(), c >= 2), ("second".into(), c >= 4)];
+        s.truth_now = vec![c >= 2, c >= 4];
+    }
+    let mut run = run_meta();
+    let pace = replay_from(&mut program, &run, &episode, Start::Init);
+    assert!(pace.replayed.is_empty(), "{:?}", pace.replayed);
+    run.judge = StageJudge::Oracle;
+    let oracle = replay_from(&mut program, &run, &episode, Start::Init);
+    let left: Vec<(u32, &str)> = oracle
+        .replayed
+        .iter()
+        .map(|t| (t.control_step, t.stage_left.as_str()))
+        .collect();
+    assert_eq!(left, [(2, "first"), (4, "second")]);
+    assert_eq!(oracle.error, None);
 }

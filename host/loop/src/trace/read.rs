@@ -14,6 +14,7 @@ use mcap::records::{MessageHeader, Metadata, Record};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use serde::Deserialize;
 
+use super::legacy;
 use super::schema::{CompressedImageIn, EpisodeMsgIn, StepMsgIn, Topic};
 use super::write::RUN_METADATA;
 use super::{RecordedEpisode, TRACE_FORMAT, TraceError};
@@ -190,24 +191,33 @@ impl Reading {
         if self.run.is_some() {
             return Err(bad("a second run header".into()));
         }
-        match m.metadata.get("format").map(String::as_str) {
-            Some(TRACE_FORMAT) => {}
+        let format = match m.metadata.get("format").map(String::as_str) {
+            Some(f @ (TRACE_FORMAT | legacy::FORMAT)) => f,
             Some(other) => {
                 return Err(TraceError::NotATrace {
                     path: self.path.clone(),
                     reason: format!(
-                        "trace format {other:?}; this hymes reads format {TRACE_FORMAT:?}"
+                        "trace format {other:?}; this hymes reads formats {:?} and {TRACE_FORMAT:?}",
+                        legacy::FORMAT
                     ),
                 });
             }
             None => return Err(bad("no `format` entry".into())),
-        }
+        };
         let json = m
             .metadata
             .get("json")
             .ok_or_else(|| bad("no `json` entry".into()))?;
-        let run: RunMeta = serde_json::from_str(json)
-            .map_err(|e| bad(format!("`json` is not a run header: {e}")))?;
+        let run = if format == legacy::FORMAT {
+            legacy::run_meta(json)
+        } else {
+            serde_json::from_str::<RunMeta>(json)
+        }
+        .map_err(|e| {
+            bad(format!(
+                "`json` is not a run header of format {format}: {e}"
+            ))
+        })?;
         self.run = Some(run);
         Ok(())
     }

@@ -7,6 +7,7 @@ use hymes_runtime::types::{Constraint, Memory, Observation};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
+use crate::oracle::OracleDecision;
 use crate::record::{EpisodeMeta, EpisodeOutcome, QueryRecord, StepRecord};
 
 /// A trace's topics.
@@ -169,18 +170,23 @@ impl Topic {
                 json!({
                     "stage_left": { "type": ["string", "null"], "description": "Name of the stage active at s_t" },
                     "stage_index": { "type": ["integer", "null"], "description": "rho_t" },
-                    "stage_entered": { "type": ["string", "null"], "description": "Name of the stage active at s_{t+1}, null once the plan is done" }
+                    "stage_entered": { "type": ["string", "null"], "description": "Name of the stage active at s_{t+1}, null once the plan is done" },
+                    "judged_by": { "type": "string", "enum": ["pace", "oracle"], "description": "Who decided the event: PACE's vote or the oracle judge" }
                 }),
                 &[],
             ),
             Topic::Truth => (
-                "The arena's ground-truth stage verdicts after the step's execution.",
+                "The scorer's ground-truth stage verdicts after the step's execution.",
                 json!({
                     "stages": {
                         "type": "array",
                         "items": {
                             "type": "object",
-                            "properties": { "name": { "type": "string" }, "done": { "type": "boolean" } }
+                            "properties": {
+                                "name": { "type": "string" },
+                                "done": { "type": "boolean", "description": "Complete, in order (latched)" },
+                                "holds": { "type": ["boolean", "null"], "description": "Its check holds now" }
+                            }
                         }
                     }
                 }),
@@ -216,6 +222,8 @@ impl Topic {
                     "memory_after": nullable(memory_schema()),
                     "observation": observation_schema(),
                     "truth": { "type": "array", "items": { "type": "array", "description": "[stage name, done]" } },
+                    "truth_now": { "type": "array", "items": { "type": "boolean" }, "description": "Whether each truth stage's check holds now" },
+                    "oracle": { "type": ["object", "null"], "description": "OracleDecision: the oracle judge's verdict on the active stage, when it decided e_t" },
                     "has_frame": { "type": "boolean", "description": "A frame for this step is on /camera/scene" }
                 }),
                 &[
@@ -652,6 +660,8 @@ pub(super) struct EventMsg<'a> {
     pub(super) stage_left: Option<&'a str>,
     pub(super) stage_index: Option<u32>,
     pub(super) stage_entered: Option<&'a str>,
+    /// `oracle` when the oracle judge decided the event, else `pace`.
+    pub(super) judged_by: &'static str,
 }
 
 #[derive(Debug, Serialize)]
@@ -666,6 +676,7 @@ pub(super) struct TruthMsg<'a> {
 pub(super) struct StageTruth<'a> {
     pub(super) name: &'a str,
     pub(super) done: bool,
+    pub(super) holds: Option<bool>,
 }
 
 #[derive(Debug, Serialize)]
@@ -711,6 +722,8 @@ pub(super) struct StepMsg<'a> {
     memory_after: Option<&'a Memory>,
     observation: &'a Observation,
     truth: &'a [(String, bool)],
+    truth_now: &'a [bool],
+    oracle: Option<&'a OracleDecision>,
     has_frame: bool,
 }
 
@@ -736,6 +749,8 @@ impl<'a> StepMsg<'a> {
             memory_after,
             observation,
             truth,
+            truth_now,
+            oracle,
             frame,
         } = record;
         StepMsg {
@@ -760,6 +775,8 @@ impl<'a> StepMsg<'a> {
             memory_after: memory_after.as_ref(),
             observation,
             truth,
+            truth_now,
+            oracle: oracle.as_ref(),
             has_frame: frame.is_some(),
         }
     }
@@ -788,6 +805,10 @@ pub(super) struct StepMsgIn {
     observation: Observation,
     truth: Vec<(String, bool)>,
     #[serde(default)]
+    truth_now: Vec<bool>,
+    #[serde(default)]
+    oracle: Option<OracleDecision>,
+    #[serde(default)]
     pub(super) has_frame: bool,
 }
 
@@ -813,6 +834,8 @@ impl StepMsgIn {
             memory_after: self.memory_after,
             observation: self.observation,
             truth: self.truth,
+            truth_now: self.truth_now,
+            oracle: self.oracle,
             frame: None,
         }
     }

@@ -12,9 +12,12 @@ use hymes_runtime::types::{
 use serde_json::Value;
 
 use super::*;
+use crate::oracle::{OracleDecision, StageJudge};
 use crate::pace::{PaceConfig, PaceDecision};
+use crate::protocol::VlmProtocol;
 use crate::record::{Identity, LoopSettings, Mode, QueryRecord, RunMeta};
 use crate::vlm::{VlmAnswer, VlmErrorModel};
+use hymes_env::PerceptionConfig;
 
 /// A fresh scratch directory for one test.
 pub(crate) fn scratch(name: &str) -> PathBuf {
@@ -36,15 +39,21 @@ pub(crate) fn run_meta() -> RunMeta {
             name: "counting.wasm".into(),
             digest: "cd".repeat(32),
         }),
+        judge: StageJudge::Pace,
         settings: LoopSettings {
             execute_steps: 5,
-            lambda0: 1.0,
-            beta: 10.0,
-            p_mid: 0.5,
+            guidance: [1.0, 10.0, 0.5],
             pace: PaceConfig::default(),
             vlm_every: 3,
-            vlm: VlmErrorModel::default(),
-            keypoint_noise_m: 0.0,
+            vlm: VlmProtocol::Simulated {
+                model: VlmErrorModel::default(),
+            },
+            perception: PerceptionConfig {
+                noise_m: 0.0,
+                ..PerceptionConfig::default()
+            },
+            vote: crate::protocol::VOTE.into(),
+            safety_envelope: crate::protocol::SAFETY_ENVELOPE.into(),
         },
     }
 }
@@ -191,6 +200,13 @@ pub(crate) fn step(control_step: u32, before: &Memory, after: &Memory, ee_z: f64
         memory_after: Some(after.clone()),
         observation: observation(control_step + 1, ee_z),
         truth: vec![("press 1".into(), event), ("press 2".into(), false)],
+        truth_now: vec![event, false],
+        oracle: event.then_some(OracleDecision {
+            scorer_stage: 0,
+            completed: true,
+            holds: true,
+            event: true,
+        }),
         frame: control_step
             .is_multiple_of(2)
             .then(|| vec![0x89, b'P', b'N', b'G', 0, 1, 2, 255]),

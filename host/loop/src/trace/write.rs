@@ -103,6 +103,7 @@ impl TraceWriter {
             ("format", TRACE_FORMAT.to_string()),
             ("hymes_version", run.hymes_version.clone()),
             ("mode", run.mode.as_str().to_string()),
+            ("judge", run.judge.as_str().to_string()),
             ("policy", run.policy.name.clone()),
             ("policy_digest", run.policy.digest.clone()),
             (
@@ -356,6 +357,11 @@ impl TraceWriter {
                     stage_left: left.as_deref(),
                     stage_index: before.map(|m| m.active),
                     stage_entered: entered.as_deref(),
+                    judged_by: if step.oracle.is_some() {
+                        "oracle"
+                    } else {
+                        "pace"
+                    },
                 },
             )?;
         }
@@ -369,7 +375,12 @@ impl TraceWriter {
                 stages: step
                     .truth
                     .iter()
-                    .map(|(name, done)| StageTruth { name, done: *done })
+                    .enumerate()
+                    .map(|(k, (name, done))| StageTruth {
+                        name,
+                        done: *done,
+                        holds: step.truth_now.get(k).copied(),
+                    })
                     .collect(),
             },
         )?;
