@@ -61,8 +61,8 @@ impl Arm {
             Arm::Hymes => "the program steers; PACE's k-of-w vote decides its stage events",
             Arm::Oracle => {
                 "the hymes arm's program and policy; a stage the scorer knows by name advances \
-                 when the scorer has it complete and its check holds now, other stages by PACE \
-                 (the motor ceiling)"
+                 when its k-of-w vote over the truth (complete in order and its check holding \
+                 now) fires, other stages by PACE (the motor ceiling)"
             }
         }
     }

@@ -27,13 +27,13 @@ use hymes_runtime::types::{self as wit, Constraint, Evidence, Memory, Observatio
 use hymes_runtime::{Program, ProgramError};
 use sha2::{Digest, Sha256};
 
-use crate::Pace;
 use crate::config::{Actor, VlmBackend};
 use crate::oracle::StageJudge;
 use crate::record::{EpisodeMeta, EpisodeOutcome, Failure, Mode, QueryRecord, StepRecord};
 use crate::run::{Finished, Job, LoopError, RunSetup};
-use crate::stage_switch::{OracleTruth, SwitchError, evidence_for, stage_switch};
+use crate::stage_switch::{Oracle, OracleTruth, SwitchError, evidence_for, stage_switch};
 use crate::vlm::{Vlm, VlmQuery};
+use crate::{Pace, PaceConfig};
 
 /// A sampled chunk, denormalised, with R on it and the lambda it was steered with.
 pub(crate) struct Sampled {
@@ -82,6 +82,8 @@ impl World {
 /// PACE's vote and the VLM traffic of one episode.
 struct Judge {
     pace: Pace,
+    /// The oracle judge's vote over its judgments (used when the run's judge is the oracle).
+    oracle: Pace,
     vlm: Option<Box<dyn Vlm>>,
     /// Recent frames for a VLM that looks at images (up to five).
     frames: VecDeque<Vec<u8>>,
@@ -183,6 +185,7 @@ impl Slot {
             },
             judge: Judge {
                 pace: Pace::new(config.pace.clone()),
+                oracle: Pace::new(PaceConfig::default()),
                 vlm,
                 frames: VecDeque::new(),
             },
@@ -529,9 +532,10 @@ impl Slot {
             &stage,
             evidence.as_ref(),
             &record.observation,
-            truth
-                .as_ref()
-                .map(|(stages, now)| OracleTruth { stages, now }),
+            truth.as_ref().map(|(stages, now)| Oracle {
+                truth: OracleTruth { stages, now },
+                vote: &mut self.judge.oracle,
+            }),
         );
         self.note_cost();
         let query_record = |query: Option<crate::stage_switch::Query>| {

@@ -8,8 +8,15 @@
 //!
 //! | the program's active stage | e_t under the oracle |
 //! |---|---|
-//! | named as one of the scorer's ordered stages (`pick butter`, `pour 2`, `open microwave`) | that stage is complete (in the scorer's order) **and** its check holds now |
+//! | named as one of the scorer's ordered stages (`pick butter`, `pour 2`, `open microwave`) | the stage's own k-of-w vote (as the program declares it: 3 of 5 by default, 1 of 1 for a press) over one judgment a control step, "that stage is complete in the scorer's order **and** its check holds now" |
 //! | any other name (`find the block`, `read the card`, `return to rest`) | the program's own PACE decision, exactly as in the HyMeS arm |
+//!
+//! So the oracle is PACE with a perfect judge: the judgments come from the truth, the vote that
+//! debounces them is the program's. Why the vote: the scorer's truth says a pick is done at the
+//! grasp, before the lift the program's own check waits for; with the bare truth as the event the
+//! program steered to the container at the very grasp, and on development seeds 10000.. (`hymes
+//! bench --seed 10000`) the transfer tasks fell from 83 % TSR under PACE to 47 %; through the
+//! stage's vote they score as under PACE (83 %) and the counting and real tasks above it.
 //!
 //! Why "and holds now": the scorer latches a stage once done, but a program may go back (an
 //! object let go outside its container is picked again). Latched truth alone would fire the pick
@@ -65,13 +72,18 @@ pub struct OracleDecision {
     pub completed: bool,
     /// Its check holds now.
     pub holds: bool,
-    /// e_t: completed and holding.
+    /// The oracle's judgment: complete and holding.
+    pub judgment: bool,
+    /// Judgments in the stage's vote window that said done, after this one.
+    pub yes: u32,
+    /// e_t: the stage's k-of-w vote over the oracle's judgments fired.
     pub event: bool,
 }
 
-/// The oracle's decision for the program stage named `stage`, from the scorer's ordered stages
+/// The oracle's judgment of the program stage named `stage`, from the scorer's ordered stages
 /// with their completion (`truth`, [`Scorer::stages`](crate::Scorer::stages)) and whether each
-/// check holds now (`now`, [`Scorer::stages_now`](crate::Scorer::stages_now)). None when no
+/// check holds now (`now`, [`Scorer::stages_now`](crate::Scorer::stages_now)); `yes` and `event`
+/// are the judgment alone until the stage's vote counts it (the stage switch does). None when no
 /// scorer stage has that name (then PACE decides). The first stage of that name counts. A stage
 /// `now` does not cover (a trace written before it was recorded) holds when it is complete.
 pub fn oracle_decision(
@@ -84,11 +96,14 @@ pub fn oracle_decision(
         .enumerate()
         .find(|(_, (name, _))| name == stage)?;
     let holds = now.get(index).copied().unwrap_or(*completed);
+    let judgment = *completed && holds;
     Some(OracleDecision {
         scorer_stage: u32::try_from(index).unwrap_or(u32::MAX),
         completed: *completed,
         holds,
-        event: *completed && holds,
+        judgment,
+        yes: u32::from(judgment),
+        event: judgment,
     })
 }
 

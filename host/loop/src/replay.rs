@@ -21,9 +21,9 @@ use hymes_runtime::{Program, ProgramError};
 use serde::Serialize;
 
 use crate::oracle::StageJudge;
-use crate::pace::Pace;
+use crate::pace::{Pace, PaceConfig};
 use crate::record::{RunMeta, StepRecord};
-use crate::stage_switch::{OracleTruth, SwitchError, evidence_for, stage_switch};
+use crate::stage_switch::{Oracle, OracleTruth, SwitchError, evidence_for, stage_switch};
 use crate::trace::RecordedEpisode;
 
 /// Where the replayed memory starts.
@@ -210,6 +210,7 @@ fn walk(
         }
     };
     let mut pace = Pace::new(run.settings.pace.clone());
+    let mut oracle_vote = Pace::new(PaceConfig::default());
     for step in &episode.steps {
         let Some(current) = memory.take() else {
             break;
@@ -223,9 +224,12 @@ fn walk(
             .query
             .as_ref()
             .map(|q| evidence_for(stage, q.evidence.clone()));
-        let oracle = (run.judge == StageJudge::Oracle).then_some(OracleTruth {
-            stages: &step.truth,
-            now: &step.truth_now,
+        let oracle = (run.judge == StageJudge::Oracle).then_some(Oracle {
+            truth: OracleTruth {
+                stages: &step.truth,
+                now: &step.truth_now,
+            },
+            vote: &mut oracle_vote,
         });
         let switched = stage_switch(
             program,

@@ -7,7 +7,7 @@ use hymes_runtime::types::{Evidence, Judgment, Memory, Observation, Stage};
 use hymes_runtime::{Program, ProgramError};
 
 use crate::oracle::{OracleDecision, oracle_decision};
-use crate::pace::{Evidence as PaceEvidence, Pace, PaceDecision};
+use crate::pace::{Evidence as PaceEvidence, Pace, PaceDecision, RuleEvidence};
 
 /// The scorer's truth at one step, for the oracle judge: its ordered stages with their
 /// completion, and whether each check holds now.
@@ -15,6 +15,15 @@ use crate::pace::{Evidence as PaceEvidence, Pace, PaceDecision};
 pub(crate) struct OracleTruth<'a> {
     pub stages: &'a [(String, bool)],
     pub now: &'a [bool],
+}
+
+/// The oracle judge of one episode: the step's truth and the vote its judgments go into.
+#[derive(Debug)]
+pub(crate) struct Oracle<'a> {
+    pub truth: OracleTruth<'a>,
+    /// PACE over the oracle's judgments (every source: the judgment is the truth's), one
+    /// judgment a control step, with the stage's own k and w.
+    pub vote: &'a mut Pace,
 }
 
 /// One query's verdicts: the program's judgment and what the vote made of it.
@@ -64,7 +73,8 @@ pub(crate) fn evidence_for(stage: &Stage, mut evidence: Evidence) -> Evidence {
 /// `evidence` is the query's when one is due at this step (already passed through
 /// [`evidence_for`]); without it the vote is not touched and `update` sees no event. With
 /// `oracle` (the run's judge is the oracle) a stage the scorer knows by name takes its event from
-/// the truth at every step, due query or not.
+/// the truth instead: at every step, due query or not, the truth's judgment goes into the stage's
+/// own k-of-w vote, and that vote's firing is e_t.
 pub(crate) fn stage_switch(
     program: &mut Program,
     pace: &mut Pace,
@@ -72,7 +82,7 @@ pub(crate) fn stage_switch(
     stage: &Stage,
     evidence: Option<&Evidence>,
     observation: &Observation,
-    oracle: Option<OracleTruth<'_>>,
+    oracle: Option<Oracle<'_>>,
 ) -> Result<Switched, SwitchError> {
     let mut query = None;
     let mut event = false;
@@ -87,7 +97,22 @@ pub(crate) fn stage_switch(
         event = decision.event;
         query = Some(Query { judgment, decision });
     }
-    let oracle = oracle.and_then(|t| oracle_decision(&stage.name, t.stages, t.now));
+    let oracle = oracle.and_then(|o| {
+        let mut decision = oracle_decision(&stage.name, o.truth.stages, o.truth.now)?;
+        let voted = o.vote.judge(
+            active,
+            stage.verify.k,
+            stage.verify.w,
+            PaceEvidence {
+                program_done: decision.judgment,
+                rule: RuleEvidence::default(),
+                vlm: None,
+            },
+        );
+        decision.yes = voted.yes;
+        decision.event = voted.event;
+        Some(decision)
+    });
     if let Some(decision) = &oracle {
         event = decision.event;
     }

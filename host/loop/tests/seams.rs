@@ -268,23 +268,30 @@ fn under_pace_a_program_whose_verify_never_fires_stays_put() {
 fn under_the_oracle_the_same_program_follows_the_scorer() {
     let finished = stubborn_under(StageJudge::Oracle);
     let f = &finished[0];
-    // Four rows a control step: control step c ends at arena step 4 (c + 1). `first` is complete
-    // from step 6 but its check no longer holds at step 8, so it waits for step 12 (control step
-    // 2); `second` holds from step 16 (control step 3); `idle` is no scorer stage: PACE keeps it.
+    // Four rows a control step: control step c ends at arena step 4 (c + 1), and each stage's
+    // vote is the SDK's 3 of 5, over one oracle judgment a control step. `first` is complete from
+    // step 6 but its check no longer holds at step 8, so its judgments say done from step 12
+    // (control steps 2, 3, 4: it fires at 4); `second` holds from step 16 and its fresh vote
+    // fires after control steps 5, 6, 7; `idle` is no scorer stage: PACE keeps it.
     assert_eq!(
         f.outcome.transitions,
-        [(2, "first".to_string()), (3, "second".to_string())]
+        [(4, "first".to_string()), (7, "second".to_string())]
     );
-    assert_eq!(active_after(f)[..5], [0, 0, 1, 2, 2]);
-    assert!(active_after(f)[4..].iter().all(|a| *a == 2));
+    assert_eq!(active_after(f)[..8], [0, 0, 0, 0, 1, 1, 1, 2]);
+    assert!(active_after(f)[7..].iter().all(|a| *a == 2));
     assert_eq!(f.outcome.ended, "goal");
     let at = |c: usize| f.steps[c].oracle.clone().expect("judged by the oracle");
-    assert!(!at(0).completed && !at(0).event, "nothing done at step 4");
-    assert!(at(1).completed && !at(1).holds && !at(1).event);
-    assert!(at(2).event && at(2).scorer_stage == 0);
-    assert!(at(3).event && at(3).scorer_stage == 1);
     assert!(
-        f.steps[4..].iter().all(|s| s.oracle.is_none()),
+        !at(0).completed && !at(0).judgment,
+        "nothing done at step 4"
+    );
+    assert!(at(1).completed && !at(1).holds && !at(1).judgment && !at(1).event);
+    assert!(at(2).judgment && at(2).yes == 1 && !at(2).event);
+    assert!(at(4).event && at(4).scorer_stage == 0);
+    assert!(at(5).judgment && at(5).yes == 1 && at(5).scorer_stage == 1);
+    assert!(at(7).event && at(7).scorer_stage == 1);
+    assert!(
+        f.steps[8..].iter().all(|s| s.oracle.is_none()),
         "idle is PACE's"
     );
     // Every step records the truth the oracle read.

@@ -246,14 +246,15 @@ fn program_errors_are_reported_with_their_step() {
 #[test]
 fn a_run_judged_by_the_oracle_replays_with_the_recorded_truth() {
     // The stubborn fixture never judges its stages done; the recorded truth has `first` complete
-    // from control step 2 and `second` from step 4 (the steps' own memories are another
-    // program's: the replay starts from the stubborn program's init).
+    // from control step 1 and `second` from step 4, and each stage votes 3 of 5 over one oracle
+    // judgment a step (the steps' own memories are another program's: the replay starts from the
+    // stubborn program's init).
     let mut program = load("stubborn", relaxed());
     let mut episode = record(&mut load("counting", relaxed()), &run_meta());
     for s in &mut episode.steps {
         let c = s.control_step;
-        s.truth = vec![("first".into(), c >= 2), ("second".into(), c >= 4)];
-        s.truth_now = vec![c >= 2, c >= 4];
+        s.truth = vec![("first".into(), c >= 1), ("second".into(), c >= 4)];
+        s.truth_now = vec![c >= 1, c >= 4];
     }
     let mut run = run_meta();
     let pace = replay_from(&mut program, &run, &episode, Start::Init);
@@ -265,6 +266,6 @@ fn a_run_judged_by_the_oracle_replays_with_the_recorded_truth() {
         .iter()
         .map(|t| (t.control_step, t.stage_left.as_str()))
         .collect();
-    assert_eq!(left, [(2, "first"), (4, "second")]);
+    assert_eq!(left, [(3, "first"), (6, "second")]);
     assert_eq!(oracle.error, None);
 }

@@ -205,6 +205,8 @@ pub(crate) fn step(control_step: u32, before: &Memory, after: &Memory, ee_z: f64
             scorer_stage: 0,
             completed: true,
             holds: true,
+            judgment: true,
+            yes: 1,
             event: true,
         }),
         frame: control_step
