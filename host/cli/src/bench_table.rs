@@ -177,44 +177,27 @@ pub fn render(t: &Table) -> String {
         }
         out.push('\n');
     };
-    if !t.rows.is_empty() {
-        header(&mut out);
-        for r in &t.rows {
-            line(
-                &mut out,
-                &r.task,
-                &r.category,
-                r.episodes.to_string(),
-                &r.scores,
-            );
+    // The header, then one line per task.
+    let tasks = |out: &mut String, rows: &[Row]| {
+        header(out);
+        for r in rows {
+            line(out, &r.task, &r.category, r.episodes.to_string(), &r.scores);
         }
+    };
+    let episodes = |rows: &[Row]| rows.iter().map(|r| r.episodes).sum::<usize>().to_string();
+    if !t.rows.is_empty() {
+        tasks(&mut out, &t.rows);
         out.push('\n');
         for c in &t.categories {
-            line(
-                &mut out,
-                &format!("[{}]", c.category),
-                "",
-                String::new(),
-                &c.scores,
-            );
+            let name = format!("[{}]", c.category);
+            line(&mut out, &name, "", String::new(), &c.scores);
         }
-        let n: usize = t.rows.iter().map(|r| r.episodes).sum();
-        line(&mut out, "[overall]", "", n.to_string(), &t.overall);
+        line(&mut out, "[overall]", "", episodes(&t.rows), &t.overall);
     }
     if let Some(real) = &t.real {
         out.push_str("\nreal-robot analogues (not part of the overall row):\n");
-        header(&mut out);
-        for r in &real.rows {
-            line(
-                &mut out,
-                &r.task,
-                &r.category,
-                r.episodes.to_string(),
-                &r.scores,
-            );
-        }
-        let n: usize = real.rows.iter().map(|r| r.episodes).sum();
-        line(&mut out, "[real]", "", n.to_string(), &real.overall);
+        tasks(&mut out, &real.rows);
+        line(&mut out, "[real]", "", episodes(&real.rows), &real.overall);
     }
     out
 }
