@@ -644,10 +644,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
             &args.common,
         )
     };
-    // Tables show the arms in their fixed order, each once.
-    let mut arms = args.arms.clone();
-    arms.sort();
-    arms.dedup();
+    let arms = in_table_order(&args.arms);
     let of = |label: &str, arm, variant, sources| ArmRun {
         label: label.into(),
         arm,
@@ -798,6 +795,14 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// The arms asked for, each once, in the order tables show them (baseline, hymes, oracle).
+fn in_table_order(arms: &[Arm]) -> Vec<Arm> {
+    let mut out = arms.to_vec();
+    out.sort();
+    out.dedup();
+    out
+}
+
 /// The protocol of a bench or run over `tasks` (rule 6): seeds, episodes, step limits, policy and
 /// program digests per task, and the loop's settings.
 fn bench_protocol(
@@ -862,6 +867,13 @@ struct AblationRow {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn arms_run_once_each_in_table_order() {
+        let asked = [Arm::Oracle, Arm::Baseline, Arm::Oracle];
+        assert_eq!(in_table_order(&asked), [Arm::Baseline, Arm::Oracle]);
+        assert_eq!(in_table_order(&Arm::ALL), Arm::ALL);
+    }
 
     #[test]
     fn every_task_has_a_family() {
