@@ -460,4 +460,15 @@ mod tests {
             "some pose before the first pour looks exactly like one after the second"
         );
     }
+
+    #[test]
+    fn stages_now_are_the_checks_on_the_world_not_the_latched_order() {
+        let task = Task::by_id("real-put-back").expect("a task");
+        let arena = Arena::new(&task, 3);
+        // The block starts on its pad: the last stage's check (back on the pad) holds already,
+        // but no stage is complete, since completion is in order.
+        let now = arena.stages_now();
+        assert_eq!(now, [false, false, false, true]);
+        assert_eq!(arena.stage_progress(), [false; 4]);
+    }
 }
