@@ -39,8 +39,9 @@ pub struct RunArgs {
     /// Run the same policy unsteered, with no program.
     #[arg(long)]
     baseline: bool,
-    /// The oracle-memory arm: the program's stage events come from the arena's ground truth
-    /// where it knows the stage (the motor ceiling), not from PACE.
+    /// The oracle-memory arm: where the arena knows the program's stage by name, its events come
+    /// from the arena's ground truth (through the stage's own k-of-w vote), not from the
+    /// program's judgments (the motor ceiling).
     #[arg(long, conflicts_with = "baseline")]
     oracle: bool,
     /// Episodes (default: the task's protocol count).
@@ -162,8 +163,9 @@ pub struct BenchArgs {
     #[arg(long)]
     generalisation: bool,
     /// The arms to run (comma-separated): baseline (the policy alone), hymes (the program, PACE
-    /// judging its stages), oracle (the program, the arena's truth judging them: the motor
-    /// ceiling). Tables show them in that order whatever the order given.
+    /// judging its stages), oracle (the program, the arena's truth judging the stages it knows:
+    /// the motor ceiling). Tables show them in that order whatever the order given; the ablation
+    /// runs its five variants for hymes and one row each for baseline and oracle.
     #[arg(long, value_delimiter = ',', default_value = "baseline,hymes,oracle")]
     arms: Vec<Arm>,
     #[command(flatten)]
