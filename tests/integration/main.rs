@@ -4,6 +4,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod arena_programs;
+mod budgets;
 mod episode_loop;
 mod hostile;
 mod programs;

@@ -20,9 +20,20 @@ pub enum ProgramError {
     /// The component could not be compiled or linked within its bounds.
     #[error("cannot compile the program: {reason}")]
     Compile { reason: String },
-    /// The call used up its deterministic instruction budget.
+    /// The call used up its deterministic instruction budget (which host-side work it asked for
+    /// is charged to, see [`crate::Limits::fuel`]).
     #[error("out of fuel: `{function}` used more than its budget of {budget} fuel")]
     OutOfFuel { function: &'static str, budget: u64 },
+    /// The episode used up its instruction budget ([`crate::Limits::episode_fuel`]): this call
+    /// would have gone past it. The episode ends; a new one (a new instance) starts afresh.
+    #[error("episode fuel: `{function}` took the episode past its budget of {budget} fuel")]
+    EpisodeFuel { function: &'static str, budget: u64 },
+    /// The episode's calls together ran past [`crate::Limits::episode_deadline`].
+    #[error("episode deadline: `{function}` took the episode's calls past {limit:?} in all")]
+    EpisodeDeadline {
+        function: &'static str,
+        limit: Duration,
+    },
     /// The call ran past its wall-clock deadline.
     #[error("deadline: `{function}` ran longer than {limit:?}")]
     Deadline {
@@ -41,7 +52,8 @@ pub enum ProgramError {
         function: &'static str,
         limit_bytes: usize,
     },
-    /// The program panicked (Rust `panic!`, `unreachable` instruction), with its message if logged.
+    /// The program panicked (Rust `panic!`, `unreachable` instruction), with its message if logged
+    /// (cut and escaped as an error string is).
     #[error("guest panic in `{function}`: {message}")]
     Panic {
         function: &'static str,
@@ -53,7 +65,8 @@ pub enum ProgramError {
         function: &'static str,
         message: String,
     },
-    /// The program returned an error value: it declined, with its reason.
+    /// The program returned an error value: it declined, with its reason (cut to
+    /// [`crate::Limits::max_error_bytes`], control characters escaped).
     #[error("`{function}` returned an error: {message}")]
     Refused {
         function: &'static str,
@@ -75,6 +88,14 @@ pub enum ProgramError {
 }
 
 impl ProgramError {
+    /// Whether this error used up a budget of the whole episode: the episode must end.
+    pub fn ends_episode(&self) -> bool {
+        matches!(
+            self,
+            ProgramError::EpisodeFuel { .. } | ProgramError::EpisodeDeadline { .. }
+        )
+    }
+
     /// A short machine-readable kind, stable across versions (for reports and JUnit).
     pub fn kind(&self) -> &'static str {
         match self {
@@ -84,6 +105,8 @@ impl ProgramError {
             ProgramError::Compile { .. } => "compile",
             ProgramError::OutOfFuel { .. } => "out-of-fuel",
             ProgramError::Deadline { .. } => "deadline",
+            ProgramError::EpisodeFuel { .. } => "episode-fuel",
+            ProgramError::EpisodeDeadline { .. } => "episode-deadline",
             ProgramError::MemoryLimit { .. } => "memory-limit",
             ProgramError::StackOverflow { .. } => "stack-overflow",
             ProgramError::Panic { .. } => "panic",

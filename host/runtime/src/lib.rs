@@ -25,12 +25,14 @@
 
 mod bindings;
 mod error;
+mod footprint;
 mod guest_state;
 mod interface;
 mod limits;
 mod program;
 mod sandbox;
 pub mod smoke;
+mod text;
 mod validate;
 
 pub use error::ProgramError;
@@ -38,10 +40,10 @@ pub use guest_state::{LogLevel, LogLine};
 pub use interface::{
     Grant, PACKAGE, ProgramInfo, SUPPORTED, Version, grant, is_supported_by, supported_list,
 };
-pub use limits::Limits;
-pub use program::{CallStats, Program};
+pub use limits::{LOG_FUEL_PER_BYTE, Limits, RANDOM_FUEL_PER_BYTE, RESULT_FUEL_PER_BYTE};
+pub use program::{CallStats, EpisodeUse, Program};
 pub use sandbox::Sandbox;
-pub use validate::MAX_VOTE_WINDOW;
+pub use validate::{MAX_MAGNITUDE, MAX_POSITION_M, MAX_RADIUS_M, MAX_VOTE_WINDOW, MAX_WEIGHT};
 
 /// The interface types of the newest supported version, as the host uses them.
 pub mod types {

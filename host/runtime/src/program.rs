@@ -20,8 +20,10 @@ use crate::bindings::v0_1_0::hymes::program::types::{
 };
 use crate::bindings::v0_2_0::hymes::program::types as v2;
 use crate::bindings::{Conv, v0_1_0, v0_2_0};
+use crate::footprint::Footprint;
 use crate::guest_state::{GuestState, LogLine};
 use crate::interface::{PACKAGE, ProgramInfo};
+use crate::limits::RESULT_FUEL_PER_BYTE;
 use crate::sandbox::{EPOCH_TICK, one_line};
 use crate::validate::Check;
 use crate::{Limits, ProgramError};
@@ -123,6 +125,19 @@ pub struct Program {
     last: CallStats,
     /// s_t, once `init` or `set_memory` gave one.
     memory: Option<Memory>,
+    /// What this instance's calls have used of the episode's budgets.
+    episode: EpisodeUse,
+}
+
+/// Fuel and wall time one instance's calls used in all: one episode's use.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct EpisodeUse {
+    /// Fuel of every call, instantiations and host-side charges included.
+    pub fuel: u64,
+    /// Wall time of every call.
+    pub wall: std::time::Duration,
+    /// Calls made.
+    pub calls: u64,
 }
 
 impl std::fmt::Debug for Program {
@@ -179,6 +194,7 @@ impl Program {
             live: None,
             last: CallStats::default(),
             memory: None,
+            episode: EpisodeUse::default(),
         })
     }
 
@@ -195,7 +211,14 @@ impl Program {
             live: None,
             last: CallStats::default(),
             memory: None,
+            episode: EpisodeUse::default(),
         }
+    }
+
+    /// What this instance's calls used of the episode's budgets ([`Limits::episode_fuel`],
+    /// [`Limits::episode_deadline`]). A new [`Program::instance`] starts at zero.
+    pub fn episode_use(&self) -> EpisodeUse {
+        self.episode
     }
 
     /// What the component declares.
@@ -266,10 +289,7 @@ impl Program {
             }
         };
         let result = out
-            .map_err(|message| ProgramError::Refused {
-                function: F,
-                message,
-            })
+            .map_err(|message| self.refused(F, &message))
             .and_then(|memory| {
                 Check::new(F, &self.limits).memory(&memory)?;
                 Ok(memory)
@@ -348,10 +368,7 @@ impl Program {
                 out
             }
         };
-        out.map_err(|message| ProgramError::Refused {
-            function: F,
-            message,
-        })
+        out.map_err(|message| self.refused(F, &message))
     }
 
     /// d_r = V(o_W, a_W; s_t).
@@ -364,7 +381,7 @@ impl Program {
         let result = self.verify_with(&memory, evidence);
         self.memory = Some(memory);
         let result = result.and_then(|judgment| {
-            Check::new(F, &self.limits).text("judgment.reason", &judgment.reason)?;
+            Check::new(F, &self.limits).judgment(&judgment)?;
             Ok(judgment)
         });
         result.map_err(|e| self.unsynced(e))
@@ -397,10 +414,7 @@ impl Program {
                 out
             }
         };
-        out.map_err(|message| ProgramError::Refused {
-            function: F,
-            message,
-        })
+        out.map_err(|message| self.refused(F, &message))
     }
 
     /// s_{t+1} = U(s_t, e_t, o_t): the program's memory becomes s_{t+1}. On an error it stays s_t.
@@ -431,10 +445,8 @@ impl Program {
         observation: &Observation,
     ) -> Result<(), ProgramError> {
         const F: &str = "update";
-        let refused = |message| ProgramError::Refused {
-            function: F,
-            message,
-        };
+        let max_error_bytes = self.limits.max_error_bytes;
+        let refused = |message: String| refused(F, &message, max_error_bytes);
         match self.wire() {
             Wire::V1 => {
                 let next = self
@@ -506,6 +518,11 @@ impl Program {
         error
     }
 
+    /// The program declined with `message`: kept cut and escaped.
+    fn refused(&self, function: &'static str, message: &str) -> ProgramError {
+        refused(function, message, self.limits.max_error_bytes)
+    }
+
     /// Whether the program exports its own reward.
     pub fn has_reward(&self) -> bool {
         self.reward_index.is_some()
@@ -524,10 +541,7 @@ impl Program {
         }
         let args = (key.to_string(), params.to_vec(), trajectory.clone());
         let (out,) = self.call_reward(args)?;
-        let value = out.map_err(|message| ProgramError::Refused {
-            function: F,
-            message,
-        })?;
+        let value = out.map_err(|message| self.refused(F, &message))?;
         Check::new(F, &self.limits).reward(&value, trajectory.ee.len())?;
         Ok(value)
     }
@@ -544,7 +558,7 @@ impl Program {
         })
     }
 
-    fn call<R>(
+    fn call<R: Footprint>(
         &mut self,
         function: &'static str,
         f: impl FnOnce(&Bindings, &mut Store<GuestState>) -> wasmtime::Result<R>,
@@ -553,13 +567,25 @@ impl Program {
     }
 
     /// The live instance; a fresh one when there is none (or every call, with
-    /// [`Limits::fresh_store_per_call`]), which holds nothing from the host yet.
+    /// [`Limits::fresh_store_per_call`]), which holds nothing from the host yet. A fresh store
+    /// starts with `fuel` (what the call may use): instantiating is paid from the call's budget.
     fn live_for(&mut self, function: &'static str) -> Result<&mut Live, ProgramError> {
         let fresh = self.limits.fresh_store_per_call
             && self.live.as_ref().is_some_and(|l| l.store.data().calls > 0);
         if self.live.is_none() || fresh {
             self.live = None;
-            self.live = Some(self.instantiate(function)?);
+            let budget = self.call_budget(function)?;
+            let started = std::time::Instant::now();
+            match self.instantiate(function, budget) {
+                Ok(live) => self.live = Some(live),
+                Err(e) => {
+                    // A failed instantiation counts against the episode as a failed call does
+                    // (its whole budget: the store, and what it used, are gone).
+                    self.episode.fuel = self.episode.fuel.saturating_add(budget.fuel);
+                    self.episode.wall = self.episode.wall.saturating_add(started.elapsed());
+                    return Err(self.episode_bound(e, budget));
+                }
+            }
         }
         self.live.as_mut().ok_or(ProgramError::Trap {
             function,
@@ -567,22 +593,72 @@ impl Program {
         })
     }
 
-    /// Run `f` on a live instance under fresh per-call bounds; classify a failure.
-    fn call_live<R>(
+    /// What the next call may use: the per-call bounds, cut to what the episode has left.
+    fn call_budget(&self, function: &'static str) -> Result<Budget, ProgramError> {
+        let fuel_left = self.limits.episode_fuel.saturating_sub(self.episode.fuel);
+        if fuel_left == 0 {
+            return Err(ProgramError::EpisodeFuel {
+                function,
+                budget: self.limits.episode_fuel,
+            });
+        }
+        let time_left = self
+            .limits
+            .episode_deadline
+            .saturating_sub(self.episode.wall);
+        if time_left.is_zero() {
+            return Err(ProgramError::EpisodeDeadline {
+                function,
+                limit: self.limits.episode_deadline,
+            });
+        }
+        Ok(Budget {
+            fuel: self.limits.fuel.min(fuel_left),
+            deadline: self.limits.deadline.min(time_left),
+        })
+    }
+
+    /// A per-call bound hit under a budget the episode had cut: the episode's bound, not the call's.
+    fn episode_bound(&self, error: ProgramError, budget: Budget) -> ProgramError {
+        match error {
+            ProgramError::OutOfFuel { function, .. } if budget.fuel < self.limits.fuel => {
+                ProgramError::EpisodeFuel {
+                    function,
+                    budget: self.limits.episode_fuel,
+                }
+            }
+            ProgramError::Deadline { function, .. } if budget.deadline < self.limits.deadline => {
+                ProgramError::EpisodeDeadline {
+                    function,
+                    limit: self.limits.episode_deadline,
+                }
+            }
+            other => other,
+        }
+    }
+
+    /// Run `f` on a live instance under fresh per-call bounds (cut to what the episode has left);
+    /// charge the result's bytes; classify a failure.
+    fn call_live<R: Footprint>(
         &mut self,
         function: &'static str,
         f: impl FnOnce(&mut Live) -> wasmtime::Result<R>,
     ) -> Result<R, ProgramError> {
+        let started = std::time::Instant::now();
+        let budget = self.call_budget(function)?;
         let limits = self.limits.clone();
         let live = self.live_for(function)?;
+        // A store no call has run on holds this call's budget, less what instantiating it used.
+        let fresh = live.store.data().calls == 0;
         live.store.data_mut().calls += 1;
-        live.store.set_epoch_deadline(deadline_ticks(&limits));
+        live.store
+            .set_epoch_deadline(deadline_ticks(budget.deadline));
         let data = live.store.data_mut();
         data.logs.clear();
         data.logs_dropped = 0;
         data.limiter.hit = false;
         data.random = crate::guest_state::RANDOM_SEED;
-        if let Err(e) = live.store.set_fuel(limits.fuel) {
+        if !fresh && let Err(e) = live.store.set_fuel(budget.fuel) {
             return Err(ProgramError::Trap {
                 function,
                 message: one_line(&e),
@@ -592,24 +668,55 @@ impl Program {
         let result = f(live);
 
         let remaining = live.store.get_fuel().unwrap_or(0);
+        let mut fuel_used = budget.fuel.saturating_sub(remaining);
+        // The result's bytes, lifted out of the guest by the host, are the call's work too.
+        let result = result.and_then(|value| {
+            let charge = u64::try_from(value.footprint())
+                .unwrap_or(u64::MAX)
+                .saturating_mul(RESULT_FUEL_PER_BYTE);
+            fuel_used = fuel_used.saturating_add(charge);
+            if fuel_used > budget.fuel {
+                fuel_used = budget.fuel;
+                return Err(wasmtime::Error::from(Trap::OutOfFuel));
+            }
+            Ok(value)
+        });
         let data = live.store.data_mut();
         let stats = CallStats {
             function,
-            fuel_used: limits.fuel.saturating_sub(remaining),
+            fuel_used,
             memory_bytes: data.limiter.current_bytes,
             logs: std::mem::take(&mut data.logs),
             logs_dropped: data.logs_dropped,
         };
-        let outcome = result.map_err(|e| classify(function, &e, data, &stats.logs, &limits));
+        let outcome = result.map_err(|e| {
+            classify(
+                function,
+                &e,
+                data,
+                &stats.logs,
+                &Limits {
+                    fuel: budget.fuel,
+                    deadline: budget.deadline,
+                    ..limits
+                },
+            )
+        });
         self.last = stats;
-        if outcome.is_err() {
-            // The store is poisoned after a trap: drop it, the next call starts afresh.
-            self.live = None;
+        self.episode.fuel = self.episode.fuel.saturating_add(fuel_used);
+        self.episode.wall = self.episode.wall.saturating_add(started.elapsed());
+        self.episode.calls += 1;
+        match outcome {
+            Ok(value) => Ok(value),
+            Err(e) => {
+                // The store is poisoned after a trap: drop it, the next call starts afresh.
+                self.live = None;
+                Err(self.episode_bound(e, budget))
+            }
         }
-        outcome
     }
 
-    fn instantiate(&self, function: &'static str) -> Result<Live, ProgramError> {
+    fn instantiate(&self, function: &'static str, budget: Budget) -> Result<Live, ProgramError> {
         let mut store = Store::new(
             &self.engine,
             GuestState::new(
@@ -620,13 +727,18 @@ impl Program {
         );
         store.limiter(|s| &mut s.limiter);
         store.epoch_deadline_trap();
-        store.set_epoch_deadline(deadline_ticks(&self.limits));
+        store.set_epoch_deadline(deadline_ticks(budget.deadline));
+        let limits = Limits {
+            fuel: budget.fuel,
+            deadline: budget.deadline,
+            ..self.limits.clone()
+        };
         let fail = |store: &mut Store<GuestState>, e: wasmtime::Error| {
             let data = store.data_mut();
             let logs = std::mem::take(&mut data.logs);
-            classify(function, &e, data, &logs, &self.limits)
+            classify(function, &e, data, &logs, &limits)
         };
-        if let Err(e) = store.set_fuel(self.limits.fuel) {
+        if let Err(e) = store.set_fuel(budget.fuel) {
             return Err(fail(&mut store, e));
         }
         let instance: Instance = match self.pre.instance_pre().instantiate(&mut store) {
@@ -657,6 +769,14 @@ impl Program {
     }
 }
 
+/// The program declined with `message`: kept cut to `max_bytes` and escaped.
+fn refused(function: &'static str, message: &str, max_bytes: usize) -> ProgramError {
+    ProgramError::Refused {
+        function,
+        message: crate::text::bounded(message, max_bytes),
+    }
+}
+
 /// Apply a 0.2.0 `update`'s patch to `memory` once every part of it passed its checks; on an error
 /// `memory` is unchanged.
 fn apply_patch(
@@ -684,6 +804,22 @@ fn apply_patch(
     if let Some(latches) = &latches {
         check.latches(latches)?;
     }
+    // The memory the patch makes, in all.
+    let total = [
+        plan.as_ref().map_or(memory.plan.owned(), Footprint::owned),
+        bindings
+            .as_ref()
+            .map_or(memory.bindings.owned(), Footprint::owned),
+        counters
+            .as_ref()
+            .map_or(memory.counters.owned(), Footprint::owned),
+        latches
+            .as_ref()
+            .map_or(memory.latches.owned(), Footprint::owned),
+    ]
+    .into_iter()
+    .fold(std::mem::size_of::<Memory>(), usize::saturating_add);
+    check.total("memory", total)?;
     memory.active = patch.active;
     if let Some(plan) = plan {
         memory.plan = plan;
@@ -700,9 +836,16 @@ fn apply_patch(
     Ok(())
 }
 
+/// What one call may use.
+#[derive(Debug, Clone, Copy)]
+struct Budget {
+    fuel: u64,
+    deadline: std::time::Duration,
+}
+
 /// The epoch deadline of a call, in ticks from now (one extra: the current tick is partly gone).
-fn deadline_ticks(limits: &Limits) -> u64 {
-    let ticks = limits.deadline.as_nanos().div_ceil(EPOCH_TICK.as_nanos());
+fn deadline_ticks(deadline: std::time::Duration) -> u64 {
+    let ticks = deadline.as_nanos().div_ceil(EPOCH_TICK.as_nanos());
     u64::try_from(ticks).unwrap_or(u64::MAX).saturating_add(1)
 }
 
@@ -721,11 +864,12 @@ fn classify(
             limit_bytes: limits.memory_bytes,
         };
     }
+    // Log lines are escaped already; cut to the error bound like any error string.
     let panic_message = || {
         logs.iter()
             .rev()
             .find_map(|l| l.message.strip_prefix(crate::PANIC_LOG_PREFIX))
-            .map(str::to_string)
+            .map(|m| crate::text::bounded(m, limits.max_error_bytes))
     };
     match error.downcast_ref::<Trap>() {
         Some(Trap::OutOfFuel) => ProgramError::OutOfFuel {
@@ -747,9 +891,10 @@ fn classify(
         },
         _ => match panic_message() {
             Some(message) => ProgramError::Panic { function, message },
+            // wasmtime's text names the program's functions (its name section: the program's words).
             None => ProgramError::Trap {
                 function,
-                message: one_line(error),
+                message: crate::text::bounded(&one_line(error), limits.max_error_bytes),
             },
         },
     }

@@ -7,20 +7,23 @@
 //! | wall clock     | epoch interruption, a 1 ms ticker thread     | [`ProgramError::Deadline`]    |
 //! | linear memory  | a [`wasmtime::ResourceLimiter`]              | [`ProgramError::MemoryLimit`] |
 //! | stack          | `Config::max_wasm_stack`                     | [`ProgramError::StackOverflow`] |
-//! | output size    | caps checked on every returned list/string   | [`ProgramError::InvalidOutput`] |
+//! | output size    | caps checked on every returned list/string, and on each value in all | [`ProgramError::InvalidOutput`] |
 //! | authority      | no WASI at all: an unknown import is refused | [`ProgramError::ForbiddenImport`] |
+//! | episode        | fuel and wall time of one instance's calls   | [`ProgramError::EpisodeFuel`], [`ProgramError::EpisodeDeadline`] |
 //!
-//! Floats are NaN-canonicalised so a program computes the same bits on every machine.
+//! Floats are NaN-canonicalised and relaxed SIMD is lowered deterministically, so a program
+//! computes the same bits on every machine (the README's sandbox table reviews each wasm feature).
 
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use wasmtime::component::{Component, HasSelf, Linker};
-use wasmtime::{Config, Engine};
+use wasmtime::component::{Component, Linker};
+use wasmtime::{Config, Engine, StoreContextMut};
 
 use crate::bindings::{v0_1_0, v0_2_0};
 use crate::guest_state::GuestState;
 use crate::interface::inspect;
+use crate::limits::{LOG_FUEL_PER_BYTE, RANDOM_FUEL_PER_BYTE};
 use crate::{Limits, Program, ProgramError};
 
 /// Epoch tick: the resolution of the wall-clock deadline.
@@ -51,21 +54,17 @@ impl Sandbox {
             .epoch_interruption(true)
             .max_wasm_stack(limits.stack_bytes)
             .cranelift_nan_canonicalization(true)
+            // Relaxed SIMD lowered natively answers by CPU (a NaN truncated: i32::MIN on x86-64,
+            // 0 on AArch64); its deterministic lowering answers as the strict instructions do.
+            .relaxed_simd_deterministic(true)
             .wasm_component_model(true);
         let engine = Engine::new(&config).map_err(|e| ProgramError::Compile {
             reason: format!("cannot configure the engine: {e}"),
         })?;
-        start_epoch_ticker(&engine);
+        start_epoch_ticker(&engine)?;
 
         let mut linker = Linker::new(&engine);
-        // Every supported version's `host`: their import names differ by version.
-        v0_1_0::MemoryProgram::add_to_linker::<GuestState, HasSelf<GuestState>>(&mut linker, |s| s)
-            .and_then(|()| {
-                v0_2_0::MemoryProgram::add_to_linker::<GuestState, HasSelf<GuestState>>(
-                    &mut linker,
-                    |s| s,
-                )
-            })
+        add_host(&mut linker)
             .and_then(|()| add_deterministic_random(&mut linker))
             .map_err(|e| ProgramError::Compile {
                 reason: format!("cannot link host functions: {e}"),
@@ -189,6 +188,36 @@ pub(crate) fn one_line(e: &wasmtime::Error) -> String {
     parts.join(": ")
 }
 
+/// Take `fuel` from the calling program's budget, for work the host does on its behalf. At zero
+/// the program traps out of fuel at its next instruction count, as if it had done the work itself.
+fn charge(store: &mut StoreContextMut<'_, GuestState>, fuel: u64) -> wasmtime::Result<()> {
+    let left = store.get_fuel()?;
+    store.set_fuel(left.saturating_sub(fuel))
+}
+
+/// Every supported version's `hymes:program/host` (their import names differ by version): the
+/// log, each line's bytes charged as fuel ([`LOG_FUEL_PER_BYTE`]).
+fn add_host(linker: &mut Linker<GuestState>) -> wasmtime::Result<()> {
+    macro_rules! host {
+        ($($version:ident => $number:literal),*) => {$(
+            // The types interface has no functions; a program importing it gets an empty instance.
+            linker.instance(concat!("hymes:program/types@", $number))?;
+            linker.instance(concat!("hymes:program/host@", $number))?.func_wrap(
+                "log",
+                |mut store: StoreContextMut<'_, GuestState>,
+                 (level, message): ($version::hymes::program::host::Level, String)| {
+                    let bytes = u64::try_from(message.len()).unwrap_or(u64::MAX);
+                    charge(&mut store, bytes.saturating_mul(LOG_FUEL_PER_BYTE))?;
+                    store.data_mut().push_log(level.into(), &message);
+                    Ok(())
+                },
+            )?;
+        )*};
+    }
+    host!(v0_1_0 => "0.1.0", v0_2_0 => "0.2.0");
+    Ok(())
+}
+
 /// Most bytes one `get-random-bytes` call may ask for.
 const MAX_RANDOM_BYTES: u64 = 1 << 20;
 
@@ -216,6 +245,7 @@ fn add_deterministic_random(linker: &mut Linker<GuestState>) -> wasmtime::Result
                             "asked for {len} random bytes, more than {MAX_RANDOM_BYTES}"
                         );
                     }
+                    charge(&mut store, len.saturating_mul(RANDOM_FUEL_PER_BYTE))?;
                     let s = store.data_mut();
                     let bytes: Vec<u8> = (0..len).map(|_| s.next_random() as u8).collect();
                     Ok((bytes,))
@@ -229,27 +259,47 @@ fn add_deterministic_random(linker: &mut Linker<GuestState>) -> wasmtime::Result
     Ok(())
 }
 
-/// Advance the engine's epoch every [`EPOCH_TICK`] until the engine is dropped.
-fn start_epoch_ticker(engine: &Engine) {
+/// Advance the engine's epoch every [`EPOCH_TICK`] until the engine is dropped. Without the
+/// ticker no deadline would ever fire, so a sandbox that cannot start it is not made.
+fn start_epoch_ticker(engine: &Engine) -> Result<(), ProgramError> {
+    start_ticker_with(
+        engine,
+        std::thread::Builder::new().name("hymes-epoch".into()),
+    )
+}
+
+fn start_ticker_with(engine: &Engine, thread: std::thread::Builder) -> Result<(), ProgramError> {
     let weak = engine.weak();
-    let spawned = std::thread::Builder::new()
-        .name("hymes-epoch".into())
+    thread
         .spawn(move || {
             while let Some(engine) = weak.upgrade() {
                 engine.increment_epoch();
                 drop(engine);
                 std::thread::sleep(EPOCH_TICK);
             }
-        });
-    if let Err(e) = spawned {
-        // Without a ticker, deadlines never fire; fuel still bounds every call.
-        tracing::warn!("cannot start the epoch ticker, wall-clock deadlines are off: {e}");
-    }
+        })
+        .map(drop)
+        .map_err(|e| ProgramError::Compile {
+            reason: format!("cannot start the epoch ticker, so no deadline could fire: {e}"),
+        })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_ticker_that_cannot_start_is_an_error() {
+        let engine = Engine::new(Config::new().epoch_interruption(true)).unwrap();
+        // A stack no thread can have: the spawn fails, as it would out of threads or memory.
+        let e = start_ticker_with(&engine, std::thread::Builder::new().stack_size(usize::MAX))
+            .unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("cannot compile the program: cannot start the epoch ticker"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn an_os_refusal_is_told_apart_from_a_malformed_component() {

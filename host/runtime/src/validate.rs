@@ -1,10 +1,23 @@
-//! Checks on everything a program returns: sizes within the caps, numbers finite, indices in
+//! Checks on everything a program returns: sizes within the caps (each list and string, and each
+//! value in all), numbers finite and within the magnitudes the host computes with, indices in
 //! range, keypoint targets grounded. A failed check names the field path and the reason.
+//!
+//! Magnitudes are host policy (the frozen interfaces say "finite"): a finite but huge number (a
+//! weight of 1e308, a target at 1e30 m) overflows to infinity in the reward's gradient and freezes
+//! the arm, so the host refuses it naming the field:
+//!
+//! | what                                                    | bound                  |
+//! |---------------------------------------------------------|------------------------|
+//! | a point's coordinates, heights, `ee-below`/`ee-above`    | within +-[`MAX_POSITION_M`] |
+//! | radii (`via-point`, `avoid`, `ee-near`)                 | 0 ..= [`MAX_RADIUS_M`]  |
+//! | weights (terms, program reward)                        | 0 ..= [`MAX_WEIGHT`]    |
+//! | gripper thresholds, reward params, value and gradients  | within +-[`MAX_MAGNITUDE`] |
 
 use crate::bindings::v0_1_0::hymes::program::types::{
     Binding, Constraint, Counter, Keypoint, Latch, Memory, ProprioCheck, RewardValue, Stage, Steps,
     Target, TermKind, Value, Vec3,
 };
+use crate::footprint::Footprint;
 use crate::{Limits, ProgramError};
 
 /// Up to this many names, [`Check::unique`] compares pairs.
@@ -12,6 +25,20 @@ const SMALL_UNIQUE: usize = 32;
 
 /// Largest vote window a stage may ask for.
 pub const MAX_VOTE_WINDOW: u32 = 64;
+
+/// Largest coordinate of a position a program gives (a target, a height), metres from the robot's
+/// base: a box far larger than any arm's workspace (an SO-101 reaches about 0.4 m).
+pub const MAX_POSITION_M: f64 = 10.0;
+
+/// Largest radius a program gives, metres.
+pub const MAX_RADIUS_M: f64 = 10.0;
+
+/// Largest weight of a constraint term or a program reward.
+pub const MAX_WEIGHT: f64 = 1e6;
+
+/// Largest magnitude of any other number the host computes with (gripper thresholds, reward
+/// parameters, a program reward's value and gradients).
+pub const MAX_MAGNITUDE: f64 = 1e9;
 
 /// Validates the output of one call.
 pub(crate) struct Check<'a> {
@@ -107,9 +134,72 @@ impl<'a> Check<'a> {
         Ok(())
     }
 
+    /// Finite and within `-bound..=bound`; `what` says what the bound is.
+    fn within(
+        &self,
+        field: &Field<'_>,
+        x: f64,
+        bound: f64,
+        what: &str,
+    ) -> Result<(), ProgramError> {
+        self.finite(field, x)?;
+        if x.abs() > bound {
+            return Err(self.fail(
+                field,
+                format!("{x:e} is beyond the {what} bound of {bound:e}"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Finite, non-negative and at most `bound`.
+    fn up_to(&self, field: &Field<'_>, x: f64, bound: f64, what: &str) -> Result<(), ProgramError> {
+        self.non_negative(field, x)?;
+        self.within(field, x, bound, what)
+    }
+
+    fn position(&self, field: &Field<'_>, x: f64) -> Result<(), ProgramError> {
+        self.within(field, x, MAX_POSITION_M, "workspace (metres)")
+    }
+
+    fn radius(&self, field: &Field<'_>, x: f64) -> Result<(), ProgramError> {
+        self.up_to(field, x, MAX_RADIUS_M, "radius (metres)")
+    }
+
+    fn weight(&self, field: &Field<'_>, x: f64) -> Result<(), ProgramError> {
+        self.up_to(field, x, MAX_WEIGHT, "weight")
+    }
+
+    fn magnitude(&self, field: &Field<'_>, x: f64) -> Result<(), ProgramError> {
+        self.within(field, x, MAX_MAGNITUDE, "magnitude")
+    }
+
+    /// A position: each coordinate within the workspace box.
     fn point(&self, field: &Field<'_>, p: &Vec3) -> Result<(), ProgramError> {
         for (axis, x) in [("x", p.x), ("y", p.y), ("z", p.z)] {
-            self.finite(&field.child(axis), x)?;
+            self.position(&field.child(axis), x)?;
+        }
+        Ok(())
+    }
+
+    /// A vector that is not a position (a gradient): each entry finite and within the magnitude.
+    fn vector(&self, field: &Field<'_>, p: &Vec3) -> Result<(), ProgramError> {
+        for (axis, x) in [("x", p.x), ("y", p.y), ("z", p.z)] {
+            self.magnitude(&field.child(axis), x)?;
+        }
+        Ok(())
+    }
+
+    /// A whole value of `bytes` on the host, within [`Limits::max_value_bytes`].
+    pub(crate) fn total(&self, field: &str, bytes: usize) -> Result<(), ProgramError> {
+        if bytes > self.limits.max_value_bytes {
+            return Err(self.fail(
+                &Field::Name(field),
+                format!(
+                    "{bytes} bytes in all, more than the cap of {}",
+                    self.limits.max_value_bytes
+                ),
+            ));
         }
         Ok(())
     }
@@ -170,7 +260,8 @@ impl<'a> Check<'a> {
         field: &str,
         keypoints: Option<&[Keypoint]>,
     ) -> Result<(), ProgramError> {
-        self.constraint_at(&Field::Name(field), c, keypoints)
+        self.constraint_at(&Field::Name(field), c, keypoints)?;
+        self.total(field, c.footprint())
     }
 
     fn constraint_at(
@@ -183,7 +274,7 @@ impl<'a> Check<'a> {
         self.len(&terms, c.terms.len())?;
         for (i, term) in c.terms.iter().enumerate() {
             let f = terms.index(i);
-            self.non_negative(&f.child("weight"), term.weight)?;
+            self.weight(&f.child("weight"), term.weight)?;
             if let Steps::Range(r) = term.steps
                 && r.start >= r.end
             {
@@ -197,12 +288,12 @@ impl<'a> Check<'a> {
                 TermKind::Reach(t) => self.target(&k, t, keypoints)?,
                 TermKind::ViaPoint(v) => {
                     self.target(&k.child("target"), &v.target, keypoints)?;
-                    self.non_negative(&k.child("radius-m"), v.radius_m)?;
+                    self.radius(&k.child("radius-m"), v.radius_m)?;
                 }
-                TermKind::KeepAbove(h) => self.finite(&k, *h)?,
+                TermKind::KeepAbove(h) => self.position(&k, *h)?,
                 TermKind::Avoid(s) => {
                     self.target(&k.child("center"), &s.center, keypoints)?;
-                    self.non_negative(&k.child("radius-m"), s.radius_m)?;
+                    self.radius(&k.child("radius-m"), s.radius_m)?;
                 }
                 TermKind::Gripper(_) => {}
             }
@@ -213,9 +304,9 @@ impl<'a> Check<'a> {
             let params = f.child("params");
             self.len(&params, custom.params.len())?;
             for (i, p) in custom.params.iter().enumerate() {
-                self.finite(&params.index(i), *p)?;
+                self.magnitude(&params.index(i), *p)?;
             }
-            self.non_negative(&f.child("weight"), custom.weight)?;
+            self.weight(&f.child("weight"), custom.weight)?;
         }
         Ok(())
     }
@@ -226,7 +317,14 @@ impl<'a> Check<'a> {
         self.active(m.active, m.plan.len())?;
         self.bindings(&m.bindings)?;
         self.counters(&m.counters)?;
-        self.latches(&m.latches)
+        self.latches(&m.latches)?;
+        self.total("memory", m.footprint())
+    }
+
+    /// A judgment: its reason within the string cap (and so the value within its total).
+    pub(crate) fn judgment(&self, j: &crate::types::Judgment) -> Result<(), ProgramError> {
+        self.text("judgment.reason", &j.reason)?;
+        self.total("judgment", j.footprint())
     }
 
     /// rho_t of a plan of `plan_len` stages: at most the length (the length means "done").
@@ -259,13 +357,13 @@ impl<'a> Check<'a> {
             for (j, check) in v.rule.iter().enumerate() {
                 let c = rule.index(j);
                 match check {
-                    ProprioCheck::GripperBelow(x)
-                    | ProprioCheck::GripperAbove(x)
-                    | ProprioCheck::EeBelow(x)
-                    | ProprioCheck::EeAbove(x) => self.finite(&c, *x)?,
+                    ProprioCheck::GripperBelow(x) | ProprioCheck::GripperAbove(x) => {
+                        self.magnitude(&c, *x)?
+                    }
+                    ProprioCheck::EeBelow(x) | ProprioCheck::EeAbove(x) => self.position(&c, *x)?,
                     ProprioCheck::EeNear(via) => {
                         self.target(&c.child("target"), &via.target, None)?;
-                        self.non_negative(&c.child("radius-m"), via.radius_m)?;
+                        self.radius(&c.child("radius-m"), via.radius_m)?;
                     }
                 }
             }
@@ -293,7 +391,12 @@ impl<'a> Check<'a> {
             match &b.value {
                 Value::Text(t) => self.text_at(&f, t)?,
                 Value::Number(x) => self.finite(&f, *x)?,
-                Value::Point(p) => self.point(&f, p)?,
+                // A binding is the program's own data: finite is enough.
+                Value::Point(p) => {
+                    for (axis, x) in [("x", p.x), ("y", p.y), ("z", p.z)] {
+                        self.finite(&f.child(axis), x)?;
+                    }
+                }
             }
         }
         Ok(())
@@ -315,7 +418,7 @@ impl<'a> Check<'a> {
 
     /// A program reward over a trajectory of `steps` entries.
     pub(crate) fn reward(&self, r: &RewardValue, steps: usize) -> Result<(), ProgramError> {
-        self.finite(&Field::Name("reward.value"), r.value)?;
+        self.magnitude(&Field::Name("reward.value"), r.value)?;
         for (field, len) in [
             ("reward.grad-ee", r.grad_ee.len()),
             ("reward.grad-gripper", r.grad_gripper.len()),
@@ -329,13 +432,13 @@ impl<'a> Check<'a> {
         }
         let ee = Field::Name("reward.grad-ee");
         for (i, g) in r.grad_ee.iter().enumerate() {
-            self.point(&ee.index(i), g)?;
+            self.vector(&ee.index(i), g)?;
         }
         let gripper = Field::Name("reward.grad-gripper");
         for (i, g) in r.grad_gripper.iter().enumerate() {
-            self.finite(&gripper.index(i), *g)?;
+            self.magnitude(&gripper.index(i), *g)?;
         }
-        Ok(())
+        self.total("reward", r.footprint())
     }
 }
 
@@ -588,5 +691,82 @@ mod tests {
             field_of(Check::new("reward", &limits()).reward(&r, 3).unwrap_err()).0,
             "reward.value"
         );
+    }
+
+    #[test]
+    fn huge_finite_numbers_are_refused_naming_the_bound() {
+        let far = TermKind::Reach(Target::Point(Vec3 {
+            x: 0.1,
+            y: 0.0,
+            z: 1e30,
+        }));
+        assert_eq!(
+            constraint_error(&term(far, 1.0, Steps::All)),
+            (
+                "constraint.terms[0].kind.z".into(),
+                "1e30 is beyond the workspace (metres) bound of 1e1".into()
+            )
+        );
+        let near = TermKind::Reach(Target::Point(Vec3 {
+            x: 0.1,
+            y: 0.0,
+            z: 0.1,
+        }));
+        assert_eq!(
+            constraint_error(&term(near.clone(), 1e308, Steps::All)),
+            (
+                "constraint.terms[0].weight".into(),
+                "1e308 is beyond the weight bound of 1e6".into()
+            )
+        );
+        let wide = TermKind::Avoid(crate::types::Sphere {
+            center: Target::Keypoint("butter".into()),
+            radius_m: 1e12,
+        });
+        assert_eq!(
+            constraint_error(&term(wide, 1.0, Steps::All)).0,
+            "constraint.terms[0].kind.radius-m"
+        );
+        assert_eq!(
+            constraint_error(&term(TermKind::KeepAbove(-1e20), 1.0, Steps::All)).0,
+            "constraint.terms[0].kind"
+        );
+        // Within the bounds: a target a metre off, a heavy weight.
+        Check::new("select", &limits())
+            .constraint(&term(near, MAX_WEIGHT, Steps::All), "constraint", None)
+            .unwrap();
+        let r = RewardValue {
+            value: 1e300,
+            grad_ee: vec![],
+            grad_gripper: vec![],
+        };
+        let e = field_of(Check::new("reward", &limits()).reward(&r, 0).unwrap_err());
+        assert_eq!(e.0, "reward.value");
+    }
+
+    #[test]
+    fn a_memory_within_every_per_list_cap_is_refused_past_its_total() {
+        let limits = Limits {
+            max_value_bytes: 64 << 10,
+            ..Limits::default()
+        };
+        // 40 stages of two 4096-byte strings: every list and string within its cap, 320 KiB in all.
+        let text = "x".repeat(4096);
+        let big = Stage {
+            name: text.clone(),
+            instruction: text,
+            ..stage(1, 1)
+        };
+        let m = Memory {
+            plan: vec![big; 40],
+            ..memory()
+        };
+        let (field, reason) = field_of(Check::new("update", &limits).memory(&m).unwrap_err());
+        assert_eq!(field, "memory");
+        assert!(
+            reason.ends_with("bytes in all, more than the cap of 65536"),
+            "{reason}"
+        );
+        Check::new("update", &limits).memory(&memory()).unwrap();
     }
 }
