@@ -164,3 +164,49 @@ fn a_missing_policy_is_a_clear_error() {
     assert!(matches!(err, LoopError::Policy { .. }), "{err}");
     assert!(err.to_string().contains("no/such/policy"), "{err}");
 }
+
+#[test]
+fn a_program_reward_steers_end_to_end_and_its_failure_ends_only_its_episode() {
+    let task = short(transfer(), 120);
+    let sim = ArenaSimulator::new(vec![task.clone()]);
+    let jobs = jobs(&[task.spec()], Some(2), 0);
+    let config = LoopConfig::default();
+    let run_with = |limits: hymes_runtime::Limits| {
+        let program = load("custom-reward", limits).unwrap();
+        run(
+            setup(&sim, Some(&program), Mode::Hymes, Actor::Policy, &config),
+            &jobs,
+            |_| {},
+        )
+        .unwrap()
+    };
+    // A fresh store per call: the reward never reaches its 100th call, every episode runs out.
+    let fresh = hymes_runtime::Limits {
+        fresh_store_per_call: true,
+        ..relaxed()
+    };
+    let outcomes = run_with(fresh);
+    assert_eq!(outcomes.len(), 2);
+    for o in &outcomes {
+        assert_eq!(o.failure, None, "{o:?}");
+        assert_eq!(o.ended, "step limit");
+        assert_eq!(o.arena_steps, 120);
+    }
+    // One store per episode: the reward refuses at its 100th call, inside the sampler. That ends
+    // the episode, typed, before its chunk runs; the run goes on and reports both episodes.
+    let outcomes = run_with(relaxed());
+    assert_eq!(outcomes.len(), 2);
+    for o in &outcomes {
+        let f = o
+            .failure
+            .as_ref()
+            .expect("the reward's failure ends the episode");
+        assert_eq!(f.kind, "refused", "{f:?}");
+        assert_eq!(
+            f.message,
+            "`reward` returned an error: reward \"lift\" refuses at call 100"
+        );
+        assert_eq!(o.ended, "failure");
+        assert!(o.control_steps < 30, "{o:?}");
+    }
+}

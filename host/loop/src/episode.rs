@@ -247,6 +247,20 @@ impl Slot {
         }
     }
 
+    /// This step's grounded constraint, and the program that serves its custom reward.
+    pub(crate) fn constraint_and_program(
+        &mut self,
+    ) -> (Option<&native::Constraint>, Option<&mut Program>) {
+        (self.steering.native.as_ref(), self.program.as_mut())
+    }
+
+    /// A program call outside the slot's own (its reward, called while sampling) failed: the
+    /// episode ends with it.
+    pub(crate) fn program_failed(&mut self, e: &ProgramError) {
+        self.note_cost();
+        self.fail(e);
+    }
+
     fn fail(&mut self, e: &ProgramError) {
         self.fail_with(e.kind(), e.to_string());
     }
@@ -297,7 +311,12 @@ impl Slot {
         let stage = self.stage_index()?;
         let hold = self.world.env.hold();
         let s = &mut self.steering;
-        let c = s.native.as_ref().filter(|c| !c.terms.is_empty())?;
+        // A program reward steers too (its residual is not measured here: the program's reward
+        // runs only where the sampler needs it).
+        let c = s
+            .native
+            .as_ref()
+            .filter(|c| !c.terms.is_empty() || c.custom.is_some())?;
         if s.residual_stage != Some(stage) {
             let objective = Objective {
                 constraint: c,

@@ -32,6 +32,7 @@ mod episode;
 mod ground;
 mod openai;
 mod pace;
+mod program_reward;
 pub mod protocol;
 pub mod record;
 mod replay;

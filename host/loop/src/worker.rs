@@ -3,14 +3,16 @@
 use std::sync::mpsc;
 
 use hymes_env::ActionSpace;
+use hymes_policy::constraint as native;
 use hymes_policy::{
     ActionAdapter, Episode as SamplerEpisode, Guidance, GuidedSampler, Normalization, Objective,
-    Policy, SafetyEnvelope, so101_adapter,
+    Policy, RewardProvider, SafetyEnvelope, so101_adapter,
 };
 use hymes_runtime::Program;
 
 use crate::config::Actor;
 use crate::episode::{Sampled, Slot};
+use crate::program_reward::ProgramReward;
 use crate::run::{Finished, Job, LoopError, RunSetup};
 
 /// The adapter (actions to end-effector terms) and envelope of an action space.
@@ -93,11 +95,16 @@ impl<'a> Worker<'a> {
                 Actor::Policy => self.sample(&mut slots, &active, &adapter)?,
                 Actor::Expert => active.iter().map(|_| None).collect(),
             };
+            // An episode whose program reward failed while sampling has ended: nothing runs.
             for (&i, chunk) in active.iter().zip(chunks) {
-                slots[i].execute(chunk, self.horizon, self.dim, &envelope, setup);
+                if slots[i].live() {
+                    slots[i].execute(chunk, self.horizon, self.dim, &envelope, setup);
+                }
             }
             for &i in &active {
-                slots[i].verify_and_update(setup);
+                if slots[i].live() {
+                    slots[i].verify_and_update(setup);
+                }
             }
             // Every episode that ended this step, whichever call ended it.
             for slot in &mut slots {
@@ -173,10 +180,31 @@ impl<'a> Worker<'a> {
             );
             lambdas.push(lambda);
         }
+        // Each active episode's grounded constraint and, when it asks for the program's own
+        // reward, its program to compute it.
+        let mut parts: Vec<(Option<&native::Constraint>, Option<ProgramReward<'_>>)> =
+            active.iter().map(|_| (None, None)).collect();
+        for (i, slot) in slots.iter_mut().enumerate() {
+            if let Some(k) = active.iter().position(|&a| a == i) {
+                let (constraint, program) = slot.constraint_and_program();
+                let custom = constraint.is_some_and(|c| c.custom.is_some());
+                parts[k] = (
+                    constraint,
+                    program.filter(|_| custom).map(ProgramReward::new),
+                );
+            }
+        }
+        let mut by_episode: Vec<_> = parts
+            .iter_mut()
+            .map(|(c, p)| Some((*c, p.as_mut())))
+            .collect();
         let mut episodes: Vec<SamplerEpisode<'_>> = Vec::with_capacity(rows);
         for (r, episode) in row_episode.iter().enumerate() {
-            let guidance = match episode.map(|k| (&slots[active[k]].steering.native, lambdas[k])) {
-                Some((Some(c), Some(lambda))) => Some(Guidance {
+            let (constraint, provider) = episode
+                .and_then(|k| by_episode[k].take())
+                .unwrap_or((None, None));
+            let guidance = match (constraint, episode.and_then(|k| lambdas[k])) {
+                (Some(c), Some(lambda)) => Some(Guidance {
                     objective: Objective {
                         constraint: c,
                         adapter,
@@ -191,7 +219,7 @@ impl<'a> Worker<'a> {
                 context: &contexts[r * cdim..(r + 1) * cdim],
                 noise: &noises[r],
                 guidance,
-                provider: None,
+                provider: provider.map(|p| p as &mut dyn RewardProvider),
             });
         }
         let mut samples = self
@@ -199,6 +227,15 @@ impl<'a> Worker<'a> {
             .sample(policy, &mut episodes)
             .map_err(|e| LoopError::Sampling(e.to_string()))?;
         drop(episodes);
+        // A program reward that failed ends its episode (typed), before its chunk runs.
+        let failed: Vec<(usize, hymes_runtime::ProgramError)> = parts
+            .into_iter()
+            .zip(active)
+            .filter_map(|((_, p), &i)| p.and_then(|p| p.failed).map(|e| (i, e)))
+            .collect();
+        for (i, e) in failed {
+            slots[i].program_failed(&e);
+        }
         let mut out = Vec::with_capacity(active.len());
         for (k, &r) in row.iter().enumerate() {
             let s = &mut samples[r];
