@@ -17,8 +17,8 @@ use serde_json::{Value, json};
 
 use crate::vlm::{Vlm, VlmAnswer, VlmQuery};
 
-/// Where and how to ask.
-#[derive(Debug, Clone, PartialEq)]
+/// Where and how to ask. Its `Debug` shows whether an api key is set, never the key.
+#[derive(Clone, PartialEq)]
 pub struct OpenAiConfig {
     /// e.g. `http://127.0.0.1:8000/v1`; `/chat/completions` is appended.
     pub base_url: String,
@@ -31,6 +31,19 @@ pub struct OpenAiConfig {
     pub retries: u32,
     /// Queries waiting for the worker; a query past this is answered "busy" at once.
     pub max_pending: usize,
+}
+
+impl std::fmt::Debug for OpenAiConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OpenAiConfig")
+            .field("base_url", &self.base_url)
+            .field("model", &self.model)
+            .field("api_key", &self.api_key.as_ref().map(|_| "<redacted>"))
+            .field("timeout", &self.timeout)
+            .field("retries", &self.retries)
+            .field("max_pending", &self.max_pending)
+            .finish()
+    }
 }
 
 impl Default for OpenAiConfig {
@@ -255,4 +268,22 @@ fn clip(text: &str) -> String {
         end -= 1;
     }
     text[..end].replace('\n', " ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn debug_never_shows_the_api_key() {
+        let config = OpenAiConfig {
+            api_key: Some("sk-very-secret-key".into()),
+            ..OpenAiConfig::default()
+        };
+        let shown = format!("{config:?}");
+        assert!(!shown.contains("sk-very-secret-key"), "{shown}");
+        assert!(shown.contains("api_key: Some(\"<redacted>\")"), "{shown}");
+        let none = format!("{:?}", OpenAiConfig::default());
+        assert!(none.contains("api_key: None"), "{none}");
+    }
 }

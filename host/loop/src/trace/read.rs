@@ -1,7 +1,11 @@
 //! The trace reader. A trace is untrusted input (another lab's file, a crash's leftovers): it is
-//! read as a stream of records with bounded record sizes, every chunk's CRC checked before its
-//! messages are used, and every failure a [`TraceError`] naming the file and, for a message, its
-//! topic and position.
+//! read as a stream of records with bounded record sizes and a bound on the message bytes in all
+//! ([`TRACE_LIMIT`]), every chunk's CRC checked before its messages are used, and every failure a
+//! [`TraceError`] naming the file and, for a message, its topic and position.
+//!
+//! MCAP lets a writer put 0 for "no CRC"; hymes always writes them, so a data section or summary
+//! CRC of 0 is damage (or a way round the check), refused. A chunk's own CRC of 0 is caught by
+//! the data section's CRC, which covers the chunk's bytes.
 
 use std::collections::HashMap;
 use std::fs::File;
@@ -21,6 +25,9 @@ use crate::record::RunMeta;
 
 /// Largest record (or decompressed chunk) the reader accepts, bytes.
 const RECORD_LIMIT: usize = 256 << 20;
+/// Most message bytes a trace may hold in all: the reader keeps the whole trace in memory, so a
+/// file of highly compressed messages could otherwise take any amount of it.
+pub const TRACE_LIMIT: u64 = 2 << 30;
 /// Most bytes read from the file at once.
 const READ_BLOCK: usize = 1 << 20;
 
@@ -46,7 +53,13 @@ pub struct TraceReader;
 impl TraceReader {
     /// Read a whole trace; any damage is an error.
     pub fn open(path: impl AsRef<Path>) -> Result<Trace, TraceError> {
+        Self::open_within(path, TRACE_LIMIT)
+    }
+
+    /// [`TraceReader::open`] keeping at most `limit` message bytes.
+    pub fn open_within(path: impl AsRef<Path>, limit: u64) -> Result<Trace, TraceError> {
         let mut reading = Reading::new(path.as_ref());
+        reading.limit = limit;
         reading.run()?;
         reading.into_trace()
     }
@@ -81,6 +94,9 @@ struct Tagged {
 struct Reading {
     path: PathBuf,
     records: u64,
+    /// Message bytes read so far, and the most allowed.
+    kept: u64,
+    limit: u64,
     run: Option<RunMeta>,
     channels: HashMap<u16, Channel>,
     episodes: Vec<RecordedEpisode>,
@@ -95,6 +111,8 @@ impl Reading {
         Reading {
             path: path.to_path_buf(),
             records: 0,
+            kept: 0,
+            limit: TRACE_LIMIT,
             run: None,
             channels: HashMap::new(),
             episodes: Vec::new(),
@@ -172,9 +190,33 @@ impl Reading {
                 );
                 Ok(())
             }
-            Record::Message { header, data } => self.message(header, &data),
+            Record::Message { header, data } => {
+                self.kept = self.kept.saturating_add(data.len() as u64);
+                if self.kept > self.limit {
+                    return Err(TraceError::Corrupt {
+                        path: self.path.clone(),
+                        reason: format!(
+                            "more than {} bytes of messages, the most a trace may hold",
+                            self.limit
+                        ),
+                    });
+                }
+                self.message(header, &data)
+            }
             Record::Metadata(m) => self.metadata(m),
+            Record::DataEnd(end) if end.data_section_crc == 0 => Err(self.no_crc("data section")),
+            Record::Footer(footer) if footer.summary_start != 0 && footer.summary_crc == 0 => {
+                Err(self.no_crc("summary section"))
+            }
             _ => Ok(()),
+        }
+    }
+
+    /// A CRC of 0 ("not computed"), which hymes never writes.
+    fn no_crc(&self, what: &str) -> TraceError {
+        TraceError::Corrupt {
+            path: self.path.clone(),
+            reason: format!("the {what} has no CRC (0), so it cannot be checked"),
         }
     }
 

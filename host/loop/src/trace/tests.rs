@@ -213,6 +213,7 @@ pub(crate) fn outcome(index: u32, steps: &[StepRecord]) -> EpisodeOutcome {
         failure: None,
         transitions: vec![(1, "press 1".into())],
         fuel_peak: 12345,
+        episode_fuel: 0,
         memory_peak: 1 << 20,
         held_chunks: 0,
         clamped_chunks: 1,
@@ -564,6 +565,54 @@ fn every_flipped_byte_is_an_error_and_never_a_panic() {
         let _ = TraceReader::recover(&bad);
     }
     assert!(corrupt > 0, "some flips land in CRC-checked chunks");
+}
+
+#[test]
+fn a_crc_of_zero_is_refused_not_skipped() {
+    let dir = scratch("crc-zero");
+    let path = dir.join("run.mcap");
+    write(&path, &[episode(0, 3)]);
+    let whole = std::fs::read(&path).expect("read");
+    TraceReader::open(&path).expect("sound");
+    let bad = dir.join("bad.mcap");
+    // DataEnd: opcode 0x0f, length 4, then the data section's CRC.
+    let data_end = whole
+        .windows(9)
+        .rposition(|w| w == [0x0f, 4, 0, 0, 0, 0, 0, 0, 0])
+        .expect("a DataEnd record");
+    let mut bytes = whole.clone();
+    bytes[data_end + 9..data_end + 13].fill(0);
+    std::fs::write(&bad, &bytes).expect("write");
+    let e = TraceReader::open(&bad).unwrap_err();
+    assert!(
+        e.to_string().contains("the data section has no CRC (0)"),
+        "{e}"
+    );
+    // The footer's summary CRC: its last four bytes, before the 8-byte end magic.
+    let mut bytes = whole.clone();
+    let end = bytes.len() - 8;
+    bytes[end - 4..end].fill(0);
+    std::fs::write(&bad, &bytes).expect("write");
+    let e = TraceReader::open(&bad).unwrap_err();
+    assert!(
+        e.to_string().contains("the summary section has no CRC (0)"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_trace_past_the_total_bound_is_refused() {
+    let dir = scratch("total-bound");
+    let path = dir.join("run.mcap");
+    write(&path, &[episode(0, 3), episode(1, 2)]);
+    TraceReader::open(&path).expect("sound");
+    let e = TraceReader::open_within(&path, 100).unwrap_err();
+    assert!(matches!(e, TraceError::Corrupt { .. }), "{e}");
+    assert!(
+        e.to_string()
+            .contains("more than 100 bytes of messages, the most a trace may hold"),
+        "{e}"
+    );
 }
 
 #[test]
