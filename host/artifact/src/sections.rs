@@ -29,7 +29,13 @@ pub(crate) struct Layout<'a> {
     pub manifest: Option<(&'a [u8], Range<usize>)>,
     /// The signature section's data and the whole section's range.
     pub signatures: Option<(&'a [u8], Range<usize>)>,
+    /// Every version of `hymes:program/program` the component exports at its top level (a
+    /// sound program exports one).
+    pub program_exports: Vec<&'a str>,
 }
+
+/// The export a program's interface version is read from.
+const PROGRAM_EXPORT: &str = "hymes:program/program@";
 
 impl<'a> Layout<'a> {
     /// Walk the top-level sections of `bytes`, which must be a whole component.
@@ -84,6 +90,17 @@ impl<'a> Layout<'a> {
                         });
                     }
                     *slot = Some((reader.data(), start..offset));
+                }
+                Payload::ComponentExportSection(reader) => {
+                    for export in reader {
+                        let export = export.map_err(|e| ArtifactError::Malformed {
+                            offset: e.offset(),
+                            reason: e.message().to_string(),
+                        })?;
+                        if let Some(version) = export.name.name.strip_prefix(PROGRAM_EXPORT) {
+                            layout.program_exports.push(version);
+                        }
+                    }
                 }
                 Payload::End(_) => break,
                 _ => {}

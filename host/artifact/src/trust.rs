@@ -124,6 +124,19 @@ impl TrustPolicy {
         };
         let manifest = Manifest::from_json(manifest)?;
         check_interface(manifest.interface, &self.supported)?;
+        // The signed manifest speaks for the component only if they name the same version.
+        let exported = match layout.program_exports.as_slice() {
+            [one] => one.to_string(),
+            [] => "nothing (no hymes:program/program export)".to_string(),
+            many => many.join(" and "),
+        };
+        if exported != manifest.interface.to_string() {
+            return Err(ArtifactError::InterfaceMismatch {
+                manifest: manifest.interface.to_string(),
+                component: exported,
+            }
+            .into());
+        }
         Ok(Verified {
             digest,
             manifest,

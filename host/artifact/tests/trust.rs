@@ -255,3 +255,43 @@ fn no_single_flipped_byte_is_ever_admitted_and_none_panics() {
         assert!(kinds.contains(kind), "{kinds:?}");
     }
 }
+
+/// A custom section of any size (LEB128 sizes).
+fn custom_section(name: &str, data: &[u8]) -> Vec<u8> {
+    let leb = |mut n: usize| {
+        let mut out = Vec::new();
+        loop {
+            let byte = (n & 0x7f) as u8;
+            n >>= 7;
+            if n == 0 {
+                out.push(byte);
+                return out;
+            }
+            out.push(byte | 0x80);
+        }
+    };
+    let body = [&leb(name.len())[..], name.as_bytes(), data].concat();
+    [&[0u8][..], &leb(body.len()), &body].concat()
+}
+
+#[test]
+fn a_signed_manifest_naming_another_version_than_the_component_exports_is_refused() {
+    // `pack` refuses this pairing; an artifact put together by hand and signed must not pass
+    // verification either. The component exports 0.1.0, the manifest says 0.2.0.
+    let manifest = Manifest::from_toml(MANIFEST).unwrap();
+    assert_eq!(manifest.interface.to_string(), "0.2.0");
+    let mut bytes = fixtures().bytes("v0-1-0");
+    bytes.extend(custom_section("hymes:manifest", &manifest.to_json()));
+    let signed = sign(&bytes, &key(1)).unwrap();
+    match refusal(&trusting(1), &signed) {
+        TrustError::Malformed(ArtifactError::InterfaceMismatch {
+            manifest,
+            component,
+        }) => assert_eq!((manifest.as_str(), component.as_str()), ("0.2.0", "0.1.0")),
+        other => panic!("expected an interface mismatch, got {other:?}"),
+    }
+    // The packed example, whose manifest and exports agree, passes.
+    trusting(1)
+        .check(&sign(&packed(), &key(1)).unwrap())
+        .unwrap();
+}

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use hymes_artifact::{Artifact, Manifest, SecretKey, TrustError, TrustPolicy, Verified};
-use hymes_runtime::{Limits, ProgramInfo, Sandbox};
+use hymes_runtime::{Limits, ProgramInfo};
 
 #[derive(Debug, clap::Args)]
 pub struct PackArgs {
@@ -138,10 +138,10 @@ pub fn inspect(args: InspectArgs) -> Result<ExitCode> {
         Ok(a) => a,
         Err(e) => return refuse(&args.artifact, e),
     };
-    let loaded = Sandbox::new(Limits::default()).and_then(|s| s.load(&bytes));
+    let loaded = crate::compile_child::load_bounded(&bytes, Limits::default())?;
     let (info, load_error) = match loaded {
         Ok(program) => (Some(program.info().clone()), None),
-        Err(e) => (None, Some(e.to_string())),
+        Err(e) => (None, Some(e)),
     };
     if args.json {
         println!(
@@ -278,7 +278,7 @@ fn refuse(path: &Path, e: impl std::fmt::Display) -> Result<ExitCode> {
 }
 
 fn read(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))
+    crate::compile_child::read_component(path)
 }
 
 fn write(path: &Path, bytes: &[u8]) -> Result<()> {

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use anyhow::{Context, Result};
-use hymes_runtime::{CallStats, Grant, Limits, ProgramError, ProgramInfo, Sandbox, grant, smoke};
+use anyhow::Result;
+use hymes_runtime::{CallStats, Grant, Limits, Program, ProgramError, ProgramInfo, grant, smoke};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -31,8 +31,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
-    let bytes = std::fs::read(&args.program)
-        .with_context(|| format!("cannot read {}", args.program.display()))?;
+    let bytes = crate::compile_child::read_component(&args.program)?;
     let limits = Limits {
         fuel: args.fuel,
         deadline: Duration::from_millis(args.deadline_ms),
@@ -54,7 +53,15 @@ pub fn run(args: Args) -> Result<ExitCode> {
             }
         }
     }
-    match check(&bytes, limits, &args.instruction) {
+    // Compiled in a bounded child first (time and memory), then here: the same bytes.
+    let program = match crate::compile_child::load_bounded(&bytes, limits)? {
+        Ok(program) => program,
+        Err(line) => {
+            println!("{name}: {line}");
+            return Ok(ExitCode::from(1));
+        }
+    };
+    match check(program, &args.instruction) {
         Ok(report) => {
             print!("{report}");
             Ok(ExitCode::SUCCESS)
@@ -66,10 +73,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     }
 }
 
-/// Load and smoke-call; the summary on success.
-pub fn check(bytes: &[u8], limits: Limits, instruction: &str) -> Result<String, ProgramError> {
-    let sandbox = Sandbox::new(limits)?;
-    let mut program = sandbox.load(bytes)?;
+/// Smoke-call a loaded program; the summary on success.
+pub fn check(mut program: Program, instruction: &str) -> Result<String, ProgramError> {
     let info = program.info().clone();
     let mut out = String::new();
     out.push_str(&format!("interface  hymes:program@{}\n", info.interface));

@@ -16,7 +16,7 @@ use anyhow::{Context, Result, bail};
 use hymes_loop::record::Identity;
 use hymes_loop::{ReplayReport, Start, Trace, TraceError, TraceReader, replay_from};
 use hymes_policy::policy::sha256_hex;
-use hymes_runtime::{Limits, Sandbox};
+use hymes_runtime::Limits;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -47,7 +47,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let recorded = trace.run.program.as_ref();
     let (path, bytes) = match &args.program {
         Some(path) => {
-            let bytes = std::fs::read(path)
+            let bytes = crate::compile_child::read_component(path)
                 .with_context(|| format!("cannot read the program {}", path.display()))?;
             (path.clone(), bytes)
         }
@@ -66,14 +66,14 @@ pub fn run(args: Args) -> Result<ExitCode> {
             path.display()
         );
     }
-    let mut program = Sandbox::new(Limits::default())
-        .and_then(|s| s.load(&bytes))
+    let program = crate::compile_child::load_bounded(&bytes, Limits::default())?
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let start = if same { Start::Recorded } else { Start::Init };
     let reports: Vec<ReplayReport> = trace
         .episodes
         .iter()
-        .map(|episode| replay_from(&mut program, &trace.run, episode, start))
+        // Each episode on its own instance, as the loop runs them (its own episode budgets).
+        .map(|episode| replay_from(&mut program.instance(), &trace.run, episode, start))
         .collect();
     let matching = reports.iter().filter(|r| r.matches()).count();
     let chosen = Chosen {
@@ -139,7 +139,7 @@ fn locate(trace: &Path, recorded: Option<&Identity>) -> Result<(PathBuf, Vec<u8>
         );
     }
     for candidate in candidates {
-        if let Ok(bytes) = std::fs::read(&candidate)
+        if let Ok(bytes) = crate::compile_child::read_component(&candidate)
             && same_digest(&id.digest, &sha256_hex(&bytes))
         {
             return Ok((candidate, bytes));

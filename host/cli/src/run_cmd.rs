@@ -14,7 +14,7 @@ use anyhow::{Context, Result, bail};
 use hymes_arena::{ArenaSimulator, Category, Item, Task, TaskKind, registry};
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
 use hymes_loop::{Actor, Finished, LoopConfig, PaceConfig, RunSetup, Sources, VlmBackend, jobs};
-use hymes_runtime::{Limits, Program, Sandbox};
+use hymes_runtime::{Limits, Program};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
@@ -188,14 +188,13 @@ impl std::fmt::Debug for Loaded {
 
 /// Reads, admits (under `trust`) and loads a program component.
 pub fn load_program(path: &Path, trust: Option<&Path>) -> Result<Loaded> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let bytes = crate::compile_child::read_component(path)?;
     if let Some(dir) = trust
         && let Err(e) = crate::artifact_cmd::admit(&bytes, dir)?
     {
         bail!("{}: refused by the trust policy: {e}", path.display());
     }
-    let program = Sandbox::new(Limits::default())
-        .and_then(|s| s.load(&bytes))
+    let program = crate::compile_child::load_bounded(&bytes, Limits::default())?
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let name = path
         .file_name()
@@ -1015,6 +1014,7 @@ mod tests {
             failure: None,
             transitions: vec![],
             fuel_peak: 0,
+            episode_fuel: 0,
             memory_peak: 0,
             held_chunks: 0,
             clamped_chunks: 0,

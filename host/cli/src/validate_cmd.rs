@@ -26,7 +26,7 @@ use anyhow::{Context, Result, bail};
 use hymes_arena::{ArenaSimulator, Task, registry};
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode};
 use hymes_loop::{Actor, Job, LoopConfig, RunSetup, VlmBackend, jobs};
-use hymes_runtime::{Limits, Program, Sandbox};
+use hymes_runtime::{Limits, Program};
 use serde::{Deserialize, Serialize};
 
 use crate::run_cmd::{family, load_program, policy_identity};
@@ -328,8 +328,7 @@ fn determinism_jobs(all: &[Job]) -> Vec<u32> {
 
 pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
     let started = Instant::now();
-    let bytes = std::fs::read(&args.program)
-        .with_context(|| format!("cannot read {}", args.program.display()))?;
+    let bytes = crate::compile_child::read_component(&args.program)?;
     for (flag, x) in [
         ("--min-tsr", args.min_tsr),
         ("--min-csr", args.min_csr),
@@ -418,23 +417,25 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
             None,
         )
     } else {
-        // Compile in a bounded child first: a candidate that hangs or blows up the compiler
-        // costs the bound, not this process.
-        let limits = Limits::default();
+        // Compile in a bounded child first (the bytes checked above, not the file again): a
+        // candidate that hangs or blows up the compiler costs the bound, not this process.
         let bound = std::time::Duration::from_secs_f64(args.compile_timeout);
-        match crate::compile_child::compile_bounded(&args.program, bound, args.compile_memory)? {
+        let loaded = crate::compile_child::load_bounded_with(
+            &bytes,
+            Limits::default(),
+            bound,
+            args.compile_memory,
+        )?;
+        match loaded {
             Err(line) => (Check::new("load", Status::Fail, line), None),
-            Ok(()) => match Sandbox::new(limits).and_then(|s| s.load(&bytes)) {
-                Ok(p) => (
-                    Check::new(
-                        "load",
-                        Status::Pass,
-                        format!("loads; implements hymes:program@{}", p.info().interface),
-                    ),
-                    Some(p),
+            Ok(p) => (
+                Check::new(
+                    "load",
+                    Status::Pass,
+                    format!("loads; implements hymes:program@{}", p.info().interface),
                 ),
-                Err(e) => (Check::new("load", Status::Fail, e.to_string()), None),
-            },
+                Some(p),
+            ),
         }
     };
 
@@ -647,8 +648,18 @@ fn assemble(mut p: Parts) -> Report {
         Check::new("limits", Status::Skip, "not run: the program did not load")
     } else {
         let fuel = p.outcomes.iter().map(|o| o.fuel_peak).max().unwrap_or(0);
+        let episode = p.outcomes.iter().map(|o| o.episode_fuel).max().unwrap_or(0);
         let memory = p.outcomes.iter().map(|o| o.memory_peak).max().unwrap_or(0);
-        let peaks = format!("fuel peak {fuel} per call, memory peak {memory} bytes");
+        let limits = Limits::default();
+        let share = |used: u64, budget: u64| used as f64 * 100.0 / budget.max(1) as f64;
+        let peaks = format!(
+            "fuel peak {fuel} per call ({:.2}% of {}), {episode} per episode ({:.2}% of {}), \
+             memory peak {memory} bytes",
+            share(fuel, limits.fuel),
+            limits.fuel,
+            share(episode, limits.episode_fuel),
+            limits.episode_fuel
+        );
         let failed: Vec<String> = p
             .outcomes
             .iter()

@@ -118,6 +118,88 @@ fn check_refuses_random_truncated_and_core_bytes() {
 }
 
 #[test]
+fn check_prints_a_twenty_megabyte_error_string_cut_and_escaped() {
+    let path = fixtures().path("oversize");
+    // Room for the program to build its 20 MB string.
+    let out = hymes(&[
+        "check",
+        path.to_str().unwrap(),
+        "--instruction",
+        "error",
+        "--memory-mib",
+        "256",
+        "--fuel",
+        "2000000000",
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    // A declined smoke `init` is not a failure of the program: `check` says so and exits 0.
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    assert!(stdout.len() < 4096, "{} bytes", stdout.len());
+    let declined = stdout
+        .lines()
+        .find(|l| l.starts_with("smoke      init declined"))
+        .unwrap_or_else(|| panic!("{stdout}"));
+    assert!(
+        declined.starts_with(
+            "smoke      init declined \"error\": \\u{3a}:error file=src/lib.rs,line=1::the robot"
+        ),
+        "{declined}"
+    );
+    assert!(declined.contains(" bytes cut)"), "{declined}");
+    for line in stdout.lines() {
+        assert!(!line.chars().any(char::is_control), "{line:?}");
+        assert!(!line.trim_start().starts_with("::"), "{line:?}");
+    }
+    assert!(
+        out.stderr.len() < 2048,
+        "{} bytes on stderr",
+        out.stderr.len()
+    );
+}
+
+#[test]
+fn check_refuses_a_file_past_the_size_limit_without_reading_it() {
+    let dir = workspace_root().join("target/fixtures/cli");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("sparse-huge.wasm");
+    // A sparse file: 65 MiB long, next to nothing on disk.
+    let file = std::fs::File::create(&path).unwrap();
+    file.set_len(65 << 20).unwrap();
+    let (code, _, stderr) = check(&path);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("68157440 bytes, more than the 67108864-byte limit on a component"),
+        "{stderr}"
+    );
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn the_compiling_child_compiles_exactly_the_bytes_it_is_given() {
+    use std::io::Write;
+    let compile = |bytes: &[u8]| {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_hymes"))
+            .args(["__compile", "-", "--memory-mib", "1024"])
+            .stdin(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        child.stdin.take().unwrap().write_all(bytes).unwrap();
+        let out = child.wait_with_output().unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let good = std::fs::read(fixtures().path("counting")).unwrap();
+    assert_eq!(compile(&good), (Some(0), String::new()));
+    // The same bytes cut short: what the child is given is what it judges, not a file.
+    let (code, said) = compile(&good[..good.len() / 2]);
+    assert_eq!(code, Some(1), "{said}");
+    assert!(said.starts_with("malformed component"), "{said}");
+}
+
+#[test]
 fn check_of_a_missing_file_cannot_run() {
     let (code, _, stderr) = check(Path::new("no/such/program.wasm"));
     assert_eq!(code, 2);

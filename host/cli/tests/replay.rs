@@ -205,6 +205,7 @@ fn outcome(meta: &EpisodeMeta, steps: &[StepRecord]) -> EpisodeOutcome {
         failure: None,
         transitions: Vec::new(),
         fuel_peak: 0,
+        episode_fuel: 0,
         memory_peak: 0,
         held_chunks: 0,
         clamped_chunks: 0,

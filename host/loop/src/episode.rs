@@ -629,6 +629,7 @@ impl Slot {
             failure: self.ledger.failure.clone(),
             transitions: std::mem::take(&mut self.ledger.transitions),
             fuel_peak: self.ledger.fuel_peak,
+            episode_fuel: self.program.as_ref().map_or(0, |p| p.episode_use().fuel),
             memory_peak: self.ledger.memory_peak,
             held_chunks: self.ledger.held_chunks,
             clamped_chunks: self.ledger.clamped_chunks,

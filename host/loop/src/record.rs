@@ -169,6 +169,10 @@ pub struct EpisodeOutcome {
     pub transitions: Vec<(u32, String)>,
     /// Largest fuel of one program call and the program's memory, bytes.
     pub fuel_peak: u64,
+    /// Fuel of all the episode's program calls (its use of `Limits::episode_fuel`; 0 in traces
+    /// written before it was recorded).
+    #[serde(default)]
+    pub episode_fuel: u64,
     pub memory_peak: usize,
     /// Chunks the envelope held (NaN or bad shape) or clamped.
     pub held_chunks: u32,

@@ -120,7 +120,15 @@ fn evidence() -> Evidence {
 
 fn bench(c: &mut Criterion) {
     let bytes = std::fs::read(hymes_tests::fixtures().path("counting")).expect("counting fixture");
-    let sandbox = Sandbox::new(Limits::default()).expect("sandbox");
+    // Per-call costs, measured over millions of calls on one instance: no episode budget applies,
+    // and a generous deadline (a shared machine can hold a call off its core past 200 ms).
+    let limits = Limits {
+        deadline: std::time::Duration::from_secs(60),
+        episode_fuel: u64::MAX,
+        episode_deadline: std::time::Duration::MAX,
+        ..Limits::default()
+    };
+    let sandbox = Sandbox::new(limits.clone()).expect("sandbox");
     let mut program = sandbox.load(&bytes).expect("load");
     let (memory, obs, evidence) = (memory(), observation(), evidence());
     let instruction = "press the button eight times";
@@ -185,7 +193,7 @@ fn bench(c: &mut Criterion) {
     );
     let fresh = Limits {
         fresh_store_per_call: true,
-        ..Limits::default()
+        ..limits
     };
     let mut isolated = Sandbox::new(fresh)
         .expect("sandbox")
