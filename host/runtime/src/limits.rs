@@ -62,8 +62,8 @@ impl Default for Limits {
         Limits {
             fuel: 50_000_000,
             deadline: Duration::from_millis(200),
-            episode_fuel: 20_000_000_000,
-            episode_deadline: Duration::from_secs(120),
+            episode_fuel: 5_000_000_000,
+            episode_deadline: Duration::from_secs(60),
             memory_bytes: 64 << 20,
             stack_bytes: 512 << 10,
             max_list_len: 4096,
