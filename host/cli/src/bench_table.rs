@@ -247,6 +247,7 @@ mod tests {
             failure: None,
             transitions: vec![],
             fuel_peak: 0,
+            episode_fuel: 0,
             memory_peak: 0,
             held_chunks: 0,
             clamped_chunks: 0,

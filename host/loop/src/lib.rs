@@ -37,6 +37,7 @@ mod ground;
 mod openai;
 pub mod oracle;
 mod pace;
+mod program_reward;
 pub mod protocol;
 pub mod record;
 mod replay;
