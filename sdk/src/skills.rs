@@ -150,6 +150,17 @@ impl Skill {
         }
     }
 
+    /// The sub-instruction the policy gets while this skill's stage is active: the stage name for
+    /// the motor skills the arena's demonstrations are labelled with (their stages carry these
+    /// names), empty for [`Skill::Rest`] and [`Skill::Other`], which no demonstration is labelled
+    /// with: the loop then gives the policy the task instruction.
+    pub fn instruction(&self) -> String {
+        match self {
+            Skill::Rest | Skill::Other(_) => String::new(),
+            skill => skill.name(),
+        }
+    }
+
     /// The object the skill handles, if it handles one.
     pub fn object(&self) -> Option<&str> {
         match self {
@@ -285,11 +296,11 @@ pub fn released_at_rule(
     rule
 }
 
-/// A stage for `skill`: its name, the same text as the policy's sub-instruction (the arena's demos
-/// condition on stage names) and the VLM question. Add steering, checks and a vote as usual.
+/// A stage for `skill`: its name, the policy's sub-instruction ([`Skill::instruction`]) and the
+/// VLM question. Add steering, checks and a vote as usual.
 pub fn skill_stage(skill: &Skill) -> StageBuilder {
     let name = skill.name();
-    let builder = stage(&name, &name);
+    let builder = stage(&name, &skill.instruction());
     match skill.question() {
         Some(q) => builder.ask(&q),
         None => builder,

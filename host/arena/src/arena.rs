@@ -12,8 +12,7 @@ use hymes_so101::{Action, GRIPPER_JAW_LIMITS_RAD};
 use crate::{
     catalog::{Item, Kind},
     observation::{
-        CUE_AT, GroundTruth, INSTRUCTION_AT, INSTRUCTION_DIM, ItemTruth, POLICY_OBS_DIM,
-        PolicyObservation, SLOT_DIM, SLOTS_AT, instruction_embedding,
+        CUE_AT, GroundTruth, ItemTruth, POLICY_OBS_DIM, PolicyObservation, SLOT_DIM, SLOTS_AT,
     },
     setup::{CUE_STEPS, Cue, Setup},
     stage::{Progress, Stage},
@@ -33,7 +32,6 @@ pub struct Arena {
     world: World,
     progress: Progress,
     step: u32,
-    instruction: [f32; INSTRUCTION_DIM],
 }
 
 impl Arena {
@@ -51,7 +49,6 @@ impl Arena {
             setup.goal_after_stages,
         );
         Self {
-            instruction: instruction_embedding(&task.instruction),
             task: task.clone(),
             seed,
             setup,
@@ -142,17 +139,8 @@ impl Arena {
         }
     }
 
-    /// The policy's Markovian observation under the task's instruction.
+    /// The policy's Markovian observation (the instruction reaches the policy as text beside it).
     pub fn policy_observation(&self) -> PolicyObservation {
-        self.observe(&self.instruction)
-    }
-
-    /// The policy's observation under another instruction (a program's stage sub-instruction).
-    pub fn policy_observation_for(&self, instruction: &str) -> PolicyObservation {
-        self.observe(&instruction_embedding(instruction))
-    }
-
-    fn observe(&self, instruction: &[f32; INSTRUCTION_DIM]) -> PolicyObservation {
         let w = &self.world;
         let mut o = [0.0f32; POLICY_OBS_DIM];
         for (k, v) in w.q[..5].iter().enumerate() {
@@ -181,7 +169,6 @@ impl Arena {
             Some(Cue::Count(n)) if (1..=4).contains(&n) => o[CUE_AT + 2 + n as usize] = 1.0,
             _ => {}
         }
-        o[INSTRUCTION_AT..].copy_from_slice(instruction);
         o
     }
 

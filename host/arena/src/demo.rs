@@ -1,10 +1,10 @@
 //! Demonstrations on disk: one JSON-lines file per episode, streamable line by line.
 //!
 //! ```text
-//! {"format":"hymes-arena-demo","version":1,"task":"count-sauce-cookies-drainer","category":"counting",
-//!  "seed":1000000,"instruction":"...","control_hz":30.0,"obs_dim":144,"action_dim":6,
+//! {"format":"hymes-arena-demo","version":2,"task":"count-sauce-cookies-drainer","category":"counting",
+//!  "seed":1000000,"instruction":"...","control_hz":30.0,"obs_dim":128,"action_dim":6,
 //!  "obs_layout":[["joints_rad",0,5],...],"stages":["pick tomato sauce",...]}      <- header, line 1
-//! {"t":0,"obs":[...144 f32...],"action":[...6 f64...],"stage":0}               <- one line per step
+//! {"t":0,"obs":[...128 f32...],"action":[...6 f64...],"stage":0}               <- one line per step
 //! ...
 //! {"end":{"steps":252,"csr":1.0,"tsr":1.0}}                                      <- last line
 //! ```
@@ -12,9 +12,9 @@
 //! `obs` is the policy observation before the step (layout in the header, see
 //! [`POLICY_OBS_LAYOUT`]), `action` the joint-position command then sent (five joints then the jaw,
 //! radians), `stage` the index of the stage active at that moment (the sub-instruction a program
-//! would give; it equals the number of stages once all are done). The observation's instruction
-//! entries hold the task instruction's embedding; a trainer conditioning on stage sub-instructions
-//! swaps them for `instruction_embedding(&header.stages[stage])` ([`crate::instruction_embedding`]).
+//! would give; it equals the number of stages once all are done). The observation holds no
+//! instruction (version 1 held a 16-number hash embedding of it): a trainer conditions on the
+//! header's `instruction` or on the active stage's name, `header.stages[stage]`, as text.
 //! A file without its end line was cut short and reads as an error.
 //!
 //! Demonstrations come from the experts on [`Task::demo_variant`] configurations and seeds from
@@ -37,7 +37,7 @@ use crate::{
 };
 
 pub const DEMO_FORMAT: &str = "hymes-arena-demo";
-pub const DEMO_VERSION: u32 = 1;
+pub const DEMO_VERSION: u32 = 2;
 /// Demonstration seeds start here; evaluation uses 0..episodes.
 pub const DEMO_SEED_BASE: u64 = 1_000_000;
 
@@ -438,7 +438,7 @@ mod tests {
         assert!(
             all_errors(&dims)
                 .iter()
-                .any(|e| e.contains("obs has 145 values")),
+                .any(|e| e.contains("obs has 129 values")),
             "{:?}",
             all_errors(&dims)
         );

@@ -32,7 +32,7 @@
 //! let mut detector = SimulatedDetector::new(PerceptionConfig::default(), 0);
 //! let env = &mut episode.environment;
 //! while !env.step_limit_reached() && !episode.scorer.goal_reached() {
-//!     let _policy_input = env.policy_input(&task.instruction); // 144 f32
+//!     let _policy_input = env.policy_input(); // 128 f32
 //!     let _percept = detector.perceive(env.step_index(), &env.camera()); // seen-once keypoints
 //!     let row = episode.scorer.expert(1).expect("the arena has an expert");
 //!     env.execute(&row);
@@ -63,11 +63,10 @@ pub use arena::{Arena, CONTROL_HZ};
 pub use catalog::Item;
 pub use expert::{EXPERT_NOISE_M, Expert, ExpertScore, run_expert, score_expert};
 pub use observation::{
-    GroundTruth, INSTRUCTION_DIM, ItemTruth, POLICY_OBS_DIM, POLICY_OBS_LAYOUT, PolicyObservation,
-    SLOT_DIM, instruction_embedding,
+    GroundTruth, ItemTruth, POLICY_OBS_DIM, POLICY_OBS_LAYOUT, PolicyObservation, SLOT_DIM,
 };
 pub use render::{FRAME_SIZE, RenderError, RgbImage};
 pub use setup::{CUE_STEPS, Cue};
 pub use sim::{ArenaEnvironment, ArenaScorer, ArenaSimulator};
 pub use stage::{Check, Stage};
-pub use tasks::{Category, Task, TaskKind, registry};
+pub use tasks::{Category, Task, TaskKind, registry, vocabulary_texts};

@@ -16,7 +16,10 @@
 //! | 6..9 | `ee_position_m` | TCP x, y, z |
 //! | 9..121 | `slots` | per item of [`Item::ALL`](crate::Item::ALL) (28): x, y, z, visible (1/0); zeros while out of view |
 //! | 121..128 | `cue` | colour one-hot (red, green, blue), count one-hot (1..4); zeros without a card |
-//! | 128..144 | `instruction` | a 16-d embedding of the instruction text ([`instruction_embedding`]) |
+//!
+//! The instruction is not in the vector: it reaches the policy as text beside it, and a
+//! language-conditioned policy tokenizes it itself (hymes-policy's `language`). [`vocabulary_texts`]
+//! is every text the arena may instruct with, for building that policy's vocabulary.
 //!
 //! Programs get no observation from here: they read the environment (proprioception, the camera
 //! view) through `hymes-env`, and keypoints from perception (`hymes_env::SimulatedDetector`), which
@@ -29,52 +32,24 @@ use serde::Serialize;
 use crate::catalog::ITEM_COUNT;
 
 /// Length of [`POLICY_OBS_LAYOUT`]'s vector.
-pub const POLICY_OBS_DIM: usize = 144;
+pub const POLICY_OBS_DIM: usize = 128;
 /// Entries per item slot: x, y, z, visible.
 pub const SLOT_DIM: usize = 4;
-/// Length of the instruction embedding.
-pub const INSTRUCTION_DIM: usize = 16;
 
 /// The policy observation's layout: (name, first entry, length).
-pub const POLICY_OBS_LAYOUT: [(&str, usize, usize); 6] = [
+pub const POLICY_OBS_LAYOUT: [(&str, usize, usize); 5] = [
     ("joints_rad", 0, 5),
     ("gripper", 5, 1),
     ("ee_position_m", 6, 3),
     ("slots", 9, ITEM_COUNT * SLOT_DIM),
     ("cue", 9 + ITEM_COUNT * SLOT_DIM, 7),
-    ("instruction", 16 + ITEM_COUNT * SLOT_DIM, INSTRUCTION_DIM),
 ];
 
 pub(crate) const SLOTS_AT: usize = 9;
 pub(crate) const CUE_AT: usize = 9 + ITEM_COUNT * SLOT_DIM;
-pub(crate) const INSTRUCTION_AT: usize = CUE_AT + 7;
 
 /// The policy's observation vector.
 pub type PolicyObservation = [f32; POLICY_OBS_DIM];
-
-fn splitmix(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
-
-/// A fixed pseudo-random unit vector per instruction text (FNV-1a hash, then splitmix64): the same
-/// text always gives the same embedding, on every machine. Programs hand the policy stage
-/// sub-instructions ("pick butter"); each gets its own code.
-pub fn instruction_embedding(text: &str) -> [f32; INSTRUCTION_DIM] {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in text.trim().to_lowercase().bytes() {
-        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
-    }
-    let mut v = [0.0f64; INSTRUCTION_DIM];
-    for x in &mut v {
-        *x = (splitmix(&mut h) >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
-    }
-    let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
-    v.map(|x| (x / norm) as f32)
-}
 
 /// One item's true state.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -117,17 +92,7 @@ mod tests {
             next += len;
         }
         assert_eq!(next, POLICY_OBS_DIM);
-        assert_eq!(INSTRUCTION_AT + INSTRUCTION_DIM, POLICY_OBS_DIM);
         assert_eq!(SLOTS_AT, POLICY_OBS_LAYOUT[3].1);
-    }
-
-    #[test]
-    fn embeddings_are_stable_unit_vectors_that_tell_texts_apart() {
-        let a = instruction_embedding("pick butter");
-        assert_eq!(a, instruction_embedding("  Pick Butter "));
-        let b = instruction_embedding("pick popcorn");
-        let norm: f32 = a.iter().map(|x| x * x).sum::<f32>().sqrt();
-        assert!((norm - 1.0).abs() < 1e-5);
-        assert_ne!(a, b);
+        assert_eq!(CUE_AT + 7, POLICY_OBS_DIM);
     }
 }

@@ -5,7 +5,7 @@
 //! | seam | arena side |
 //! |---|---|
 //! | `Environment::proprio` | the five arm joints, the TCP, the gripper opening; nothing else |
-//! | `Environment::policy_input` | the 144-entry policy observation under the given instruction |
+//! | `Environment::policy_input` | the 128-entry policy observation (the instruction goes to the policy as text) |
 //! | `Environment::camera` | the items in view now at their true positions (`World::visible`), the cue card's text while shown |
 //! | `Environment::execute` | one SO-101 joint-position row, velocity-limited |
 //! | `Scorer::stages`, `csr`, `goal_reached` | the ordered stages, CSR, the goal predicate (TSR at the end) |
@@ -134,11 +134,8 @@ impl Environment for ArenaEnvironment {
         self.arena.borrow().joints().to_vec()
     }
 
-    fn policy_input(&self, instruction: &str) -> Vec<f32> {
-        self.arena
-            .borrow()
-            .policy_observation_for(instruction)
-            .to_vec()
+    fn policy_input(&self) -> Vec<f32> {
+        self.arena.borrow().policy_observation().to_vec()
     }
 
     fn camera(&self) -> CameraView {

@@ -279,6 +279,53 @@ impl Task {
     }
 }
 
+/// Every text the arena instructs with, for a language-conditioned policy's vocabulary: each
+/// task's instruction, its demo variant's, its counts 1..=9 and a three-object transfer's; every
+/// stage name (the sub-instructions its demonstrations are labelled with; seeds 0..16 cover every
+/// drawn pad and block); every item name; the digits and number words 1..9, once, twice and the
+/// ordinals.
+pub fn vocabulary_texts() -> Vec<String> {
+    let mut tasks = Vec::new();
+    for task in registry() {
+        tasks.push(task.demo_variant());
+        tasks.extend((1..=9).map(|n| task.with_count(n)));
+        if let TaskKind::Transfer { objects, .. } = &task.kind {
+            let mut three = objects.clone();
+            three.extend(
+                [Item::ChocolatePudding, Item::Butter, Item::CreamCheese, Item::Popcorn]
+                    .into_iter()
+                    .filter(|i| !objects.contains(i))
+                    .take(1),
+            );
+            tasks.push(task.with_objects(&three));
+        }
+        tasks.push(task);
+    }
+    let mut texts = Vec::new();
+    for task in &tasks {
+        texts.push(task.instruction.clone());
+        for seed in 0..16 {
+            texts.extend(
+                crate::setup::Setup::new(task, seed)
+                    .stages
+                    .iter()
+                    .map(|s| s.name.clone()),
+            );
+        }
+    }
+    texts.extend(Item::ALL.iter().map(|i| i.name().to_string()));
+    texts.extend((1..=9).map(|n| n.to_string()));
+    texts.extend(
+        [
+            "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "once", "twice",
+            "times", "first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth",
+            "ninth",
+        ]
+        .map(String::from),
+    );
+    texts
+}
+
 /// The 15 tasks in a stable order: transferring, counting, sequence, occlusion, real.
 pub fn registry() -> Vec<Task> {
     use Category::*;

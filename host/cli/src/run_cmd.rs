@@ -210,24 +210,11 @@ pub fn load_program(path: &Path, trust: Option<&Path>) -> Result<Loaded> {
     })
 }
 
-/// The motor policy a task runs by default: its own fine-tuned arena policy
-/// (`host/policy/assets/arena-policies/<task id>`, as the paper fine-tunes its VLA per task), else
-/// its family's (`arena-policies/<family>`), else the single committed arena policy; `--policy`
-/// overrides them all.
-pub fn policy_for(task: &Task, chosen: Option<&Path>) -> PathBuf {
-    if let Some(dir) = chosen {
-        return dir.to_path_buf();
-    }
-    let single = hymes_policy::arena_policy_dir();
-    let root = single.parent().map(|p| p.join("arena-policies"));
-    // The task's own fine-tuned policy (by base id: `-x3` and `-3obj` variants share it), then its
-    // family's, then the single arena policy.
-    let base = task.id.split("-x").next().unwrap_or(&task.id);
-    let base = base.strip_suffix("-3obj").unwrap_or(base);
-    root.into_iter()
-        .flat_map(|r| [r.join(base), r.join(family(task))])
-        .find(|d| d.join("policy.toml").is_file())
-        .unwrap_or(single)
+/// The motor policy every task runs by default: the single committed arena policy
+/// (`host/policy/assets/arena-policy`, one checkpoint for the platform as the paper's); `--policy`
+/// overrides it.
+pub fn policy_for(chosen: Option<&Path>) -> PathBuf {
+    chosen.map_or_else(hymes_policy::arena_policy_dir, Path::to_path_buf)
 }
 
 /// A policy folder's name and the sha256 of its manifest (which pins every graph's digest).
@@ -315,7 +302,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     let Some(task) = Task::by_id(&args.task) else {
         bail!("no task {:?}: `hymes tasks` lists them", args.task);
     };
-    let policy_dir = policy_for(&task, args.common.policy.as_deref());
+    let policy_dir = policy_for(args.common.policy.as_deref());
     let policy = policy_identity(&policy_dir)?;
     let mode = if args.baseline {
         Mode::Baseline
@@ -497,14 +484,14 @@ fn run_arm(
     let bar = progress(all.len(), common.quiet, &arm.label);
     let mut outcomes = Vec::with_capacity(all.len());
     // One loop run per (program family, policy): every episode of a run shares one loaded
-    // program and one policy, each task its own fine-tuned policy.
+    // program and one policy.
     let mut groups: Vec<(&'static str, PathBuf, Vec<hymes_loop::Job>)> = Vec::new();
     for job in &all {
         let task = simulator
             .task(&job.task.id)
             .with_context(|| format!("no task {:?}", job.task.id))?;
         let fam = family(task);
-        let dir = policy_for(task, common.policy.as_deref());
+        let dir = policy_for(common.policy.as_deref());
         match groups.iter_mut().find(|(f, d, _)| *f == fam && *d == dir) {
             Some((_, _, g)) => g.push(job.clone()),
             None => groups.push((fam, dir, vec![job.clone()])),
@@ -760,9 +747,8 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     if args.ablation && args.tasks.is_empty() {
         tasks.retain(|t| ABLATION_TASKS.contains(&t.id.as_str()));
     }
-    for task in &tasks {
-        policy_identity(&policy_for(task, args.common.policy.as_deref()))?;
-    }
+    // The policy loads before any program is built (a bad folder fails fast).
+    policy_identity(&policy_for(args.common.policy.as_deref()))?;
     let started = Instant::now();
     let built = build_bundled()?;
     let mut programs = BTreeMap::new();
@@ -918,7 +904,7 @@ fn bench_protocol(
             episodes: n,
             seeds: [seed, seed + u64::from(n.max(1)) - 1],
             step_limit: t.step_limit,
-            policy: policy_identity(&policy_for(t, common.policy.as_deref()))?,
+            policy: policy_identity(&policy_for(common.policy.as_deref()))?,
             program: programs
                 .get(&format!("{}{variant}", family(t)))
                 .map(|l| l.identity.clone()),

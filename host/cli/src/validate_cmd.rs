@@ -340,10 +340,9 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
         }
     }
     let tasks = pick_tasks(&args.tasks, &args.program, &bytes)?;
-    // Each task runs its own fine-tuned policy (see `run_cmd::policy_for`); the report names them
-    // all through one identity: the sorted, distinct digests hashed together.
-    let policy_of =
-        |task: &hymes_arena::Task| crate::run_cmd::policy_for(task, args.policy.as_deref());
+    // Every task runs the same policy (see `run_cmd::policy_for`); the report names the policies
+    // through one identity: the sorted, distinct digests hashed together.
+    let policy_of = |_: &hymes_arena::Task| crate::run_cmd::policy_for(args.policy.as_deref());
     let mut identities = Vec::new();
     for task in &tasks {
         let id = policy_identity(&policy_of(task))?;

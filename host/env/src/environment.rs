@@ -63,8 +63,9 @@ pub trait Environment {
     fn proprio(&self) -> Proprio;
     /// The current position in the action space (the row that holds the arm still).
     fn hold(&self) -> Vec<f64>;
-    /// The policy's observation now under `instruction`, as its manifest describes it.
-    fn policy_input(&self, instruction: &str) -> Vec<f32>;
+    /// The policy's observation now, as its manifest describes it. The instruction is not part
+    /// of it: the loop hands the policy the instruction as text beside it.
+    fn policy_input(&self) -> Vec<f32>;
     /// What the cameras show now.
     fn camera(&self) -> CameraView;
     /// The scene camera's frame now as PNG bytes, when the environment renders one.

@@ -225,9 +225,20 @@ impl Slot {
         self.world.env.action_space()
     }
 
-    /// The policy's observation now, under the task's instruction.
+    /// The policy's observation now.
     pub(crate) fn policy_input(&self) -> Vec<f32> {
-        self.world.env.policy_input(&self.job.task.instruction)
+        self.world.env.policy_input()
+    }
+
+    /// The instruction the policy is given now: the active stage's sub-instruction when the
+    /// program gives a non-empty one (HyMeS arm), else the task instruction (the baseline, a
+    /// failed init, a finished plan).
+    pub(crate) fn policy_instruction(&self) -> &str {
+        self.memory()
+            .and_then(|m| m.plan.get(m.active as usize))
+            .map(|stage| stage.instruction.trim())
+            .filter(|text| !text.is_empty())
+            .unwrap_or(&self.job.task.instruction)
     }
 
     /// s_t, as the program holds it (none in the baseline, or when init failed).

@@ -141,7 +141,9 @@ impl<'a> Worker<'a> {
         }
         let odim = policy.manifest.observation.dim;
         let mut obs = vec![0.0f64; rows * odim];
+        let mut instructions = vec![String::new(); rows];
         for (&i, &r) in active.iter().zip(&row) {
+            instructions[r] = slots[i].policy_instruction().to_string();
             let input = slots[i].policy_input();
             if input.len() != odim {
                 return Err(LoopError::Sampling(format!(
@@ -153,8 +155,9 @@ impl<'a> Worker<'a> {
                 *o = f64::from(v);
             }
         }
+        let instructions: Vec<&str> = instructions.iter().map(String::as_str).collect();
         let contexts = policy
-            .encode(&obs)
+            .encode_instructed(&obs, &instructions)
             .map_err(|e| LoopError::Sampling(e.to_string()))?;
         let cdim = contexts.len() / rows;
         let n = self.horizon * self.dim;

@@ -48,8 +48,8 @@ impl Environment for ToyEnv {
     fn hold(&self) -> Vec<f64> {
         self.0.borrow().joints.to_vec()
     }
-    fn policy_input(&self, _instruction: &str) -> Vec<f32> {
-        vec![0.0; 144]
+    fn policy_input(&self) -> Vec<f32> {
+        vec![0.0; 128]
     }
     fn camera(&self) -> CameraView {
         let step = self.0.borrow().step;

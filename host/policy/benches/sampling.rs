@@ -6,7 +6,7 @@
 //! - `arena-policy`: the committed arena policy itself (host/policy/assets/arena-policy: an MLP of
 //!   3 x 256 over SO-101 joint positions), the model `hymes bench` runs;
 //! - `so101`: a smaller synthetic MLP of 3 x 128 (random weights: timing does not depend on them)
-//!   over the same 6 joint positions, a 144-number observation;
+//!   over the same 6 joint positions, a 128-number observation;
 //! - `ee-delta`: the 3 x 128 MLP over 7 numbers, LIBERO style.
 //!
 //! In the joint spaces guidance goes through the SO-101 kinematics and Jacobian at every step.
@@ -26,7 +26,7 @@ use std::hint::black_box;
 use std::time::Instant;
 
 const HORIZON: usize = 8;
-const OBS: usize = 144;
+const OBS: usize = 128;
 
 fn policy(space: ActionSpace, dim: usize) -> Policy {
     let dir = std::env::temp_dir().join(format!(
@@ -47,6 +47,7 @@ fn policy(space: ActionSpace, dim: usize) -> Policy {
     actions.std = vec![0.3; dim];
     let trained = Trained {
         mlp,
+        embedding: None,
         losses: vec![1.0, 0.5],
         actions,
         observations: Normalization::identity(OBS),

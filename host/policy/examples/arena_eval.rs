@@ -7,10 +7,15 @@
 //! sample an 8-step chunk from `arena.policy_observation()`, pass it through the SO-101 safety
 //! envelope, execute its first 4 rows, repeat until the arena's step limit.
 //!
+//! The policy is told the task instruction, or with `--sub-instructions` the name of the stage
+//! the arena says is active (what a program that tracks the stages perfectly would give it: the
+//! motor ceiling of stage conditioning). `--seed FIRST` starts the seeds there (development
+//! seeds: 10000).
+//!
 //! ```text
 //! scripts/setup-onnxruntime
 //! cargo run --release -p hymes-policy --example arena_eval \
-//!     [-- --policy DIR] [--task ID ...] [--episodes N] [--verbose]
+//!     [-- --policy DIR] [--task ID ...] [--episodes N] [--seed FIRST] [--sub-instructions] [--verbose]
 //! ```
 
 use std::path::PathBuf;
@@ -112,7 +117,13 @@ struct Run {
 }
 
 /// One unsteered episode to the step limit.
-fn episode(policy: &mut Policy, task: &Task, seed: u64, noise_seed: u64) -> Run {
+fn episode(
+    policy: &mut Policy,
+    task: &Task,
+    seed: u64,
+    noise_seed: u64,
+    sub_instructions: bool,
+) -> Run {
     let m = policy.manifest.clone();
     let norm = m.action_normalization();
     let envelope = SafetyEnvelope::so101();
@@ -140,7 +151,16 @@ fn episode(policy: &mut Policy, task: &Task, seed: u64, noise_seed: u64) -> Run 
             .iter()
             .map(|v| f64::from(*v))
             .collect();
-        let context = policy.encode(&obs).expect("encode");
+        // The task instruction, or with --sub-instructions the arena's own active stage (the
+        // sub-instruction a program that tracks the stages perfectly would give).
+        let done = arena.stage_progress().iter().filter(|d| **d).count();
+        let instruction = match arena.stages().get(done) {
+            Some(stage) if sub_instructions => stage.name.clone(),
+            _ => task.instruction.clone(),
+        };
+        let context = policy
+            .encode_instructed(&obs, &[&instruction])
+            .expect("encode");
         let noise = rng.normals(m.actions.horizon * m.actions.dim);
         let mut episodes = [Episode {
             context: &context,
@@ -175,10 +195,20 @@ fn episode(policy: &mut Policy, task: &Task, seed: u64, noise_seed: u64) -> Run 
     }
 }
 
-fn score(policy: &mut Policy, task: &Task, episodes: u32, verbose: bool) -> Score {
+/// What a run scores: its seeds and what the policy is told.
+#[derive(Debug, Clone, Copy)]
+struct Protocol {
+    first_seed: u64,
+    episodes: u32,
+    sub_instructions: bool,
+    verbose: bool,
+}
+
+fn score(policy: &mut Policy, task: &Task, p: Protocol) -> Score {
+    let (episodes, verbose) = (p.episodes, p.verbose);
     let mut s = Score::default();
-    for seed in 0..u64::from(episodes) {
-        let run = episode(policy, task, seed, 500 + seed);
+    for seed in p.first_seed..p.first_seed + u64::from(episodes) {
+        let run = episode(policy, task, seed, 500 + seed, p.sub_instructions);
         let arena = &run.arena;
         if verbose {
             let names = |pick: &dyn Fn(usize) -> bool| -> String {
@@ -211,6 +241,8 @@ fn main() {
     let mut policy_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/arena-policy");
     let mut only: Vec<String> = Vec::new();
     let mut verbose = false;
+    let mut sub_instructions = false;
+    let mut first_seed = 0u64;
     let mut episodes: Option<u32> = None;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
@@ -218,6 +250,13 @@ fn main() {
             "--policy" => policy_dir = args.next().expect("--policy DIR").into(),
             "--task" => only.push(args.next().expect("--task ID")),
             "--verbose" => verbose = true,
+            "--sub-instructions" => sub_instructions = true,
+            "--seed" => {
+                first_seed = args
+                    .next()
+                    .and_then(|n| n.parse().ok())
+                    .expect("--seed FIRST");
+            }
             "--episodes" => {
                 episodes = Some(
                     args.next()
@@ -226,7 +265,7 @@ fn main() {
                 );
             }
             other => panic!(
-                "unknown argument {other:?} (use --policy DIR, --task ID, --episodes N, --verbose)"
+                "unknown argument {other:?} (use --policy DIR, --task ID, --episodes N, --seed FIRST, --sub-instructions, --verbose)"
             ),
         }
     }
@@ -241,7 +280,15 @@ fn main() {
     if !only.is_empty() {
         tasks.retain(|(id, _)| only.contains(id));
     }
-    println!("policy: {}", policy_dir.display());
+    println!(
+        "policy: {}, seeds {first_seed}.., told {}",
+        policy_dir.display(),
+        if sub_instructions {
+            "the active stage's name (the arena's own progress)"
+        } else {
+            "the task instruction"
+        }
+    );
     println!(
         "| task | episodes | demo variant TSR | CSR | checks met | evaluation TSR | CSR | checks met |"
     );
@@ -251,11 +298,17 @@ fn main() {
     for (id, task) in &tasks {
         let demo = task.demo_variant();
         let n = episodes.unwrap_or(task.episodes);
-        let eval = score(&mut policy, task, n, verbose);
+        let protocol = Protocol {
+            first_seed,
+            episodes: n,
+            sub_instructions,
+            verbose,
+        };
+        let eval = score(&mut policy, task, protocol);
         let (d, same) = if demo == *task {
             (eval, " (=)")
         } else {
-            (score(&mut policy, &demo, n, verbose), "")
+            (score(&mut policy, &demo, protocol), "")
         };
         chunks += eval.chunks + if same.is_empty() { d.chunks } else { 0 };
         clamped += eval.clamped_chunks + if same.is_empty() { d.clamped_chunks } else { 0 };

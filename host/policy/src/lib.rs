@@ -6,6 +6,7 @@
 //!   positions through forward kinematics) mapping a chunk to that trajectory and chaining the
 //!   gradient back.
 //! - [`field`]: the velocity-field trait and the two time conventions of the field.
+//! - [`language`]: the word tokenizer and vocabulary of a language-conditioned policy.
 //! - [`sampler`]: the guided sampler (eq. 8), the adaptive schedule (eq. 9) and VLS's options.
 //! - [`policy`]: the policy folder (`policy.toml` + ONNX graphs, see POLICY_FORMAT.md) and its
 //!   inference through ONNX Runtime (`ort`, loaded dynamically).
@@ -23,6 +24,7 @@ pub mod adapter;
 pub mod constraint;
 pub mod envelope;
 pub mod field;
+pub mod language;
 mod normalization;
 pub mod policy;
 mod rng;
@@ -44,6 +46,7 @@ pub use constraint::{
 };
 pub use envelope::{Enveloped, HoldReason, SafetyEnvelope, Verdict};
 pub use field::{FieldError, TimeConvention, VelocityField};
+pub use language::{Vocabulary, VocabularyError};
 pub use normalization::Normalization;
 pub use policy::{Manifest, ManifestError, Policy, PolicyError, RuntimeError};
 pub use rng::Rng;

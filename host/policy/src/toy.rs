@@ -37,6 +37,7 @@ pub fn bimodal_demos(seed: u64, episodes: usize) -> Demos {
             Episode {
                 observations,
                 actions,
+                ..Episode::default()
             }
         })
         .collect();

@@ -1,6 +1,7 @@
-//! The arena policy (issue 4 parts 6 and 7): trained by `hymes train` on the arena experts'
-//! demonstrations of every task (assets/arena-policy/README.md) and committed in
-//! assets/arena-policy. Run scripts/setup-onnxruntime first.
+//! The arena policy: one language-conditioned policy for every arena task, trained by
+//! `scripts/train-arena-policy` (`hymes train --config`) on the arena experts' demonstrations
+//! (assets/arena-policy/README.md) and committed in assets/arena-policy. Run
+//! scripts/setup-onnxruntime first.
 //!
 //! - unsteered, it performs the motor skill where nothing is aliased (single-object pick-and-place);
 //! - at an aliased decision point (both objects hidden on plate 1 at the home pose: the same
@@ -9,12 +10,9 @@
 
 use std::path::{Path, PathBuf};
 
-use hymes_arena::demo::{DEMO_SEED_BASE, DemoReader, demo_file_name, record_demo};
 use hymes_arena::tasks::Task;
-use hymes_arena::{Arena, Item, registry};
-use hymes_policy::policy::{ActionSpace, Policy};
-use hymes_policy::train::demos::Episode as DemoEpisode;
-use hymes_policy::train::{DEMOS_FORMAT, Demos, TrainConfig, train, write_policy};
+use hymes_arena::{Arena, Item};
+use hymes_policy::policy::Policy;
 use hymes_policy::{
     AdaptiveSchedule, Constraint, Episode, Guidance, GuidanceOptions, GuidedSampler, Objective,
     Rng, SafetyEnvelope, ScheduleState, Steps, Term, TermKind, so101_adapter,
@@ -33,47 +31,6 @@ fn two_objects() -> Task {
     Task::by_id("transfer-butter-cheese-plate").expect("task")
 }
 
-/// Records the experts' successful episodes as `hymes demos` does (same seeds, same file names).
-fn record(task: &Task, episodes: u64, dir: &Path) -> Vec<PathBuf> {
-    std::fs::create_dir_all(dir).expect("dir");
-    (0..episodes)
-        .filter_map(|i| {
-            let seed = DEMO_SEED_BASE + i;
-            let path = dir.join(demo_file_name(task, seed));
-            let summary = record_demo(task, seed, &path).expect("record");
-            (summary.tsr >= 1.0).then_some(path)
-        })
-        .collect()
-}
-
-fn to_demos(files: &[PathBuf]) -> Demos {
-    let episodes = files
-        .iter()
-        .map(|f| {
-            let steps: Vec<_> = DemoReader::open(f)
-                .expect("open")
-                .map(|s| s.expect("step"))
-                .collect();
-            DemoEpisode {
-                observations: steps
-                    .iter()
-                    .map(|s| s.obs.iter().map(|v| f64::from(*v)).collect())
-                    .collect(),
-                actions: steps.iter().map(|s| s.action.clone()).collect(),
-            }
-        })
-        .collect();
-    Demos {
-        format: DEMOS_FORMAT.into(),
-        action_space: ActionSpace::JointPositions,
-        action_dim: 6,
-        observation_dim: 144,
-        delta_scale_m: None,
-        gripper: None,
-        episodes,
-    }
-}
-
 /// Steering toward a remembered point: a reach term under eq. 9's schedule.
 #[derive(Debug, Clone, Copy)]
 struct Steer {
@@ -85,9 +42,10 @@ struct Steer {
 
 /// Closed-loop rollout as the loop runs it: sample a chunk, pass it through the SO-101 safety
 /// envelope, execute its first 4 actions, repeat, at most `chunks` times or until `stop` says so.
-/// Returns the arena.
+/// The policy is given `instruction`. Returns the arena.
 fn rollout(
     policy: &mut Policy,
+    instruction: &str,
     mut arena: Arena,
     noise_seed: u64,
     steer: Option<Steer>,
@@ -118,7 +76,9 @@ fn rollout(
             .iter()
             .map(|v| f64::from(*v))
             .collect();
-        let context = policy.encode(&obs).expect("encode");
+        let context = policy
+            .encode_instructed(&obs, &[instruction])
+            .expect("encode");
         let noise = rng.normals(m.actions.horizon * m.actions.dim);
         let guidance = match (objective, steer) {
             (Some(objective), Some(s)) => {
@@ -182,9 +142,11 @@ fn first_pick(
     noise_seed: u64,
     steer: Option<Steer>,
 ) -> Option<String> {
+    let task = two_objects();
     let arena = rollout(
         policy,
-        Arena::new(&two_objects(), seed),
+        &task.instruction,
+        Arena::new(&task, seed),
         noise_seed,
         steer,
         80,
@@ -196,58 +158,6 @@ fn first_pick(
 /// Where the committed policy lives.
 fn assets() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/arena-policy")
-}
-
-/// The demonstrations, in this order: the experts' successful episodes of the single-object
-/// transfer (30, `hymes demos --task transfer-butter-cheese-plate --objects butter --episodes 30`),
-/// then those of every registry task's demo variant (30 each, `hymes demos --task all --episodes
-/// 30`), in file-name order as `hymes train --demos <single> --demos <all>` reads the folders.
-fn arena_demos(dir: &Path) -> Demos {
-    let mut files = record(&pick_place(), 30, &dir.join("single"));
-    let mut all: Vec<PathBuf> = registry()
-        .iter()
-        .flat_map(|task| record(task, 30, &dir.join("all")))
-        .collect();
-    all.sort();
-    files.extend(all);
-    to_demos(&files)
-}
-
-/// The training settings: `hymes train --seed 0 --steps 50000 --batch 256 --hidden 256 --layers 3
-/// --horizon 8 --learning-rate 5e-4` (the rest at their defaults).
-fn arena_config() -> TrainConfig {
-    TrainConfig {
-        seed: 0,
-        steps: 50000,
-        batch: 256,
-        hidden: 256,
-        layers: 3,
-        horizon: 8,
-        learning_rate: 5e-4,
-        ..TrainConfig::default()
-    }
-}
-
-/// Retrains the arena policy from fresh demonstrations and checks it is the committed one, byte
-/// for byte; with HYMES_BLESS=1 it writes assets/arena-policy instead. About 12 minutes of CPU:
-/// `cargo test -p hymes-policy --release --test arena_policy -- --ignored`.
-#[test]
-#[ignore]
-fn arena_policy_reproduces() {
-    let dir = std::env::temp_dir().join(format!("hymes-arena-reproduce-{}", std::process::id()));
-    let demos = arena_demos(&dir.join("demos"));
-    let trained = train(&demos, &arena_config()).expect("train");
-    let bless = std::env::var_os("HYMES_BLESS").is_some_and(|v| v == "1");
-    let out = if bless { assets() } else { dir.join("policy") };
-    let written = write_policy(&trained, &demos, "arena-policy", &out).expect("write");
-    if !bless {
-        let committed = hymes_policy::Manifest::load(&assets()).expect("committed policy");
-        assert_eq!(
-            written, committed,
-            "retrained policy differs from assets/arena-policy"
-        );
-    }
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// The policy under test: assets/arena-policy, or the folder HYMES_ARENA_POLICY names (to check a
@@ -267,6 +177,7 @@ fn unsteered_policy_performs_single_object_pick_and_place() {
         .map(|seed| {
             rollout(
                 &mut policy,
+                &task.instruction,
                 Arena::new(&task, seed),
                 500 + seed,
                 None,

@@ -3,10 +3,14 @@
 
 use std::path::{Path, PathBuf};
 
-use hymes_policy::policy::{GraphError, MANIFEST_FILE, Manifest, Policy, PolicyError, sha256_hex};
+use hymes_policy::policy::{
+    GraphError, MANIFEST_FILE, Manifest, ManifestError, Policy, PolicyError, sha256_hex,
+};
 use hymes_policy::toy::bimodal_demos;
-use hymes_policy::train::{TrainConfig, VELOCITY_FILE, train, write_policy};
-use hymes_policy::{FieldError, VelocityField};
+use hymes_policy::train::{
+    LanguageConfig, TrainConfig, VELOCITY_FILE, VOCABULARY_FILE, train, write_policy,
+};
+use hymes_policy::{FieldError, VelocityField, Vocabulary};
 
 fn folder(tag: &str) -> PathBuf {
     let dir =
@@ -114,4 +118,104 @@ fn shape_disagreeing_with_manifest_is_a_signature_error() {
         other => panic!("expected a signature error, got {other:?}"),
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A tiny language-conditioned folder (encoder.onnx, vocab.txt and a [language] section).
+fn language_folder(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!(
+        "hymes-policy-folder-words-{tag}-{}",
+        std::process::id()
+    ));
+    let mut demos = bimodal_demos(0, 4);
+    for e in &mut demos.episodes {
+        e.instruction = Some("go left".into());
+    }
+    let vocabulary = Vocabulary::from_texts(["go left", "go right"]).expect("vocabulary");
+    let config = TrainConfig {
+        steps: 2,
+        batch: 4,
+        hidden: 8,
+        layers: 1,
+        horizon: 4,
+        language: Some(LanguageConfig {
+            vocabulary: (0..vocabulary.len() as i64)
+                .filter_map(|id| vocabulary.token(id).map(String::from))
+                .collect(),
+            max_tokens: 3,
+            embedding_dim: 2,
+            token_dropout: 0.0,
+            number_dropout: 0.0,
+            stage_label_share: 0.5,
+        }),
+        ..TrainConfig::default()
+    };
+    write_policy(
+        &train(&demos, &config).expect("train"),
+        &demos,
+        "tiny-words",
+        &dir,
+    )
+    .expect("write");
+    dir
+}
+
+#[test]
+fn language_folder_loads_and_encodes_one_instruction_per_episode() {
+    let dir = language_folder("good");
+    let mut policy = Policy::load(&dir).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(policy.tokens("Go right, go!"), Some(vec![2, 4, 2]));
+    let context = policy
+        .encode_instructed(&[0.0, 0.5], &["go left", "something new"])
+        .expect("encode");
+    assert_eq!(context.len(), 2 * policy.context_dim());
+    let wrong = policy.encode_instructed(&[0.0, 0.5], &["go left"]);
+    assert!(
+        matches!(wrong, Err(PolicyError::Instructions { batch: 2, got: 1 })),
+        "{wrong:?}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn missing_altered_or_malformed_vocabulary_is_refused_naming_it() {
+    let dir = language_folder("bad");
+    let vocab = dir.join(VOCABULARY_FILE);
+    let good = std::fs::read_to_string(&vocab).expect("vocab");
+    // Altered: the digest no longer matches.
+    std::fs::write(&vocab, good.replace("left", "up")).expect("write");
+    let err = Policy::load(&dir).expect_err("altered vocabulary");
+    assert!(
+        matches!(&err, PolicyError::Manifest(ManifestError::Digest { file, .. }) if file.ends_with(VOCABULARY_FILE)),
+        "{err}"
+    );
+    // Malformed, with a matching digest: the line is named.
+    let malformed = "<pad>\n<unk>\ngo\ngo\n";
+    std::fs::write(&vocab, malformed).expect("write");
+    edit_manifest_with(&dir, |m| {
+        if let Some(l) = &mut m.language {
+            l.sha256 = sha256_hex(malformed.as_bytes());
+        }
+    });
+    let err = Policy::load(&dir).expect_err("malformed vocabulary");
+    assert!(
+        err.to_string().contains("vocab.txt") && err.to_string().contains("line 4: `go` appears twice"),
+        "{err}"
+    );
+    // Missing.
+    std::fs::remove_file(&vocab).expect("remove");
+    let err = Policy::load(&dir).expect_err("missing vocabulary");
+    assert!(
+        matches!(&err, PolicyError::Manifest(ManifestError::Io { path, .. }) if path.ends_with(VOCABULARY_FILE)),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Rewrites the manifest without checking the digests (`Manifest::load` would refuse it).
+fn edit_manifest_with(dir: &Path, edit: impl FnOnce(&mut Manifest)) {
+    let path = dir.join(MANIFEST_FILE);
+    let text = std::fs::read_to_string(&path).expect("manifest");
+    let mut m = Manifest::parse(&text, &path).expect("parses");
+    edit(&mut m);
+    std::fs::write(path, m.to_toml()).expect("write");
 }

@@ -5,8 +5,8 @@
 
 use hymes_policy::policy::Policy;
 use hymes_policy::toy::{TOY_MODES, bimodal_demos, toy_mode};
-use hymes_policy::train::{Mlp, TrainConfig, train, write_policy};
-use hymes_policy::{
+use hymes_policy::train::{LanguageConfig, Mlp, TrainConfig, train, write_policy};
+use hymes_policy::{Vocabulary, 
     Constraint, Episode, Guidance, GuidanceOptions, GuidedSampler, Objective, Rng, Steps, Term,
     TermKind, VelocityField,
 };
@@ -117,6 +117,85 @@ fn bimodal_toy_unguided_splits_guided_picks_the_mode() {
     assert!(
         miss_m < 0.03,
         "guided chunks end {miss_m} m from mode 0's end"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The bimodal toy with words: each episode says where it goes ("go left" to mode 0, "go right"
+/// to mode 1). Trained with a language section, the exported encoder tokenizes and embeds the
+/// instruction, and the unguided policy follows it; a word it never saw ("upward") reads as
+/// `<unk>`, which leaves the choice open (both modes still sampled).
+#[test]
+fn language_conditioned_toy_follows_the_words() {
+    let dir = std::env::temp_dir().join(format!("hymes-toy-language-{}", std::process::id()));
+    let mut demos = bimodal_demos(1, 200);
+    for (e, episode) in demos.episodes.iter_mut().enumerate() {
+        let side = if e % 2 == 0 { "left" } else { "right" };
+        episode.instruction = Some(format!("go {side}"));
+        episode.sub_instructions = vec![format!("{side}"); episode.actions.len()];
+    }
+    let vocabulary = Vocabulary::from_texts(["go left", "go right", "upward"]).expect("vocabulary");
+    let language = LanguageConfig {
+        vocabulary: (0..vocabulary.len() as i64)
+            .filter_map(|id| vocabulary.token(id).map(String::from))
+            .collect(),
+        max_tokens: 4,
+        embedding_dim: 8,
+        token_dropout: 0.1,
+        number_dropout: 0.5,
+        stage_label_share: 0.5,
+    };
+    let trained = train(
+        &demos,
+        &TrainConfig {
+            language: Some(language),
+            ..config()
+        },
+    )
+    .expect("training");
+    let manifest = write_policy(&trained, &demos, "toy-words", &dir).expect("write policy");
+    let l = manifest.language.as_ref().expect("a [language] section");
+    assert_eq!(l.max_tokens, 4);
+    assert_eq!(manifest.context_dim(), 1 + 8);
+    let mut policy = Policy::load(&dir).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(policy.vocabulary(), Some(&vocabulary));
+
+    let n = 200;
+    let share = |policy: &mut Policy, text: &str| -> f64 {
+        let m = policy.manifest.clone();
+        let norm = m.action_normalization();
+        let texts = vec![text; n];
+        let context = policy
+            .encode_instructed(&vec![0.0; n], &texts)
+            .expect("encode");
+        let c = m.context_dim();
+        let chunk = m.actions.horizon * m.actions.dim;
+        let mut rng = Rng::new(11);
+        let noise: Vec<Vec<f32>> = (0..n).map(|_| rng.normals(chunk)).collect();
+        let mut episodes: Vec<Episode<'_>> = (0..n)
+            .map(|i| Episode {
+                context: &context[i * c..(i + 1) * c],
+                noise: &noise[i],
+                guidance: None,
+                provider: None,
+            })
+            .collect();
+        let mut sampler = GuidedSampler::new(m.sampling.steps, m.sampling.time_convention);
+        let samples = sampler.sample(policy, &mut episodes).expect("sample");
+        samples
+            .iter()
+            .filter(|s| toy_mode(&norm.denormalize(&s.chunk)) == 0)
+            .count() as f64
+            / n as f64
+    };
+    let left = share(&mut policy, "Go LEFT.");
+    let right = share(&mut policy, "go right");
+    let unknown = share(&mut policy, "go upward");
+    assert!(left >= 0.9, "\"go left\" went left {left} of the time");
+    assert!(right <= 0.1, "\"go right\" went left {right} of the time");
+    assert!(
+        (0.1..=0.9).contains(&unknown),
+        "an unseen word should leave both modes open, went left {unknown} of the time"
     );
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -245,7 +245,9 @@ fn press_plan(instruction: &str, obs: &Observation) -> Result<Memory, String> {
     let plan = match count {
         Some(count) => press_stages(count),
         // No count yet: wait for the card (update builds the plan once it reads one).
-        None => vec![stage(READ_CARD, READ_CARD).build()],
+        // No sub-instruction: no demonstration is labelled "read the card" (the policy gets the
+        // task instruction).
+        None => vec![stage(READ_CARD, "").build()],
     };
     let mut memory = Memory::new(plan);
     if let Some(cue) = &obs.cue {

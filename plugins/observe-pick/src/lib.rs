@@ -91,7 +91,9 @@ impl Program for ObservePick {
                 "not an observe-and-pick instruction: {instruction:?} (expected \"... the block of the colour the card shows\")"
             ));
         }
-        let mut memory = Memory::new([stage(FIND, FIND).build()]);
+        // No sub-instruction while searching (no demonstration is labelled so): the policy gets
+        // the task instruction.
+        let mut memory = Memory::new([stage(FIND, "").build()]);
         ObservePick::observe(&mut memory, &obs);
         ObservePick::declare(&mut memory);
         Ok(memory)

@@ -112,7 +112,9 @@ impl Program for PutBack {
             .map(strip_article)
             .ok_or_else(|| format!("no \"in the ...\" container in {instruction:?}"))?
             .to_string();
-        let mut memory = Memory::new([stage(FIND, FIND).build()]);
+        // No sub-instruction while searching (no demonstration is labelled so): the policy gets
+        // the task instruction.
+        let mut memory = Memory::new([stage(FIND, "").build()]);
         memory.bind_text("tray", &tray);
         memory.bind_text("instruction", text);
         PutBack::observe(&mut memory, &obs)?;

@@ -22,12 +22,13 @@ pub enum GraphError {
         available: String,
     },
     #[error(
-        "{file}: {kind} `{name}` must be a float32 tensor of shape {expected}, the graph declares {found}"
+        "{file}: {kind} `{name}` must be a {element} tensor of shape {expected}, the graph declares {found}"
     )]
     Signature {
         file: PathBuf,
         kind: &'static str,
         name: String,
+        element: &'static str,
         expected: String,
         found: String,
     },
@@ -49,16 +50,68 @@ pub struct Graph {
     session: Session,
 }
 
-/// A tensor a graph is given or must return: a name and its shape, -1 for the batch dimension.
+/// A tensor a graph is given or must return: a name, its element type and its shape, -1 for the
+/// batch dimension.
 #[derive(Debug, Clone)]
 pub struct Port<'a> {
     pub name: &'a str,
+    pub element: Element,
     pub shape: Vec<i64>,
 }
 
+impl<'a> Port<'a> {
+    /// A float32 tensor.
+    pub fn f32(name: &'a str, shape: Vec<i64>) -> Self {
+        Self {
+            name,
+            element: Element::F32,
+            shape,
+        }
+    }
+
+    /// An int64 tensor (token ids).
+    pub fn i64(name: &'a str, shape: Vec<i64>) -> Self {
+        Self {
+            name,
+            element: Element::I64,
+            shape,
+        }
+    }
+}
+
+/// The element types a policy's graphs exchange.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Element {
+    F32,
+    I64,
+}
+
+impl Element {
+    fn name(self) -> &'static str {
+        match self {
+            Element::F32 => "float32",
+            Element::I64 => "int64",
+        }
+    }
+
+    fn ort(self) -> TensorElementType {
+        match self {
+            Element::F32 => TensorElementType::Float32,
+            Element::I64 => TensorElementType::Int64,
+        }
+    }
+}
+
+/// One input's numbers for [`Graph::run`].
+#[derive(Debug, Clone, Copy)]
+pub enum Data<'a> {
+    F32(&'a [f32]),
+    I64(&'a [i64]),
+}
+
 impl Graph {
-    /// Loads `file` and checks that `inputs` and `outputs` exist as float32 tensors whose static
-    /// dimensions agree with the given shapes (-1 matches anything).
+    /// Loads `file` and checks that `inputs` and `outputs` exist as tensors of their element type
+    /// whose static dimensions agree with the given shapes (-1 matches anything).
     pub fn load(
         file: &Path,
         inputs: &[Port<'_>],
@@ -114,15 +167,12 @@ impl Graph {
             file: self.file.clone(),
             kind,
             name: port.name.to_string(),
+            element: port.element.name(),
             expected: format!("{:?}", port.shape),
             found,
         };
         match outlet.dtype() {
-            ValueType::Tensor {
-                ty: TensorElementType::Float32,
-                shape,
-                ..
-            } => {
+            ValueType::Tensor { ty, shape, .. } if *ty == port.element.ort() => {
                 let ok = shape.len() == port.shape.len()
                     && shape
                         .iter()
@@ -138,11 +188,11 @@ impl Graph {
         }
     }
 
-    /// Runs the graph on named float32 inputs `(name, shape, data)` and copies output `output`
-    /// (exactly `out.len()` numbers) into `out`.
+    /// Runs the graph on named inputs `(name, shape, data)` and copies its float32 output
+    /// `output` (exactly `out.len()` numbers) into `out`.
     pub fn run(
         &mut self,
-        inputs: &[(&str, Vec<i64>, &[f32])],
+        inputs: &[(&str, Vec<i64>, Data<'_>)],
         output: &str,
         out: &mut [f32],
     ) -> Result<(), GraphError> {
@@ -153,11 +203,15 @@ impl Graph {
         };
         let mut values = Vec::with_capacity(inputs.len());
         for (name, shape, data) in inputs {
-            let tensor = TensorRef::from_array_view((shape.clone(), *data)).map_err(run_err)?;
-            values.push((
-                std::borrow::Cow::Borrowed(*name),
-                ort::session::SessionInputValue::from(tensor),
-            ));
+            let value = match data {
+                Data::F32(data) => ort::session::SessionInputValue::from(
+                    TensorRef::from_array_view((shape.clone(), *data)).map_err(run_err)?,
+                ),
+                Data::I64(data) => ort::session::SessionInputValue::from(
+                    TensorRef::from_array_view((shape.clone(), *data)).map_err(run_err)?,
+                ),
+            };
+            values.push((std::borrow::Cow::Borrowed(*name), value));
         }
         let outputs = self.session.run(values).map_err(run_err)?;
         let value = outputs.get(output).ok_or_else(|| GraphError::MissingName {

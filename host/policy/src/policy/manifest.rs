@@ -30,6 +30,9 @@ pub struct Manifest {
     pub normalization: Stats,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub encoder: Option<EncoderGraph>,
+    /// Optional: the policy is conditioned on the instruction as words, through the encoder.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub language: Option<Language>,
     pub velocity: VelocityGraph,
 }
 
@@ -99,6 +102,20 @@ pub struct EncoderGraph {
     /// Output: f32 [batch, context_dim].
     pub output: String,
     pub context_dim: usize,
+}
+
+/// The instruction as words: the vocabulary file and the encoder input that takes the token ids
+/// (see [`crate::language`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Language {
+    /// The vocabulary file, one token a line (`<pad>`, `<unk>`, then the words).
+    pub vocabulary: String,
+    pub sha256: String,
+    /// Token ids per instruction (padded with 0, cut there).
+    pub max_tokens: usize,
+    /// The encoder input that takes them: int64 [batch, max_tokens].
+    pub input: String,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -186,11 +203,14 @@ impl Manifest {
         toml::to_string_pretty(self).unwrap_or_default()
     }
 
-    /// (file, sha256) of each graph.
+    /// (file, sha256) of each file the manifest pins: the graphs and the vocabulary.
     pub fn graphs(&self) -> Vec<(&str, &str)> {
         let mut out = vec![(self.velocity.file.as_str(), self.velocity.sha256.as_str())];
         if let Some(e) = &self.encoder {
             out.push((e.file.as_str(), e.sha256.as_str()));
+        }
+        if let Some(l) = &self.language {
+            out.push((l.vocabulary.as_str(), l.sha256.as_str()));
         }
         out
     }
@@ -298,6 +318,22 @@ impl Manifest {
         if let Some(e) = &self.encoder {
             positive(e.context_dim, 1 << 20).map_err(|r| bad("encoder.context_dim", r))?;
             graph_file(&e.file, &e.sha256).map_err(|r| bad("encoder", r))?;
+        }
+        if let Some(l) = &self.language {
+            if self.encoder.is_none() {
+                return Err(bad(
+                    "language",
+                    "needs an [encoder]: the token ids are an encoder input".into(),
+                ));
+            }
+            positive(l.max_tokens, 4096).map_err(|r| bad("language.max_tokens", r))?;
+            graph_file(&l.vocabulary, &l.sha256).map_err(|r| bad("language", r))?;
+            if self.encoder.as_ref().is_some_and(|e| e.input == l.input) {
+                return Err(bad(
+                    "language.input",
+                    format!("`{}` is already the encoder's observation input", l.input),
+                ));
+            }
         }
         graph_file(&self.velocity.file, &self.velocity.sha256).map_err(|r| bad("velocity", r))
     }

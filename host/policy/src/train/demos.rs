@@ -27,11 +27,18 @@ pub struct Demos {
     pub episodes: Vec<Episode>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Episode {
     pub observations: Vec<Vec<f64>>,
     pub actions: Vec<Vec<f64>>,
+    /// The task instruction the episode was demonstrated under (language-conditioned training).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instruction: Option<String>,
+    /// Per step, the sub-instruction of the stage then active ("" where there is none); empty
+    /// when the episode has no stage labels.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sub_instructions: Vec<String>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -54,6 +61,9 @@ pub struct Example {
     pub observation: Vec<f64>,
     /// horizon x action_dim, row-major.
     pub chunk: Vec<f64>,
+    /// Which episode and step it was cut at (for its instruction and sub-instruction).
+    pub episode: usize,
+    pub step: usize,
 }
 
 impl Demos {
@@ -123,6 +133,13 @@ impl Demos {
                     return Err(format!("episode {i} step {t}: a number is not finite"));
                 }
             }
+            if !e.sub_instructions.is_empty() && e.sub_instructions.len() != e.actions.len() {
+                return Err(format!(
+                    "episode {i}: {} sub-instructions for {} steps",
+                    e.sub_instructions.len(),
+                    e.actions.len()
+                ));
+            }
         }
         Ok(())
     }
@@ -130,7 +147,7 @@ impl Demos {
     /// Every (observation, next `horizon` actions) pair.
     pub fn examples(&self, horizon: usize) -> Vec<Example> {
         let mut out = Vec::new();
-        for e in &self.episodes {
+        for (i, e) in self.episodes.iter().enumerate() {
             let n = e.actions.len();
             for t in 0..n {
                 let chunk = (0..horizon)
@@ -139,6 +156,8 @@ impl Demos {
                 out.push(Example {
                     observation: e.observations[t].clone(),
                     chunk,
+                    episode: i,
+                    step: t,
                 });
             }
         }

@@ -7,6 +7,7 @@
 //! All randomness comes from one seeded [`Rng`]; AdamW on the CPU.
 
 pub mod demos;
+pub mod language;
 mod mlp;
 mod onnx;
 mod onnx_proto;
@@ -18,13 +19,15 @@ use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 
 pub use demos::{DEMOS_FILE, DEMOS_FORMAT, Demos, DemosError, Example};
+pub use language::{Embedding, LanguageConfig, VOCABULARY_FILE, export_encoder};
 pub use mlp::{Layer, Mlp, MlpShape};
 pub use onnx::export_velocity;
 
 use crate::field::TimeConvention;
 use crate::normalization::Normalization;
 use crate::policy::{
-    Actions, FORMAT, Manifest, Observation, Sampling, Stats, VelocityGraph, sha256_hex,
+    Actions, EncoderGraph, FORMAT, Language, Manifest, Observation, Sampling, Stats,
+    VelocityGraph, sha256_hex,
 };
 use crate::rng::Rng;
 
@@ -44,6 +47,9 @@ pub struct TrainConfig {
     pub time_convention: TimeConvention,
     /// Show a progress bar on the terminal.
     pub progress: bool,
+    /// Condition on the instruction as words (an embedding table trained jointly).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub language: Option<LanguageConfig>,
 }
 
 impl Default for TrainConfig {
@@ -60,6 +66,7 @@ impl Default for TrainConfig {
             sampling_steps: 10,
             time_convention: TimeConvention::NoiseAtZero,
             progress: false,
+            language: None,
         }
     }
 }
@@ -83,6 +90,8 @@ pub enum TrainError {
 #[derive(Debug)]
 pub struct Trained {
     pub mlp: Mlp,
+    /// The instruction's embedding, when trained with language.
+    pub embedding: Option<Embedding>,
     pub losses: Vec<f32>,
     pub actions: Normalization,
     pub observations: Normalization,
@@ -145,10 +154,47 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
         .collect();
 
     let mut rng = Rng::new(config.seed);
+    let mut language = match &config.language {
+        Some(l) => {
+            let vocabulary = l.check().map_err(TrainError::Config)?;
+            Some((Embedding::new(vocabulary, l.max_tokens, l.embedding_dim)?, l))
+        }
+        None => None,
+    };
+    // Token ids of each episode's instruction and of each step's sub-instruction.
+    let labels: Vec<(Vec<i64>, Vec<Option<Vec<i64>>>)> = match &language {
+        Some((embedding, _)) => demos
+            .episodes
+            .iter()
+            .map(|e| {
+                let task = embedding.encode(e.instruction.as_deref().unwrap_or(""));
+                let mut cache: Vec<(&str, Vec<i64>)> = Vec::new();
+                let steps = e
+                    .sub_instructions
+                    .iter()
+                    .map(|text| {
+                        if text.is_empty() {
+                            return None;
+                        }
+                        if let Some((_, ids)) = cache.iter().find(|(t, _)| t == text) {
+                            return Some(ids.clone());
+                        }
+                        let ids = embedding.encode(text);
+                        cache.push((text, ids.clone()));
+                        Some(ids)
+                    })
+                    .collect();
+                (task, steps)
+            })
+            .collect(),
+        None => Vec::new(),
+    };
+    let words = language.as_ref().map_or(0, |(e, _)| e.dim());
+    let vocabulary = language.as_ref().map_or(0, |(e, _)| e.vocabulary.len());
     let shape = MlpShape {
         horizon: h,
         action_dim: d,
-        context_dim: o,
+        context_dim: o + words,
         frequencies: config.frequencies,
         hidden: config.hidden,
         layers: config.layers,
@@ -159,7 +205,11 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
         weight_decay: 0.0,
         ..Default::default()
     };
-    let mut opt = AdamW::new(mlp.vars(), params)?;
+    let mut vars = mlp.vars();
+    if let Some((embedding, _)) = &language {
+        vars.push(embedding.table.clone());
+    }
+    let mut opt = AdamW::new(vars, params)?;
     let bar = if config.progress {
         indicatif::ProgressBar::new(config.steps as u64)
     } else {
@@ -167,19 +217,21 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
     };
     bar.set_style(
         indicatif::ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:40}] {pos}/{len} loss {msg}",
+            "{elapsed_precise} [{bar:40}] {pos}/{len} loss {msg} (eta {eta})",
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let (n, b, dev) = (h * d, config.batch, Device::Cpu);
     let mut losses = Vec::with_capacity(config.steps);
-    let (mut x, mut target, mut ctx, mut tau) = (
+    let (mut x, mut target, mut ctx, mut tau, mut bags) = (
         vec![0f32; b * n],
         vec![0f32; b * n],
         vec![0f32; b * o],
         vec![0f32; b],
+        vec![0f32; b * vocabulary],
     );
     for step in 0..config.steps {
+        bags.iter_mut().for_each(|v| *v = 0.0);
         for i in 0..b {
             let k = rng.below(examples.len());
             let t = rng.uniform() as f32;
@@ -190,11 +242,25 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
                 x[i * n + j] = config.time_convention.interpolate(t, eps, xs[k][j]);
                 target[i * n + j] = config.time_convention.target(eps, xs[k][j]);
             }
+            if let Some((embedding, l)) = &mut language {
+                let ex = &examples[k];
+                let (task, steps) = &labels[ex.episode];
+                let stage = steps.get(ex.step).and_then(Option::as_ref);
+                let ids = match stage {
+                    Some(ids) if rng.uniform() < l.stage_label_share => ids,
+                    _ => task,
+                };
+                embedding.bag(ids, l, &mut rng, &mut bags[i * vocabulary..(i + 1) * vocabulary]);
+            }
+        }
+        let mut context = Tensor::from_slice(&ctx, (b, o), &dev)?;
+        if let Some((embedding, _)) = &language {
+            context = Tensor::cat(&[&context, &embedding.pool(&bags, b)?], 1)?;
         }
         let v = mlp.forward(
             &Tensor::from_slice(&x, (b, n), &dev)?,
             &Tensor::from_slice(&tau, (b, 1), &dev)?,
-            &Tensor::from_slice(&ctx, (b, o), &dev)?,
+            &context,
         )?;
         let loss = (v - Tensor::from_slice(&target, (b, n), &dev)?)?
             .sqr()?
@@ -210,6 +276,7 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
     bar.finish_and_clear();
     Ok(Trained {
         mlp,
+        embedding: language.map(|(e, _)| e),
         losses,
         actions,
         observations,
@@ -219,11 +286,12 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
 
 /// File names a trained policy folder holds.
 pub const VELOCITY_FILE: &str = "velocity.onnx";
+pub const ENCODER_FILE: &str = "encoder.onnx";
 pub const LOSS_FILE: &str = "loss.svg";
 pub const TRAIN_FILE: &str = "train.json";
 
 /// Writes the policy folder: `velocity.onnx`, `policy.toml`, `loss.svg` and `train.json` (the
-/// settings that reproduce it).
+/// settings that reproduce it); with language also `encoder.onnx` and `vocab.txt`.
 pub fn write_policy(
     trained: &Trained,
     demos: &Demos,
@@ -242,6 +310,30 @@ pub fn write_policy(
     })?;
     let graph = export_velocity(&trained.mlp)?;
     write(&dir.join(VELOCITY_FILE), &graph)?;
+    let (encoder, language) = match &trained.embedding {
+        Some(embedding) => {
+            let encoder = export_encoder(embedding, demos.observation_dim, onnx::CONTEXT)?;
+            write(&dir.join(ENCODER_FILE), &encoder)?;
+            let vocabulary = embedding.vocabulary.to_text();
+            write(&dir.join(VOCABULARY_FILE), vocabulary.as_bytes())?;
+            (
+                Some(EncoderGraph {
+                    file: ENCODER_FILE.into(),
+                    sha256: sha256_hex(&encoder),
+                    input: language::OBSERVATION.into(),
+                    output: onnx::CONTEXT.into(),
+                    context_dim: demos.observation_dim + embedding.dim(),
+                }),
+                Some(Language {
+                    vocabulary: VOCABULARY_FILE.into(),
+                    sha256: sha256_hex(vocabulary.as_bytes()),
+                    max_tokens: embedding.max_tokens,
+                    input: language::TOKENS.into(),
+                }),
+            )
+        }
+        None => (None, None),
+    };
     let manifest = Manifest {
         format: FORMAT.into(),
         name: name.into(),
@@ -269,7 +361,8 @@ pub fn write_policy(
             observation_mean: trained.observations.mean.clone(),
             observation_std: trained.observations.std.clone(),
         },
-        encoder: None,
+        encoder,
+        language,
         velocity: VelocityGraph {
             file: VELOCITY_FILE.into(),
             sha256: sha256_hex(&graph),

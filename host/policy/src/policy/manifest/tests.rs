@@ -144,3 +144,54 @@ fn load_checks_files_and_digests() {
     assert!(Manifest::load(&dir).is_ok());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+fn with_language(encoder: bool, language: &str) -> String {
+    let encoder = if encoder {
+        format!(
+            "[encoder]\nfile = \"encoder.onnx\"\nsha256 = \"{DIGEST}\"\ninput = \"observation\"\noutput = \"context\"\ncontext_dim = 10\n\n"
+        )
+    } else {
+        String::new()
+    };
+    valid().replace("[velocity]", &format!("{encoder}{language}\n[velocity]"))
+}
+
+#[test]
+fn language_section_parses_and_pins_its_vocabulary() {
+    let text = with_language(
+        true,
+        &format!(
+            "[language]\nvocabulary = \"vocab.txt\"\nsha256 = \"{DIGEST}\"\nmax_tokens = 8\ninput = \"tokens\"\n"
+        ),
+    );
+    let m = parse(&text).expect("valid");
+    let l = m.language.as_ref().expect("language");
+    assert_eq!((l.max_tokens, l.input.as_str()), (8, "tokens"));
+    assert!(m.graphs().contains(&("vocab.txt", DIGEST)));
+    assert_eq!(parse(&m.to_toml()).expect("round trip"), m);
+}
+
+#[test]
+fn bad_language_sections_name_the_field() {
+    let section = |vocabulary: &str, max_tokens: usize, input: &str| {
+        format!(
+            "[language]\nvocabulary = \"{vocabulary}\"\nsha256 = \"{DIGEST}\"\nmax_tokens = {max_tokens}\ninput = \"{input}\"\n"
+        )
+    };
+    assert_eq!(
+        invalid_field(&with_language(false, &section("vocab.txt", 8, "tokens"))),
+        "language"
+    );
+    assert_eq!(
+        invalid_field(&with_language(true, &section("vocab.txt", 0, "tokens"))),
+        "language.max_tokens"
+    );
+    assert_eq!(
+        invalid_field(&with_language(true, &section("../vocab.txt", 8, "tokens"))),
+        "language"
+    );
+    assert_eq!(
+        invalid_field(&with_language(true, &section("vocab.txt", 8, "observation"))),
+        "language.input"
+    );
+}
