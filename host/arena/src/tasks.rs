@@ -292,10 +292,15 @@ pub fn vocabulary_texts() -> Vec<String> {
         if let TaskKind::Transfer { objects, .. } = &task.kind {
             let mut three = objects.clone();
             three.extend(
-                [Item::ChocolatePudding, Item::Butter, Item::CreamCheese, Item::Popcorn]
-                    .into_iter()
-                    .filter(|i| !objects.contains(i))
-                    .take(1),
+                [
+                    Item::ChocolatePudding,
+                    Item::Butter,
+                    Item::CreamCheese,
+                    Item::Popcorn,
+                ]
+                .into_iter()
+                .filter(|i| !objects.contains(i))
+                .take(1),
             );
             tasks.push(task.with_objects(&three));
         }
@@ -317,9 +322,9 @@ pub fn vocabulary_texts() -> Vec<String> {
     texts.extend((1..=9).map(|n| n.to_string()));
     texts.extend(
         [
-            "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "once", "twice",
-            "times", "first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth",
-            "ninth",
+            "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "once",
+            "twice", "times", "first", "second", "third", "fourth", "fifth", "sixth", "seventh",
+            "eighth", "ninth",
         ]
         .map(String::from),
     );

@@ -14,9 +14,9 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use hymes_arena::demo::DemoReader;
+use hymes_policy::Vocabulary;
 use hymes_policy::policy::ActionSpace;
 use hymes_policy::train::demos::Episode;
-use hymes_policy::Vocabulary;
 use hymes_policy::train::{
     DEMOS_FILE, DEMOS_FORMAT, Demos, LanguageConfig, TrainConfig, train, write_policy,
 };

@@ -32,7 +32,9 @@ pub enum VocabularyError {
         expected: &'static str,
         found: String,
     },
-    #[error("line {line}: `{token}` is not a word the tokenizer makes (lower-case letters and digits)")]
+    #[error(
+        "line {line}: `{token}` is not a word the tokenizer makes (lower-case letters and digits)"
+    )]
     NotAWord { line: usize, token: String },
     #[error("line {line}: `{token}` appears twice")]
     Duplicate { line: usize, token: String },

@@ -198,7 +198,8 @@ fn missing_altered_or_malformed_vocabulary_is_refused_naming_it() {
     });
     let err = Policy::load(&dir).expect_err("malformed vocabulary");
     assert!(
-        err.to_string().contains("vocab.txt") && err.to_string().contains("line 4: `go` appears twice"),
+        err.to_string().contains("vocab.txt")
+            && err.to_string().contains("line 4: `go` appears twice"),
         "{err}"
     );
     // Missing.

@@ -6,9 +6,9 @@
 use hymes_policy::policy::Policy;
 use hymes_policy::toy::{TOY_MODES, bimodal_demos, toy_mode};
 use hymes_policy::train::{LanguageConfig, Mlp, TrainConfig, train, write_policy};
-use hymes_policy::{Vocabulary, 
+use hymes_policy::{
     Constraint, Episode, Guidance, GuidanceOptions, GuidedSampler, Objective, Rng, Steps, Term,
-    TermKind, VelocityField,
+    TermKind, VelocityField, Vocabulary,
 };
 use nalgebra::Vector3;
 

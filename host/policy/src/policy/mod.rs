@@ -58,12 +58,11 @@ impl Policy {
         let vocabulary = match &manifest.language {
             Some(l) => {
                 let file = dir.join(&l.vocabulary);
-                let text = std::fs::read_to_string(&file).map_err(|e| {
-                    PolicyError::VocabularyFile {
+                let text =
+                    std::fs::read_to_string(&file).map_err(|e| PolicyError::VocabularyFile {
                         file: file.clone(),
                         message: e.to_string(),
-                    }
-                })?;
+                    })?;
                 Some(
                     Vocabulary::parse(&text)
                         .map_err(|source| PolicyError::Vocabulary { file, source })?,
@@ -73,7 +72,10 @@ impl Policy {
         };
         let encoder = match &manifest.encoder {
             Some(e) => {
-                let mut inputs = vec![Port::f32(&e.input, vec![-1, manifest.observation.dim as i64])];
+                let mut inputs = vec![Port::f32(
+                    &e.input,
+                    vec![-1, manifest.observation.dim as i64],
+                )];
                 if let Some(l) = &manifest.language {
                     inputs.push(Port::i64(&l.input, vec![-1, l.max_tokens as i64]));
                 }

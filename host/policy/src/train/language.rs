@@ -116,7 +116,13 @@ impl Embedding {
     }
 
     /// Adds one example's bag (ids after dropout, 1/n each over the n non-pad ones) to `row`.
-    pub(crate) fn bag(&mut self, ids: &[i64], config: &LanguageConfig, rng: &mut Rng, row: &mut [f32]) {
+    pub(crate) fn bag(
+        &mut self,
+        ids: &[i64],
+        config: &LanguageConfig,
+        rng: &mut Rng,
+        row: &mut [f32],
+    ) {
         let mut kept = Vec::with_capacity(ids.len());
         for &id in ids.iter().filter(|&&id| id != PAD_ID) {
             let number = self.number.get(id as usize).copied().unwrap_or(false);
@@ -220,8 +226,18 @@ pub fn export_encoder(
         node("Cast", &["is_word"], "mask", &[("to", i64::from(FLOAT))]),
         node("Unsqueeze", &["mask", "axis_2"], "mask3", &[]),
         node("Mul", &["embedded", "mask3"], "masked", &[]),
-        node("ReduceSum", &["masked", "axis_1"], "summed", &[("keepdims", 0)]),
-        node("ReduceSum", &["mask", "axis_1"], "count", &[("keepdims", 1)]),
+        node(
+            "ReduceSum",
+            &["masked", "axis_1"],
+            "summed",
+            &[("keepdims", 0)],
+        ),
+        node(
+            "ReduceSum",
+            &["mask", "axis_1"],
+            "count",
+            &[("keepdims", 1)],
+        ),
         node("Max", &["count", "one"], "count1", &[]),
         node("Div", &["summed", "count1"], "pooled", &[]),
         node("Concat", &[OBSERVATION, "pooled"], context, &[("axis", 1)]),

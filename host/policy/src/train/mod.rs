@@ -26,8 +26,8 @@ pub use onnx::export_velocity;
 use crate::field::TimeConvention;
 use crate::normalization::Normalization;
 use crate::policy::{
-    Actions, EncoderGraph, FORMAT, Language, Manifest, Observation, Sampling, Stats,
-    VelocityGraph, sha256_hex,
+    Actions, EncoderGraph, FORMAT, Language, Manifest, Observation, Sampling, Stats, VelocityGraph,
+    sha256_hex,
 };
 use crate::rng::Rng;
 
@@ -157,7 +157,10 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
     let mut language = match &config.language {
         Some(l) => {
             let vocabulary = l.check().map_err(TrainError::Config)?;
-            Some((Embedding::new(vocabulary, l.max_tokens, l.embedding_dim)?, l))
+            Some((
+                Embedding::new(vocabulary, l.max_tokens, l.embedding_dim)?,
+                l,
+            ))
         }
         None => None,
     };
@@ -250,7 +253,12 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
                     Some(ids) if rng.uniform() < l.stage_label_share => ids,
                     _ => task,
                 };
-                embedding.bag(ids, l, &mut rng, &mut bags[i * vocabulary..(i + 1) * vocabulary]);
+                embedding.bag(
+                    ids,
+                    l,
+                    &mut rng,
+                    &mut bags[i * vocabulary..(i + 1) * vocabulary],
+                );
             }
         }
         let mut context = Tensor::from_slice(&ctx, (b, o), &dev)?;

@@ -191,7 +191,10 @@ fn bad_language_sections_name_the_field() {
         "language"
     );
     assert_eq!(
-        invalid_field(&with_language(true, &section("vocab.txt", 8, "observation"))),
+        invalid_field(&with_language(
+            true,
+            &section("vocab.txt", 8, "observation")
+        )),
         "language.input"
     );
 }
