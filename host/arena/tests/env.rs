@@ -66,7 +66,7 @@ fn perceive_episode(task: &Task, seed: u64, steps: u32) -> bool {
         let step = env.step_index();
         let view = env.camera();
         // one visibility function: the camera shows exactly the policy's flagged slots
-        let obs = env.policy_input(&task.instruction);
+        let obs = env.policy_input();
         for item in Item::ALL {
             let at = slots_at + item.slot() * SLOT_DIM;
             let seen = view.in_view.iter().find(|s| s.name == item.name());
@@ -297,5 +297,5 @@ fn the_environment_reports_proprio_and_renders() {
     }
     assert_eq!(env.camera().text, None, "the card is gone");
     assert_eq!(env.hold(), hold, "holding keeps the arm still");
-    assert!(env.policy_input(&task.instruction).len() == hymes_arena::POLICY_OBS_DIM);
+    assert!(env.policy_input().len() == hymes_arena::POLICY_OBS_DIM);
 }

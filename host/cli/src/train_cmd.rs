@@ -306,3 +306,42 @@ fn load_demos(dir: &Path) -> Result<Demos> {
         episodes,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_config_file_reads_and_unknown_keys_are_named() {
+        let text = r#"
+name = "p"
+demos = ["a", "b"]
+[train]
+steps = 7
+[language]
+vocabulary = "arena"
+max_tokens = 24
+embedding_dim = 32
+"#;
+        let file: ConfigFile = toml::from_str(text).expect("parses");
+        assert_eq!(file.demos.len(), 2);
+        assert_eq!(file.train.steps, Some(7));
+        let language = file.language.expect("language").config().expect("arena");
+        assert_eq!(language.stage_label_share, 0.5);
+        assert_eq!(&language.vocabulary[..2], ["<pad>", "<unk>"]);
+        assert!(language.vocabulary.iter().any(|t| t == "microwave"));
+        let err = toml::from_str::<ConfigFile>("[train]\nstep = 7\n").expect_err("typo");
+        assert!(err.to_string().contains("step"), "{err}");
+    }
+
+    #[test]
+    fn every_arena_instruction_fits_the_committed_token_budget() {
+        let policy = hymes_policy::Manifest::load(&hymes_policy::arena_policy_dir())
+            .expect("the committed arena policy");
+        let max = policy.language.expect("conditioned on words").max_tokens;
+        for text in hymes_arena::vocabulary_texts() {
+            let n = hymes_policy::language::words(&text).len();
+            assert!(n <= max, "{text:?} has {n} words, the policy reads {max}");
+        }
+    }
+}

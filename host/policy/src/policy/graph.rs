@@ -21,14 +21,12 @@ pub enum GraphError {
         name: String,
         available: String,
     },
-    #[error(
-        "{file}: {kind} `{name}` must be a {element} tensor of shape {expected}, the graph declares {found}"
-    )]
+    #[error("{file}: {kind} `{name}` must be a {expected}, the graph declares {found}")]
     Signature {
         file: PathBuf,
         kind: &'static str,
         name: String,
-        element: &'static str,
+        /// Element type and shape, e.g. "float32 tensor of shape [-1, 8, 6]".
         expected: String,
         found: String,
     },
@@ -167,8 +165,7 @@ impl Graph {
             file: self.file.clone(),
             kind,
             name: port.name.to_string(),
-            element: port.element.name(),
-            expected: format!("{:?}", port.shape),
+            expected: format!("{} tensor of shape {:?}", port.element.name(), port.shape),
             found,
         };
         match outlet.dtype() {

@@ -120,6 +120,9 @@ fn statistics(rows: impl Iterator<Item = Vec<f64>>, dim: usize) -> Normalization
     }
 }
 
+/// An episode's task-instruction token ids and, per step, its sub-instruction's (if any).
+type Labels = (Vec<i64>, Vec<Option<Vec<i64>>>);
+
 /// Fits a velocity field to `demos`.
 pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError> {
     if config.steps == 0 || config.batch == 0 || config.horizon == 0 || config.sampling_steps == 0 {
@@ -165,7 +168,7 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
         None => None,
     };
     // Token ids of each episode's instruction and of each step's sub-instruction.
-    let labels: Vec<(Vec<i64>, Vec<Option<Vec<i64>>>)> = match &language {
+    let labels: Vec<Labels> = match &language {
         Some((embedding, _)) => demos
             .episodes
             .iter()
