@@ -87,7 +87,7 @@ pub struct Common {
     #[arg(long, default_value_t = hymes_loop::PerceptionConfig::default().noise_m,
           value_parser = parse_noise_m, allow_hyphen_values = true)]
     keypoint_noise: f64,
-    /// Eq. 9's guidance schedule as `lambda0,beta,p_mid` (default: the loop's, 700,15,0.4, chosen
+    /// Eq. 9's guidance schedule as `lambda0,beta,p_mid` (default: the loop's, 700,15,0.7, chosen
     /// on development seeds; see BENCHMARKS.md). For tuning on development seeds.
     #[arg(long, value_parser = parse_guidance, allow_hyphen_values = true)]
     guidance: Option<AdaptiveSchedule>,
@@ -116,7 +116,7 @@ fn parse_noise_m(text: &str) -> Result<f64, String> {
 fn parse_guidance(text: &str) -> Result<AdaptiveSchedule, String> {
     let bad = || {
         format!(
-            "{text:?} is not a guidance schedule: expected lambda0,beta,p_mid (e.g. 700,15,0.4; \
+            "{text:?} is not a guidance schedule: expected lambda0,beta,p_mid (e.g. 700,15,0.7; \
              lambda0 and beta finite and >= 0, p_mid from 0 to 1)"
         )
     };

@@ -60,12 +60,14 @@ impl Default for LoopConfig {
     fn default() -> Self {
         LoopConfig {
             execute_steps: 4,
-            // Measured on the arena policy (host/policy/tests/arena_policy.rs): full strength at
-            // stage entry, halved at 40 % of the residual removed, gone near the target.
+            // Chosen on development seeds with the single arena policy (scripts/sweep-guidance,
+            // seeds 10000.. and 20000..; BENCHMARKS.md): full strength at stage entry, halved at
+            // 70 % of the residual removed. p_mid 0.4 (the earlier choice) and lambda_0 0 both
+            // scored lower on both blocks.
             schedule: AdaptiveSchedule {
                 lambda0: 700.0,
                 beta: 15.0,
-                p_mid: 0.4,
+                p_mid: 0.7,
             },
             options: GuidanceOptions::default(),
             pace: PaceConfig::default(),
