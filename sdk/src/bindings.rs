@@ -1,4 +1,4 @@
-//! Bindings generated from `wit/v0.2.0` for the `program-with-reward` world.
+//! Bindings generated from `wit/v0.3.0` for the `program-with-reward` world.
 //!
 //! Program authors rarely need this module directly: [`crate::export_program!`] wires a
 //! [`crate::Program`] to these exports, and the crate root re-exports the types.
@@ -12,7 +12,7 @@
 )]
 
 wit_bindgen::generate!({
-    path: "../wit/v0.2.0",
+    path: "../wit/v0.3.0",
     world: "memory-program-with-reward",
     pub_export_macro: true,
     export_macro_name: "__export_world",

@@ -1,6 +1,6 @@
 //! What [`crate::export_program!`] runs around a [`Program`]'s functions: the copy of the host's
-//! memory, keypoint names and instruction that `hymes:program@0.2.0` asks a program to keep, and
-//! the conversions between the interface's values and the SDK's.
+//! memory, keypoint names and instruction that `hymes:program@0.3.0` (as 0.2.0) asks a program
+//! to keep, and the conversions between the interface's values and the SDK's.
 
 use std::cell::RefCell;
 

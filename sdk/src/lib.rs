@@ -7,7 +7,7 @@
 //! a sandbox with no files, sockets, clocks or entropy.
 //!
 //! This crate gives a program author:
-//! - the generated bindings of `hymes:program@0.2.0` and their types ([`Stage`], [`Constraint`],
+//! - the generated bindings of `hymes:program@0.3.0` and their types ([`Stage`], [`Constraint`],
 //!   ...), with [`Memory`], [`Observation`] and [`Evidence`] put back together whole (the interface
 //!   sends only what changed; the SDK keeps the rest);
 //! - the [`Program`] trait with sensible defaults and the [`export_program!`] macro;

@@ -1,7 +1,7 @@
 //! The values a program works with. Most are the interface's own types (re-exported at the crate
 //! root); these four are the SDK's: the interface sends keypoint names once and memory only when
-//! it changed (`hymes:program@0.2.0`'s `sync`), and the SDK puts them back together, so a program
-//! reads whole observations and a whole memory.
+//! it changed (`hymes:program@0.3.0`'s `sync`), and the SDK puts them back together, so a
+//! program reads whole observations and a whole memory.
 
 use crate::{Binding, Chunk, Counter, Latch, Proprio, Stage, Vec3, VlmVerdict};
 
@@ -46,6 +46,17 @@ pub struct Evidence {
     pub keypoints: Vec<Keypoint>,
     /// The VLM verdict for this query, when the VLM has answered one.
     pub vlm: Option<VlmVerdict>,
+}
+
+impl Evidence {
+    /// How many control steps before this query the VLM's question was asked, when there is an
+    /// answer: a VLM answers some steps after it is asked, about the frames it had then, so an old
+    /// answer may describe the scene before the arm's last moves.
+    pub fn vlm_age(&self) -> Option<u32> {
+        self.vlm
+            .as_ref()
+            .map(|v| self.step.saturating_sub(v.asked_at))
+    }
 }
 
 /// Which parts of a [`Memory`] an `update` wrote (the host gets only those back).

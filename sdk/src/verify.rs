@@ -183,9 +183,11 @@ mod tests {
         assert!(!judge(&v, &e).done);
         e.vlm = Some(VlmVerdict {
             question: "done?".into(),
+            asked_at: 1,
             done: true,
             confidence: 0.9,
         });
+        assert_eq!(e.vlm_age(), Some(3), "asked at step 1, judged at step 4");
         let j = judge(&v, &e);
         assert!(j.done && !j.proprio);
         e.vlm = None;
@@ -198,6 +200,7 @@ mod tests {
         assert!(own.done && own.proprio);
         e.vlm = Some(VlmVerdict {
             question: "done?".into(),
+            asked_at: 4,
             done: true,
             confidence: 0.2,
         });

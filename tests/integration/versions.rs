@@ -1,10 +1,11 @@
-//! Interface versions side by side: a program written for `hymes:program@0.1.0` still runs, and a
-//! 0.2.0 program, which keeps a copy of the memory and gets only what changed, behaves exactly as
-//! when it is sent everything at every call.
+//! Interface versions side by side: programs written for `hymes:program@0.1.0` and `0.2.0` still
+//! run; a program for the newest (0.3.0, what the SDK builds), which keeps a copy of the memory and
+//! gets only what changed, behaves exactly as when it is sent everything at every call, and sees
+//! when a VLM question was asked.
 
 use hymes_arena::{TaskKind, registry};
 use hymes_loop::{LoopConfig, jobs};
-use hymes_runtime::types::{Constraint, Target, TermKind, Vec3};
+use hymes_runtime::types::{Constraint, Evidence, Target, TermKind, Vec3, VlmVerdict};
 use hymes_runtime::{Limits, Program, ProgramError, Sandbox, Version, smoke};
 use hymes_tests::fixtures;
 
@@ -62,9 +63,88 @@ fn a_program_for_interface_0_1_0_still_runs() {
     );
 }
 
+/// Evidence at `step` with the tool down at the button or up high, and a VLM answer.
+fn pressed_evidence(step: u32, down: bool, vlm: Option<(u32, bool)>) -> Evidence {
+    let mut evidence = smoke::evidence(step);
+    for s in &mut evidence.proprio {
+        s.ee_position = Vec3 {
+            x: 0.2,
+            y: 0.0,
+            z: if down { 0.02 } else { 0.2 },
+        };
+    }
+    evidence.step = step;
+    evidence.vlm = vlm.map(|(asked_at, done)| VlmVerdict {
+        question: "Is it done?".into(),
+        asked_at,
+        done,
+        confidence: 0.9,
+    });
+    evidence
+}
+
+#[test]
+fn a_program_for_interface_0_2_0_still_runs() {
+    let mut p = load("v0-2-0", relaxed()).unwrap();
+    assert_eq!(p.info().interface, version(0, 2));
+    let obs = smoke::observation(0);
+    let first = p.init(smoke::INSTRUCTION, &obs).unwrap().clone();
+    assert_eq!(first.plan.len(), 2);
+    let c = p.select(&obs, smoke::INSTRUCTION).unwrap();
+    assert_eq!(reaches(&c), [&Target::Keypoint("button".into())]);
+
+    // Up high, no VLM answer: not pressed, and the memory stays.
+    let up = p.verify(&pressed_evidence(1, false, None)).unwrap();
+    assert!(!up.done, "{up:?}");
+    assert_eq!(p.update(false, &obs).unwrap(), &first);
+    // The VLM says pressed (the program never sees when it was asked): done by its word.
+    let said = p
+        .verify(&pressed_evidence(2, false, Some((1, true))))
+        .unwrap();
+    assert!(said.done && !said.proprio, "{said:?}");
+    assert_eq!(said.reason, "the VLM says pressed");
+    let next = p.update(true, &obs).unwrap().clone();
+    assert_eq!(next.active, 1);
+    assert_eq!(
+        (next.counters[0].name.as_str(), next.counters[0].value),
+        ("presses", 1)
+    );
+    // Its own copy follows a memory the host sets.
+    let mut back = next.clone();
+    back.active = 0;
+    p.set_memory(back).unwrap();
+    assert!(p.verify(&pressed_evidence(3, true, None)).unwrap().done);
+    let again = p.update(true, &obs).unwrap();
+    assert_eq!(again.active, 1);
+    assert_eq!(again.counters[0].value, 2);
+}
+
+#[test]
+fn a_0_3_0_program_sees_how_old_a_vlm_answer_is() {
+    let mut p = load("vlm-age", relaxed()).unwrap();
+    assert_eq!(p.info().interface, version(0, 3));
+    let obs = smoke::observation(0);
+    p.init(smoke::INSTRUCTION, &obs).unwrap();
+    let fresh = p
+        .verify(&pressed_evidence(20, false, Some((15, true))))
+        .unwrap();
+    assert!(fresh.done, "{fresh:?}");
+    assert_eq!(fresh.reason, "answer 5 steps old");
+    let stale = p
+        .verify(&pressed_evidence(20, false, Some((2, true))))
+        .unwrap();
+    assert!(
+        !stale.done,
+        "an answer about step 2 is no evidence at step 20"
+    );
+    assert_eq!(stale.reason, "answer 18 steps old");
+    let none = p.verify(&pressed_evidence(21, false, None)).unwrap();
+    assert_eq!(none.reason, "no answer");
+}
+
 #[test]
 fn calls_before_init_say_a_memory_is_needed() {
-    for name in ["v0-1-0", "counting"] {
+    for name in ["v0-1-0", "v0-2-0", "counting"] {
         let mut p = load(name, relaxed()).unwrap();
         let obs = smoke::observation(0);
         assert_eq!(
@@ -82,9 +162,9 @@ fn calls_before_init_say_a_memory_is_needed() {
 }
 
 #[test]
-fn a_0_2_0_program_gets_a_memory_set_by_the_host_and_again_after_a_trap() {
+fn a_0_3_0_program_gets_a_memory_set_by_the_host_and_again_after_a_trap() {
     let mut p = load("counting", relaxed()).unwrap();
-    assert_eq!(p.info().interface, version(0, 2));
+    assert_eq!(p.info().interface, version(0, 3));
     let obs = smoke::observation(0);
     let mut memory = p.init(smoke::INSTRUCTION, &obs).unwrap().clone();
     assert!(memory.plan.len() >= 2, "{memory:?}");

@@ -167,7 +167,7 @@ mod tests {
     fn the_documented_example_parses_and_round_trips_through_json() {
         let m = Manifest::from_toml(EXAMPLE).unwrap();
         assert_eq!(m.name, "press-n");
-        assert_eq!(m.interface.to_string(), "0.2.0");
+        assert_eq!(m.interface.to_string(), "0.3.0");
         assert_eq!(m.lineage[0].scores["tsr"], 0.85);
         assert_eq!(Manifest::from_json(&m.to_json()).unwrap(), m);
     }

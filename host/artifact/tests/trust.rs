@@ -147,18 +147,18 @@ fn a_valid_signature_by_an_untrusted_key_is_untrusted() {
 
 #[test]
 fn pack_refuses_a_manifest_with_another_interface_naming_both() {
-    let text = MANIFEST.replace("interface = \"0.2.0\"", "interface = \"0.2.1\"");
+    let text = MANIFEST.replace("interface = \"0.3.0\"", "interface = \"0.3.1\"");
     let manifest = Manifest::from_toml(&text).unwrap();
     let e = pack(&fixtures().bytes("counting"), &manifest).unwrap_err();
     assert_eq!(
         e,
         ArtifactError::InterfaceMismatch {
-            manifest: "0.2.1".into(),
-            component: "0.2.0".into()
+            manifest: "0.3.1".into(),
+            component: "0.3.0".into()
         }
     );
-    assert!(e.to_string().contains("hymes:program@0.2.1"), "{e}");
-    assert!(e.to_string().contains("hymes:program@0.2.0"), "{e}");
+    assert!(e.to_string().contains("hymes:program@0.3.1"), "{e}");
+    assert!(e.to_string().contains("hymes:program@0.3.0"), "{e}");
 }
 
 #[test]
@@ -171,16 +171,16 @@ fn the_trust_path_applies_the_interface_rule_to_a_synthetic_host() {
     };
     // An older supported version runs on a host that also knows a newer one.
     trusting(1)
-        .with_supported(&[v(0, 2), v(0, 3)])
+        .with_supported(&[v(0, 3), v(0, 4)])
         .check(&signed)
         .unwrap();
     let e = refusal(&trusting(1).with_supported(&[v(0, 1)]), &signed).to_string();
     assert!(
-        e.contains("hymes:program@0.2.0, newer than this host's hymes:program@0.1.x"),
+        e.contains("hymes:program@0.3.0, newer than this host's hymes:program@0.1.x"),
         "{e}"
     );
     let e = refusal(&trusting(1).with_supported(&[v(1, 0)]), &signed).to_string();
-    assert!(e.contains("hymes:program@0.2.0, an unknown major"), "{e}");
+    assert!(e.contains("hymes:program@0.3.0, an unknown major"), "{e}");
     assert!(e.contains("hymes:program@1.0.x"), "{e}");
 }
 
@@ -277,9 +277,9 @@ fn custom_section(name: &str, data: &[u8]) -> Vec<u8> {
 #[test]
 fn a_signed_manifest_naming_another_version_than_the_component_exports_is_refused() {
     // `pack` refuses this pairing; an artifact put together by hand and signed must not pass
-    // verification either. The component exports 0.1.0, the manifest says 0.2.0.
+    // verification either. The component exports 0.1.0, the manifest says 0.3.0.
     let manifest = Manifest::from_toml(MANIFEST).unwrap();
-    assert_eq!(manifest.interface.to_string(), "0.2.0");
+    assert_eq!(manifest.interface.to_string(), "0.3.0");
     let mut bytes = fixtures().bytes("v0-1-0");
     bytes.extend(custom_section("hymes:manifest", &manifest.to_json()));
     let signed = sign(&bytes, &key(1)).unwrap();
@@ -287,7 +287,7 @@ fn a_signed_manifest_naming_another_version_than_the_component_exports_is_refuse
         TrustError::Malformed(ArtifactError::InterfaceMismatch {
             manifest,
             component,
-        }) => assert_eq!((manifest.as_str(), component.as_str()), ("0.2.0", "0.1.0")),
+        }) => assert_eq!((manifest.as_str(), component.as_str()), ("0.3.0", "0.1.0")),
         other => panic!("expected an interface mismatch, got {other:?}"),
     }
     // The packed example, whose manifest and exports agree, passes.

@@ -98,7 +98,7 @@ fn keygen_pack_sign_verify_and_check_with_trust() {
         run.stdout
     );
     assert!(
-        run.stdout.contains("interface  hymes:program@0.2.0"),
+        run.stdout.contains("interface  hymes:program@0.3.0"),
         "{}",
         run.stdout
     );
@@ -170,7 +170,7 @@ fn pack_refuses_a_manifest_naming_another_interface() {
     let dir = scratch("wrong-interface");
     let text = std::fs::read_to_string(workspace_root().join("host/artifact/m.example.toml"))
         .unwrap()
-        .replace("interface = \"0.2.0\"", "interface = \"0.1.0\"");
+        .replace("interface = \"0.3.0\"", "interface = \"0.1.0\"");
     let manifest = dir.join("m.toml");
     std::fs::write(&manifest, text).unwrap();
     let out = dir.join("a.wasm");
@@ -186,7 +186,7 @@ fn pack_refuses_a_manifest_naming_another_interface() {
     assert!(
         run.stdout.contains(
             "interface mismatch: the manifest says hymes:program@0.1.0, the component exports \
-             hymes:program@0.2.0"
+             hymes:program@0.3.0"
         ),
         "{}",
         run.stdout
@@ -232,7 +232,7 @@ fn inspect_output_matches_the_golden_file() {
     assert_eq!(run.code, 0);
     let json: serde_json::Value = serde_json::from_str(&run.stdout).unwrap();
     assert_eq!(json["manifest"]["name"], "press-n");
-    assert_eq!(json["component"]["interface"], "0.2.0");
+    assert_eq!(json["component"]["interface"], "0.3.0");
     assert_eq!(json["signatures"][0]["verifies"], true);
     assert!(json["digest"].as_str().unwrap().starts_with("sha256:"));
 }

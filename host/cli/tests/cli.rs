@@ -45,7 +45,7 @@ fn build_then_check_the_example_program() {
     let (code, stdout, _) = check(&wasm);
     assert_eq!(code, 0, "{stdout}");
     assert!(
-        stdout.contains("interface  hymes:program@0.2.0"),
+        stdout.contains("interface  hymes:program@0.3.0"),
         "{stdout}"
     );
     assert!(stdout.contains("plan       3 stages"), "{stdout}");

@@ -105,6 +105,7 @@ fn evidence(step: u32, z: f64, question: Option<&str>) -> Evidence {
         keypoints: obs.keypoints,
         vlm: question.map(|q| VlmVerdict {
             question: q.into(),
+            asked_at: step.saturating_sub(2),
             done: z < 0.01,
             confidence: 1.0,
         }),

@@ -214,6 +214,7 @@ mod tests {
             .unwrap();
         vlm.ask(crate::VlmQuery {
             step: 0,
+            asked_at: 0,
             stage: 0,
             question: "q".into(),
             frames: vec![],

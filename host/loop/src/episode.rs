@@ -87,6 +87,12 @@ struct Judge {
     vlm: Option<Box<dyn Vlm>>,
     /// Recent frames for a VLM that looks at images (up to five).
     frames: VecDeque<Vec<u8>>,
+    /// The active stage and the control step it became active at: an answer belongs to the stage
+    /// active when its question was asked, and only while that visit of the stage lasts.
+    stage: (u32, u32),
+    /// The newest answer for the active stage not yet handed to `verify` (answers arrive at any
+    /// step; queries come every `query_every` steps).
+    verdict: Option<wit::VlmVerdict>,
 }
 
 /// What steers this step's chunk.
@@ -188,6 +194,8 @@ impl Slot {
                 oracle: Pace::new(PaceConfig::default()),
                 vlm,
                 frames: VecDeque::new(),
+                stage: (0, 0),
+                verdict: None,
             },
             steering: Steering {
                 noise: Rng::new(stream_seed(job, "noise")),
@@ -458,8 +466,9 @@ impl Slot {
         });
     }
 
-    /// VLM traffic for the active stage: the answers that arrived, the verdict among them for this
-    /// stage's question, and a new question when one is due.
+    /// VLM traffic for the active stage: the answers that arrived, the verdict for this stage's
+    /// question when a query is due (the newest answer asked during this visit of the stage, with
+    /// the step it was asked at), and a new question when one is due.
     fn vlm_traffic(
         &mut self,
         active: u32,
@@ -474,18 +483,42 @@ impl Slot {
         let Some(vlm) = self.judge.vlm.as_mut() else {
             return (Vec::new(), None, None);
         };
+        if self.judge.stage.0 != active {
+            self.judge.stage = (active, step);
+            self.judge.verdict = None;
+        }
         let answers = vlm.poll(step);
-        let verdict = answers
+        let began = self.judge.stage.1;
+        let fresh = answers
             .iter()
-            .rev()
-            .find(|a| a.stage == active && Some(&a.question) == stage.verify.question.as_ref())
-            .and_then(|a| {
+            .filter(|a| {
+                a.stage == active
+                    && a.asked_step >= began
+                    && Some(&a.question) == stage.verify.question.as_ref()
+            })
+            .filter_map(|a| {
                 a.done.map(|done| wit::VlmVerdict {
                     question: a.question.clone(),
+                    asked_at: a.asked_at,
                     done,
                     confidence: a.confidence,
                 })
-            });
+            })
+            .max_by_key(|v| v.asked_at);
+        if let Some(v) = fresh
+            && self
+                .judge
+                .verdict
+                .as_ref()
+                .is_none_or(|held| held.asked_at <= v.asked_at)
+        {
+            self.judge.verdict = Some(v);
+        }
+        let verdict = if self.judge.pace.due(step) {
+            self.judge.verdict.take()
+        } else {
+            None
+        };
         let mut asked = None;
         if let Some(question) = &stage.verify.question
             && self.judge.pace.due(step)
@@ -510,6 +543,7 @@ impl Slot {
             };
             vlm.ask(VlmQuery {
                 step,
+                asked_at: self.world.env.step_index(),
                 stage: active,
                 question: question.clone(),
                 frames,

@@ -149,6 +149,7 @@ fn answer(
 ) -> VlmAnswer {
     VlmAnswer {
         asked_step: q.step,
+        asked_at: q.asked_at,
         answered_step,
         stage: q.stage,
         question: q.question,

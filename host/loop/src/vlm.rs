@@ -13,6 +13,9 @@ use rand_chacha::ChaCha8Rng;
 pub struct VlmQuery {
     /// Control step at which it was asked.
     pub step: u32,
+    /// The environment's step then (what a program knows as `observation.step`): the answer's
+    /// `asked_at`, handed to programs with the verdict.
+    pub asked_at: u32,
     /// Plan index of the stage it is about.
     pub stage: u32,
     /// The stage's question, e.g. "Is the butter on plate 2?".
@@ -28,8 +31,11 @@ pub struct VlmQuery {
 /// An answer, delivered at some step after the query.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct VlmAnswer {
-    /// The step the question was asked at: the answer describes the frames of that step.
+    /// The control step the question was asked at: the answer describes the frames of that step.
     pub asked_step: u32,
+    /// The environment's step then (the query's `asked_at`); 0 in traces older than format 3.
+    #[serde(default)]
+    pub asked_at: u32,
     pub answered_step: u32,
     pub stage: u32,
     pub question: String,
@@ -228,6 +234,7 @@ impl Vlm for SimulatedVlm {
         };
         self.pending.push(VlmAnswer {
             asked_step: query.step,
+            asked_at: query.asked_at,
             answered_step: query.step.saturating_add(model.latency_steps),
             stage: query.stage,
             question: query.question,
@@ -254,6 +261,7 @@ mod tests {
     fn query(step: u32, truth: VlmTruth) -> VlmQuery {
         VlmQuery {
             step,
+            asked_at: step * 4,
             stage: 0,
             question: "done?".into(),
             frames: vec![],
@@ -298,6 +306,7 @@ mod tests {
         let answers = vlm.poll(13);
         assert_eq!(answers.len(), 1);
         assert_eq!((answers[0].asked_step, answers[0].answered_step), (10, 13));
+        assert_eq!(answers[0].asked_at, 40, "the environment's step when asked");
         assert_eq!(answers[0].done, Some(true));
         assert!(answers[0].confidence >= 0.7);
         assert!(vlm.poll(20).is_empty());

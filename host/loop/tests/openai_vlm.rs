@@ -77,6 +77,7 @@ fn config(url: &str) -> OpenAiConfig {
 fn query(step: u32) -> VlmQuery {
     VlmQuery {
         step,
+        asked_at: step * 4,
         stage: 2,
         question: "Is the butter on plate 2?".into(),
         frames: vec![vec![0x89, b'P', b'N', b'G'], vec![1, 2, 3]],
@@ -118,6 +119,10 @@ fn a_good_answer_arrives_and_the_request_is_well_formed() {
     );
     let a = wait(&mut vlm);
     assert_eq!((a.asked_step, a.stage, a.done), (7, 2, Some(true)));
+    assert_eq!(
+        a.asked_at, 28,
+        "the environment step travels with the answer"
+    );
     let body: serde_json::Value = serde_json::from_str(&requests.recv().unwrap().1).unwrap();
     assert_eq!(body["temperature"], 0);
     assert_eq!(body["response_format"]["type"], "json_schema");

@@ -1,14 +1,17 @@
 //! The loop runs any world behind the seams, not only the arena: a toy simulator (a cup that
 //! comes into view at step 6, a goal the scorer alone decides) driven end to end; and the oracle
-//! judge moves a program on exactly when the toy's scorer says.
+//! judge moves a program on exactly when the toy's scorer says; and a VLM answer reaches the
+//! program with the step it was asked at, only while the stage it was asked about lasts, even when
+//! it arrives between two completion queries.
 
 use std::cell::RefCell;
 use std::rc::Rc;
 
 use hymes_loop::record::Mode;
 use hymes_loop::{
-    ActionSpace, Actor, CameraView, EnvError, Environment, Finished, LoopConfig, RunSetup, Scorer,
-    Simulator, SimulatorEpisode, StageJudge, TaskSpec, VlmTruth, jobs, run,
+    ActionSpace, Actor, CameraView, EnvError, Environment, Finished, LoopConfig, PaceConfig,
+    RunSetup, Scorer, Simulator, SimulatorEpisode, StageJudge, TaskSpec, VlmBackend, VlmErrorModel,
+    VlmTruth, jobs, run,
 };
 use hymes_runtime::{Limits, Program, Sandbox};
 
@@ -31,7 +34,12 @@ struct Toy {
     joints: [f64; 6],
     /// The `toy-stages` task.
     stages: bool,
+    /// The `toy-vlm` task: a camera can see that the stage is done from step `VLM_DONE_AT`.
+    vlm: bool,
 }
+
+/// `toy-vlm`: the VLM sees "done" from this step on.
+const VLM_DONE_AT: u32 = 30;
 
 struct ToyEnv(Rc<RefCell<Toy>>);
 struct ToyScorer(Rc<RefCell<Toy>>);
@@ -114,7 +122,14 @@ impl Scorer for ToyScorer {
         t.step >= if t.stages { STAGES_GOAL_AT } else { GOAL_AT }
     }
     fn vlm_truth(&self, _stage: &str) -> VlmTruth {
-        VlmTruth::Unknown
+        let t = self.0.borrow();
+        if t.vlm {
+            VlmTruth::Visible {
+                done: t.step >= VLM_DONE_AT,
+            }
+        } else {
+            VlmTruth::Unknown
+        }
     }
     fn expert(&mut self, rows: usize) -> Option<Vec<f64>> {
         let hold = self.0.borrow().joints;
@@ -126,11 +141,12 @@ struct ToySimulator;
 
 impl Simulator for ToySimulator {
     fn episode(&self, task: &TaskSpec, _seed: u64) -> Result<SimulatorEpisode, EnvError> {
-        if task.id != "toy" && task.id != "toy-stages" {
+        if !["toy", "toy-stages", "toy-vlm"].contains(&task.id.as_str()) {
             return Err(EnvError::UnknownTask(task.id.clone()));
         }
         let toy = Rc::new(RefCell::new(Toy {
             stages: task.id == "toy-stages",
+            vlm: task.id == "toy-vlm",
             ..Toy::default()
         }));
         Ok(SimulatorEpisode {
@@ -300,4 +316,92 @@ fn under_the_oracle_the_same_program_follows_the_scorer() {
             .iter()
             .all(|s| s.truth.len() == 2 && s.truth_now.len() == 2)
     );
+}
+
+/// The 0.2.0 fixture (two presses, each done when the VLM says so; the toy's tool never gets down
+/// to its rule) on `toy-vlm`, queried every 4 control steps, asking every 2, the VLM answering
+/// right after 3: every answer arrives between two queries.
+#[test]
+fn a_vlm_answer_reaches_the_next_query_with_its_step_and_only_for_its_stage() {
+    let bytes = hymes_tests::fixtures().bytes("v0-2-0");
+    let program: Program = Sandbox::new(Limits::default())
+        .and_then(|s| s.load(&bytes))
+        .expect("the v0-2-0 fixture loads");
+    let config = LoopConfig {
+        record_steps: true,
+        pace: PaceConfig {
+            query_every: 4,
+            ..PaceConfig::default()
+        },
+        vlm_every: 2,
+        vlm: VlmBackend::Simulated(VlmErrorModel {
+            false_positive: 0.0,
+            false_negative: 0.0,
+            latency_steps: 3,
+            ..VlmErrorModel::default()
+        }),
+        ..LoopConfig::default()
+    };
+    let policy_dir = hymes_policy::arena_policy_dir();
+    let setup = RunSetup {
+        simulator: &ToySimulator,
+        policy_dir: &policy_dir,
+        program: Some(&program),
+        mode: Mode::Hymes,
+        actor: Actor::Expert,
+        config: &config,
+    };
+    let mut finished = Vec::new();
+    run(setup, &jobs(&[toy("toy-vlm")], Some(1), 0), |f| {
+        finished.push(f.clone())
+    })
+    .expect("runs");
+    let f = &finished[0];
+    let queries: Vec<_> = f.steps.iter().filter_map(|s| s.query.as_ref()).collect();
+    let verdicts: Vec<_> = queries
+        .iter()
+        .filter_map(|q| q.evidence.vlm.as_ref().map(|v| (q.evidence.step, v)))
+        .collect();
+    assert!(
+        verdicts.len() * 2 >= queries.len(),
+        "answers arriving between queries wait for the next one: {} of {} queries had one",
+        verdicts.len(),
+        queries.len()
+    );
+    // Asked 3 control steps (12 environment steps) before it arrived, one step before the query.
+    for (step, v) in &verdicts {
+        assert_eq!(
+            step - v.asked_at,
+            16,
+            "query at {step}, asked at {}",
+            v.asked_at
+        );
+        assert_eq!(v.done, v.asked_at >= VLM_DONE_AT, "{v:?}");
+    }
+    // Both presses move on by the VLM's word, each on an answer asked while it was active.
+    assert_eq!(
+        f.outcome.transitions.len(),
+        2,
+        "{:?}",
+        f.outcome.transitions
+    );
+    let second_began = f
+        .steps
+        .iter()
+        .find(|s| s.memory.as_ref().is_some_and(|m| m.active == 1))
+        .map(|s| s.arena_step)
+        .expect("press 2 becomes active");
+    for s in &f.steps {
+        if let (Some(m), Some(q)) = (&s.memory, &s.query)
+            && m.active == 1
+            && let Some(v) = &q.evidence.vlm
+        {
+            assert!(
+                v.asked_at >= second_began,
+                "press 2 judged on an answer asked at {} during press 1 (press 2 began at {})",
+                v.asked_at,
+                second_began
+            );
+        }
+    }
 }

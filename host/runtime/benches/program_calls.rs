@@ -133,7 +133,7 @@ fn bench(c: &mut Criterion) {
     let (memory, obs, evidence) = (memory(), observation(), evidence());
     let instruction = "press the button eight times";
     eprintln!(
-        "interface hymes:program@{} (0.1.0 sends the whole memory every call, 0.2.0 what changed)",
+        "interface hymes:program@{} (0.1.0 sends the whole memory every call, 0.2.0 and newer what changed)",
         program.info().interface
     );
 

@@ -61,12 +61,13 @@ impl<T: Footprint> Footprint for (T,) {
     }
 }
 
-/// The same shapes in every version: one set of impls per version's types.
+/// The host's types (every version's values are converted to them inside the call, before they
+/// are charged and checked).
 macro_rules! footprints {
     ($($version:ident),*) => {$(
         mod $version {
             use super::Footprint;
-            use crate::bindings::$version::hymes::program::types::{
+            use crate::types::{
                 Binding, Constraint, Counter, Judgment, Latch, Memory, ProprioCheck, RewardValue,
                 Stage, Target, Term, TermKind, Value, Vec3,
             };
@@ -182,9 +183,18 @@ macro_rules! footprints {
     )*};
 }
 
-footprints!(v0_1_0, v0_2_0);
+footprints!(host);
 
-impl Footprint for crate::bindings::v0_2_0::hymes::program::types::MemoryPatch {
+impl Footprint for crate::versions::Next {
+    fn owned(&self) -> usize {
+        match self {
+            crate::versions::Next::Whole(m) => m.owned(),
+            crate::versions::Next::Patch(p) => p.owned(),
+        }
+    }
+}
+
+impl Footprint for crate::types::MemoryPatch {
     fn owned(&self) -> usize {
         [
             self.plan.owned(),

@@ -2,8 +2,6 @@
 
 use wasmtime::ResourceLimiter;
 
-use crate::bindings::{v0_1_0, v0_2_0};
-
 /// Most core instances, tables and memories a component may create (a Rust program needs a few).
 const MAX_INSTANCES: usize = 64;
 const MAX_TABLES: usize = 64;
@@ -188,25 +186,6 @@ impl GuestState {
         self.logs.push(LogLine { level, message });
     }
 }
-
-/// Each supported version's log level, as the host keeps it.
-macro_rules! levels {
-    ($($version:ident),*) => {$(
-        impl From<$version::hymes::program::host::Level> for LogLevel {
-            fn from(level: $version::hymes::program::host::Level) -> Self {
-                use $version::hymes::program::host::Level;
-                match level {
-                    Level::Debug => LogLevel::Debug,
-                    Level::Info => LogLevel::Info,
-                    Level::Warn => LogLevel::Warn,
-                    Level::Error => LogLevel::Error,
-                }
-            }
-        }
-    )*};
-}
-
-levels!(v0_1_0, v0_2_0);
 
 #[cfg(test)]
 mod tests {

@@ -19,11 +19,10 @@
 //! ```
 //!
 //! Memory lives on the host ([`Program::memory`]): `init` sets it, `update` replaces it, and each
-//! call hands the guest what it needs of it (interface 0.1.0: all of it, every call; 0.2.0: what
-//! changed since the guest last saw it). A trap loses nothing: the next call (on a fresh store)
+//! call hands the guest what it needs of it (interface 0.1.0: all of it, every call; 0.2.0 and
+//! newer: what changed since the guest last saw it). A trap loses nothing: the next call (on a fresh store)
 //! sends everything again and carries on.
 
-mod bindings;
 mod error;
 mod footprint;
 mod guest_state;
@@ -33,7 +32,9 @@ mod program;
 mod sandbox;
 pub mod smoke;
 mod text;
+pub mod types;
 mod validate;
+mod versions;
 
 pub use error::ProgramError;
 pub use guest_state::{LogLevel, LogLine};
@@ -44,11 +45,6 @@ pub use limits::{LOG_FUEL_PER_BYTE, Limits, RANDOM_FUEL_PER_BYTE, RESULT_FUEL_PE
 pub use program::{CallStats, EpisodeUse, Program};
 pub use sandbox::Sandbox;
 pub use validate::{MAX_MAGNITUDE, MAX_POSITION_M, MAX_RADIUS_M, MAX_VOTE_WINDOW, MAX_WEIGHT};
-
-/// The interface types of the newest supported version, as the host uses them.
-pub mod types {
-    pub use crate::bindings::v0_1_0::hymes::program::types::*;
-}
 
 /// A panic hook in the SDK logs the panic message with this prefix at error level; the host reads
 /// it back into [`ProgramError::Panic`].

@@ -3,8 +3,9 @@
 //! The program holds the episode's memory s_t on the host side ([`Program::memory`]): `init` sets
 //! it, `update` replaces it, every call hands it to the guest in the form its interface version
 //! wants. A 0.1.0 program gets the whole memory, instruction and keypoint names at every call and
-//! returns the whole memory from `update`; a 0.2.0 program keeps a copy of what it was last given
-//! and gets only what changed (`sync`), and `update` returns a patch.
+//! returns the whole memory from `update`; a 0.2.0 or 0.3.0 program keeps a copy of what it was
+//! last given and gets only what changed (`sync`), and `update` returns a patch. Each version's
+//! calls live in its module of `crate::versions`; this file speaks only the host's types.
 //!
 //! Each call resets the fuel budget and the epoch deadline, runs, then classifies a trap into a
 //! [`ProgramError`] and checks the output ([`crate::validate`]). A trap poisons a wasmtime store,
@@ -15,17 +16,17 @@
 use wasmtime::component::{Component, ComponentExportIndex, Instance, TypedFunc};
 use wasmtime::{Engine, Store, Trap};
 
-use crate::bindings::v0_1_0::hymes::program::types::{
-    Constraint, Evidence, Judgment, Keypoint, Memory, Observation, RewardValue, Trajectory,
-};
-use crate::bindings::v0_2_0::hymes::program::types as v2;
-use crate::bindings::{Conv, v0_1_0, v0_2_0};
 use crate::footprint::Footprint;
 use crate::guest_state::{GuestState, LogLine};
 use crate::interface::{PACKAGE, ProgramInfo};
 use crate::limits::RESULT_FUEL_PER_BYTE;
 use crate::sandbox::{EPOCH_TICK, one_line};
+use crate::types::{
+    Constraint, Evidence, Judgment, Keypoint, Memory, MemoryPatch, Observation, RewardValue,
+    Trajectory,
+};
 use crate::validate::Check;
+use crate::versions::{Guest, Held, Link, Next, Sync};
 use crate::{Limits, ProgramError};
 
 // The reward function has the same shape in every version; the typed function checks shapes.
@@ -46,52 +47,8 @@ pub struct CallStats {
     pub logs_dropped: usize,
 }
 
-/// The pre-instantiated component, by interface version.
-#[derive(Clone)]
-enum Pre {
-    V1(v0_1_0::MemoryProgramPre<GuestState>),
-    V2(v0_2_0::MemoryProgramPre<GuestState>),
-}
-
-impl Pre {
-    fn instance_pre(&self) -> &wasmtime::component::InstancePre<GuestState> {
-        match self {
-            Pre::V1(p) => p.instance_pre(),
-            Pre::V2(p) => p.instance_pre(),
-        }
-    }
-}
-
-/// The interface version a program speaks, as the calls care about it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Wire {
-    V1,
-    V2,
-}
-
-enum Bindings {
-    V1(v0_1_0::MemoryProgram),
-    V2(v0_2_0::MemoryProgram),
-}
-
-impl Bindings {
-    fn v1(&self) -> wasmtime::Result<&v0_1_0::MemoryProgram> {
-        match self {
-            Bindings::V1(b) => Ok(b),
-            Bindings::V2(_) => Err(wasmtime::format_err!("0.2.0 bindings for a 0.1.0 call")),
-        }
-    }
-
-    fn v2(&self) -> wasmtime::Result<&v0_2_0::MemoryProgram> {
-        match self {
-            Bindings::V2(b) => Ok(b),
-            Bindings::V1(_) => Err(wasmtime::format_err!("0.1.0 bindings for a 0.2.0 call")),
-        }
-    }
-}
-
-/// What a 0.2.0 instance holds from the host: the memory (when `memory` is true, the host's
-/// current one), the keypoint names and the instruction it was last sent.
+/// What an instance holds from the host (0.2.0 and newer keep it): the memory (when `memory` is
+/// true, the host's current one), the keypoint names and the instruction it was last sent.
 #[derive(Debug, Default)]
 struct Synced {
     memory: bool,
@@ -101,7 +58,7 @@ struct Synced {
 
 struct Live {
     store: Store<GuestState>,
-    bindings: Bindings,
+    guest: Box<dyn Guest>,
     reward: Option<RewardFunc>,
     synced: Synced,
 }
@@ -117,7 +74,7 @@ fn same_names(names: Option<&[String]>, keypoints: &[Keypoint]) -> bool {
 /// one episode at a time (load it once per worker to run episodes in parallel).
 pub struct Program {
     engine: Engine,
-    pre: Pre,
+    link: std::sync::Arc<dyn Link>,
     reward_index: Option<ComponentExportIndex>,
     info: ProgramInfo,
     limits: Limits,
@@ -166,16 +123,12 @@ impl Program {
             ),
             supported: crate::interface::supported_list(),
         };
-        let pre = match (info.interface.major, info.interface.minor) {
-            (0, 1) => Pre::V1(v0_1_0::MemoryProgramPre::new(pre).map_err(mismatch)?),
-            (0, 2) => Pre::V2(v0_2_0::MemoryProgramPre::new(pre).map_err(mismatch)?),
-            _ => {
-                return Err(ProgramError::InterfaceMismatch {
-                    found: format!("{PACKAGE}@{}", info.interface),
-                    supported: crate::interface::supported_list(),
-                });
-            }
-        };
+        let link = crate::versions::link(info.interface, pre)
+            .ok_or_else(|| ProgramError::InterfaceMismatch {
+                found: format!("{PACKAGE}@{}", info.interface),
+                supported: crate::interface::supported_list(),
+            })?
+            .map_err(mismatch)?;
         let reward_index = if info.has_reward {
             let iface = component.get_export_index(
                 None,
@@ -187,7 +140,7 @@ impl Program {
         };
         Ok(Program {
             engine,
-            pre,
+            link,
             reward_index,
             info,
             limits,
@@ -204,7 +157,7 @@ impl Program {
     pub fn instance(&self) -> Program {
         Program {
             engine: self.engine.clone(),
-            pre: self.pre.clone(),
+            link: self.link.clone(),
             reward_index: self.reward_index,
             info: self.info.clone(),
             limits: self.limits.clone(),
@@ -236,13 +189,6 @@ impl Program {
         &self.last
     }
 
-    fn wire(&self) -> Wire {
-        match self.pre {
-            Pre::V1(_) => Wire::V1,
-            Pre::V2(_) => Wire::V2,
-        }
-    }
-
     /// The memory s_t the next call works on: set by [`Program::init`] and
     /// [`Program::set_memory`], replaced by [`Program::update`].
     pub fn memory(&self) -> Option<&Memory> {
@@ -272,22 +218,7 @@ impl Program {
             .iter()
             .map(|k| k.name.clone())
             .collect();
-        let out = match self.wire() {
-            Wire::V1 => self.call(F, |b, s| {
-                b.v1()?
-                    .hymes_program_program()
-                    .call_init(s, instruction, observation)
-            })?,
-            Wire::V2 => {
-                let obs = crate::bindings::observation(observation);
-                self.call(F, |b, s| {
-                    Ok(b.v2()?
-                        .hymes_program_program()
-                        .call_init(s, instruction, &names, &obs)?
-                        .map(Conv::conv))
-                })?
-            }
-        };
+        let out = self.call(F, |g, s| g.init(s, instruction, &names, observation))?;
         let result = out
             .map_err(|message| self.refused(F, &message))
             .and_then(|memory| {
@@ -347,27 +278,16 @@ impl Program {
         instruction: &str,
     ) -> Result<Constraint, ProgramError> {
         const F: &str = "select";
-        let out = match self.wire() {
-            Wire::V1 => self.call(F, |b, s| {
-                b.v1()?
-                    .hymes_program_program()
-                    .call_select(s, memory, observation, instruction)
-            })?,
-            Wire::V2 => {
-                let sync = self.sync(F, memory, &observation.keypoints, Some(instruction))?;
-                let obs = crate::bindings::observation(observation);
-                let out = self.call(F, |b, s| {
-                    Ok(b.v2()?
-                        .hymes_program_program()
-                        .call_select(s, &sync, &obs)?
-                        .map(Conv::conv))
-                })?;
-                if out.is_ok() {
-                    self.synced(sync);
-                }
-                out
-            }
+        let sync = self.sync(F, memory, &observation.keypoints, Some(instruction))?;
+        let held = Held {
+            memory,
+            instruction,
+            sync: &sync,
         };
+        let out = self.call(F, |g, s| g.select(s, &held, observation))?;
+        if out.is_ok() {
+            self.synced(sync);
+        }
         out.map_err(|message| self.refused(F, &message))
     }
 
@@ -393,27 +313,16 @@ impl Program {
         evidence: &Evidence,
     ) -> Result<Judgment, ProgramError> {
         const F: &str = "verify";
-        let out = match self.wire() {
-            Wire::V1 => self.call(F, |b, s| {
-                b.v1()?
-                    .hymes_program_program()
-                    .call_verify(s, memory, evidence)
-            })?,
-            Wire::V2 => {
-                let sync = self.sync(F, memory, &evidence.keypoints, None)?;
-                let wire = crate::bindings::evidence(evidence);
-                let out = self.call(F, |b, s| {
-                    Ok(b.v2()?
-                        .hymes_program_program()
-                        .call_verify(s, &sync, &wire)?
-                        .map(Conv::conv))
-                })?;
-                if out.is_ok() {
-                    self.synced(sync);
-                }
-                out
-            }
+        let sync = self.sync(F, memory, &evidence.keypoints, None)?;
+        let held = Held {
+            memory,
+            instruction: "",
+            sync: &sync,
         };
+        let out = self.call(F, |g, s| g.verify(s, &held, evidence))?;
+        if out.is_ok() {
+            self.synced(sync);
+        }
         out.map_err(|message| self.refused(F, &message))
     }
 
@@ -447,48 +356,41 @@ impl Program {
         const F: &str = "update";
         let max_error_bytes = self.limits.max_error_bytes;
         let refused = |message: String| refused(F, &message, max_error_bytes);
-        match self.wire() {
-            Wire::V1 => {
-                let next = self
-                    .call(F, |b, s| {
-                        b.v1()?
-                            .hymes_program_program()
-                            .call_update(s, memory, event, observation)
-                    })?
-                    .map_err(refused)?;
-                Check::new(F, &self.limits).memory(&next)?;
+        let sync = self.sync(F, memory, &observation.keypoints, None)?;
+        let held = Held {
+            memory,
+            instruction: "",
+            sync: &sync,
+        };
+        let next = self
+            .call(F, |g, s| g.update(s, &held, event, observation))?
+            .map_err(refused)?;
+        let check = Check::new(F, &self.limits);
+        match next {
+            Next::Whole(next) => {
+                check.memory(&next)?;
                 *memory = next;
             }
-            Wire::V2 => {
-                let sync = self.sync(F, memory, &observation.keypoints, None)?;
-                let obs = crate::bindings::observation(observation);
-                let patch = self
-                    .call(F, |b, s| {
-                        b.v2()?
-                            .hymes_program_program()
-                            .call_update(s, &sync, event, &obs)
-                    })?
-                    .map_err(refused)?;
-                apply_patch(&Check::new(F, &self.limits), memory, patch)?;
-                self.synced(sync);
-            }
+            Next::Patch(patch) => apply_patch(&check, memory, patch)?,
         }
+        self.synced(sync);
         Ok(())
     }
 
-    /// What a 0.2.0 call must send so that the instance holds `memory`, the names of `keypoints`
-    /// and `instruction` (when given). Starts the instance when there is none.
+    /// What a call must send so that the instance holds `memory`, the names of `keypoints` and
+    /// `instruction` (when given); 0.1.0 sends everything anyway and ignores it. Starts the
+    /// instance when there is none.
     fn sync(
         &mut self,
         function: &'static str,
         memory: &Memory,
         keypoints: &[Keypoint],
         instruction: Option<&str>,
-    ) -> Result<v2::Sync, ProgramError> {
+    ) -> Result<Sync, ProgramError> {
         let live = self.live_for(function)?;
         let held = &live.synced;
-        Ok(v2::Sync {
-            memory: (!held.memory).then(|| memory.clone().conv()),
+        Ok(Sync {
+            memory: (!held.memory).then(|| memory.clone()),
             names: (!same_names(held.names.as_deref(), keypoints))
                 .then(|| keypoints.iter().map(|k| k.name.clone()).collect()),
             instruction: instruction
@@ -497,8 +399,8 @@ impl Program {
         })
     }
 
-    /// A 0.2.0 call succeeded: the instance now holds the current memory and what `sync` sent.
-    fn synced(&mut self, sync: v2::Sync) {
+    /// A call succeeded: the instance now holds the current memory and what `sync` sent.
+    fn synced(&mut self, sync: Sync) {
         if let Some(live) = self.live.as_mut() {
             live.synced.memory = true;
             if sync.names.is_some() {
@@ -561,9 +463,9 @@ impl Program {
     fn call<R: Footprint>(
         &mut self,
         function: &'static str,
-        f: impl FnOnce(&Bindings, &mut Store<GuestState>) -> wasmtime::Result<R>,
+        f: impl FnOnce(&dyn Guest, &mut Store<GuestState>) -> wasmtime::Result<R>,
     ) -> Result<R, ProgramError> {
-        self.call_live(function, |live| f(&live.bindings, &mut live.store))
+        self.call_live(function, |live| f(live.guest.as_ref(), &mut live.store))
     }
 
     /// The live instance; a fresh one when there is none (or every call, with
@@ -741,15 +643,11 @@ impl Program {
         if let Err(e) = store.set_fuel(budget.fuel) {
             return Err(fail(&mut store, e));
         }
-        let instance: Instance = match self.pre.instance_pre().instantiate(&mut store) {
+        let instance: Instance = match self.link.instance_pre().instantiate(&mut store) {
             Ok(i) => i,
             Err(e) => return Err(fail(&mut store, e)),
         };
-        let bindings = match &self.pre {
-            Pre::V1(_) => v0_1_0::MemoryProgram::new(&mut store, &instance).map(Bindings::V1),
-            Pre::V2(_) => v0_2_0::MemoryProgram::new(&mut store, &instance).map(Bindings::V2),
-        };
-        let bindings = match bindings {
+        let guest = match self.link.bind(&mut store, &instance) {
             Ok(b) => b,
             Err(e) => return Err(fail(&mut store, e)),
         };
@@ -762,7 +660,7 @@ impl Program {
         };
         Ok(Live {
             store,
-            bindings,
+            guest,
             reward,
             synced: Synced::default(),
         })
@@ -777,24 +675,24 @@ fn refused(function: &'static str, message: &str, max_bytes: usize) -> ProgramEr
     }
 }
 
-/// Apply a 0.2.0 `update`'s patch to `memory` once every part of it passed its checks; on an error
+/// Apply an `update`'s patch to `memory` once every part of it passed its checks; on an error
 /// `memory` is unchanged.
 fn apply_patch(
     check: &Check<'_>,
     memory: &mut Memory,
-    patch: v2::MemoryPatch,
+    patch: MemoryPatch,
 ) -> Result<(), ProgramError> {
-    let plan: Option<Vec<_>> = patch.plan.conv();
-    let bindings: Option<Vec<_>> = patch.bindings.conv();
-    let counters: Option<Vec<_>> = patch.counters.conv();
-    let latches: Option<Vec<_>> = patch.latches.conv();
+    let MemoryPatch {
+        active,
+        plan,
+        bindings,
+        counters,
+        latches,
+    } = patch;
     if let Some(plan) = &plan {
         check.plan(plan)?;
     }
-    check.active(
-        patch.active,
-        plan.as_ref().map_or(memory.plan.len(), Vec::len),
-    )?;
+    check.active(active, plan.as_ref().map_or(memory.plan.len(), Vec::len))?;
     if let Some(bindings) = &bindings {
         check.bindings(bindings)?;
     }
@@ -820,7 +718,7 @@ fn apply_patch(
     .into_iter()
     .fold(std::mem::size_of::<Memory>(), usize::saturating_add);
     check.total("memory", total)?;
-    memory.active = patch.active;
+    memory.active = active;
     if let Some(plan) = plan {
         memory.plan = plan;
     }

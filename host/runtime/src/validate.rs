@@ -13,11 +13,11 @@
 //! | weights (terms, program reward)                        | 0 ..= [`MAX_WEIGHT`]    |
 //! | gripper thresholds, reward params, value and gradients  | within +-[`MAX_MAGNITUDE`] |
 
-use crate::bindings::v0_1_0::hymes::program::types::{
+use crate::footprint::Footprint;
+use crate::types::{
     Binding, Constraint, Counter, Keypoint, Latch, Memory, ProprioCheck, RewardValue, Stage, Steps,
     Target, TermKind, Value, Vec3,
 };
-use crate::footprint::Footprint;
 use crate::{Limits, ProgramError};
 
 /// Up to this many names, [`Check::unique`] compares pairs.

@@ -139,6 +139,7 @@ fn a_program_that_never_advances_differs_at_the_first_recorded_event() {
         if let Some(q) = s.query.as_mut() {
             q.evidence.vlm = Some(VlmVerdict {
                 question: QUESTION.into(),
+                asked_at: q.evidence.step,
                 done: true,
                 confidence: 1.0,
             });

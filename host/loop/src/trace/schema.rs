@@ -435,6 +435,7 @@ fn query_schema() -> Value {
                         "type": ["object", "null"],
                         "properties": {
                             "question": { "type": "string" },
+                            "asked_at": integer(),
                             "done": { "type": "boolean" },
                             "confidence": number()
                         }

@@ -148,6 +148,7 @@ pub(crate) fn evidence(step: u32, ee_z: f64, vlm: Option<(&str, bool)>) -> Evide
         keypoints: obs.keypoints,
         vlm: vlm.map(|(question, done)| VlmVerdict {
             question: question.into(),
+            asked_at: step.saturating_sub(1),
             done,
             confidence: 1.0,
         }),
@@ -181,6 +182,7 @@ pub(crate) fn step(control_step: u32, before: &Memory, after: &Memory, ee_z: f64
             vlm_asked: Some("Is the button pressed down right now?".into()),
             vlm_answers: vec![VlmAnswer {
                 asked_step: control_step,
+                asked_at: control_step * 4,
                 answered_step: control_step + 10,
                 stage: before.active,
                 question: "Is the button pressed down right now?".into(),

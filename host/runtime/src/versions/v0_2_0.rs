@@ -1,0 +1,103 @@
+//! `hymes:program@0.2.0`, world `memory-program`: the instance keeps the memory, keypoint names
+//! and instruction it was last sent, and the host sends what changed (`sync`); keypoints travel
+//! without their names; `update` returns a patch.
+
+use wasmtime::Store;
+
+use super::{Answer, Conv, Guest, Held, Next};
+use crate::guest_state::GuestState;
+use crate::types::{self as host, Constraint, Evidence, Judgment, Memory, Observation};
+
+wasmtime::component::bindgen!({
+    path: "../../wit/v0.2.0",
+    world: "memory-program",
+    additional_derives: [PartialEq],
+});
+
+use hymes::program::types as wire;
+
+super::linked!();
+super::sightings!();
+super::conv::shared!(wire <-> host);
+
+/// A VLM answer without the step it was asked at (0.3.0 added it).
+fn verdict(v: &host::VlmVerdict) -> wire::VlmVerdict {
+    v.clone().conv()
+}
+
+fn sync(s: &super::Sync) -> wire::Sync {
+    wire::Sync {
+        memory: s.memory.clone().conv(),
+        names: s.names.clone(),
+        instruction: s.instruction.clone(),
+    }
+}
+
+impl Conv<host::MemoryPatch> for wire::MemoryPatch {
+    fn conv(self) -> host::MemoryPatch {
+        host::MemoryPatch {
+            active: self.active,
+            plan: self.plan.conv(),
+            bindings: self.bindings.conv(),
+            counters: self.counters.conv(),
+            latches: self.latches.conv(),
+        }
+    }
+}
+
+impl Guest for MemoryProgram {
+    fn init(
+        &self,
+        store: &mut Store<GuestState>,
+        instruction: &str,
+        names: &[String],
+        observation: &Observation,
+    ) -> Answer<Memory> {
+        Ok(self
+            .hymes_program_program()
+            .call_init(store, instruction, names, &wire_observation(observation))?
+            .map(Conv::conv))
+    }
+
+    fn select(
+        &self,
+        store: &mut Store<GuestState>,
+        held: &Held<'_>,
+        observation: &Observation,
+    ) -> Answer<Constraint> {
+        Ok(self
+            .hymes_program_program()
+            .call_select(store, &sync(held.sync), &wire_observation(observation))?
+            .map(Conv::conv))
+    }
+
+    fn verify(
+        &self,
+        store: &mut Store<GuestState>,
+        held: &Held<'_>,
+        evidence: &Evidence,
+    ) -> Answer<Judgment> {
+        Ok(self
+            .hymes_program_program()
+            .call_verify(store, &sync(held.sync), &wire_evidence(evidence))?
+            .map(Conv::conv))
+    }
+
+    fn update(
+        &self,
+        store: &mut Store<GuestState>,
+        held: &Held<'_>,
+        event: bool,
+        observation: &Observation,
+    ) -> Answer<Next> {
+        Ok(self
+            .hymes_program_program()
+            .call_update(
+                store,
+                &sync(held.sync),
+                event,
+                &wire_observation(observation),
+            )?
+            .map(|p| Next::Patch(p.conv())))
+    }
+}
