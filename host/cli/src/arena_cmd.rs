@@ -50,6 +50,10 @@ pub struct DemosArgs {
     /// pour, at most two presses).
     #[arg(long)]
     as_is: bool,
+    /// Seed of the first episode (then one up per episode); never below the demonstrations'
+    /// base, so that no demonstration shares a seed with the evaluation or development seeds.
+    #[arg(long, default_value_t = DEMO_SEED_BASE)]
+    first_seed: u64,
 }
 
 /// The catalogue items called `names`.
@@ -193,6 +197,12 @@ pub fn expert(args: ExpertArgs) -> Result<ExitCode> {
 }
 
 pub fn demos(args: DemosArgs) -> Result<ExitCode> {
+    if args.first_seed < DEMO_SEED_BASE {
+        bail!(
+            "--first-seed {} is below {DEMO_SEED_BASE}: demonstration seeds must not overlap the evaluation or development seeds",
+            args.first_seed
+        );
+    }
     let mut tasks = select(&args.task)?;
     if !args.objects.is_empty() {
         let objects = items(&args.objects)?;
@@ -210,7 +220,7 @@ pub fn demos(args: DemosArgs) -> Result<ExitCode> {
     let (mut kept, mut dropped) = (0u32, 0u32);
     for task in &tasks {
         for k in 0..u64::from(args.episodes) {
-            let seed = DEMO_SEED_BASE + k;
+            let seed = args.first_seed.saturating_add(k);
             let path = args.out.join(demo_file_name(task, seed));
             let summary = if args.as_is {
                 record_configuration(task, seed, &path)?

@@ -82,6 +82,7 @@ pub struct Args {
 /// token_dropout = 0.05
 /// number_dropout = 0.5
 /// stage_label_share = 0.5
+/// stage_label_lag = 20  # a stage label may be told up to 20 steps past its stage's end
 /// ```
 #[derive(Debug, Default, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -121,6 +122,8 @@ struct LanguageSection {
     number_dropout: f64,
     #[serde(default = "half")]
     stage_label_share: f64,
+    #[serde(default)]
+    stage_label_lag: usize,
 }
 
 fn half() -> f64 {
@@ -148,6 +151,7 @@ impl LanguageSection {
             token_dropout: self.token_dropout,
             number_dropout: self.number_dropout,
             stage_label_share: self.stage_label_share,
+            stage_label_lag: self.stage_label_lag,
         })
     }
 }
@@ -328,6 +332,21 @@ embedding_dim = 32
         assert_eq!(file.train.steps, Some(7));
         let language = file.language.expect("language").config().expect("arena");
         assert_eq!(language.stage_label_share, 0.5);
+        assert_eq!(language.stage_label_lag, 0, "no lag unless asked");
+        let lagged: ConfigFile = toml::from_str(&text.replace(
+            "embedding_dim = 32",
+            "embedding_dim = 32\nstage_label_lag = 20",
+        ))
+        .expect("parses");
+        assert_eq!(
+            lagged
+                .language
+                .expect("language")
+                .config()
+                .expect("arena")
+                .stage_label_lag,
+            20
+        );
         assert_eq!(&language.vocabulary[..2], ["<pad>", "<unk>"]);
         assert!(language.vocabulary.iter().any(|t| t == "microwave"));
         let err = toml::from_str::<ConfigFile>("[train]\nstep = 7\n").expect_err("typo");

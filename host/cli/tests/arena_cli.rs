@@ -148,3 +148,43 @@ fn demos_of_a_transfer_with_other_objects() {
         "--objects on a task that is not a transfer cannot run"
     );
 }
+
+#[test]
+fn demos_from_a_first_seed_and_never_below_the_demonstration_seeds() {
+    let dir = scratch("demos-first-seed");
+    let out = dir.to_str().expect("utf-8 path");
+    let task = "count-sauce-cookies-drainer";
+    let (code, stdout) = hymes(&[
+        "demos",
+        "--out",
+        out,
+        "--task",
+        task,
+        "--episodes",
+        "1",
+        "--first-seed",
+        "1100000",
+    ]);
+    assert_eq!(code, 0, "{stdout}");
+    let file = dir.join(format!("{task}-1100000.jsonl"));
+    let reader = hymes_arena::demo::DemoReader::open(&file).expect("opens");
+    assert_eq!(reader.header().seed, 1_100_000);
+    for seed in ["0", "10000", "999999"] {
+        let (code, _) = hymes(&[
+            "demos",
+            "--out",
+            out,
+            "--task",
+            task,
+            "--episodes",
+            "1",
+            "--first-seed",
+            seed,
+        ]);
+        assert_ne!(
+            code, 0,
+            "--first-seed {seed} overlaps the evaluation or development seeds"
+        );
+    }
+    assert!(!dir.join(format!("{task}-0.jsonl")).exists());
+}

@@ -146,6 +146,7 @@ fn language_folder(tag: &str) -> PathBuf {
             token_dropout: 0.0,
             number_dropout: 0.0,
             stage_label_share: 0.5,
+            stage_label_lag: 0,
         }),
         ..TrainConfig::default()
     };

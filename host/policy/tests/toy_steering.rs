@@ -144,6 +144,7 @@ fn language_conditioned_toy_follows_the_words() {
         token_dropout: 0.1,
         number_dropout: 0.5,
         stage_label_share: 0.5,
+        stage_label_lag: 0,
     };
     let trained = train(
         &demos,

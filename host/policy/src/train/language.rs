@@ -45,6 +45,13 @@ pub struct LanguageConfig {
     /// Share of examples conditioned on their stage's sub-instruction (the rest, and the steps
     /// without one, on the task instruction).
     pub stage_label_share: f64,
+    /// A stage-conditioned example is told the sub-instruction of a step up to this many steps
+    /// earlier (drawn uniformly in 0..=lag): the stage labels switch the moment the scorer's check
+    /// first holds, while a program (and the oracle's vote over the same truth) switches some
+    /// control steps later, so the policy must have seen the earlier stage's words in the states
+    /// just past the switch. 0: the label of the step itself (and no random draw).
+    #[serde(default)]
+    pub stage_label_lag: usize,
 }
 
 impl LanguageConfig {
@@ -65,6 +72,16 @@ impl LanguageConfig {
         }
         Ok(vocabulary)
     }
+}
+
+/// The step whose sub-instruction labels an example cut at `step`: `step` itself, or with
+/// `lag` > 0 a step drawn uniformly among the `lag` before it and itself (never before the
+/// episode's start, never after `step`).
+pub(crate) fn label_step(step: usize, lag: usize, rng: &mut Rng) -> usize {
+    if lag == 0 {
+        return step;
+    }
+    step.saturating_sub(rng.below(lag + 1))
 }
 
 /// Whether a word is a count: digits, a number word one..nine, an ordinal, once, twice.

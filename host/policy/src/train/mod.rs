@@ -253,7 +253,11 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
                 let (task, steps) = &labels[ex.episode];
                 let stage = steps.get(ex.step).and_then(Option::as_ref);
                 let ids = match stage {
-                    Some(ids) if rng.uniform() < l.stage_label_share => ids,
+                    Some(ids) if rng.uniform() < l.stage_label_share => {
+                        // the label a judge that switches late gives (the step's own without one)
+                        let earlier = language::label_step(ex.step, l.stage_label_lag, &mut rng);
+                        steps.get(earlier).and_then(Option::as_ref).unwrap_or(ids)
+                    }
                     _ => task,
                 };
                 embedding.bag(

@@ -97,3 +97,21 @@ fn demos_folder_round_trips_and_reports_bad_json() {
     std::fs::remove_dir_all(&dir).ok();
     assert!(matches!(Demos::load(&dir), Err(DemosError::Io { .. })));
 }
+
+#[test]
+fn a_lagged_stage_label_reaches_back_at_most_lag_steps_and_never_forward() {
+    let mut rng = crate::rng::Rng::new(3);
+    assert_eq!(
+        language::label_step(40, 0, &mut rng),
+        40,
+        "no lag: the step itself"
+    );
+    let drawn: Vec<usize> = (0..2000)
+        .map(|_| language::label_step(40, 12, &mut rng))
+        .collect();
+    assert!(drawn.iter().all(|s| (28..=40).contains(s)), "{drawn:?}");
+    for s in 28..=40 {
+        assert!(drawn.contains(&s), "step {s} never drawn");
+    }
+    assert!((0..200).all(|_| language::label_step(3, 12, &mut rng) <= 3));
+}
