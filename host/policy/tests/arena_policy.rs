@@ -200,7 +200,6 @@ fn single_object_tsr(policy: &mut Policy, told: &dyn Fn(&Arena) -> String) -> f6
 }
 
 #[test]
-#[ignore = "the single language-conditioned policy misses this floor: TSR 0.6 told the stage names, 0.5 told the task instruction (seeds 0..10); the per-task policies it replaced passed; retrain (assets/arena-policy/README.md)"]
 fn unsteered_policy_performs_single_object_pick_and_place() {
     let mut policy = committed();
     let by_stage = single_object_tsr(&mut policy, &stage_name);
@@ -220,7 +219,7 @@ const SCHEDULE: AdaptiveSchedule = AdaptiveSchedule {
 };
 
 #[test]
-#[ignore = "the single language-conditioned policy, told the task instruction, picks butter 3 and cream cheese 0 of 30 unguided and butter only 10 of 30 guided toward it (seed 0): its grasps are not reliable enough for the 90 % this asks; retrain (assets/arena-policy/README.md)"]
+#[ignore = "the single language-conditioned policy, told the task instruction, picks butter 28 and cream cheese 2 of 30 unguided (seed 0); guided toward butter it passes, guided toward cream cheese it picks it 2 of 30: its habit (the demonstrations take the butter first) outweighs this schedule (p_mid 0.4); retrain (assets/arena-policy/README.md)"]
 fn aliased_decision_unguided_splits_guided_picks_the_remembered_object() {
     let mut policy = committed();
     let samples = 30;
