@@ -24,6 +24,7 @@
 //! sends everything again and carries on.
 
 mod bindings;
+mod cache;
 mod error;
 mod footprint;
 mod guest_state;
@@ -35,6 +36,7 @@ pub mod smoke;
 mod text;
 mod validate;
 
+pub use cache::{CACHE_DIR_ENV, CacheError, CacheKey, CacheStats, CodeCache, NO_CACHE_ENV};
 pub use error::ProgramError;
 pub use guest_state::{LogLevel, LogLine};
 pub use interface::{

@@ -24,6 +24,7 @@ use crate::bindings::{v0_1_0, v0_2_0};
 use crate::guest_state::GuestState;
 use crate::interface::inspect;
 use crate::limits::{LOG_FUEL_PER_BYTE, RANDOM_FUEL_PER_BYTE};
+use crate::cache::{CacheKey, CodeCache};
 use crate::{Limits, Program, ProgramError};
 
 /// Epoch tick: the resolution of the wall-clock deadline.
@@ -83,6 +84,96 @@ impl Sandbox {
 
     /// Compile, inspect and pre-instantiate a component from its bytes. Nothing of the program runs.
     pub fn load(&self, bytes: &[u8]) -> Result<Program, ProgramError> {
+        self.precheck(bytes)?;
+        let component = self.compile(bytes)?;
+        self.finish(component)
+    }
+
+    /// [`Sandbox::load`] through `cache`: a hit deserializes the code compiled before (nothing is
+    /// compiled); a miss compiles here and writes the entry (a write that fails is only a warning).
+    pub fn load_cached(&self, bytes: &[u8], cache: &CodeCache) -> Result<Program, ProgramError> {
+        self.precheck(bytes)?;
+        let key = self.cache_key(bytes);
+        if let Some(program) = self.from_cache(&key, cache)? {
+            return Ok(program);
+        }
+        let component = self.compile(bytes)?;
+        let program = self.finish(component.clone())?;
+        match component.serialize() {
+            Ok(code) => {
+                if let Err(e) = cache.put(&key, &code) {
+                    tracing::warn!("{e}");
+                }
+            }
+            Err(e) => tracing::warn!("cannot serialize compiled code: {}", one_line(&e)),
+        }
+        Ok(program)
+    }
+
+    /// The program from `cache` alone: `Ok(None)` on a miss (nothing compiled). The bytes get the
+    /// same checks as [`Sandbox::load`]'s before the cache is looked at, and the program the same
+    /// inspection and linking after.
+    pub fn load_from_cache(
+        &self,
+        bytes: &[u8],
+        cache: &CodeCache,
+    ) -> Result<Option<Program>, ProgramError> {
+        self.precheck(bytes)?;
+        self.from_cache(&self.cache_key(bytes), cache)
+    }
+
+    /// `key`'s program from `cache`, if it has a usable entry.
+    fn from_cache(
+        &self,
+        key: &CacheKey,
+        cache: &CodeCache,
+    ) -> Result<Option<Program>, ProgramError> {
+        let Some(code) = cache.get(key) else {
+            return Ok(None);
+        };
+        // SAFETY: `code` is an entry this cache wrote (in a directory only this user can write,
+        // `cache` refuses any other) from `Component::serialize` of these very bytes under an
+        // engine of the same configuration (both are in the key), and its digest was checked
+        // just now, so it is whole. wasmtime checks its own version and the engine's settings
+        // again before using it.
+        #[allow(unsafe_code)]
+        let component = unsafe { Component::deserialize(&self.engine, &code) };
+        match component {
+            Ok(component) => {
+                cache.hit(key);
+                self.finish(component).map(Some)
+            }
+            Err(e) => {
+                cache.discard(key, &one_line(&e));
+                cache.miss(key);
+                Ok(None)
+            }
+        }
+    }
+
+    /// Compile `bytes` (the same checks, inspection and linking as [`Sandbox::load`]) and write
+    /// the code to `cache`, instantiating nothing: what a compiling child process does.
+    pub fn precompile_into(&self, bytes: &[u8], cache: &CodeCache) -> Result<(), ProgramError> {
+        self.precheck(bytes)?;
+        let component = self.compile(bytes)?;
+        let code = component.serialize().map_err(|e| ProgramError::Compile {
+            reason: format!("cannot serialize the compiled code: {}", one_line(&e)),
+        })?;
+        self.finish(component)?;
+        cache
+            .put(&self.cache_key(bytes), &code)
+            .map_err(|e| ProgramError::Compile {
+                reason: e.to_string(),
+            })
+    }
+
+    /// The key of `bytes`' compiled code under this sandbox's engine.
+    pub fn cache_key(&self, bytes: &[u8]) -> CacheKey {
+        CacheKey::new(&self.engine, bytes)
+    }
+
+    /// What is refused before compiling: not WebAssembly, too big, a core module.
+    fn precheck(&self, bytes: &[u8]) -> Result<(), ProgramError> {
         if !bytes.starts_with(b"\0asm") {
             return Err(ProgramError::Malformed {
                 reason: "not a WebAssembly binary (no \\0asm header)".into(),
@@ -105,7 +196,11 @@ impl Sandbox {
                     .into(),
             });
         }
-        let component = self.compile(bytes)?;
+        Ok(())
+    }
+
+    /// Inspect and pre-instantiate a compiled component.
+    fn finish(&self, component: Component) -> Result<Program, ProgramError> {
         let info = inspect(&self.engine, &component)?;
         // Every import passed the allow-list; std's plumbing among them gets stubs that trap.
         let mut linker = self.linker.clone();
@@ -299,6 +394,24 @@ mod tests {
                 .starts_with("cannot compile the program: cannot start the epoch ticker"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn code_wasmtime_refuses_is_discarded_and_compiled_anew() {
+        let dir = std::env::temp_dir().join(format!("hymes-refused-code-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let cache = CodeCache::open(&dir).unwrap();
+        let sandbox = Sandbox::new(Limits::default()).unwrap();
+        let bytes = hymes_tests::fixtures().bytes("counting");
+        // A whole entry (its digest holds) whose code is no compiled component.
+        cache.put(&sandbox.cache_key(&bytes), b"\x7fELF not code").unwrap();
+        sandbox.load_cached(&bytes, &cache).unwrap();
+        let stats = cache.stats();
+        assert_eq!((stats.hits, stats.misses, stats.discarded), (0, 1, 1));
+        assert_eq!(stats.written, 2);
+        sandbox.load_cached(&bytes, &cache).unwrap();
+        assert_eq!(cache.stats().hits, 1);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

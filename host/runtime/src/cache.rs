@@ -1,0 +1,487 @@
+//! The compiled-code cache: a component compiled once is kept as wasmtime's serialized code, so a
+//! big program (a Python component takes 12-19 s to compile) is compiled once per machine, not
+//! at every `hymes check`, `run`, `bench`, `validate`, `replay` or `inspect`.
+//!
+//! ```text
+//! <dir>/<key>.cwasm     key = sha256("hymes code cache" | format | hymes version |
+//!                                    wasmtime's precompile compatibility hash of the engine |
+//!                                    sha256 of the component's bytes)
+//!
+//! entry = MAGIC (8) | key (32) | sha256(key | code) (32) | code length, u64 LE (8) | code
+//! ```
+//!
+//! Deserializing compiled code is `unsafe` in wasmtime (it is machine code run as is), so this
+//! cache deserializes only what it wrote itself, and checks that first:
+//! - the directory is the user's alone: created 0700, and refused (the caller compiles without
+//!   it) when it is group- or world-writable or owned by someone else;
+//! - an entry is written to a temporary file in the directory and renamed into place, so a reader
+//!   sees a whole entry or none;
+//! - an entry names its own key and carries a digest of its key and code: a truncated, corrupted
+//!   or misplaced entry is detected before anything is deserialized, removed and compiled anew,
+//!   and so is one that wasmtime itself refuses (another build's code).
+//!
+//! The key covers everything compiled code depends on: the component's bytes, the engine's
+//! target, compiler flags, tunables and wasm features (wasmtime's hash, which also names its own
+//! version) and hymes's version. The sandbox's [`crate::Limits`] do not change code generation
+//! (the stack bound is checked at run time), so they are not part of it.
+//!
+//! Where: `$HYMES_CACHE_DIR`, else `$XDG_CACHE_HOME/hymes`, else `~/.cache/hymes`
+//! (`%LOCALAPPDATA%\hymes` on Windows); `HYMES_NO_CACHE=1` turns it off. Entries are never evicted:
+//! deleting the directory empties it.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use sha2::{Digest, Sha256};
+use wasmtime::Engine;
+
+/// The environment variable naming the cache directory.
+pub const CACHE_DIR_ENV: &str = "HYMES_CACHE_DIR";
+/// The environment variable that turns the cache off (any value but empty or `0`).
+pub const NO_CACHE_ENV: &str = "HYMES_NO_CACHE";
+
+/// The first bytes of every entry (the last one is the entry format's version).
+const MAGIC: &[u8; 8] = b"hymesc\0\x01";
+/// Magic, key, digest and length.
+const HEADER_BYTES: usize = 8 + 32 + 32 + 8;
+/// Largest entry read back, bytes: far above the code of the largest component accepted.
+const MAX_ENTRY_BYTES: u64 = 4 << 30;
+
+/// Why the cache cannot be used. The caller compiles without it (saying so).
+#[derive(Debug, thiserror::Error)]
+pub enum CacheError {
+    /// The directory is not the user's alone.
+    #[error("refusing the code cache {}: {reason}", .path.display())]
+    Unsafe { path: PathBuf, reason: String },
+    /// The file system refused.
+    #[error("cannot use the code cache {}: cannot {action}: {source}", .path.display())]
+    Io {
+        path: PathBuf,
+        action: &'static str,
+        source: std::io::Error,
+    },
+    /// Neither `HYMES_CACHE_DIR`, `XDG_CACHE_HOME` nor `HOME` says where it goes.
+    #[error("no directory for the code cache: set {CACHE_DIR_ENV} (or HOME)")]
+    NoDirectory,
+}
+
+/// What a cache did, counted since it was opened.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CacheStats {
+    /// Loads served from an entry.
+    pub hits: u64,
+    /// Loads that found no usable entry.
+    pub misses: u64,
+    /// Entries found damaged or refused by wasmtime, and removed.
+    pub discarded: u64,
+    /// Entries written.
+    pub written: u64,
+}
+
+/// The key of one component under one engine configuration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct CacheKey([u8; 32]);
+
+impl std::fmt::Display for CacheKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.iter().try_for_each(|b| write!(f, "{b:02x}"))
+    }
+}
+
+impl CacheKey {
+    /// The key of `component` compiled by `engine`.
+    pub fn new(engine: &Engine, component: &[u8]) -> CacheKey {
+        /// Feeds what `Hash` writes into a sha256 (so the key is a digest, not a 64-bit hash).
+        struct Feed(Sha256);
+        impl std::hash::Hasher for Feed {
+            fn finish(&self) -> u64 {
+                0
+            }
+            fn write(&mut self, bytes: &[u8]) {
+                self.0.update(bytes);
+            }
+        }
+        let mut feed = Feed(Sha256::new());
+        feed.0.update(b"hymes code cache");
+        feed.0.update(MAGIC);
+        feed.0.update(env!("CARGO_PKG_VERSION").as_bytes());
+        feed.0.update([0]);
+        std::hash::Hash::hash(&engine.precompile_compatibility_hash(), &mut feed);
+        feed.0.update(Sha256::digest(component));
+        CacheKey(feed.0.finalize().into())
+    }
+}
+
+/// A directory of compiled components (see the module docs).
+#[derive(Debug)]
+pub struct CodeCache {
+    dir: PathBuf,
+    /// A one-shot directory, removed when the cache is dropped.
+    _temporary: Option<tempfile::TempDir>,
+    hits: AtomicU64,
+    misses: AtomicU64,
+    discarded: AtomicU64,
+    written: AtomicU64,
+}
+
+impl CodeCache {
+    /// The cache in `dir`, created (0700) if missing; refused unless only this user can write it.
+    pub fn open(dir: impl Into<PathBuf>) -> Result<CodeCache, CacheError> {
+        let dir = dir.into();
+        create_private(&dir)?;
+        check_private(&dir)?;
+        Ok(CodeCache::at(dir, None))
+    }
+
+    /// A private cache in a fresh temporary directory, removed when the cache is dropped: how a
+    /// compiled component travels from a compiling child process when the user's cache is off.
+    pub fn temporary() -> Result<CodeCache, CacheError> {
+        let temp = tempfile::Builder::new()
+            .prefix("hymes-code-")
+            .tempdir()
+            .map_err(|source| CacheError::Io {
+                path: std::env::temp_dir(),
+                action: "make a temporary directory",
+                source,
+            })?;
+        let dir = temp.path().to_path_buf();
+        check_private(&dir)?;
+        Ok(CodeCache::at(dir, Some(temp)))
+    }
+
+    /// The user's cache as the environment says: `Ok(None)` when `HYMES_NO_CACHE` turns it off.
+    pub fn from_env() -> Result<Option<CodeCache>, CacheError> {
+        if std::env::var_os(NO_CACHE_ENV).is_some_and(|v| !v.is_empty() && v != "0") {
+            return Ok(None);
+        }
+        let dir = default_dir().ok_or(CacheError::NoDirectory)?;
+        CodeCache::open(dir).map(Some)
+    }
+
+    fn at(dir: PathBuf, temporary: Option<tempfile::TempDir>) -> CodeCache {
+        CodeCache {
+            dir,
+            _temporary: temporary,
+            hits: AtomicU64::new(0),
+            misses: AtomicU64::new(0),
+            discarded: AtomicU64::new(0),
+            written: AtomicU64::new(0),
+        }
+    }
+
+    /// The directory entries live in.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// What this cache did so far.
+    pub fn stats(&self) -> CacheStats {
+        CacheStats {
+            hits: self.hits.load(Ordering::Relaxed),
+            misses: self.misses.load(Ordering::Relaxed),
+            discarded: self.discarded.load(Ordering::Relaxed),
+            written: self.written.load(Ordering::Relaxed),
+        }
+    }
+
+    /// Where the entry of `key` lives.
+    pub fn entry_path(&self, key: &CacheKey) -> PathBuf {
+        self.dir.join(format!("{key}.cwasm"))
+    }
+
+    /// The code of `key`'s entry if there is one and it is whole (its digest holds); a damaged
+    /// entry is removed. Counts a miss when there is none; the caller counts the hit
+    /// ([`CodeCache::hit`]) once wasmtime accepted the code.
+    pub(crate) fn get(&self, key: &CacheKey) -> Option<Vec<u8>> {
+        let path = self.entry_path(key);
+        match read_entry(&path, key) {
+            Ok(Some(code)) => return Some(code),
+            Ok(None) => {}
+            Err(why) => self.discard(key, &why),
+        }
+        self.miss(key);
+        None
+    }
+
+    /// Count a load that found no usable entry.
+    pub(crate) fn miss(&self, key: &CacheKey) {
+        self.misses.fetch_add(1, Ordering::Relaxed);
+        tracing::debug!("code cache miss: {}", self.entry_path(key).display());
+    }
+
+    /// Count a load served from the cache.
+    pub(crate) fn hit(&self, key: &CacheKey) {
+        self.hits.fetch_add(1, Ordering::Relaxed);
+        tracing::debug!("code cache hit: {}", self.entry_path(key).display());
+    }
+
+    /// Remove `key`'s entry, saying why (damaged, or refused by wasmtime).
+    pub(crate) fn discard(&self, key: &CacheKey, why: &str) {
+        let path = self.entry_path(key);
+        tracing::warn!(
+            "code cache entry {} is unusable ({why}): removed, compiling anew",
+            path.display()
+        );
+        let _ = std::fs::remove_file(&path);
+        self.discarded.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Write `code` as `key`'s entry: to a temporary file in the directory, then renamed into
+    /// place (a concurrent reader sees the old entry, the new one or none; never part of one).
+    pub(crate) fn put(&self, key: &CacheKey, code: &[u8]) -> Result<(), CacheError> {
+        let io = |action, source| CacheError::Io {
+            path: self.dir.clone(),
+            action,
+            source,
+        };
+        let mut file = tempfile::Builder::new()
+            .prefix(".writing-")
+            .tempfile_in(&self.dir)
+            .map_err(|e| io("create an entry", e))?;
+        let length = u64::try_from(code.len()).unwrap_or(u64::MAX);
+        file.write_all(MAGIC)
+            .and_then(|()| file.write_all(&key.0))
+            .and_then(|()| file.write_all(&digest(key, code)))
+            .and_then(|()| file.write_all(&length.to_le_bytes()))
+            .and_then(|()| file.write_all(code))
+            .and_then(|()| file.flush())
+            .map_err(|e| io("write an entry", e))?;
+        file.persist(self.entry_path(key))
+            .map_err(|e| io("move an entry into place", e.error))?;
+        self.written.fetch_add(1, Ordering::Relaxed);
+        tracing::debug!("code cache wrote {}", self.entry_path(key).display());
+        Ok(())
+    }
+}
+
+/// The user's cache directory as the environment says (`HYMES_CACHE_DIR`, then the platform's
+/// cache directory), without creating it.
+pub fn default_dir() -> Option<PathBuf> {
+    let var = |name| std::env::var_os(name).filter(|v| !v.is_empty()).map(PathBuf::from);
+    if let Some(dir) = var(CACHE_DIR_ENV) {
+        return Some(dir);
+    }
+    if cfg!(windows) {
+        return var("LOCALAPPDATA").map(|d| d.join("hymes"));
+    }
+    var("XDG_CACHE_HOME")
+        .filter(|d| d.is_absolute())
+        .or_else(|| var("HOME").map(|h| h.join(".cache")))
+        .map(|d| d.join("hymes"))
+}
+
+/// sha256 of an entry's key and code.
+fn digest(key: &CacheKey, code: &[u8]) -> [u8; 32] {
+    let mut h = Sha256::new();
+    h.update(key.0);
+    h.update(code);
+    h.finalize().into()
+}
+
+/// An entry's code: `Ok(None)` when there is none, `Err(why)` when it is not whole.
+fn read_entry(path: &Path, key: &CacheKey) -> Result<Option<Vec<u8>>, String> {
+    let size = match std::fs::metadata(path) {
+        Ok(m) if !m.is_file() => return Err("not a file".into()),
+        Ok(m) => m.len(),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(format!("cannot read it: {e}")),
+    };
+    if size > MAX_ENTRY_BYTES {
+        return Err(format!("{size} bytes, more than any entry"));
+    }
+    let bytes = std::fs::read(path).map_err(|e| format!("cannot read it: {e}"))?;
+    let Some((header, code)) = bytes.split_at_checked(HEADER_BYTES) else {
+        return Err(format!("{} bytes, shorter than its header", bytes.len()));
+    };
+    let (magic, rest) = header.split_at(8);
+    let (stored_key, rest) = rest.split_at(32);
+    let (stored_digest, length) = rest.split_at(32);
+    if magic != MAGIC {
+        return Err("not an entry of this cache format".into());
+    }
+    if stored_key != key.0 {
+        return Err("it holds another key's code".into());
+    }
+    let mut le = [0; 8];
+    le.copy_from_slice(length);
+    if u64::from_le_bytes(le) != code.len() as u64 {
+        return Err(format!(
+            "{} bytes of code where it says {} (truncated?)",
+            code.len(),
+            u64::from_le_bytes(le)
+        ));
+    }
+    if stored_digest != digest(key, code) {
+        return Err("its digest does not match its contents".into());
+    }
+    Ok(Some(code.to_vec()))
+}
+
+/// Create `dir` (and missing parents) readable and writable by its owner only.
+fn create_private(dir: &Path) -> Result<(), CacheError> {
+    let mut builder = std::fs::DirBuilder::new();
+    builder.recursive(true);
+    #[cfg(unix)]
+    std::os::unix::fs::DirBuilderExt::mode(&mut builder, 0o700);
+    builder.create(dir).map_err(|source| CacheError::Io {
+        path: dir.to_path_buf(),
+        action: "create it",
+        source,
+    })
+}
+
+/// Refuse a directory another user could write to (entries there could be anyone's code).
+fn check_private(dir: &Path) -> Result<(), CacheError> {
+    let meta = std::fs::metadata(dir).map_err(|source| CacheError::Io {
+        path: dir.to_path_buf(),
+        action: "read its metadata",
+        source,
+    })?;
+    let unsafe_dir = |reason: String| CacheError::Unsafe {
+        path: dir.to_path_buf(),
+        reason,
+    };
+    if !meta.is_dir() {
+        return Err(unsafe_dir("not a directory".into()));
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        let me = rustix::process::geteuid().as_raw();
+        if meta.uid() != me {
+            return Err(unsafe_dir(format!(
+                "owned by user {}, not by this user ({me})",
+                meta.uid()
+            )));
+        }
+        let mode = meta.mode() & 0o7777;
+        if mode & 0o022 != 0 {
+            return Err(unsafe_dir(format!(
+                "mode {mode:04o}: others can write to it (chmod 700 it, or choose another with \
+                 {CACHE_DIR_ENV})"
+            )));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir()
+            .join(format!("hymes-cache-test-{}", std::process::id()))
+            .join(name);
+        let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
+
+    fn key(byte: u8) -> CacheKey {
+        CacheKey([byte; 32])
+    }
+
+    #[test]
+    fn an_entry_reads_back_as_written() {
+        let cache = CodeCache::open(scratch("roundtrip")).unwrap();
+        assert_eq!(cache.get(&key(1)), None);
+        cache.put(&key(1), b"some code").unwrap();
+        assert_eq!(cache.get(&key(1)).as_deref(), Some(&b"some code"[..]));
+        assert_eq!(
+            cache.stats(),
+            CacheStats {
+                misses: 1,
+                written: 1,
+                ..CacheStats::default()
+            }
+        );
+        // Nothing but the entry is left behind (the temporary file was renamed).
+        let names: Vec<_> = std::fs::read_dir(cache.dir())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        assert_eq!(names, [format!("{}.cwasm", key(1))]);
+    }
+
+    #[test]
+    fn a_damaged_entry_is_detected_and_removed() {
+        let cache = CodeCache::open(scratch("damaged")).unwrap();
+        let path = cache.entry_path(&key(2));
+        let code = vec![7u8; 1000];
+        let damage: [(&str, fn(&mut Vec<u8>)); 5] = [
+            ("a flipped code byte", |b| b[HEADER_BYTES + 10] ^= 1),
+            ("truncated", |b| b.truncate(b.len() - 1)),
+            ("cut inside the header", |b| b.truncate(20)),
+            ("a longer length", |b| b[72] += 1),
+            ("another magic", |b| b[0] = b'X'),
+        ];
+        for (i, (what, spoil)) in damage.iter().enumerate() {
+            cache.put(&key(2), &code).unwrap();
+            let mut bytes = std::fs::read(&path).unwrap();
+            spoil(&mut bytes);
+            std::fs::write(&path, bytes).unwrap();
+            assert_eq!(cache.get(&key(2)), None, "{what}");
+            assert!(!path.exists(), "{what}: the entry is removed");
+            assert_eq!(cache.stats().discarded, i as u64 + 1, "{what}");
+        }
+        // An entry moved under another key's name is not that key's code.
+        cache.put(&key(3), &code).unwrap();
+        std::fs::rename(cache.entry_path(&key(3)), &path).unwrap();
+        assert_eq!(cache.get(&key(2)), None);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_directory_others_can_write_is_refused() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = scratch("shared");
+        let cache = CodeCache::open(&dir).unwrap();
+        // Created for this user alone.
+        let mode = std::fs::metadata(cache.dir()).unwrap().permissions().mode();
+        assert_eq!(mode & 0o777, 0o700);
+        for mode in [0o777, 0o770, 0o722] {
+            std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(mode)).unwrap();
+            let e = CodeCache::open(&dir).unwrap_err();
+            assert!(
+                e.to_string()
+                    .contains(&format!("mode {mode:04o}: others can write to it")),
+                "{e}"
+            );
+        }
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+        CodeCache::open(&dir).unwrap();
+        // A file is no cache directory.
+        let file = dir.join("file");
+        std::fs::write(&file, b"").unwrap();
+        assert!(CodeCache::open(&file).is_err());
+    }
+
+    #[test]
+    fn the_key_follows_the_bytes_and_the_engine_configuration() {
+        let engine = |nan: bool| {
+            let mut config = wasmtime::Config::new();
+            config.cranelift_nan_canonicalization(nan);
+            Engine::new(&config).unwrap()
+        };
+        let (a, b) = (engine(true), engine(false));
+        assert_eq!(CacheKey::new(&a, b"bytes"), CacheKey::new(&engine(true), b"bytes"));
+        assert_ne!(CacheKey::new(&a, b"bytes"), CacheKey::new(&a, b"bytez"));
+        assert_ne!(CacheKey::new(&a, b"bytes"), CacheKey::new(&b, b"bytes"));
+        let fuel = Engine::new(wasmtime::Config::new().consume_fuel(true)).unwrap();
+        assert_ne!(
+            CacheKey::new(&Engine::default(), b"bytes"),
+            CacheKey::new(&fuel, b"bytes")
+        );
+    }
+
+    #[test]
+    fn a_temporary_cache_is_private_and_removed_when_dropped() {
+        let cache = CodeCache::temporary().unwrap();
+        let dir = cache.dir().to_path_buf();
+        cache.put(&key(4), b"code").unwrap();
+        assert!(dir.exists());
+        drop(cache);
+        assert!(!dir.exists());
+    }
+}
