@@ -27,6 +27,8 @@ mod bindings;
 mod cache;
 mod error;
 mod footprint;
+#[doc(hidden)]
+pub mod fuzzing;
 mod guest_state;
 mod interface;
 mod limits;

@@ -779,7 +779,7 @@ fn refused(function: &'static str, message: &str, max_bytes: usize) -> ProgramEr
 
 /// Apply a 0.2.0 `update`'s patch to `memory` once every part of it passed its checks; on an error
 /// `memory` is unchanged.
-fn apply_patch(
+pub(crate) fn apply_patch(
     check: &Check<'_>,
     memory: &mut Memory,
     patch: v2::MemoryPatch,
