@@ -11,9 +11,9 @@
 //! applied to a memory that passes the checks makes a memory that passes them too.
 #![no_main]
 
+use hymes_runtime::Limits;
 use hymes_runtime::fuzzing::{self, Patch};
 use hymes_runtime::types::{Constraint, Judgment, Keypoint, Memory, RewardValue};
-use hymes_runtime::Limits;
 use libfuzzer_sys::fuzz_target;
 
 #[derive(Debug, serde::Deserialize)]

@@ -258,7 +258,11 @@ impl CodeCache {
 /// The user's cache directory as the environment says (`HYMES_CACHE_DIR`, then the platform's
 /// cache directory), without creating it.
 pub fn default_dir() -> Option<PathBuf> {
-    let var = |name| std::env::var_os(name).filter(|v| !v.is_empty()).map(PathBuf::from);
+    let var = |name| {
+        std::env::var_os(name)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
     if let Some(dir) = var(CACHE_DIR_ENV) {
         return Some(dir);
     }
@@ -465,7 +469,10 @@ mod tests {
             Engine::new(&config).unwrap()
         };
         let (a, b) = (engine(true), engine(false));
-        assert_eq!(CacheKey::new(&a, b"bytes"), CacheKey::new(&engine(true), b"bytes"));
+        assert_eq!(
+            CacheKey::new(&a, b"bytes"),
+            CacheKey::new(&engine(true), b"bytes")
+        );
         assert_ne!(CacheKey::new(&a, b"bytes"), CacheKey::new(&a, b"bytez"));
         assert_ne!(CacheKey::new(&a, b"bytes"), CacheKey::new(&b, b"bytes"));
         let fuel = Engine::new(wasmtime::Config::new().consume_fuel(true)).unwrap();

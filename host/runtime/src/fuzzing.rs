@@ -8,7 +8,9 @@
 
 use crate::bindings::Conv;
 use crate::bindings::v0_2_0::hymes::program::types as v2;
-use crate::types::{Binding, Constraint, Counter, Judgment, Keypoint, Latch, Memory, RewardValue, Stage};
+use crate::types::{
+    Binding, Constraint, Counter, Judgment, Keypoint, Latch, Memory, RewardValue, Stage,
+};
 use crate::validate::Check;
 use crate::{Limits, ProgramError};
 

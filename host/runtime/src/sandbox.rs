@@ -21,10 +21,10 @@ use wasmtime::component::{Component, Linker};
 use wasmtime::{Config, Engine, StoreContextMut};
 
 use crate::bindings::{v0_1_0, v0_2_0};
+use crate::cache::{CacheKey, CodeCache};
 use crate::guest_state::GuestState;
 use crate::interface::inspect;
 use crate::limits::{LOG_FUEL_PER_BYTE, RANDOM_FUEL_PER_BYTE};
-use crate::cache::{CacheKey, CodeCache};
 use crate::{Limits, Program, ProgramError};
 
 /// Epoch tick: the resolution of the wall-clock deadline.
@@ -404,7 +404,9 @@ mod tests {
         let sandbox = Sandbox::new(Limits::default()).unwrap();
         let bytes = hymes_tests::fixtures().bytes("counting");
         // A whole entry (its digest holds) whose code is no compiled component.
-        cache.put(&sandbox.cache_key(&bytes), b"\x7fELF not code").unwrap();
+        cache
+            .put(&sandbox.cache_key(&bytes), b"\x7fELF not code")
+            .unwrap();
         sandbox.load_cached(&bytes, &cache).unwrap();
         let stats = cache.stats();
         assert_eq!((stats.hits, stats.misses, stats.discarded), (0, 1, 1));
