@@ -1,16 +1,19 @@
-//! Compiling an untrusted component in a child process with a wall-clock and a memory bound.
+//! Compiling an untrusted component in a child process with a wall-clock and a memory bound, once.
 //!
 //! Compiling can hang or blow up on hostile input (not a wasmtime vulnerability class, a cost
 //! one). Every command that loads a program (`check`, `run`, `bench`, `validate` and its
 //! `--reference`, `replay`, `inspect`) does it through [`load_bounded`]: the file's size checked
-//! before it is read ([`read_component`]), then the bytes compiled first in a child (`hymes
-//! __compile -`, hidden, given exactly those bytes on its stdin), killed when it overruns the time bound and
-//! unable to take more memory than the memory bound (on Unix: `RLIMIT_DATA`, which counts the heap
-//! and private writable mappings; a typical program compiles in under 32 MiB), so a hostile
-//! candidate costs at most the bounds and cannot take the validating process or machine down. The
-//! child's result is not reused: the parent compiles again (the same bytes, the same engine, so
-//! the same outcome, now known to finish) rather than trust precompiled code from a process that
-//! handled untrusted input.
+//! before it is read ([`read_component`]), then the code looked up in the compiled-code cache
+//! ([`CodeCache`], keyed by the bytes' sha256 and the engine's configuration). On a miss the bytes
+//! are compiled in a child (`hymes __compile -`, hidden, given exactly those bytes on its stdin),
+//! killed when it overruns the time bound and unable to take more memory than the memory bound
+//! (on Unix: `RLIMIT_DATA`, which counts the heap and private writable mappings; a typical program
+//! compiles in under 32 MiB), so a hostile candidate costs at most the bounds and cannot take the
+//! validating process or machine down. The child writes the code into the cache (a private
+//! temporary one when the user's is off or refused) and this process loads it from there: the
+//! entry's key is the sha256 of the bytes this process read and checked, so the code it runs is
+//! the code of exactly those bytes, compiled once. A cache hit compiles nothing, so it has nothing
+//! for the bounds to bound.
 
 use std::io::Read;
 use std::path::Path;
@@ -18,16 +21,17 @@ use std::process::{Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use hymes_runtime::{Limits, Program, Sandbox};
+use hymes_runtime::{CodeCache, Limits, Program, Sandbox};
 
 /// Default bound on the memory a compiling child may take, MiB (Unix; a typical program compiles
 /// in under 32).
 pub const COMPILE_MEMORY_MIB: u64 = 1024;
 
-/// Load an untrusted component from its bytes: compiled in a bounded child process first (the
-/// default bounds: [`Limits::compile_timeout`], [`COMPILE_MEMORY_MIB`]), then here, the same
-/// bytes, so a component that hangs or blows up the compiler costs the bounds, not this process.
-/// `Ok(Err(line))`: it does not load, and why (one line); `Err`: the child could not be run.
+/// Load an untrusted component from its bytes: from the compiled-code cache, or compiled in a
+/// bounded child process (the default bounds: [`Limits::compile_timeout`], [`COMPILE_MEMORY_MIB`])
+/// and loaded from what it wrote, so a component that hangs or blows up the compiler costs the
+/// bounds, not this process. `Ok(Err(line))`: it does not load, and why (one line); `Err`: the
+/// child could not be run.
 pub fn load_bounded(bytes: &[u8], limits: Limits) -> Result<Result<Program, String>> {
     let bound = limits.compile_timeout;
     load_bounded_with(bytes, limits, bound, COMPILE_MEMORY_MIB)
@@ -40,12 +44,38 @@ pub fn load_bounded_with(
     bound: Duration,
     memory_mib: u64,
 ) -> Result<Result<Program, String>> {
-    if let Err(line) = compile_bounded(bytes, bound, memory_mib)? {
+    let sandbox = match Sandbox::new(limits) {
+        Ok(s) => s,
+        Err(e) => return Ok(Err(e.to_string())),
+    };
+    let cache = user_cache()?;
+    match sandbox.load_from_cache(bytes, &cache) {
+        Ok(Some(program)) => return Ok(Ok(program)),
+        Ok(None) => {}
+        Err(e) => return Ok(Err(e.to_string())),
+    }
+    if let Err(line) = compile_bounded(bytes, bound, memory_mib, Some(cache.dir()))? {
         return Ok(Err(line));
     }
-    Ok(Sandbox::new(limits)
-        .and_then(|s| s.load(bytes))
-        .map_err(|e| e.to_string()))
+    Ok(match sandbox.load_from_cache(bytes, &cache) {
+        Ok(Some(program)) => Ok(program),
+        Ok(None) => Err(format!(
+            "cannot compile the program: the compiling child left no usable code in {}",
+            cache.dir().display()
+        )),
+        Err(e) => Err(e.to_string()),
+    })
+}
+
+/// The user's compiled-code cache ([`CodeCache::from_env`]); when it is off, or refused (said
+/// once, as a warning), a private temporary one that only carries the child's code here.
+fn user_cache() -> Result<CodeCache> {
+    match CodeCache::from_env() {
+        Ok(Some(cache)) => return Ok(cache),
+        Ok(None) => {}
+        Err(e) => tracing::warn!("{e}; compiling without the cache"),
+    }
+    CodeCache::temporary().context("cannot compile the program")
 }
 
 /// A component file's bytes, its size checked before it is read: a file past
@@ -78,10 +108,11 @@ pub fn read_component(path: &Path) -> Result<Vec<u8>> {
     Ok(bytes)
 }
 
-/// `hymes __compile <file> [--memory-mib N]`: cap this process's memory, compile and link the
-/// component (`-`: the bytes on stdin, at most [`Limits::max_component_bytes`]); exit 0, or 1
-/// with one line on stderr saying why not.
-pub fn child(path: &Path, memory_mib: Option<u64>) -> ExitCode {
+/// `hymes __compile <file> [--memory-mib N] [--cache-dir D]`: cap this process's memory, compile
+/// and link the component (`-`: the bytes on stdin, at most [`Limits::max_component_bytes`]) and,
+/// with a cache directory, write its code there; exit 0, or 1 with one line on stderr saying why
+/// not.
+pub fn child(path: &Path, memory_mib: Option<u64>, cache_dir: Option<&Path>) -> ExitCode {
     if let Some(mib) = memory_mib
         && let Err(line) = cap_memory(mib)
     {
@@ -94,10 +125,16 @@ pub fn child(path: &Path, memory_mib: Option<u64>) -> ExitCode {
         read_component(path)
     };
     let outcome = read.map_err(|e| format!("{e:#}")).and_then(|bytes| {
-        Sandbox::new(Limits::default())
-            .and_then(|s| s.load(&bytes))
-            .map(drop)
-            .map_err(|e| e.to_string())
+        let sandbox = Sandbox::new(Limits::default()).map_err(|e| e.to_string())?;
+        match cache_dir {
+            Some(dir) => {
+                let cache =
+                    CodeCache::open(dir).map_err(|e| format!("cannot compile the program: {e}"))?;
+                sandbox.precompile_into(&bytes, &cache)
+            }
+            None => sandbox.load(&bytes).map(drop),
+        }
+        .map_err(|e| e.to_string())
     });
     match outcome {
         Ok(()) => ExitCode::SUCCESS,
@@ -147,20 +184,27 @@ fn out_of_memory(said: &str) -> bool {
 }
 
 /// Compile `bytes` in a child process of this executable (they go to it on its stdin), giving up
-/// (and killing it) after `bound`, its memory capped at `memory_mib` MiB. `Ok(Ok(()))`: it
-/// compiles; `Ok(Err(line))`: it does not, and why; `Err`: the child could not be run at all.
+/// (and killing it) after `bound`, its memory capped at `memory_mib` MiB; with `cache_dir`, the
+/// child writes the code into that [`CodeCache`]. `Ok(Ok(()))`: it compiles; `Ok(Err(line))`: it
+/// does not, and why; `Err`: the child could not be run at all.
 pub fn compile_bounded(
     bytes: &[u8],
     bound: Duration,
     memory_mib: u64,
+    cache_dir: Option<&Path>,
 ) -> Result<Result<(), String>> {
     let exe =
         std::env::current_exe().context("cannot find this executable to compile in a child")?;
-    let mut child = Command::new(exe)
+    let mut command = Command::new(exe);
+    command
         .arg("__compile")
         .arg("-")
         .arg("--memory-mib")
-        .arg(memory_mib.to_string())
+        .arg(memory_mib.to_string());
+    if let Some(dir) = cache_dir {
+        command.arg("--cache-dir").arg(dir);
+    }
+    let mut child = command
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())

@@ -62,13 +62,16 @@ enum Command {
     Validate(validate_cmd::ValidateArgs),
     /// Combine `validate --shard` reports into the report one machine would have written.
     Merge(validate_cmd::MergeArgs),
-    /// Compile a component and exit (how `validate` bounds compiling in a child process).
+    /// Compile a component and exit (how every load bounds compiling in a child process).
     #[command(name = "__compile", hide = true)]
     Compile {
         file: std::path::PathBuf,
         /// Cap on the process's data (heap and private writable mappings), MiB.
         #[arg(long)]
         memory_mib: Option<u64>,
+        /// Write the compiled code into this compiled-code cache directory.
+        #[arg(long)]
+        cache_dir: Option<std::path::PathBuf>,
     },
 }
 
@@ -99,7 +102,11 @@ pub fn main() -> ExitCode {
         Command::Replay(args) => replay_cmd::run(args),
         Command::Validate(args) => validate_cmd::validate(args),
         Command::Merge(args) => validate_cmd::merge(args),
-        Command::Compile { file, memory_mib } => return compile_child::child(&file, memory_mib),
+        Command::Compile {
+            file,
+            memory_mib,
+            cache_dir,
+        } => return compile_child::child(&file, memory_mib, cache_dir.as_deref()),
     };
     match result {
         Ok(code) => code,

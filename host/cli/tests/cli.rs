@@ -13,6 +13,11 @@ fn hymes(args: &[&str]) -> Output {
         .args(args)
         // Keep nested cargo builds off the outer cargo's target-dir lock.
         .env("CARGO_TARGET_DIR", workspace_root().join("target/fixtures"))
+        // Compiled code goes to the tests' own cache, never the user's.
+        .env(
+            "HYMES_CACHE_DIR",
+            workspace_root().join("target/fixtures/code-cache"),
+        )
         .output()
         .expect("run hymes")
 }
@@ -359,4 +364,71 @@ fn an_oracle_run_says_so_and_its_trace_replays_under_the_oracle() {
         replayed.ends_with("2 of 2 episodes replay the same transitions\n"),
         "{replayed}"
     );
+}
+
+/// `hymes check` with the compiled-code cache in `dir` (and the cache's debug lines on stderr).
+fn check_cached(program: &Path, dir: &Path, env: &[(&str, &str)]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_hymes"))
+        .args(["check", program.to_str().unwrap()])
+        .env("HYMES_CACHE_DIR", dir)
+        .env("HYMES_LOG", "warn,hymes_runtime::cache=debug")
+        .envs(env.iter().copied())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!stderr.contains("panicked"), "hymes panicked: {stderr}");
+    (out.status.code().unwrap_or(-1), stderr)
+}
+
+fn entries(dir: &Path) -> usize {
+    std::fs::read_dir(dir).map_or(0, |d| d.count())
+}
+
+#[test]
+fn a_second_check_loads_the_compiled_code_from_the_cache() {
+    let dir = workspace_root().join(format!(
+        "target/fixtures/cli-cache/hit-{}",
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    let program = fixtures().path("counting");
+    // First: a miss, compiled once (in the child), loaded from the entry it wrote.
+    let (code, stderr) = check_cached(&program, &dir, &[]);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(stderr.matches("code cache miss").count(), 1, "{stderr}");
+    assert_eq!(stderr.matches("code cache hit").count(), 1, "{stderr}");
+    assert_eq!(entries(&dir), 1);
+    // Second: a hit, nothing compiled.
+    let (code, stderr) = check_cached(&program, &dir, &[]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(!stderr.contains("code cache miss"), "{stderr}");
+    assert_eq!(stderr.matches("code cache hit").count(), 1, "{stderr}");
+    // Turned off: the user's cache is left alone (the child's code travels through a private
+    // temporary one).
+    let other = dir.join("off");
+    let (code, stderr) = check_cached(&program, &other, &[("HYMES_NO_CACHE", "1")]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(!other.exists());
+}
+
+#[cfg(unix)]
+#[test]
+fn a_cache_others_can_write_is_refused_and_the_program_still_loads() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = workspace_root().join(format!(
+        "target/fixtures/cli-cache/shared-{}",
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).unwrap();
+    let (code, stderr) = check_cached(&fixtures().path("counting"), &dir, &[]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stderr.contains("refusing the code cache")
+            && stderr.contains("mode 0777: others can write to it")
+            && stderr.contains("compiling without the cache"),
+        "{stderr}"
+    );
+    assert_eq!(entries(&dir), 0, "nothing written there");
 }

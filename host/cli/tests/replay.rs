@@ -33,6 +33,11 @@ fn scratch(name: &str) -> PathBuf {
 fn hymes(args: &[&str]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_hymes"))
         .args(args)
+        // Compiled code goes to the tests' own cache, never the user's.
+        .env(
+            "HYMES_CACHE_DIR",
+            PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("code-cache"),
+        )
         .output()
         .expect("runs");
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();

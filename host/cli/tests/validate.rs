@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use hymes_tests::{fixtures, workspace_root};
 use serde_json::Value;
-use support::{hymes, keygen};
+use support::{hymes, hymes_env, keygen};
 
 fn scratch(test: &str) -> PathBuf {
     support::scratch("validate", test)
@@ -559,7 +559,8 @@ fn load_fails(name: &str, candidate: &Path, flags: &[&str]) -> String {
     ];
     args.extend(flags.iter().map(|f| f.to_string()));
     args.extend(["--report".into(), s(&report)]);
-    let run = hymes(&args);
+    // Without the code cache: a hit would compile nothing, leaving the bounds nothing to bound.
+    let run = hymes_env(&args, &[("HYMES_NO_CACHE", "1")]);
     assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
     let r = json(&report);
     let load = check(&r, "load");

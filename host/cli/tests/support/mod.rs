@@ -14,11 +14,24 @@ pub struct Run {
     pub stderr: String,
 }
 
-/// Run the `hymes` binary (nested cargo builds go to `target/fixtures`); it must never panic.
+/// Run the `hymes` binary (nested cargo builds go to `target/fixtures`, compiled code to the
+/// cache in [`code_cache`]); it must never panic.
 pub fn hymes<S: AsRef<OsStr>>(args: &[S]) -> Run {
+    hymes_env(args, &[])
+}
+
+/// The compiled-code cache the tests' `hymes` runs share (never the user's own).
+pub fn code_cache() -> PathBuf {
+    workspace_root().join("target/fixtures/code-cache")
+}
+
+/// [`hymes`] with these environment variables set as well.
+pub fn hymes_env<S: AsRef<OsStr>>(args: &[S], env: &[(&str, &str)]) -> Run {
     let out = Command::new(env!("CARGO_BIN_EXE_hymes"))
         .args(args)
         .env("CARGO_TARGET_DIR", workspace_root().join("target/fixtures"))
+        .env("HYMES_CACHE_DIR", code_cache())
+        .envs(env.iter().copied())
         .output()
         .expect("run hymes");
     let run = Run {
