@@ -413,7 +413,8 @@ mod tests {
         let cache = CodeCache::open(scratch("damaged")).unwrap();
         let path = cache.entry_path(&key(2));
         let code = vec![7u8; 1000];
-        let damage: [(&str, fn(&mut Vec<u8>)); 5] = [
+        type Spoil = fn(&mut Vec<u8>);
+        let damage: [(&str, Spoil); 5] = [
             ("a flipped code byte", |b| b[HEADER_BYTES + 10] ^= 1),
             ("truncated", |b| b.truncate(b.len() - 1)),
             ("cut inside the header", |b| b.truncate(20)),

@@ -94,7 +94,7 @@ impl Sandbox {
     pub fn load_cached(&self, bytes: &[u8], cache: &CodeCache) -> Result<Program, ProgramError> {
         self.precheck(bytes)?;
         let key = self.cache_key(bytes);
-        if let Some(program) = self.from_cache(&key, cache)? {
+        if let Some(program) = self.cached(&key, cache)? {
             return Ok(program);
         }
         let component = self.compile(bytes)?;
@@ -119,15 +119,11 @@ impl Sandbox {
         cache: &CodeCache,
     ) -> Result<Option<Program>, ProgramError> {
         self.precheck(bytes)?;
-        self.from_cache(&self.cache_key(bytes), cache)
+        self.cached(&self.cache_key(bytes), cache)
     }
 
     /// `key`'s program from `cache`, if it has a usable entry.
-    fn from_cache(
-        &self,
-        key: &CacheKey,
-        cache: &CodeCache,
-    ) -> Result<Option<Program>, ProgramError> {
+    fn cached(&self, key: &CacheKey, cache: &CodeCache) -> Result<Option<Program>, ProgramError> {
         let Some(code) = cache.get(key) else {
             return Ok(None);
         };
