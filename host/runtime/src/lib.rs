@@ -23,8 +23,11 @@
 //! newer: what changed since the guest last saw it). A trap loses nothing: the next call (on a fresh store)
 //! sends everything again and carries on.
 
+mod cache;
 mod error;
 mod footprint;
+#[doc(hidden)]
+pub mod fuzzing;
 mod guest_state;
 mod interface;
 mod limits;
@@ -36,6 +39,7 @@ pub mod types;
 mod validate;
 mod versions;
 
+pub use cache::{CACHE_DIR_ENV, CacheError, CacheKey, CacheStats, CodeCache, NO_CACHE_ENV};
 pub use error::ProgramError;
 pub use guest_state::{LogLevel, LogLine};
 pub use interface::{
