@@ -38,8 +38,9 @@ struct Toy {
     vlm: bool,
 }
 
-/// `toy-vlm`: the VLM sees "done" from this step on.
+/// `toy-vlm`: the VLM sees "done" from this step on; the goal holds from `VLM_GOAL_AT`.
 const VLM_DONE_AT: u32 = 30;
+const VLM_GOAL_AT: u32 = 160;
 
 struct ToyEnv(Rc<RefCell<Toy>>);
 struct ToyScorer(Rc<RefCell<Toy>>);
@@ -119,7 +120,12 @@ impl Scorer for ToyScorer {
     }
     fn goal_reached(&self) -> bool {
         let t = self.0.borrow();
-        t.step >= if t.stages { STAGES_GOAL_AT } else { GOAL_AT }
+        let at = match (t.stages, t.vlm) {
+            (true, _) => STAGES_GOAL_AT,
+            (_, true) => VLM_GOAL_AT,
+            _ => GOAL_AT,
+        };
+        t.step >= at
     }
     fn vlm_truth(&self, _stage: &str) -> VlmTruth {
         let t = self.0.borrow();
