@@ -131,13 +131,13 @@ fn a_0_3_0_program_sees_how_old_a_vlm_answer_is() {
     assert!(fresh.done, "{fresh:?}");
     assert_eq!(fresh.reason, "answer 5 steps old");
     let stale = p
-        .verify(&pressed_evidence(20, false, Some((2, true))))
+        .verify(&pressed_evidence(30, false, Some((2, true))))
         .unwrap();
     assert!(
         !stale.done,
-        "an answer about step 2 is no evidence at step 20"
+        "an answer about step 2 is no evidence at step 30"
     );
-    assert_eq!(stale.reason, "answer 18 steps old");
+    assert_eq!(stale.reason, "answer 28 steps old");
     let none = p.verify(&pressed_evidence(21, false, None)).unwrap();
     assert_eq!(none.reason, "no answer");
 }

@@ -324,15 +324,15 @@ fn under_the_oracle_the_same_program_follows_the_scorer() {
     );
 }
 
-/// The 0.2.0 fixture (two presses, each done when the VLM says so; the toy's tool never gets down
-/// to its rule) on `toy-vlm`, queried every 4 control steps, asking every 2, the VLM answering
-/// right after 3: every answer arrives between two queries.
+/// The vlm-age fixture (two stages, each done when a VLM answer at most 20 steps old says so) on
+/// `toy-vlm`, queried every 4 control steps, asking every 2, the VLM answering right after 3: every
+/// answer arrives between two queries.
 #[test]
 fn a_vlm_answer_reaches_the_next_query_with_its_step_and_only_for_its_stage() {
-    let bytes = hymes_tests::fixtures().bytes("v0-2-0");
+    let bytes = hymes_tests::fixtures().bytes("vlm-age");
     let program: Program = Sandbox::new(Limits::default())
         .and_then(|s| s.load(&bytes))
-        .expect("the v0-2-0 fixture loads");
+        .expect("the vlm-age fixture loads");
     let config = LoopConfig {
         record_steps: true,
         pace: PaceConfig {
@@ -363,7 +363,9 @@ fn a_vlm_answer_reaches_the_next_query_with_its_step_and_only_for_its_stage() {
     })
     .expect("runs");
     let f = &finished[0];
+    assert_eq!(f.outcome.ended, "plan done", "{:?}", f.outcome);
     let queries: Vec<_> = f.steps.iter().filter_map(|s| s.query.as_ref()).collect();
+    assert!(queries.len() >= 5, "{} queries", queries.len());
     let verdicts: Vec<_> = queries
         .iter()
         .filter_map(|q| q.evidence.vlm.as_ref().map(|v| (q.evidence.step, v)))
@@ -384,7 +386,7 @@ fn a_vlm_answer_reaches_the_next_query_with_its_step_and_only_for_its_stage() {
         );
         assert_eq!(v.done, v.asked_at >= VLM_DONE_AT, "{v:?}");
     }
-    // Both presses move on by the VLM's word, each on an answer asked while it was active.
+    // Both stages move on by the VLM's word, each on an answer asked while it was active.
     assert_eq!(
         f.outcome.transitions.len(),
         2,
@@ -396,7 +398,7 @@ fn a_vlm_answer_reaches_the_next_query_with_its_step_and_only_for_its_stage() {
         .iter()
         .find(|s| s.memory.as_ref().is_some_and(|m| m.active == 1))
         .map(|s| s.arena_step)
-        .expect("press 2 becomes active");
+        .expect("watch 2 becomes active");
     for s in &f.steps {
         if let (Some(m), Some(q)) = (&s.memory, &s.query)
             && m.active == 1
@@ -404,7 +406,7 @@ fn a_vlm_answer_reaches_the_next_query_with_its_step_and_only_for_its_stage() {
         {
             assert!(
                 v.asked_at >= second_began,
-                "press 2 judged on an answer asked at {} during press 1 (press 2 began at {})",
+                "watch 2 judged on an answer asked at {} during watch 1 (it began at {})",
                 v.asked_at,
                 second_began
             );
