@@ -238,15 +238,20 @@ fn a_task_the_simulator_does_not_know_is_a_clear_error() {
 
 /// The stubborn fixture (its own verification never says done) run on `toy-stages` under `judge`.
 fn stubborn_under(judge: StageJudge) -> Vec<Finished> {
-    let bytes = hymes_tests::fixtures().bytes("stubborn");
-    let program: Program = Sandbox::new(Limits::default())
-        .and_then(|s| s.load(&bytes))
-        .expect("the stubborn fixture loads");
     let config = LoopConfig {
         record_steps: true,
         judge,
         ..LoopConfig::default()
     };
+    fixture_on_toy("stubborn", "toy-stages", &config)
+}
+
+/// One episode of the fixture `fixture` on the toy task `task`, steered, by the expert.
+fn fixture_on_toy(fixture: &str, task: &str, config: &LoopConfig) -> Vec<Finished> {
+    let bytes = hymes_tests::fixtures().bytes(fixture);
+    let program: Program = Sandbox::new(Limits::default())
+        .and_then(|s| s.load(&bytes))
+        .unwrap_or_else(|e| panic!("the {fixture} fixture loads: {e}"));
     let policy_dir = hymes_policy::arena_policy_dir();
     let setup = RunSetup {
         simulator: &ToySimulator,
@@ -254,10 +259,10 @@ fn stubborn_under(judge: StageJudge) -> Vec<Finished> {
         program: Some(&program),
         mode: Mode::Hymes,
         actor: Actor::Expert,
-        config: &config,
+        config,
     };
     let mut finished = Vec::new();
-    run(setup, &jobs(&[toy("toy-stages")], Some(1), 0), |f| {
+    run(setup, &jobs(&[toy(task)], Some(1), 0), |f| {
         finished.push(f.clone())
     })
     .expect("runs");
@@ -329,10 +334,6 @@ fn under_the_oracle_the_same_program_follows_the_scorer() {
 /// answer arrives between two queries.
 #[test]
 fn a_vlm_answer_reaches_the_next_query_with_its_step_and_only_for_its_stage() {
-    let bytes = hymes_tests::fixtures().bytes("vlm-age");
-    let program: Program = Sandbox::new(Limits::default())
-        .and_then(|s| s.load(&bytes))
-        .expect("the vlm-age fixture loads");
     let config = LoopConfig {
         record_steps: true,
         pace: PaceConfig {
@@ -348,20 +349,7 @@ fn a_vlm_answer_reaches_the_next_query_with_its_step_and_only_for_its_stage() {
         }),
         ..LoopConfig::default()
     };
-    let policy_dir = hymes_policy::arena_policy_dir();
-    let setup = RunSetup {
-        simulator: &ToySimulator,
-        policy_dir: &policy_dir,
-        program: Some(&program),
-        mode: Mode::Hymes,
-        actor: Actor::Expert,
-        config: &config,
-    };
-    let mut finished = Vec::new();
-    run(setup, &jobs(&[toy("toy-vlm")], Some(1), 0), |f| {
-        finished.push(f.clone())
-    })
-    .expect("runs");
+    let finished = fixture_on_toy("vlm-age", "toy-vlm", &config);
     let f = &finished[0];
     assert_eq!(f.outcome.ended, "plan done", "{:?}", f.outcome);
     let queries: Vec<_> = f.steps.iter().filter_map(|s| s.query.as_ref()).collect();
