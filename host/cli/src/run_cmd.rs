@@ -15,9 +15,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use hymes_arena::{ArenaSimulator, Item, Task, TaskKind, registry};
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
-use hymes_loop::{
-    Actor, Arm, Finished, LoopConfig, PaceConfig, RunSetup, Sources, VlmBackend, jobs,
-};
+use hymes_loop::{Actor, Arm, LoopConfig, PaceConfig, RunSetup, Sources, VlmBackend, jobs};
 use hymes_policy::AdaptiveSchedule;
 use hymes_runtime::{Limits, Program};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -387,26 +385,15 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         config: &config,
     };
     let started = Instant::now();
-    let mut pending: BTreeMap<u32, Finished> = BTreeMap::new();
-    let mut next = 0u32;
     let mut write_error = None;
     let outcomes = hymes_loop::run(setup, &jobs, |finished| {
         bar.inc(1);
-        let Some(w) = writer.as_mut() else { return };
-        // Episodes are written in job order, each as one segment.
-        pending.insert(finished.outcome.index, finished.clone());
-        while let Some(f) = pending.remove(&next) {
-            next += 1;
-            if write_error.is_some() {
-                continue;
-            }
-            let written = w.begin_episode(&f.meta).and_then(|()| {
-                f.steps.iter().try_for_each(|s| w.step(s))?;
-                w.end_episode(&f.outcome)
-            });
-            if let Err(e) = written {
-                write_error = Some(e);
-            }
+        // Each episode is written as one segment the moment it finishes, with its index (the
+        // reader puts them back in job order): none waits here for a slower one.
+        if let Some(w) = writer.as_mut().filter(|_| write_error.is_none())
+            && let Err(e) = w.episode(finished)
+        {
+            write_error = Some(e);
         }
     })?;
     bar.finish_and_clear();

@@ -143,7 +143,7 @@ fn episode(program: &mut Program, run: &RunMeta, index: u32) -> (EpisodeMeta, Ve
         mode: Mode::Hymes,
         stages: first.plan.iter().map(|s| s.name.clone()).collect(),
         first_observation,
-        initial_memory: Some(first.clone()),
+        initial_memory: Some(std::sync::Arc::new(first.clone())),
     };
     let mut memory = first;
     let mut pace = Pace::new(run.settings.pace.clone());
@@ -173,8 +173,8 @@ fn episode(program: &mut Program, run: &RunMeta, index: u32) -> (EpisodeMeta, Ve
             joints: vec![0.0; 6],
             ee_position: [0.22, 0.06, z],
             gripper: 0.1,
-            memory: Some(memory.clone()),
-            constraint: Some(stage.constraint.clone()),
+            memory: Some(std::sync::Arc::new(memory.clone())),
+            constraint: Some(std::sync::Arc::new(stage.constraint.clone())),
             constraint_value: Some(-0.01),
             lambda: Some(0.5),
             query: Some(QueryRecord {
@@ -185,7 +185,7 @@ fn episode(program: &mut Program, run: &RunMeta, index: u32) -> (EpisodeMeta, Ve
                 decision,
             }),
             event: decision.event,
-            memory_after: Some(next.clone()),
+            memory_after: Some(std::sync::Arc::new(next.clone())),
             observation: obs,
             truth: Vec::new(),
             truth_now: Vec::new(),
@@ -367,6 +367,22 @@ fn a_trace_of_format_1_replays() {
     let (code, stdout, stderr) = hymes(&["replay", arg(&trace), "--program", arg(&program)]);
     // It reads and replays to the end (exit 0 or 1: whether today's observe-pick program makes
     // the recorded transitions is the program's business, not the reader's).
+    assert_ne!(code, 2, "{stdout}{stderr}");
+    assert!(stdout.contains("episode 0 real-observe-pick"), "{stdout}");
+    assert!(
+        stdout.ends_with(" of 1 episodes replay the same transitions\n"),
+        "{stdout}{stderr}"
+    );
+}
+
+#[test]
+fn a_trace_of_format_2_replays() {
+    // Memories inline at every step (see the fixture's README). Recorded with the observe-pick
+    // program as the fixtures build it: the same program replays its own transitions.
+    let trace = hymes_tests::workspace_root()
+        .join("host/loop/tests/fixtures/format-2-observe-pick-vlm-none.mcap");
+    let program = fixtures().path("observe-pick");
+    let (code, stdout, stderr) = hymes(&["replay", arg(&trace), "--program", arg(&program)]);
     assert_ne!(code, 2, "{stdout}{stderr}");
     assert!(stdout.contains("episode 0 real-observe-pick"), "{stdout}");
     assert!(

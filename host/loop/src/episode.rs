@@ -16,6 +16,7 @@
 //! - [`Ledger`]: what is recorded (steps, digest, transitions, costs, the end).
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 use hymes_env::{ActionSpace, Environment, Perception, Scorer, SimulatedDetector, VlmTruth};
 use hymes_policy::constraint as native;
@@ -101,8 +102,9 @@ pub(crate) struct Steering {
     schedule_state: ScheduleState,
     residual: f64,
     residual_stage: Option<u32>,
-    /// R_t this step, as selected and as grounded.
-    constraint: Option<Constraint>,
+    /// R_t this step, as selected (shared with the step records, and kept from the step before
+    /// when the program selected the same again) and as grounded.
+    constraint: Option<Arc<Constraint>>,
     pub(crate) native: Option<native::Constraint>,
 }
 
@@ -128,6 +130,10 @@ pub(crate) struct Slot {
     world: World,
     /// The episode's program instance, which holds its memory s_t.
     program: Option<Program>,
+    /// s_t as the loop shares it with the records: the program's memory, copied only when it
+    /// changed (init, an update that changed it), so the steps of an unchanged memory hold one
+    /// copy.
+    memory: Option<Arc<Memory>>,
     judge: Judge,
     pub(crate) steering: Steering,
     /// o_t: the program's view now.
@@ -189,6 +195,7 @@ impl Slot {
             } else {
                 None
             },
+            memory: None,
             judge: Judge {
                 pace: Pace::new(config.pace.clone()),
                 oracle: Pace::new(PaceConfig::default()),
@@ -227,7 +234,11 @@ impl Slot {
         };
         if let Some(program) = slot.program.as_mut() {
             match program.init(&job.task.instruction, &slot.observation) {
-                Ok(memory) => slot.ledger.meta.initial_memory = Some(memory.clone()),
+                Ok(memory) => {
+                    let memory = Arc::new(memory.clone());
+                    slot.ledger.meta.initial_memory = Some(Arc::clone(&memory));
+                    slot.memory = Some(memory);
+                }
                 Err(e) => slot.fail(&e),
             }
             slot.note_cost();
@@ -261,7 +272,7 @@ impl Slot {
 
     /// s_t, as the program holds it (none in the baseline, or when init failed).
     fn memory(&self) -> Option<&Memory> {
-        self.program.as_ref()?.memory()
+        self.memory.as_deref()
     }
 
     fn stage_index(&self) -> Option<u32> {
@@ -306,7 +317,7 @@ impl Slot {
 
     /// R_t = C(s_t, o_t, l), grounded on o_t's keypoints.
     pub(crate) fn select(&mut self, mode: Mode) {
-        self.steering.constraint = None;
+        let previous = self.steering.constraint.take();
         self.steering.native = None;
         if mode == Mode::Baseline {
             return;
@@ -320,7 +331,10 @@ impl Slot {
             Ok(c) => match crate::ground(&c, &self.observation.keypoints) {
                 Ok(n) => {
                     self.steering.native = Some(n);
-                    self.steering.constraint = Some(c);
+                    self.steering.constraint = Some(match previous {
+                        Some(p) if *p == c => p,
+                        _ => Arc::new(c),
+                    });
                 }
                 Err(e) => self.fail_with("ground", e.to_string()),
             },
@@ -451,7 +465,7 @@ impl Slot {
             joints: self.world.env.hold(),
             ee_position: proprio.ee_position_m,
             gripper: proprio.gripper,
-            memory: self.memory().cloned(),
+            memory: self.memory.clone(),
             constraint: self.steering.constraint.clone(),
             constraint_value: value,
             lambda,
@@ -560,17 +574,20 @@ impl Slot {
             return;
         };
         let step = self.control_step;
-        let active = self
-            .memory()
-            .and_then(|m| Some((m.active, m.plan.get(m.active as usize)?.clone())));
-        let Some((active, stage)) = active else {
+        // A handle on s_t, not a copy: the active stage is read from it while the slot changes.
+        let current = self.memory.clone();
+        let Some((current, stage)) = current
+            .as_ref()
+            .and_then(|m| Some((m, m.plan.get(m.active as usize)?)))
+        else {
             self.push(record);
             return;
         };
-        let (answers, verdict, asked) = self.vlm_traffic(active, &stage, setup);
+        let active = current.active;
+        let (answers, verdict, asked) = self.vlm_traffic(active, stage, setup);
         let evidence = self.judge.pace.due(step).then(|| {
             evidence_for(
-                &stage,
+                stage,
                 Evidence {
                     step: record.arena_step,
                     proprio: std::mem::take(&mut self.proprio),
@@ -591,9 +608,9 @@ impl Slot {
         };
         let switched = stage_switch(
             program,
+            current,
             &mut self.judge.pace,
-            active,
-            &stage,
+            stage,
             evidence.as_ref(),
             &record.observation,
             truth.as_ref().map(|(stages, now)| Oracle {
@@ -621,6 +638,7 @@ impl Slot {
                 record.query = query_record(s.query);
                 record.event = s.event;
                 record.oracle = s.oracle;
+                self.memory = Some(Arc::clone(&s.next));
                 record.memory_after = Some(s.next);
             }
             Err(SwitchError::Verify(e)) => self.fail(&e),
@@ -707,6 +725,7 @@ impl Slot {
         };
         let steps = std::mem::take(&mut self.ledger.steps);
         self.program = None;
+        self.memory = None;
         self.judge.vlm = None;
         Some(Finished {
             meta: self.ledger.meta.clone(),

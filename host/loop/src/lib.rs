@@ -65,7 +65,7 @@ pub use protocol::{ArmProtocol, LoopSettings, Protocol, TaskProtocol, VlmProtoco
 pub use replay::{
     ActiveStage, Divergence, ReplayError, ReplayReport, Start, Transition, replay, replay_from,
 };
-pub use run::{Finished, Job, LoopError, RunSetup, blocks, jobs, run};
+pub use run::{Finished, Job, LoopError, RunSetup, blocks, finished_bound, jobs, run};
 pub use trace::{
     RecordedEpisode, Recovered, Trace, TraceError, TraceReader, TraceSummary, TraceWriter,
 };

@@ -2,6 +2,13 @@
 //! [`StepRecord`] per control step and an [`EpisodeOutcome`]. The trace writer turns these into
 //! MCAP messages; replay reads them back. Everything here is plain data (serde), so a trace is
 //! readable without the program or the policy that produced it.
+//!
+//! Memories are shared, not copied: a [`StepRecord`]'s s_t and s_{t+1} and the episode's s_1 are
+//! `Arc`s, and the loop makes a new one only when the program's memory changed (init, an update
+//! that changed it, `set_memory`). A program that returns the same large plan at every step holds
+//! one copy of it however many steps are recorded.
+
+use std::sync::Arc;
 
 use hymes_runtime::types::{Constraint, Evidence, Judgment, Memory, Observation};
 use serde::{Deserialize, Serialize};
@@ -68,7 +75,7 @@ pub struct EpisodeMeta {
     /// o_1, as the program saw it at init.
     pub first_observation: Observation,
     /// s_1 = Init(l, o_1); none for the baseline or when init failed.
-    pub initial_memory: Option<Memory>,
+    pub initial_memory: Option<Arc<Memory>>,
 }
 
 /// One PACE query: the evidence the program judged, its judgment, the VLM traffic and the vote.
@@ -106,9 +113,10 @@ pub struct StepRecord {
     pub ee_position: [f64; 3],
     pub gripper: f64,
     /// s_t: the memory select and verify saw.
-    pub memory: Option<Memory>,
-    /// R_t as the program selected it.
-    pub constraint: Option<Constraint>,
+    pub memory: Option<Arc<Memory>>,
+    /// R_t as the program selected it (the same `Arc` as the step before's when it selected the
+    /// same).
+    pub constraint: Option<Arc<Constraint>>,
     /// R_t of the executed sample (None when nothing steered) and lambda_t.
     pub constraint_value: Option<f64>,
     pub lambda: Option<f64>,
@@ -116,8 +124,8 @@ pub struct StepRecord {
     pub query: Option<QueryRecord>,
     /// e_t.
     pub event: bool,
-    /// s_{t+1}.
-    pub memory_after: Option<Memory>,
+    /// s_{t+1} (the same `Arc` as `memory` when the update changed nothing).
+    pub memory_after: Option<Arc<Memory>>,
     /// o_{t+1}: what update saw, and what the next step's select sees.
     pub observation: Observation,
     /// The scorer's stages after execution, in order, with whether each is complete.
@@ -177,4 +185,14 @@ pub struct EpisodeOutcome {
     /// sha256 over what the episode did, step by step: the executed commands (f64 bits), the
     /// events and the active stage after each update. Equal digests: the same episode.
     pub digest: String,
+}
+
+/// `now` as a shared memory: `previous` itself when `now` equals it (nothing is copied), else a
+/// new copy. The loop and replay call it after every update, so an unchanged memory is never
+/// copied again.
+pub fn share(previous: Option<&Arc<Memory>>, now: &Memory) -> Arc<Memory> {
+    match previous {
+        Some(p) if **p == *now => Arc::clone(p),
+        _ => Arc::new(now.clone()),
+    }
 }

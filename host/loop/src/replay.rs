@@ -16,6 +16,8 @@
 //! A VLM verdict answers one stage's question. When the replayed program's active stage asks
 //! another question (or none), the recorded verdict is dropped: it is not evidence about that stage.
 
+use std::sync::Arc;
+
 use hymes_runtime::types::Memory;
 use hymes_runtime::{Program, ProgramError};
 use serde::Serialize;
@@ -136,7 +138,7 @@ pub fn replay(program: &mut Program, run: &RunMeta, episode: &RecordedEpisode) -
     let meta = &episode.meta;
     let own = program
         .init(&meta.instruction, &meta.first_observation)
-        .cloned();
+        .map(|m| Arc::new(m.clone()));
     let start = match (&own, &meta.initial_memory) {
         (Ok(own), Some(recorded)) if own == recorded => Start::Recorded,
         _ => Start::Init,
@@ -170,7 +172,7 @@ pub fn replay_from(
             }),
         Start::Init => program
             .init(&meta.instruction, &meta.first_observation)
-            .cloned()
+            .map(|m| Arc::new(m.clone()))
             .map_err(ReplayError::Init),
     };
     walk(program, run, episode, start, first)
@@ -181,7 +183,7 @@ fn walk(
     run: &RunMeta,
     episode: &RecordedEpisode,
     start: Start,
-    first: Result<Memory, ReplayError>,
+    first: Result<Arc<Memory>, ReplayError>,
 ) -> ReplayReport {
     let mut report = ReplayReport {
         episode: episode.meta.index,
@@ -196,7 +198,7 @@ fn walk(
     };
     let mut replayed: Vec<Option<ActiveStage>> = Vec::with_capacity(episode.steps.len());
     // The program works on its own copy of s_t: start it from the chosen first memory.
-    let mut memory = match first.and_then(|m| match program.set_memory(m.clone()) {
+    let mut memory = match first.and_then(|m| match program.set_memory(Memory::clone(&m)) {
         Ok(()) => Ok(m),
         Err(error) => Err(ReplayError::Program {
             control_step: 0,
@@ -233,8 +235,8 @@ fn walk(
         });
         let switched = stage_switch(
             program,
+            &current,
             &mut pace,
-            current.active,
             stage,
             evidence.as_ref(),
             &step.observation,
@@ -305,7 +307,7 @@ fn first_divergence(
             .map(|t| t.stage_left.clone())
     };
     steps.iter().enumerate().find_map(|(i, s)| {
-        let recorded = s.memory_after.as_ref().map(active_stage);
+        let recorded = s.memory_after.as_deref().map(active_stage);
         let ours = replayed.get(i).cloned().flatten();
         // Stages are compared by position: another program names its stages its own way.
         let same = recorded.as_ref().map(|a| a.index) == ours.as_ref().map(|a| a.index)

@@ -102,6 +102,11 @@ impl std::fmt::Debug for RunSetup<'_> {
 
 /// Runs `jobs`, calling `on_finished` on the caller's thread as each episode ends (in completion
 /// order), and returns the outcomes in job order.
+///
+/// Finished episodes reach the caller through a channel of [`finished_bound`] places: a worker
+/// whose episode ends while that many wait for the caller blocks until the caller takes one, so
+/// a slow caller (a trace writer) holds the workers back instead of piling up episodes. The
+/// loop itself keeps nothing of an episode once the caller has it.
 pub fn run(
     setup: RunSetup<'_>,
     jobs: &[Job],
@@ -119,7 +124,7 @@ pub fn run(
     // Instances are made on the caller's thread (a Program is Send, not Sync).
     let program = setup.program.map(|p| Mutex::new(p.instance()));
     let next = AtomicUsize::new(0);
-    let (tx, rx) = mpsc::channel::<Result<Finished, LoopError>>();
+    let (tx, rx) = mpsc::sync_channel::<Result<Finished, LoopError>>(finished_bound(workers));
     let mut outcomes: Vec<Option<EpisodeOutcome>> = vec![None; jobs.len()];
     let mut error = None;
     std::thread::scope(|scope| {
@@ -180,6 +185,12 @@ pub fn run(
         return Err(e);
     }
     Ok(outcomes.into_iter().flatten().collect())
+}
+
+/// How many finished episodes may wait for [`run`]'s caller at once with `workers` workers: one
+/// per worker.
+pub fn finished_bound(workers: usize) -> usize {
+    workers.max(1)
 }
 
 /// Jobs grouped into lockstep batches: the same task, seeds in the same block of `batch`.

@@ -3,6 +3,8 @@
 //! the oracle judge ([`crate::oracle`]) the event comes from the scorer's truth where it knows the
 //! active stage; verify and the vote still run when a query is due (recorded, not deciding).
 
+use std::sync::Arc;
+
 use hymes_runtime::types::{Evidence, Judgment, Memory, Observation, Stage};
 use hymes_runtime::{Program, ProgramError};
 
@@ -42,8 +44,8 @@ pub(crate) struct Switched {
     pub event: bool,
     /// The oracle's decision, when it judged the active stage.
     pub oracle: Option<OracleDecision>,
-    /// s_{t+1}.
-    pub next: Memory,
+    /// s_{t+1}: `current` itself when the update changed nothing.
+    pub next: Arc<Memory>,
 }
 
 /// Which call failed.
@@ -69,7 +71,8 @@ pub(crate) fn evidence_for(stage: &Stage, mut evidence: Evidence) -> Evidence {
     evidence
 }
 
-/// verify -> vote -> update for the active stage `active` (`stage` is the plan's entry there).
+/// verify -> vote -> update for the active stage of `current` (s_t, as the program holds it;
+/// `stage` is the plan's entry at `current.active`).
 /// `evidence` is the query's when one is due at this step (already passed through
 /// [`evidence_for`]); without it the vote is not touched and `update` sees no event. With
 /// `oracle` (the run's judge is the oracle) a stage the scorer knows by name takes its event from
@@ -77,13 +80,14 @@ pub(crate) fn evidence_for(stage: &Stage, mut evidence: Evidence) -> Evidence {
 /// own k-of-w vote, and that vote's firing is e_t.
 pub(crate) fn stage_switch(
     program: &mut Program,
+    current: &Arc<Memory>,
     pace: &mut Pace,
-    active: u32,
     stage: &Stage,
     evidence: Option<&Evidence>,
     observation: &Observation,
     oracle: Option<Oracle<'_>>,
 ) -> Result<Switched, SwitchError> {
+    let active = current.active;
     let mut query = None;
     let mut event = false;
     if let Some(evidence) = evidence {
@@ -121,7 +125,7 @@ pub(crate) fn stage_switch(
             query,
             event,
             oracle,
-            next: next.clone(),
+            next: crate::record::share(Some(current), next),
         }),
         Err(error) => Err(SwitchError::Update {
             error,

@@ -20,13 +20,22 @@
 //! | `/robot/tcp` | `foxglove.PoseInFrame` (frame `base`, identity orientation) | step |
 //! | `/camera/scene` | `foxglove.CompressedImage` (PNG, base64) | step with a frame |
 //! | `/hymes/chunk` | `hymes.Chunk`: sampled, executed, envelope | step |
-//! | `/hymes/memory` | `hymes.Memory`: s_t and s_{t+1} | step |
+//! | `/hymes/memory` | `hymes.Memory`: one memory and its version (from 0, s_1) | change of memory |
 //! | `/hymes/constraint` | `hymes.Constraint`: R_t, its value, lambda_t | step |
 //! | `/hymes/pace` | `hymes.Pace`: the [`QueryRecord`](crate::record::QueryRecord) | step with a query |
 //! | `/hymes/event` | `hymes.Event`: the stage left, and who decided it (PACE or the oracle) | step where e_t fired |
 //! | `/hymes/truth` | `hymes.Truth`: the scorer's stage verdicts, done (latched) and holding now | step |
 //! | `/hymes/episode` | `hymes.Episode`: EpisodeMeta at start, EpisodeOutcome at end | episode |
-//! | `/hymes/step` | `hymes.Step`: the whole [`StepRecord`](crate::record::StepRecord) but its frame | step |
+//! | `/hymes/step` | `hymes.Step`: the whole [`StepRecord`](crate::record::StepRecord) but its frame, s_t and s_{t+1} by version | step |
+//!
+//! A memory is written once per change, not per step: `/hymes/memory` carries s_1 (version 0,
+//! right after the episode's start; the start message names it in `initial_memory_version`) and
+//! then each memory an update made that differs from the one before it, each before the first
+//! step that refers to it; a step gives `memory_version` (s_t) and `memory_after_version`
+//! (s_{t+1}). A program whose memory never changes costs one memory per episode, however long.
+//!
+//! Episodes are written in the order they finish (a run never holds a finished episode back for
+//! a slower one), each with its index; the reader returns them in index order.
 //!
 //! Schemas are JSON Schema (`jsonschema`, no `$ref`), messages JSON, times `{sec, nsec}`. Replay
 //! reads `/hymes/episode` and `/hymes/step`, and takes each step's frame back from
@@ -51,9 +60,10 @@ pub use write::{TraceSummary, TraceWriter};
 use crate::record::{EpisodeMeta, EpisodeOutcome, StepRecord};
 
 /// Version of the layout above, in the run header's `format` entry. The reader also reads format
-/// 1 (before the header carried the VLM backend, the whole perception config and the judge, and
-/// steps their `truth_now` and `oracle`) and refuses any other.
-pub const TRACE_FORMAT: &str = "2";
+/// 2 (every step with s_t and s_{t+1} inline, `/hymes/memory` both at every step) and format 1
+/// (as 2, and before the header carried the VLM backend, the whole perception config and the
+/// judge, and steps their `truth_now` and `oracle`), and refuses any other.
+pub const TRACE_FORMAT: &str = "3";
 
 /// One episode as a trace holds it.
 #[derive(Debug, Clone, PartialEq)]

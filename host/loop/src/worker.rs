@@ -55,7 +55,7 @@ impl<'a> Worker<'a> {
         &mut self,
         block: &[Job],
         programs: Vec<Option<Program>>,
-        tx: &mpsc::Sender<Result<Finished, LoopError>>,
+        tx: &mpsc::SyncSender<Result<Finished, LoopError>>,
     ) -> Result<(), LoopError> {
         let setup = self.setup;
         let mut slots = Vec::with_capacity(block.len());

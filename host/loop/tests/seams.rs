@@ -6,12 +6,15 @@
 
 use std::cell::RefCell;
 use std::rc::Rc;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 use hymes_loop::record::Mode;
 use hymes_loop::{
     ActionSpace, Actor, CameraView, EnvError, Environment, Finished, LoopConfig, PaceConfig,
-    RunSetup, Scorer, Simulator, SimulatorEpisode, StageJudge, TaskSpec, VlmBackend, VlmErrorModel,
-    VlmTruth, jobs, run,
+    RunSetup, Scorer, Simulator, SimulatorEpisode, StageJudge, TaskSpec, TraceReader, TraceWriter,
+    VlmBackend, VlmErrorModel, VlmTruth, finished_bound, jobs, run,
 };
 use hymes_runtime::{Limits, Program, Sandbox};
 
@@ -36,6 +39,9 @@ struct Toy {
     stages: bool,
     /// The `toy-vlm` task: a camera can see that the stage is done from step `VLM_DONE_AT`.
     vlm: bool,
+    /// A slow episode: its first step waits until this many episodes have reached the caller (or
+    /// 60 s went by).
+    gate: Option<(Arc<AtomicUsize>, usize)>,
 }
 
 /// `toy-vlm`: the VLM sees "done" from this step on; the goal holds from `VLM_GOAL_AT`.
@@ -90,6 +96,12 @@ impl Environment for ToyEnv {
     }
     fn execute(&mut self, row: &[f64]) {
         let mut t = self.0.borrow_mut();
+        if let Some((delivered, n)) = t.gate.take() {
+            let until = Instant::now() + Duration::from_secs(60);
+            while delivered.load(Ordering::SeqCst) < n && Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
         t.joints.copy_from_slice(&row[..6]);
         t.step += 1;
     }
@@ -153,6 +165,26 @@ impl Simulator for ToySimulator {
         let toy = Rc::new(RefCell::new(Toy {
             stages: task.id == "toy-stages",
             vlm: task.id == "toy-vlm",
+            ..Toy::default()
+        }));
+        Ok(SimulatorEpisode {
+            environment: Box::new(ToyEnv(toy.clone())),
+            scorer: Box::new(ToyScorer(toy)),
+        })
+    }
+}
+
+/// The toy world whose episode of seed 0 is the slow one: it finishes only after `after` other
+/// episodes have reached the caller.
+struct SlowFirst {
+    delivered: Arc<AtomicUsize>,
+    after: usize,
+}
+
+impl Simulator for SlowFirst {
+    fn episode(&self, _task: &TaskSpec, seed: u64) -> Result<SimulatorEpisode, EnvError> {
+        let toy = Rc::new(RefCell::new(Toy {
+            gate: (seed == 0).then(|| (self.delivered.clone(), self.after)),
             ..Toy::default()
         }));
         Ok(SimulatorEpisode {
@@ -400,4 +432,178 @@ fn a_vlm_answer_reaches_the_next_query_with_its_step_and_only_for_its_stage() {
             );
         }
     }
+}
+
+#[test]
+fn a_slow_first_episode_holds_no_finished_episode_back_from_the_trace() {
+    // `hymes run --record` writes each episode as it reaches the caller; before, the episodes
+    // that finished behind a slow first one waited in memory until it was done.
+    let episodes = 6;
+    let delivered = Arc::new(AtomicUsize::new(0));
+    let simulator = SlowFirst {
+        delivered: delivered.clone(),
+        after: episodes - 1,
+    };
+    let config = LoopConfig {
+        record_steps: true,
+        batch: 1,
+        workers: 2,
+        ..LoopConfig::default()
+    };
+    let policy_dir = hymes_policy::arena_policy_dir();
+    let setup = RunSetup {
+        simulator: &simulator,
+        policy_dir: &policy_dir,
+        program: None,
+        mode: Mode::Baseline,
+        actor: Actor::Expert,
+        config: &config,
+    };
+    let dir = std::env::temp_dir().join(format!("hymes-seams-{}-slow", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("scratch dir");
+    let path = dir.join("run.mcap");
+    let run_meta = hymes_loop::record::RunMeta {
+        hymes_version: "test".into(),
+        mode: Mode::Baseline,
+        judge: StageJudge::Pace,
+        policy: hymes_loop::record::Identity {
+            name: "arena-policy".into(),
+            digest: String::new(),
+        },
+        program: None,
+        settings: config.settings(),
+    };
+    let mut writer = TraceWriter::create(&path, &run_meta).expect("create");
+    let mut order = Vec::new();
+    let mut held_most = 0;
+    let mut handed = Vec::new();
+    run(setup, &jobs(&[toy("toy")], Some(episodes as u32), 0), |f| {
+        writer.episode(f).expect("written");
+        order.push(f.meta.index);
+        // Every episode the caller was handed is in the file: none waits for another.
+        let written = writer.summary().episodes as usize;
+        held_most = held_most.max(order.len() - written);
+        handed.push(f.clone());
+        delivered.fetch_add(1, Ordering::SeqCst);
+    })
+    .expect("runs");
+    writer.finish().expect("finish");
+    assert_eq!(order.len(), episodes);
+    assert_eq!(
+        order.last(),
+        Some(&0),
+        "episode 0 was the slow one: {order:?}"
+    );
+    assert_eq!(held_most, 0);
+    assert!(finished_bound(config.workers) <= config.workers);
+    // Read back in job order, as they were handed over.
+    let trace = TraceReader::open(&path).expect("read");
+    handed.sort_by_key(|f| f.meta.index);
+    assert_eq!(trace.episodes.len(), episodes);
+    for (read, f) in trace.episodes.iter().zip(&handed) {
+        assert_eq!(read.meta, f.meta);
+        assert_eq!(read.steps, f.steps);
+        assert_eq!(read.outcome.as_ref(), Some(&f.outcome));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The big-plan fixture (a plan near the 256 KiB value bound, sent back whole by every update) on
+/// `toy-stages` with `instruction` ("change": each update also bumps a counter).
+fn big_plan_on_toy(instruction: &str) -> Finished {
+    let bytes = hymes_tests::fixtures().bytes("big-plan");
+    let program: Program = Sandbox::new(Limits::default())
+        .and_then(|s| s.load(&bytes))
+        .expect("the big-plan fixture loads");
+    let config = LoopConfig {
+        record_steps: true,
+        ..LoopConfig::default()
+    };
+    let policy_dir = hymes_policy::arena_policy_dir();
+    let setup = RunSetup {
+        simulator: &ToySimulator,
+        policy_dir: &policy_dir,
+        program: Some(&program),
+        mode: Mode::Hymes,
+        actor: Actor::Expert,
+        config: &config,
+    };
+    let task = TaskSpec {
+        instruction: instruction.into(),
+        ..toy("toy-stages")
+    };
+    let mut finished = Vec::new();
+    run(setup, &jobs(&[task], Some(1), 0), |f| {
+        finished.push(f.clone())
+    })
+    .expect("runs");
+    finished.pop().expect("one episode")
+}
+
+/// How many distinct memories (by allocation) an episode's records hold, and how many
+/// `/hymes/memory` messages its trace has.
+fn memories_held_and_written(f: &Finished) -> (usize, usize) {
+    let mut held: Vec<*const hymes_runtime::types::Memory> = Vec::new();
+    let all = f.meta.initial_memory.iter().chain(
+        f.steps
+            .iter()
+            .flat_map(|s| s.memory.iter().chain(s.memory_after.iter())),
+    );
+    for m in all {
+        let p = Arc::as_ptr(m);
+        if !held.contains(&p) {
+            held.push(p);
+        }
+    }
+    let dir = std::env::temp_dir().join(format!(
+        "hymes-seams-{}-{}",
+        std::process::id(),
+        f.meta.instruction
+    ));
+    std::fs::create_dir_all(&dir).expect("scratch dir");
+    let path = dir.join("run.mcap");
+    let run_meta = hymes_loop::record::RunMeta {
+        hymes_version: "test".into(),
+        mode: Mode::Hymes,
+        judge: StageJudge::Pace,
+        policy: hymes_loop::record::Identity {
+            name: "arena-policy".into(),
+            digest: String::new(),
+        },
+        program: None,
+        settings: LoopConfig::default().settings(),
+    };
+    let mut writer = TraceWriter::create(&path, &run_meta).expect("create");
+    writer.episode(f).expect("written");
+    writer.finish().expect("finish");
+    let bytes = std::fs::read(&path).expect("read");
+    let written = mcap::MessageStream::new(&bytes)
+        .expect("stream")
+        .filter(|m| m.as_ref().expect("message").channel.topic == "/hymes/memory")
+        .count();
+    // The trace reads back as recorded.
+    let trace = TraceReader::open(&path).expect("read");
+    assert_eq!(trace.episodes[0].steps, f.steps);
+    let _ = std::fs::remove_dir_all(&dir);
+    (held.len(), written)
+}
+
+#[test]
+fn an_unchanged_large_memory_is_held_and_written_once_per_episode() {
+    let f = big_plan_on_toy("wait for the cup");
+    assert!(f.steps.len() >= 5, "{} steps", f.steps.len());
+    assert!(f.outcome.failure.is_none(), "{:?}", f.outcome.failure);
+    let plan = &f.meta.initial_memory.as_ref().expect("s_1").plan;
+    assert_eq!(plan.len(), 28, "the fixture's near-cap plan");
+    // Before: two copies in every step's record, four in every step's trace messages.
+    assert_eq!(memories_held_and_written(&f), (1, 1));
+}
+
+#[test]
+fn a_memory_that_changes_every_step_is_held_and_written_once_per_change() {
+    let f = big_plan_on_toy("change");
+    let steps = f.steps.len();
+    assert!(steps >= 5, "{steps} steps");
+    // s_1, then one new memory per update.
+    assert_eq!(memories_held_and_written(&f), (steps + 1, steps + 1));
 }

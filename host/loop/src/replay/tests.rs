@@ -46,10 +46,12 @@ fn heights() -> Vec<f64> {
 /// out.
 fn record(program: &mut Program, run: &RunMeta) -> RecordedEpisode {
     let mut meta: EpisodeMeta = episode_meta(0);
-    let first = program
-        .init(&meta.instruction, &meta.first_observation)
-        .expect("init")
-        .clone();
+    let first = std::sync::Arc::new(
+        program
+            .init(&meta.instruction, &meta.first_observation)
+            .expect("init")
+            .clone(),
+    );
     meta.initial_memory = Some(first.clone());
     let mut memory = first;
     let mut pace = Pace::new(run.settings.pace.clone());
@@ -64,8 +66,8 @@ fn record(program: &mut Program, run: &RunMeta) -> RecordedEpisode {
         let obs = observation(i + 1, z);
         let switched = crate::stage_switch::stage_switch(
             program,
+            &memory,
             &mut pace,
-            memory.active,
             &stage,
             Some(&evidence),
             &obs,

@@ -1,4 +1,5 @@
-//! Run headers of trace format 1, read into today's [`RunMeta`].
+//! Run headers of trace format 1, read into today's [`RunMeta`]; format 2's run header is
+//! today's. Both formats carry a step's memories inline (format 3 refers to them by version).
 //!
 //! Format 1 recorded the loop's settings as an error model (`vlm`, whose numbers were NaN, written
 //! as `null`, for a VLM that was not the simulated one) and the keypoint noise alone, without the
@@ -16,8 +17,11 @@ use crate::protocol::{LoopSettings, SAFETY_ENVELOPE, VOTE, VlmProtocol};
 use crate::record::{Identity, Mode, RunMeta};
 use crate::vlm::VlmErrorModel;
 
-/// The trace format this module reads.
+/// The trace format whose run header this module reads.
 pub(super) const FORMAT: &str = "1";
+/// The format before memories were written once per change: today's run header, every step with
+/// s_t and s_{t+1} inline.
+pub(super) const FORMAT_2: &str = "2";
 
 #[derive(Debug, Deserialize)]
 struct RunMetaV1 {

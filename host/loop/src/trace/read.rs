@@ -3,14 +3,23 @@
 //! ([`TRACE_LIMIT`]), every chunk's CRC checked before its messages are used, and every failure a
 //! [`TraceError`] naming the file and, for a message, its topic and position.
 //!
-//! MCAP lets a writer put 0 for "no CRC"; hymes always writes them, so a data section or summary
-//! CRC of 0 is damage (or a way round the check), refused. A chunk's own CRC of 0 is caught by
-//! the data section's CRC, which covers the chunk's bytes.
+//! MCAP lets a writer put 0 for "no CRC"; hymes always writes them, so a CRC of 0 is damage (or a
+//! way round the check), refused: a data section's or a summary's, and a chunk's, which is refused
+//! as soon as its header is read (before any of its records is used), so that
+//! [`TraceReader::recover`] (which never reaches the data section's CRC of a cut file) keeps only
+//! what came before it. The error names the chunk (its position among the chunks and its byte
+//! offset).
+//!
+//! Memories: a format-3 step refers to s_t and s_{t+1} by their version on `/hymes/memory`, which
+//! must have come before it in the same episode (versions counted from 0 in order); the records
+//! read back share one `Arc` per version. Formats 1 and 2 carry the memories inline in every step;
+//! a step's memory equal to the one before shares its `Arc` too.
 
 use std::collections::HashMap;
 use std::fs::File;
 use std::io::{ErrorKind, Read};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use base64::Engine as _;
 use mcap::McapError;
@@ -19,10 +28,11 @@ use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use serde::Deserialize;
 
 use super::legacy;
-use super::schema::{CompressedImageIn, EpisodeMsgIn, StepMsgIn, Topic};
+use super::schema::{CompressedImageIn, EpisodeMsgIn, MemoryMsgIn, StepMsgIn, Topic};
 use super::write::RUN_METADATA;
 use super::{RecordedEpisode, TRACE_FORMAT, TraceError};
 use crate::record::RunMeta;
+use hymes_runtime::types::Memory;
 
 /// Largest record (or decompressed chunk) the reader accepts, bytes.
 const RECORD_LIMIT: usize = 256 << 20;
@@ -105,6 +115,15 @@ struct Reading {
     open: bool,
     /// Frames from `/camera/scene` waiting for their step, by (episode, control step).
     frames: HashMap<(u32, u32), Vec<u8>>,
+    /// Whether steps carry their memories inline (formats 1 and 2) rather than by version.
+    inline_memories: bool,
+    /// The open episode's memories by version (format 3), and the version of its s_1.
+    versions: Vec<Arc<Memory>>,
+    initial_version: Option<u32>,
+    /// The last inline memory read (formats 1 and 2), shared by the steps equal to it.
+    last_inline: Option<Arc<Memory>>,
+    /// The file's top-level records as read, for the chunks' CRCs.
+    chunks: ChunkScan,
 }
 
 impl Reading {
@@ -119,6 +138,11 @@ impl Reading {
             episodes: Vec::new(),
             open: false,
             frames: HashMap::new(),
+            inline_memories: false,
+            versions: Vec::new(),
+            initial_version: None,
+            last_inline: None,
+            chunks: ChunkScan::default(),
         }
     }
 
@@ -150,6 +174,17 @@ impl Reading {
                             Err(e) => return Err(io(&self.path, "read the trace", e)),
                         }
                     };
+                    // A chunk without a CRC is refused before the reader sees its bytes.
+                    if let Err(chunk) = self.chunks.feed(&buf[..read]) {
+                        return Err(TraceError::Corrupt {
+                            path: self.path.clone(),
+                            reason: format!(
+                                "chunk {} (the record at byte {}) has no CRC (0), so its records \
+                                 cannot be checked (hymes writes every chunk's CRC)",
+                                chunk.index, chunk.offset
+                            ),
+                        });
+                    }
                     reader.notify_read(read);
                 }
                 Ok(LinearReadEvent::Record { opcode, data }) => {
@@ -162,7 +197,9 @@ impl Reading {
         Ok(())
     }
 
-    fn into_trace(self) -> Result<Trace, TraceError> {
+    /// The trace, its episodes in index order (a run records them in the order they finished).
+    fn into_trace(mut self) -> Result<Trace, TraceError> {
+        self.episodes.sort_by_key(|e| e.meta.index);
         let Some(run) = self.run else {
             return Err(TraceError::NotATrace {
                 path: self.path,
@@ -234,13 +271,15 @@ impl Reading {
             return Err(bad("a second run header".into()));
         }
         let format = match m.metadata.get("format").map(String::as_str) {
-            Some(f @ (TRACE_FORMAT | legacy::FORMAT)) => f,
+            Some(f @ (TRACE_FORMAT | legacy::FORMAT_2 | legacy::FORMAT)) => f,
             Some(other) => {
                 return Err(TraceError::NotATrace {
                     path: self.path.clone(),
                     reason: format!(
-                        "trace format {other:?}; this hymes reads formats {:?} and {TRACE_FORMAT:?}",
-                        legacy::FORMAT
+                        "trace format {other:?}; this hymes reads formats {:?}, {:?} and \
+                         {TRACE_FORMAT:?}",
+                        legacy::FORMAT,
+                        legacy::FORMAT_2
                     ),
                 });
             }
@@ -260,6 +299,7 @@ impl Reading {
                 "`json` is not a run header of format {format}: {e}"
             ))
         })?;
+        self.inline_memories = format != TRACE_FORMAT;
         self.run = Some(run);
         Ok(())
     }
@@ -325,6 +365,13 @@ impl Reading {
                             outcome: None,
                         });
                         self.open = true;
+                        self.versions.clear();
+                        self.last_inline = None;
+                        self.initial_version = if self.inline_memories {
+                            None
+                        } else {
+                            msg.initial_memory_version
+                        };
                     }
                     ("end", _, Some(outcome)) => {
                         if open != Some(msg.episode) || outcome.index != msg.episode {
@@ -335,9 +382,20 @@ impl Reading {
                                 open_text(open)
                             )));
                         }
-                        if let Some(episode) = self.episodes.last_mut() {
-                            episode.outcome = Some(outcome);
+                        let Some(episode) = self.episodes.last_mut() else {
+                            return Err(bad("an end without its episode".into()));
+                        };
+                        if let Some(v) = self.initial_version
+                            && episode.meta.initial_memory.is_none()
+                        {
+                            return Err(bad(format!(
+                                "episode {} ends, but its initial memory (version {v} on {}) \
+                                 never came",
+                                msg.episode,
+                                Topic::Memory.name()
+                            )));
                         }
+                        episode.outcome = Some(outcome);
                         self.open = false;
                     }
                     (kind, _, _) => {
@@ -348,7 +406,7 @@ impl Reading {
                 }
             }
             Topic::Step => {
-                let msg: StepMsgIn = super::finite::from_slice(data).map_err(parse_error)?;
+                let mut msg: StepMsgIn = super::finite::from_slice(data).map_err(parse_error)?;
                 if open != Some(msg.episode) {
                     return Err(bad(format!(
                         "a step of episode {} while {}",
@@ -358,7 +416,29 @@ impl Reading {
                 }
                 let has_frame = msg.has_frame;
                 let episode = msg.episode;
-                let mut record = msg.into_record();
+                let memories = if self.inline_memories {
+                    msg.take_inline()
+                        .map(|m| m.map(|m| share_inline(&mut self.last_inline, m)))
+                } else {
+                    let version =
+                        |v: Option<u32>| match v {
+                            None => Ok(None),
+                            Some(v) => self.versions.get(v as usize).cloned().map(Some).ok_or_else(
+                                || {
+                                    bad(format!(
+                                        "refers to memory version {v} of episode {episode}, which \
+                                     no earlier {} message gave",
+                                        Topic::Memory.name()
+                                    ))
+                                },
+                            ),
+                        };
+                    [
+                        version(msg.memory_version)?,
+                        version(msg.memory_after_version)?,
+                    ]
+                };
+                let mut record = msg.into_record(memories);
                 if has_frame {
                     let frame = self.frames.remove(&(episode, record.control_step));
                     if frame.is_none() {
@@ -388,6 +468,31 @@ impl Reading {
                     .decode(msg.data.as_bytes())
                     .map_err(|e| bad(format!("`data` is not base64: {e}")))?;
                 self.frames.insert((msg.episode, msg.step), png);
+            }
+            Topic::Memory if !self.inline_memories => {
+                let msg: MemoryMsgIn = super::finite::from_slice(data).map_err(parse_error)?;
+                if open != Some(msg.episode) {
+                    return Err(bad(format!(
+                        "a memory of episode {} while {}",
+                        msg.episode,
+                        open_text(open)
+                    )));
+                }
+                if msg.version as usize != self.versions.len() {
+                    return Err(bad(format!(
+                        "memory version {} of episode {}, where version {} comes next",
+                        msg.version,
+                        msg.episode,
+                        self.versions.len()
+                    )));
+                }
+                let memory = Arc::new(msg.memory);
+                if self.initial_version == Some(msg.version)
+                    && let Some(e) = self.episodes.last_mut()
+                {
+                    e.meta.initial_memory = Some(Arc::clone(&memory));
+                }
+                self.versions.push(memory);
             }
             _ => {
                 // A view: replay does not read it, but it must still be a hymes payload of the
@@ -432,6 +537,142 @@ impl Reading {
             path: self.path.clone(),
             reason: e.to_string(),
         }
+    }
+}
+
+/// `memory` shared with the last inline memory when equal to it.
+fn share_inline(last: &mut Option<Arc<Memory>>, memory: Memory) -> Arc<Memory> {
+    let shared = match last.as_ref() {
+        Some(l) if **l == memory => Arc::clone(l),
+        _ => Arc::new(memory),
+    };
+    *last = Some(Arc::clone(&shared));
+    shared
+}
+
+/// A chunk record whose CRC is 0: its position among the file's chunks (from 0) and the byte
+/// offset of its record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct NoChunkCrc {
+    index: u64,
+    offset: u64,
+}
+
+/// Walks the top-level records of an MCAP file as its bytes are read (magic, then opcode, length
+/// and body) and checks the CRC field of every chunk's header, up to the data section's end.
+#[derive(Debug, Default)]
+struct ChunkScan {
+    /// Bytes seen so far.
+    offset: u64,
+    state: Scan,
+    /// The part of a record's opcode and length, or of a chunk header, read so far.
+    pending: Vec<u8>,
+    /// Where the record being read starts.
+    record_start: u64,
+    chunks: u64,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+enum Scan {
+    /// In the leading magic.
+    #[default]
+    Magic,
+    /// Reading a record's opcode and length.
+    Record,
+    /// Reading a chunk's header up to its CRC; the chunk record's length.
+    ChunkHeader { len: u64 },
+    /// Skipping the rest of a record.
+    Skip { left: u64 },
+    /// Past the data section (no chunks come after it).
+    Done,
+}
+
+/// A chunk header's fields up to and including `uncompressed_crc`: message start and end time,
+/// uncompressed size (u64 each), then the CRC (u32).
+const CHUNK_CRC_END: usize = 28;
+/// The MCAP magic's length, and the chunk and data-end opcodes.
+const MAGIC_LEN: usize = 8;
+const OP_CHUNK: u8 = 0x06;
+const OP_DATA_END: u8 = 0x0f;
+
+impl ChunkScan {
+    fn feed(&mut self, mut bytes: &[u8]) -> Result<(), NoChunkCrc> {
+        while !bytes.is_empty() {
+            match self.state {
+                Scan::Done => return Ok(()),
+                Scan::Magic => {
+                    let n = self.take(&mut bytes, MAGIC_LEN);
+                    if n == MAGIC_LEN {
+                        self.pending.clear();
+                        self.state = Scan::Record;
+                        self.record_start = self.offset;
+                    }
+                }
+                Scan::Record => {
+                    if self.take(&mut bytes, 9) == 9 {
+                        let opcode = self.pending[0];
+                        let mut len = [0u8; 8];
+                        len.copy_from_slice(&self.pending[1..9]);
+                        let len = u64::from_le_bytes(len);
+                        self.pending.clear();
+                        self.state = match opcode {
+                            OP_CHUNK => Scan::ChunkHeader { len },
+                            OP_DATA_END => Scan::Done,
+                            _ => Scan::Skip { left: len },
+                        };
+                        if let Scan::Skip { left: 0 } = self.state {
+                            self.next_record();
+                        }
+                    }
+                }
+                Scan::ChunkHeader { len } => {
+                    let want = CHUNK_CRC_END.min(usize::try_from(len).unwrap_or(usize::MAX));
+                    if self.take(&mut bytes, want) == want {
+                        let chunk = NoChunkCrc {
+                            index: self.chunks,
+                            offset: self.record_start,
+                        };
+                        // A chunk too short to hold a CRC is left to the MCAP reader to refuse.
+                        if want == CHUNK_CRC_END && self.pending[24..28] == [0, 0, 0, 0] {
+                            return Err(chunk);
+                        }
+                        self.chunks += 1;
+                        self.pending.clear();
+                        self.state = Scan::Skip {
+                            left: len - want as u64,
+                        };
+                        if len == want as u64 {
+                            self.next_record();
+                        }
+                    }
+                }
+                Scan::Skip { left } => {
+                    let n = left.min(bytes.len() as u64);
+                    bytes = &bytes[n as usize..];
+                    self.offset += n;
+                    if n == left {
+                        self.next_record();
+                    } else {
+                        self.state = Scan::Skip { left: left - n };
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Moves up to `want - pending.len()` bytes from `bytes` into `pending`; returns its length.
+    fn take(&mut self, bytes: &mut &[u8], want: usize) -> usize {
+        let n = want.saturating_sub(self.pending.len()).min(bytes.len());
+        self.pending.extend_from_slice(&bytes[..n]);
+        *bytes = &bytes[n..];
+        self.offset += n as u64;
+        self.pending.len()
+    }
+
+    fn next_record(&mut self) {
+        self.state = Scan::Record;
+        self.record_start = self.offset;
     }
 }
 

@@ -3,6 +3,8 @@
 //! plus the `episode` and `step` fields every hymes payload carries. Nothing uses `$ref`: a nested
 //! type is spelled out where it occurs.
 
+use std::sync::Arc;
+
 use hymes_runtime::types::{Constraint, Memory, Observation};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -144,12 +146,12 @@ impl Topic {
                 &["sampled", "executed", "envelope"],
             ),
             Topic::Memory => (
-                "The program's memory: s_t as select and verify saw it, s_{t+1} as update returned it.",
+                "The program's memory, once per change: s_1 from init (version 0), then each memory an update made that differs from the one before. Steps refer to it by version.",
                 json!({
-                    "before": nullable(memory_schema()),
-                    "after": nullable(memory_schema())
+                    "version": { "type": "integer", "minimum": 0, "description": "Counts the episode's memories from 0 (s_1)" },
+                    "memory": memory_schema()
                 }),
-                &[],
+                &["version", "memory"],
             ),
             Topic::Constraint => (
                 "R_t as the program selected it, its value on the executed sample, lambda_t.",
@@ -196,7 +198,8 @@ impl Topic {
                 "An episode's header (kind start) or its outcome (kind end).",
                 json!({
                     "kind": { "type": "string", "enum": ["start", "end"] },
-                    "meta": { "type": ["object", "null"], "description": "EpisodeMeta: task, instruction, seed, stages, o_1, s_1" },
+                    "meta": { "type": ["object", "null"], "description": "EpisodeMeta: task, instruction, seed, stages, o_1 (s_1 is on /hymes/memory)" },
+                    "initial_memory_version": { "type": ["integer", "null"], "description": "The /hymes/memory version of s_1; null for the baseline or when init failed" },
                     "outcome": { "type": ["object", "null"], "description": "EpisodeOutcome: CSR, TSR, transitions, failure, digest" }
                 }),
                 &["kind"],
@@ -213,13 +216,13 @@ impl Topic {
                     "joints": { "type": "array", "items": lossless() },
                     "ee_position": { "type": "array", "items": lossless(), "minItems": 3, "maxItems": 3 },
                     "gripper": lossless(),
-                    "memory": nullable(memory_schema()),
+                    "memory_version": { "type": ["integer", "null"], "description": "s_t: its version on /hymes/memory" },
                     "constraint": nullable(constraint_schema()),
                     "constraint_value": nullable(lossless()),
                     "lambda": nullable(lossless()),
                     "query": nullable(query_schema()),
                     "event": { "type": "boolean" },
-                    "memory_after": nullable(memory_schema()),
+                    "memory_after_version": { "type": ["integer", "null"], "description": "s_{t+1}: its version on /hymes/memory" },
                     "observation": observation_schema(),
                     "truth": { "type": "array", "items": { "type": "array", "description": "[stage name, done]" } },
                     "truth_now": { "type": "array", "items": { "type": "boolean" }, "description": "Whether each truth stage's check holds now" },
@@ -626,13 +629,23 @@ pub(super) struct ChunkMsg<'a> {
     pub(super) envelope: &'a str,
 }
 
+/// One memory of an episode, written when it first occurs (format 3).
 #[derive(Debug, Serialize)]
 pub(super) struct MemoryMsg<'a> {
     pub(super) timestamp: Time,
     pub(super) episode: u32,
+    /// The control step whose record first refers to it (0 for s_1).
     pub(super) step: u32,
-    pub(super) before: Option<&'a Memory>,
-    pub(super) after: Option<&'a Memory>,
+    pub(super) version: u32,
+    pub(super) memory: &'a Memory,
+}
+
+/// `/hymes/memory` as read back (format 3).
+#[derive(Debug, Deserialize)]
+pub(super) struct MemoryMsgIn {
+    pub(super) episode: u32,
+    pub(super) version: u32,
+    pub(super) memory: Memory,
 }
 
 #[derive(Debug, Serialize)]
@@ -686,6 +699,8 @@ pub(super) struct EpisodeMsg<'a> {
     pub(super) episode: u32,
     pub(super) kind: &'static str,
     pub(super) meta: Option<&'a EpisodeMeta>,
+    /// The `/hymes/memory` version of s_1 (format 3; `meta.initial_memory` is then null).
+    pub(super) initial_memory_version: Option<u32>,
     pub(super) outcome: Option<&'a EpisodeOutcome>,
 }
 
@@ -695,6 +710,8 @@ pub(super) struct EpisodeMsgIn {
     pub(super) kind: String,
     #[serde(default)]
     pub(super) meta: Option<EpisodeMeta>,
+    #[serde(default)]
+    pub(super) initial_memory_version: Option<u32>,
     #[serde(default)]
     pub(super) outcome: Option<EpisodeOutcome>,
 }
@@ -714,13 +731,13 @@ pub(super) struct StepMsg<'a> {
     joints: F64s<'a>,
     ee_position: [F64; 3],
     gripper: F64,
-    memory: Option<&'a Memory>,
+    memory_version: Option<u32>,
     constraint: Option<&'a Constraint>,
     constraint_value: Option<F64>,
     lambda: Option<F64>,
     query: Option<&'a QueryRecord>,
     event: bool,
-    memory_after: Option<&'a Memory>,
+    memory_after_version: Option<u32>,
     observation: &'a Observation,
     truth: &'a [(String, bool)],
     truth_now: &'a [bool],
@@ -729,7 +746,13 @@ pub(super) struct StepMsg<'a> {
 }
 
 impl<'a> StepMsg<'a> {
-    pub(super) fn new(timestamp: Time, episode: u32, record: &'a StepRecord) -> StepMsg<'a> {
+    /// `versions`: of s_t and s_{t+1} on `/hymes/memory`, which the writer gave them.
+    pub(super) fn new(
+        timestamp: Time,
+        episode: u32,
+        record: &'a StepRecord,
+        versions: [Option<u32>; 2],
+    ) -> StepMsg<'a> {
         // No `..`: a field added to StepRecord must be added here (and to StepMsgIn).
         let StepRecord {
             control_step,
@@ -741,13 +764,13 @@ impl<'a> StepMsg<'a> {
             joints,
             ee_position,
             gripper,
-            memory,
+            memory: _,
             constraint,
             constraint_value,
             lambda,
             query,
             event,
-            memory_after,
+            memory_after: _,
             observation,
             truth,
             truth_now,
@@ -767,13 +790,13 @@ impl<'a> StepMsg<'a> {
             joints: F64s(joints),
             ee_position: ee_position.map(F64),
             gripper: F64(*gripper),
-            memory: memory.as_ref(),
-            constraint: constraint.as_ref(),
+            memory_version: versions[0],
+            constraint: constraint.as_deref(),
             constraint_value: constraint_value.map(F64),
             lambda: lambda.map(F64),
             query: query.as_ref(),
             event: *event,
-            memory_after: memory_after.as_ref(),
+            memory_after_version: versions[1],
             observation,
             truth,
             truth_now,
@@ -796,13 +819,21 @@ pub(super) struct StepMsgIn {
     joints: Vec<F64>,
     ee_position: [F64; 3],
     gripper: F64,
+    /// s_t inline (formats 1 and 2).
+    #[serde(default)]
     memory: Option<Memory>,
+    /// s_t by version (format 3).
+    #[serde(default)]
+    pub(super) memory_version: Option<u32>,
     constraint: Option<Constraint>,
     constraint_value: Option<F64>,
     lambda: Option<F64>,
     query: Option<QueryRecord>,
     event: bool,
+    #[serde(default)]
     memory_after: Option<Memory>,
+    #[serde(default)]
+    pub(super) memory_after_version: Option<u32>,
     observation: Observation,
     truth: Vec<(String, bool)>,
     #[serde(default)]
@@ -814,8 +845,11 @@ pub(super) struct StepMsgIn {
 }
 
 impl StepMsgIn {
-    /// The record, without its frame (the reader joins it from `/camera/scene`).
-    pub(super) fn into_record(self) -> StepRecord {
+    /// The record, without its frame (the reader joins it from `/camera/scene`), with s_t and
+    /// s_{t+1} as given (the reader resolves a format-3 step's versions, or shares a format-2
+    /// step's inline memories).
+    pub(super) fn into_record(self, memories: [Option<Arc<Memory>>; 2]) -> StepRecord {
+        let [memory, memory_after] = memories;
         StepRecord {
             control_step: self.control_step,
             arena_step: self.arena_step,
@@ -826,18 +860,23 @@ impl StepMsgIn {
             joints: unwrap_all(self.joints),
             ee_position: self.ee_position.map(|x| x.0),
             gripper: self.gripper.0,
-            memory: self.memory,
-            constraint: self.constraint,
+            memory,
+            constraint: self.constraint.map(Arc::new),
             constraint_value: self.constraint_value.map(|x| x.0),
             lambda: self.lambda.map(|x| x.0),
             query: self.query,
             event: self.event,
-            memory_after: self.memory_after,
+            memory_after,
             observation: self.observation,
             truth: self.truth,
             truth_now: self.truth_now,
             oracle: self.oracle,
             frame: None,
         }
+    }
+
+    /// The inline memories of a format-1 or format-2 step, s_t and s_{t+1}.
+    pub(super) fn take_inline(&mut self) -> [Option<Memory>; 2] {
+        [self.memory.take(), self.memory_after.take()]
     }
 }

@@ -3,6 +3,7 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use hymes_runtime::types::Value as MemoryValue;
 use hymes_runtime::types::{
@@ -129,7 +130,7 @@ pub(crate) fn episode_meta(index: u32) -> EpisodeMeta {
         mode: Mode::Hymes,
         stages: vec!["press 1".into(), "press 2".into()],
         first_observation: observation(0, 0.15),
-        initial_memory: Some(memory(0)),
+        initial_memory: Some(Arc::new(memory(0))),
     }
 }
 
@@ -168,8 +169,8 @@ pub(crate) fn step(control_step: u32, before: &Memory, after: &Memory, ee_z: f64
         joints: vec![0.1, -0.2, 0.3, 0.4, 0.05, 0.7],
         ee_position: [0.22, 0.06, ee_z],
         gripper: 0.1,
-        memory: Some(before.clone()),
-        constraint: Some(before.plan[0].constraint.clone()),
+        memory: Some(Arc::new(before.clone())),
+        constraint: Some(Arc::new(before.plan[0].constraint.clone())),
         constraint_value: Some(-0.012_345_678_9),
         lambda: Some(0.3),
         query: Some(QueryRecord {
@@ -199,7 +200,7 @@ pub(crate) fn step(control_step: u32, before: &Memory, after: &Memory, ee_z: f64
             },
         }),
         event,
-        memory_after: Some(after.clone()),
+        memory_after: Some(Arc::new(after.clone())),
         observation: observation(control_step + 1, ee_z),
         truth: vec![("press 1".into(), event), ("press 2".into(), false)],
         truth_now: vec![event, false],
@@ -320,12 +321,12 @@ fn non_finite_numbers_deep_inside_a_step_read_back_as_they_were() {
     step.observation.proprio.joints_rad[2] = f64::NAN;
     step.observation.keypoints[0].position.z = f64::NEG_INFINITY;
     step.observation.keypoints[0].confidence = f32::NAN;
-    let memory = step.memory.as_mut().expect("the fixture has a memory");
+    let memory = Arc::make_mut(step.memory.as_mut().expect("the fixture has a memory"));
     memory.bindings.push(Binding {
         name: "NaN".into(),
         value: MemoryValue::Number(f64::INFINITY),
     });
-    if let Some(c) = step.constraint.as_mut() {
+    if let Some(c) = step.constraint.as_mut().map(Arc::make_mut) {
         c.terms[0].weight = f64::NAN;
     }
     write(&path, std::slice::from_ref(&e));
@@ -787,4 +788,285 @@ fn a_message_that_does_not_fit_its_schema_names_topic_and_index() {
             other => panic!("{what}: expected a bad {topic} message {index}, got {other:?}"),
         }
     }
+}
+
+#[test]
+fn a_memory_is_written_once_per_change() {
+    let dir = scratch("once-per-change");
+    let path = dir.join("run.mcap");
+    let episodes = vec![episode(0, 6), episode(1, 3)];
+    write(&path, &episodes);
+    let all = messages(&path);
+    let of = |topic: &'static str| all.iter().filter(move |m| m.0 == topic).map(|m| &m.4);
+    // Per episode: s_1 (stage 0) and the one memory an update changed (stage 1, at step 1), not
+    // two memories in each of its steps.
+    let versions: Vec<(u64, u64, u64)> = of("/hymes/memory")
+        .map(|m| {
+            let n = |k: &str| m[k].as_u64().expect(k);
+            (n("episode"), n("version"), n("step"))
+        })
+        .collect();
+    assert_eq!(versions, [(0, 0, 0), (0, 1, 1), (1, 0, 0), (1, 1, 1)]);
+    for m in of("/hymes/memory") {
+        assert_eq!(m["memory"]["active"], m["version"], "{m}");
+    }
+    let refs: Vec<(u64, u64)> = of("/hymes/step")
+        .filter(|s| s["episode"] == 0)
+        .map(|s| {
+            assert!(s.get("memory").is_none() && s.get("memory_after").is_none());
+            let n = |k: &str| s[k].as_u64().expect(k);
+            (n("memory_version"), n("memory_after_version"))
+        })
+        .collect();
+    assert_eq!(refs, [(0, 0), (0, 1), (1, 1), (1, 1), (1, 1), (1, 1)]);
+    // The episode's header refers to s_1 instead of carrying it.
+    let start = of("/hymes/episode").next().expect("a start");
+    assert!(start["meta"]["initial_memory"].is_null(), "{start}");
+    assert_eq!(start["initial_memory_version"], 0);
+    // Read back: the same records, the steps of one version sharing one memory.
+    let trace = TraceReader::open(&path).expect("read");
+    assert_eq!(trace.episodes, episodes);
+    let e = &trace.episodes[0];
+    let shared = |a: &Option<Arc<Memory>>, b: &Option<Arc<Memory>>| {
+        Arc::ptr_eq(a.as_ref().expect("a"), b.as_ref().expect("b"))
+    };
+    assert!(shared(&e.meta.initial_memory, &e.steps[0].memory));
+    assert!(shared(&e.steps[0].memory, &e.steps[1].memory));
+    assert!(shared(&e.steps[1].memory_after, &e.steps[5].memory_after));
+    assert!(!shared(&e.steps[1].memory, &e.steps[1].memory_after));
+}
+
+#[test]
+fn a_memory_reverting_or_missing_is_written_as_it_comes() {
+    // Records the loop did not make: a memory going back to an earlier one is a new version, a
+    // step without a memory refers to none, an episode without s_1 has no version 0 from init.
+    let dir = scratch("versions");
+    let path = dir.join("run.mcap");
+    let mut e = episode(0, 4);
+    e.meta.initial_memory = None;
+    e.steps[2].memory = Some(Arc::new(memory(0)));
+    e.steps[2].memory_after = Some(Arc::new(memory(0)));
+    e.steps[3].memory = None;
+    write(&path, std::slice::from_ref(&e));
+    let all = messages(&path);
+    let memories = all.iter().filter(|m| m.0 == "/hymes/memory").count();
+    // steps: m0 -> m0, m0 -> m1, m0 -> m0, none -> m1: versions m0, m1, m0, m1.
+    assert_eq!(memories, 4);
+    let trace = TraceReader::open(&path).expect("read");
+    assert_eq!(trace.episodes, vec![e]);
+}
+
+#[test]
+fn a_step_refers_only_to_memories_that_came_before_it() {
+    let dir = scratch("bad-version");
+    let path = dir.join("bad.mcap");
+    let start = start_message(0);
+    let mut step: Value = serde_json::to_value(&steps(1)[0]).expect("json");
+    step["episode"] = 0.into();
+    let map = step.as_object_mut().expect("an object");
+    map.remove("memory");
+    map.remove("memory_after");
+    map.remove("frame");
+    map.insert("memory_version".into(), 0.into());
+    map.insert("memory_after_version".into(), 0.into());
+    let step = serde_json::to_vec(&step).expect("json");
+    let memory_message = |version: u32| {
+        serde_json::to_vec(&serde_json::json!({
+            "episode": 0, "step": 0, "version": version, "memory": memory(0),
+        }))
+        .expect("json")
+    };
+    let (v0, v1) = (memory_message(0), memory_message(1));
+    // Sound: version 0, then the step.
+    handmade(
+        &path,
+        Some(run_header(TRACE_FORMAT)),
+        &[
+            ("/hymes/episode", &start),
+            ("/hymes/memory", &v0),
+            ("/hymes/step", &step),
+        ],
+    );
+    let trace = TraceReader::open(&path).expect("sound");
+    assert_eq!(trace.episodes[0].steps[0].memory, Some(Arc::new(memory(0))));
+    type Case<'a> = (&'a str, Vec<(&'a str, &'a [u8])>, &'a str, &'a str);
+    let cases: [Case<'_>; 2] = [
+        (
+            "a step before its memory",
+            vec![("/hymes/episode", &start), ("/hymes/step", &step)],
+            "/hymes/step",
+            "memory version 0 of episode 0, which no earlier /hymes/memory message gave",
+        ),
+        (
+            "a version out of order",
+            vec![("/hymes/episode", &start), ("/hymes/memory", &v1)],
+            "/hymes/memory",
+            "memory version 1 of episode 0, where version 0 comes next",
+        ),
+    ];
+    for (what, messages, topic, reason) in cases {
+        handmade(&path, Some(run_header(TRACE_FORMAT)), &messages);
+        match TraceReader::open(&path) {
+            Err(e @ TraceError::BadMessage { .. }) if e.to_string().contains(reason) => {
+                assert!(e.to_string().contains(topic), "{what}: {e}");
+            }
+            other => panic!("{what}: expected a bad {topic} message, got {other:?}"),
+        }
+    }
+}
+
+/// `episode` as trace format 2 wrote it: its start with s_1 inline, per step a `/hymes/memory`
+/// view with both memories and the step with both inline, its end.
+fn format_2_messages(e: &RecordedEpisode) -> Vec<(&'static str, Vec<u8>)> {
+    let json = |v: Value| serde_json::to_vec(&v).expect("json");
+    let i = e.meta.index;
+    let mut out = vec![(
+        "/hymes/episode",
+        json(serde_json::json!({ "episode": i, "kind": "start", "meta": e.meta })),
+    )];
+    for s in &e.steps {
+        out.push((
+            "/hymes/memory",
+            json(serde_json::json!({
+                "episode": i, "step": s.control_step, "before": s.memory, "after": s.memory_after,
+            })),
+        ));
+        let mut step = serde_json::to_value(s).expect("json");
+        step["episode"] = i.into();
+        step["step"] = s.control_step.into();
+        step["has_frame"] = false.into();
+        if let Some(map) = step.as_object_mut() {
+            map.remove("frame");
+        }
+        out.push(("/hymes/step", json(step)));
+    }
+    out.push((
+        "/hymes/episode",
+        json(serde_json::json!({ "episode": i, "kind": "end", "outcome": e.outcome })),
+    ));
+    out
+}
+
+#[test]
+fn a_format_2_trace_reads_with_its_memories_inline() {
+    let dir = scratch("format-2");
+    let path = dir.join("old.mcap");
+    let mut e = episode(0, 5);
+    for s in &mut e.steps {
+        s.frame = None;
+    }
+    let messages = format_2_messages(&e);
+    let messages: Vec<(&str, &[u8])> = messages.iter().map(|(t, m)| (*t, &m[..])).collect();
+    handmade(&path, Some(run_header("2")), &messages);
+    let trace = TraceReader::open(&path).expect("format 2 reads");
+    assert_eq!(trace.episodes, vec![e]);
+    // Equal inline memories of consecutive steps are kept once.
+    let steps = &trace.episodes[0].steps;
+    let (a, b) = (steps[3].memory.as_ref(), steps[4].memory.as_ref());
+    assert!(Arc::ptr_eq(a.expect("a"), b.expect("b")));
+    // The same messages under format 3 do not pass for it: its steps refer to versions.
+    handmade(&path, Some(run_header(TRACE_FORMAT)), &messages);
+    let e = TraceReader::open(&path).unwrap_err();
+    assert!(matches!(e, TraceError::BadMessage { .. }), "{e}");
+}
+
+#[test]
+fn episodes_written_as_they_finish_read_back_in_index_order() {
+    let dir = scratch("completion-order");
+    let path = dir.join("run.mcap");
+    // Episode 0 was the slow one: it finished last.
+    let written = vec![episode(2, 2), episode(1, 3), episode(0, 4)];
+    write(&path, &written);
+    let trace = TraceReader::open(&path).expect("read");
+    let indexes: Vec<u32> = trace.episodes.iter().map(|e| e.meta.index).collect();
+    assert_eq!(indexes, [0, 1, 2]);
+    let mut expected = written;
+    expected.reverse();
+    assert_eq!(trace.episodes, expected);
+}
+
+/// (offset, length) of every chunk record of a finished trace, in file order.
+fn chunks(bytes: &[u8]) -> Vec<(usize, usize)> {
+    let summary = mcap::Summary::read(bytes)
+        .expect("summary")
+        .expect("has one");
+    let mut out: Vec<(usize, usize)> = summary
+        .chunk_indexes
+        .iter()
+        .map(|c| (c.chunk_start_offset as usize, c.chunk_length as usize))
+        .collect();
+    out.sort_unstable();
+    out
+}
+
+#[test]
+fn a_chunk_without_a_crc_is_refused_by_name_and_recovery_stops_before_it() {
+    let dir = scratch("chunk-crc-zero");
+    let path = dir.join("run.mcap");
+    write(&path, &[episode(0, 3), episode(1, 3)]);
+    let whole = std::fs::read(&path).expect("read");
+    let all = chunks(&whole);
+    let &(last, len) = all.last().expect("chunks");
+    let index = all.len() - 1;
+    // The chunk record: opcode, length (9 bytes), then start, end and uncompressed size (24
+    // bytes), then its CRC. Zero it: the chunk's bytes are as written, but nothing checks them.
+    let crc = last + 9 + 24;
+    assert_ne!(whole[crc..crc + 4], [0, 0, 0, 0]);
+    let mut bytes = whole.clone();
+    bytes[crc..crc + 4].fill(0);
+    let bad = dir.join("bad.mcap");
+    std::fs::write(&bad, &bytes).expect("write");
+    let named = format!("chunk {index} (the record at byte {last}) has no CRC (0)");
+    let e = TraceReader::open(&bad).unwrap_err();
+    assert!(matches!(e, TraceError::Corrupt { .. }), "{e}");
+    assert!(e.to_string().contains(&named), "{e}");
+    // A crash's leftovers end after that chunk, so no data section CRC covers it: recovery keeps
+    // what came before the chunk and nothing of it (the second episode's steps and end).
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..last + len]).expect("write");
+    let recovered = TraceReader::recover(&cut).expect("recover");
+    let damage = recovered.damage.expect("damage").to_string();
+    assert!(damage.contains(&named), "{damage}");
+    let episodes = &recovered.trace.episodes;
+    assert_eq!(episodes.len(), 2);
+    assert_eq!(episodes[0], episode(0, 3));
+    assert!(episodes[1].steps.is_empty() && episodes[1].outcome.is_none());
+    // The same cut with the CRC in place recovers the second episode whole.
+    std::fs::write(&cut, &whole[..last + len]).expect("write");
+    let recovered = TraceReader::recover(&cut).expect("recover");
+    assert_eq!(recovered.trace.episodes[1], episode(1, 3));
+}
+
+#[test]
+fn an_mcap_written_without_chunk_crcs_is_refused() {
+    // Sound otherwise (its data section CRC covers the chunks as written): still unchecked.
+    let dir = scratch("no-chunk-crcs");
+    let path = dir.join("other.mcap");
+    let file = std::io::BufWriter::new(std::fs::File::create(&path).expect("create"));
+    let mut w = mcap::WriteOptions::new()
+        .calculate_chunk_crcs(false)
+        .create(file)
+        .expect("writer");
+    w.write_metadata(&mcap::records::Metadata {
+        name: "hymes.run".into(),
+        metadata: run_header(TRACE_FORMAT),
+    })
+    .expect("metadata");
+    let schema = w.add_schema("x", "jsonschema", b"{}").expect("schema");
+    let channel = w
+        .add_channel(schema, "/hymes/episode", "json", &BTreeMap::new())
+        .expect("channel");
+    let header = mcap::records::MessageHeader {
+        channel_id: channel,
+        sequence: 0,
+        log_time: 0,
+        publish_time: 0,
+    };
+    w.write_to_known_channel(&header, &start_message(0))
+        .expect("message");
+    w.finish().expect("finish");
+    let e = TraceReader::open(&path).unwrap_err();
+    assert!(matches!(e, TraceError::Corrupt { .. }), "{e}");
+    assert!(e.to_string().contains("chunk 0 (the record at byte"), "{e}");
+    assert!(e.to_string().contains("has no CRC (0)"), "{e}");
 }

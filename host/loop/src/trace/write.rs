@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use base64::Engine as _;
 use mcap::records::{MessageHeader, Metadata};
@@ -16,6 +17,8 @@ use super::schema::{
 };
 use super::{TRACE_FORMAT, TraceError};
 use crate::record::{EpisodeMeta, EpisodeOutcome, RunMeta, StepRecord};
+use crate::run::Finished;
+use hymes_runtime::types::Memory;
 
 /// Metadata record names.
 pub(super) const RUN_METADATA: &str = "hymes.run";
@@ -58,8 +61,26 @@ pub struct TraceWriter {
     channels: [u16; Topic::ALL.len()],
     sequence: [u32; Topic::ALL.len()],
     state: State,
+    /// The open episode's memory versions.
+    memories: Versions,
     buf: Vec<u8>,
     summary: TraceSummary,
+}
+
+/// The memory versions of the open episode: the last one written, and the next number.
+#[derive(Debug, Default)]
+struct Versions {
+    last: Option<(u32, Arc<Memory>)>,
+    next: u32,
+}
+
+impl Versions {
+    /// The version `memory` has: the last one written when it is that memory (the same `Arc`, or
+    /// equal), else None (it must be written as version `self.next`).
+    fn known(&self, memory: &Arc<Memory>) -> Option<u32> {
+        let (version, last) = self.last.as_ref()?;
+        (Arc::ptr_eq(last, memory) || **last == **memory).then_some(*version)
+    }
 }
 
 impl std::fmt::Debug for TraceWriter {
@@ -146,6 +167,7 @@ impl TraceWriter {
             channels,
             sequence: [0; Topic::ALL.len()],
             state: State::Between { next_start_ns: 0 },
+            memories: Versions::default(),
             buf: Vec::with_capacity(64 << 10),
             summary: TraceSummary {
                 episodes: 0,
@@ -159,6 +181,22 @@ impl TraceWriter {
     /// The trace's file.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// What has been written so far (`bytes` stays 0 until [`finish`](Self::finish)).
+    pub fn summary(&self) -> TraceSummary {
+        self.summary
+    }
+
+    /// Write one finished episode whole: its start, its steps, its end. A run calls it as each
+    /// episode finishes, in the order they finish (episode indexes need not come in order), so
+    /// the writer holds no episode back for a slower one.
+    pub fn episode(&mut self, finished: &Finished) -> Result<(), TraceError> {
+        self.begin_episode(&finished.meta)?;
+        for step in &finished.steps {
+            self.step(step)?;
+        }
+        self.end_episode(&finished.outcome)
     }
 
     /// Start an episode: its metadata record and its `/hymes/episode` start message, flushed.
@@ -197,7 +235,13 @@ impl TraceWriter {
             start_ns,
             last_ns: start_ns,
         };
+        self.memories = Versions::default();
         let timestamp = Time::from_ns(start_ns);
+        // s_1 goes to /hymes/memory as version 0; the header refers to it.
+        let shown = EpisodeMeta {
+            initial_memory: None,
+            ..meta.clone()
+        };
         self.message(
             Topic::Episode,
             start_ns,
@@ -205,10 +249,12 @@ impl TraceWriter {
                 timestamp,
                 episode: meta.index,
                 kind: "start",
-                meta: Some(meta),
+                meta: Some(&shown),
+                initial_memory_version: meta.initial_memory.as_ref().map(|_| 0),
                 outcome: None,
             },
         )?;
+        self.memory_version(meta.index, 0, start_ns, meta.initial_memory.as_ref())?;
         self.summary.episodes += 1;
         self.flush(meta.index)
     }
@@ -305,17 +351,12 @@ impl TraceWriter {
                 envelope: &step.envelope,
             },
         )?;
-        self.message(
-            Topic::Memory,
-            ns,
-            &MemoryMsg {
-                timestamp: t,
-                episode,
-                step: s,
-                before: step.memory.as_ref(),
-                after: step.memory_after.as_ref(),
-            },
-        )?;
+        // A memory is written once per change: the step refers to it by version.
+        let before = self.memory_version(episode, s, ns, step.memory.as_ref())?;
+        let after = match (&step.memory_after, &step.memory) {
+            (Some(a), Some(b)) if Arc::ptr_eq(a, b) => before,
+            (after, _) => self.memory_version(episode, s, ns, after.as_ref())?,
+        };
         self.message(
             Topic::Constraint,
             ns,
@@ -323,7 +364,7 @@ impl TraceWriter {
                 timestamp: t,
                 episode,
                 step: s,
-                constraint: step.constraint.as_ref(),
+                constraint: step.constraint.as_deref(),
                 value: step.constraint_value,
                 lambda: step.lambda,
             },
@@ -341,12 +382,12 @@ impl TraceWriter {
             )?;
         }
         if step.event {
-            let before = step.memory.as_ref();
-            let stage_name = |m: &hymes_runtime::types::Memory| -> Option<String> {
+            let before = step.memory.as_deref();
+            let stage_name = |m: &Memory| -> Option<String> {
                 m.plan.get(m.active as usize).map(|st| st.name.clone())
             };
             let left = before.and_then(stage_name);
-            let entered = step.memory_after.as_ref().and_then(stage_name);
+            let entered = step.memory_after.as_deref().and_then(stage_name);
             self.message(
                 Topic::Event,
                 ns,
@@ -384,7 +425,11 @@ impl TraceWriter {
                     .collect(),
             },
         )?;
-        self.message(Topic::Step, ns, &StepMsg::new(t, episode, step))?;
+        self.message(
+            Topic::Step,
+            ns,
+            &StepMsg::new(t, episode, step, [before, after]),
+        )?;
         self.summary.steps += 1;
         Ok(())
     }
@@ -411,6 +456,7 @@ impl TraceWriter {
                 episode,
                 kind: "end",
                 meta: None,
+                initial_memory_version: None,
                 outcome: Some(outcome),
             },
         )?;
@@ -439,6 +485,40 @@ impl TraceWriter {
             bytes,
             ..self.summary
         })
+    }
+
+    /// The version of `memory` in the open episode, writing it to `/hymes/memory` first when it
+    /// is not the last one written (None: no memory).
+    fn memory_version(
+        &mut self,
+        episode: u32,
+        step: u32,
+        log_time: u64,
+        memory: Option<&Arc<Memory>>,
+    ) -> Result<Option<u32>, TraceError> {
+        let Some(memory) = memory else {
+            return Ok(None);
+        };
+        if let Some(version) = self.memories.known(memory) {
+            return Ok(Some(version));
+        }
+        let version = self.memories.next;
+        self.message(
+            Topic::Memory,
+            log_time,
+            &MemoryMsg {
+                timestamp: Time::from_ns(log_time),
+                episode,
+                step,
+                version,
+                memory,
+            },
+        )?;
+        self.memories = Versions {
+            last: Some((version, Arc::clone(memory))),
+            next: version.saturating_add(1),
+        };
+        Ok(Some(version))
     }
 
     fn message<T: Serialize>(
