@@ -39,6 +39,11 @@ fn limits(small: bool) -> Limits {
     }
 }
 
+/// `memory`'s exact bits: its postcard encoding (every f64 as its raw bits).
+fn bits(memory: &Memory) -> Vec<u8> {
+    postcard::to_allocvec(memory).expect("a memory always serializes")
+}
+
 fuzz_target!(|bytes: &[u8]| {
     let Some((&flags, rest)) = bytes.split_first() else {
         return;
@@ -64,7 +69,13 @@ fuzz_target!(|bytes: &[u8]| {
             let valid = fuzzing::memory(&limits, &start).is_ok();
             let mut memory = start.clone();
             match fuzzing::patch(&limits, &mut memory, patch) {
-                Err(_) => assert_eq!(memory, start, "a refused patch changes nothing"),
+                // Compared bit for bit (as postcard writes them): a NaN the memory held is not
+                // equal to itself under `==`, and it is no change.
+                Err(_) => assert_eq!(
+                    bits(&memory),
+                    bits(&start),
+                    "a refused patch changes nothing"
+                ),
                 Ok(()) if valid => {
                     if let Err(e) = fuzzing::memory(&limits, &memory) {
                         panic!("a patch of a valid memory made an invalid one: {e}");

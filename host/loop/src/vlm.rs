@@ -33,7 +33,8 @@ pub struct VlmQuery {
 pub struct VlmAnswer {
     /// The control step the question was asked at: the answer describes the frames of that step.
     pub asked_step: u32,
-    /// The environment's step then (the query's `asked_at`); 0 in traces written before interface 0.3.0.
+    /// The environment's step then (the query's `asked_at`); 0 in traces written before
+    /// interface 0.3.0.
     #[serde(default)]
     pub asked_at: u32,
     pub answered_step: u32,
