@@ -357,16 +357,15 @@ fn a_trace_cut_by_a_crash_replays_with_recover() {
     );
 }
 
-#[test]
-fn a_trace_of_format_1_replays() {
-    // Written before the run header carried the VLM backend and the judge (see the fixture's
-    // README); with `--vlm none` its header holds `null` numbers that reader refused.
+/// `hymes replay` of the committed trace fixture `file` with today's observe-pick program reads
+/// and replays to the end (exit 0 or 1: whether today's program makes the recorded transitions is
+/// the program's business, not the reader's).
+fn replays_to_the_end(file: &str) {
     let trace = hymes_tests::workspace_root()
-        .join("host/loop/tests/fixtures/format-1-observe-pick-vlm-none.mcap");
+        .join("host/loop/tests/fixtures")
+        .join(file);
     let program = fixtures().path("observe-pick");
     let (code, stdout, stderr) = hymes(&["replay", arg(&trace), "--program", arg(&program)]);
-    // It reads and replays to the end (exit 0 or 1: whether today's observe-pick program makes
-    // the recorded transitions is the program's business, not the reader's).
     assert_ne!(code, 2, "{stdout}{stderr}");
     assert!(stdout.contains("episode 0 real-observe-pick"), "{stdout}");
     assert!(
@@ -376,17 +375,14 @@ fn a_trace_of_format_1_replays() {
 }
 
 #[test]
+fn a_trace_of_format_1_replays() {
+    // Written before the run header carried the VLM backend and the judge (see the fixture's
+    // README); with `--vlm none` its header holds `null` numbers that reader refused.
+    replays_to_the_end("format-1-observe-pick-vlm-none.mcap");
+}
+
+#[test]
 fn a_trace_of_format_2_replays() {
-    // Memories inline at every step (see the fixture's README). Recorded with the observe-pick
-    // program as the fixtures build it: the same program replays its own transitions.
-    let trace = hymes_tests::workspace_root()
-        .join("host/loop/tests/fixtures/format-2-observe-pick-vlm-none.mcap");
-    let program = fixtures().path("observe-pick");
-    let (code, stdout, stderr) = hymes(&["replay", arg(&trace), "--program", arg(&program)]);
-    assert_ne!(code, 2, "{stdout}{stderr}");
-    assert!(stdout.contains("episode 0 real-observe-pick"), "{stdout}");
-    assert!(
-        stdout.ends_with(" of 1 episodes replay the same transitions\n"),
-        "{stdout}{stderr}"
-    );
+    // Memories inline at every step (see the fixture's README).
+    replays_to_the_end("format-2-observe-pick-vlm-none.mcap");
 }

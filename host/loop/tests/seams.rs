@@ -204,6 +204,28 @@ fn toy(id: &str) -> TaskSpec {
     }
 }
 
+/// The expert arm on `simulator` under `config`: the baseline when `program` is None, else
+/// steered by it (the loop needs a policy folder even so: the arena's, for its manifest).
+fn expert<'a>(
+    simulator: &'a dyn Simulator,
+    policy_dir: &'a std::path::Path,
+    program: Option<&'a Program>,
+    config: &'a LoopConfig,
+) -> RunSetup<'a> {
+    RunSetup {
+        simulator,
+        policy_dir,
+        program,
+        mode: if program.is_some() {
+            Mode::Hymes
+        } else {
+            Mode::Baseline
+        },
+        actor: Actor::Expert,
+        config,
+    }
+}
+
 #[test]
 fn the_loop_runs_a_world_it_has_never_heard_of() {
     let config = LoopConfig {
@@ -211,14 +233,7 @@ fn the_loop_runs_a_world_it_has_never_heard_of() {
         ..LoopConfig::default()
     };
     let policy_dir = hymes_policy::arena_policy_dir();
-    let setup = RunSetup {
-        simulator: &ToySimulator,
-        policy_dir: &policy_dir,
-        program: None,
-        mode: Mode::Baseline,
-        actor: Actor::Expert,
-        config: &config,
-    };
+    let setup = expert(&ToySimulator, &policy_dir, None, &config);
     let mut finished = Vec::new();
     let outcomes = run(setup, &jobs(&[toy("toy")], None, 0), |f| {
         finished.push(f.clone())
@@ -250,14 +265,7 @@ fn the_loop_runs_a_world_it_has_never_heard_of() {
 fn a_task_the_simulator_does_not_know_is_a_clear_error() {
     let config = LoopConfig::default();
     let policy_dir = hymes_policy::arena_policy_dir();
-    let setup = RunSetup {
-        simulator: &ToySimulator,
-        policy_dir: &policy_dir,
-        program: None,
-        mode: Mode::Baseline,
-        actor: Actor::Expert,
-        config: &config,
-    };
+    let setup = expert(&ToySimulator, &policy_dir, None, &config);
     let Err(err) = run(setup, &jobs(&[toy("nope")], Some(1), 0), |_| {}) else {
         panic!("an unknown task ran");
     };
@@ -285,14 +293,7 @@ fn fixture_on_toy(fixture: &str, task: &str, config: &LoopConfig) -> Vec<Finishe
         .and_then(|s| s.load(&bytes))
         .unwrap_or_else(|e| panic!("the {fixture} fixture loads: {e}"));
     let policy_dir = hymes_policy::arena_policy_dir();
-    let setup = RunSetup {
-        simulator: &ToySimulator,
-        policy_dir: &policy_dir,
-        program: Some(&program),
-        mode: Mode::Hymes,
-        actor: Actor::Expert,
-        config,
-    };
+    let setup = expert(&ToySimulator, &policy_dir, Some(&program), config);
     let mut finished = Vec::new();
     run(setup, &jobs(&[toy(task)], Some(1), 0), |f| {
         finished.push(f.clone())
@@ -451,14 +452,7 @@ fn a_slow_first_episode_holds_no_finished_episode_back_from_the_trace() {
         ..LoopConfig::default()
     };
     let policy_dir = hymes_policy::arena_policy_dir();
-    let setup = RunSetup {
-        simulator: &simulator,
-        policy_dir: &policy_dir,
-        program: None,
-        mode: Mode::Baseline,
-        actor: Actor::Expert,
-        config: &config,
-    };
+    let setup = expert(&simulator, &policy_dir, None, &config);
     let dir = std::env::temp_dir().join(format!("hymes-seams-{}-slow", std::process::id()));
     std::fs::create_dir_all(&dir).expect("scratch dir");
     let path = dir.join("run.mcap");
@@ -520,14 +514,7 @@ fn big_plan_on_toy(instruction: &str) -> Finished {
         ..LoopConfig::default()
     };
     let policy_dir = hymes_policy::arena_policy_dir();
-    let setup = RunSetup {
-        simulator: &ToySimulator,
-        policy_dir: &policy_dir,
-        program: Some(&program),
-        mode: Mode::Hymes,
-        actor: Actor::Expert,
-        config: &config,
-    };
+    let setup = expert(&ToySimulator, &policy_dir, Some(&program), &config);
     let task = TaskSpec {
         instruction: instruction.into(),
         ..toy("toy-stages")
