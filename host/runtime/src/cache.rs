@@ -26,8 +26,10 @@
 //! (the stack bound is checked at run time), so they are not part of it.
 //!
 //! Where: `$HYMES_CACHE_DIR`, else `$XDG_CACHE_HOME/hymes`, else `~/.cache/hymes`
-//! (`%LOCALAPPDATA%\hymes` on Windows); `HYMES_NO_CACHE=1` turns it off. Entries are never evicted:
-//! deleting the directory empties it.
+//! (`%LOCALAPPDATA%\hymes` on Windows); `HYMES_NO_CACHE=1` turns it off. The directory is kept
+//! within [`MAX_CACHE_BYTES`]: after each write the least recently used entries (a hit touches
+//! its entry) are removed until the rest fit, and so are temporary files a writer left behind an
+//! hour ago or more. Deleting the directory empties it.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -47,6 +49,12 @@ const MAGIC: &[u8; 8] = b"hymesc\0\x01";
 const HEADER_BYTES: usize = 8 + 32 + 32 + 8;
 /// Largest entry read back, bytes: far above the code of the largest component accepted.
 const MAX_ENTRY_BYTES: u64 = 4 << 30;
+/// The most the cache directory holds, bytes: the least recently used entries go first beyond
+/// it. A bundled program's code is about 1-3 MiB and a Python program's some 40 MiB, so this keeps
+/// dozens of the largest.
+pub const MAX_CACHE_BYTES: u64 = 2 << 30;
+/// A writer's temporary file this old is left from a process that died mid-write.
+const STALE_WRITE: std::time::Duration = std::time::Duration::from_secs(3600);
 
 /// Why the cache cannot be used. The caller compiles without it (saying so).
 #[derive(Debug, thiserror::Error)]
@@ -119,6 +127,8 @@ pub struct CodeCache {
     dir: PathBuf,
     /// A one-shot directory, removed when the cache is dropped.
     _temporary: Option<tempfile::TempDir>,
+    /// The bound on the entries' bytes in all ([`MAX_CACHE_BYTES`] unless set).
+    max_bytes: u64,
     hits: AtomicU64,
     misses: AtomicU64,
     discarded: AtomicU64,
@@ -163,11 +173,18 @@ impl CodeCache {
         CodeCache {
             dir,
             _temporary: temporary,
+            max_bytes: MAX_CACHE_BYTES,
             hits: AtomicU64::new(0),
             misses: AtomicU64::new(0),
             discarded: AtomicU64::new(0),
             written: AtomicU64::new(0),
         }
+    }
+
+    /// The same cache kept within `max_bytes` instead of [`MAX_CACHE_BYTES`].
+    pub fn with_max_bytes(mut self, max_bytes: u64) -> CodeCache {
+        self.max_bytes = max_bytes;
+        self
     }
 
     /// The directory entries live in.
@@ -213,6 +230,14 @@ impl CodeCache {
     /// Count a load served from the cache.
     pub(crate) fn hit(&self, key: &CacheKey) {
         self.hits.fetch_add(1, Ordering::Relaxed);
+        // Recently used: the trim removes entries by age of last use.
+        let touched = std::fs::File::options()
+            .write(true)
+            .open(self.entry_path(key))
+            .and_then(|f| f.set_modified(std::time::SystemTime::now()));
+        if let Err(e) = touched {
+            tracing::debug!("cannot touch {}: {e}", self.entry_path(key).display());
+        }
         tracing::debug!("code cache hit: {}", self.entry_path(key).display());
     }
 
@@ -251,7 +276,53 @@ impl CodeCache {
             .map_err(|e| io("move an entry into place", e.error))?;
         self.written.fetch_add(1, Ordering::Relaxed);
         tracing::debug!("code cache wrote {}", self.entry_path(key).display());
+        self.trim(key);
         Ok(())
+    }
+
+    /// Remove the least recently used entries until the rest fit in the bound (never `keep`, the
+    /// entry just written), and writers' temporary files left [`STALE_WRITE`] ago or more. What
+    /// cannot be listed or removed is left (the cache stays usable; a later trim tries again).
+    fn trim(&self, keep: &CacheKey) {
+        let Ok(listing) = std::fs::read_dir(&self.dir) else {
+            return;
+        };
+        let kept = format!("{keep}.cwasm");
+        let now = std::time::SystemTime::now();
+        let mut entries = Vec::new();
+        let mut total = 0u64;
+        for entry in listing.flatten() {
+            let name = entry.file_name();
+            let name = name.to_string_lossy();
+            let Ok(meta) = entry.metadata() else { continue };
+            let modified = meta.modified().unwrap_or(now);
+            if name.starts_with(".writing-") {
+                if now
+                    .duration_since(modified)
+                    .is_ok_and(|age| age >= STALE_WRITE)
+                {
+                    let _ = std::fs::remove_file(entry.path());
+                }
+                continue;
+            }
+            if !meta.is_file() || !name.ends_with(".cwasm") {
+                continue;
+            }
+            total = total.saturating_add(meta.len());
+            if name != kept {
+                entries.push((modified, meta.len(), entry.path()));
+            }
+        }
+        entries.sort_by_key(|(modified, _, _)| *modified);
+        for (_, bytes, path) in entries {
+            if total <= self.max_bytes {
+                break;
+            }
+            if std::fs::remove_file(&path).is_ok() {
+                total = total.saturating_sub(bytes);
+                tracing::debug!("code cache evicted {}", path.display());
+            }
+        }
     }
 }
 
@@ -406,6 +477,51 @@ mod tests {
             .map(|e| e.unwrap().file_name().into_string().unwrap())
             .collect();
         assert_eq!(names, [format!("{}.cwasm", key(1))]);
+    }
+
+    #[test]
+    fn the_least_recently_used_entries_go_when_the_cache_is_full() {
+        // Room for two 100-byte entries and their headers.
+        let cache = CodeCache::open(scratch("trim"))
+            .unwrap()
+            .with_max_bytes(2 * (100 + HEADER_BYTES as u64));
+        let code = [7u8; 100];
+        let old = std::time::SystemTime::now() - std::time::Duration::from_secs(60);
+        for k in 1..=2 {
+            cache.put(&key(k), &code).unwrap();
+            // Distinct ages on any file system's clock: 1 the oldest.
+            let age = old + std::time::Duration::from_secs(u64::from(k));
+            std::fs::File::options()
+                .write(true)
+                .open(cache.entry_path(&key(k)))
+                .and_then(|f| f.set_modified(age))
+                .unwrap();
+        }
+        // Using 1 makes 2 the least recently used.
+        assert!(cache.get(&key(1)).is_some());
+        cache.hit(&key(1));
+        // A writer that died an hour ago left this.
+        let stale = cache.dir().join(".writing-dead");
+        std::fs::write(&stale, b"half an entry").unwrap();
+        std::fs::File::options()
+            .write(true)
+            .open(&stale)
+            .and_then(|f| f.set_modified(old - STALE_WRITE))
+            .unwrap();
+        cache.put(&key(3), &code).unwrap();
+        assert!(cache.get(&key(1)).is_some(), "used last: kept");
+        assert!(cache.get(&key(3)).is_some(), "just written: kept");
+        assert!(
+            !cache.entry_path(&key(2)).exists(),
+            "least recently used: evicted"
+        );
+        assert!(!stale.exists(), "a dead writer's file is removed");
+        // An entry larger than the whole bound is still kept (it was just written).
+        let tiny = CodeCache::open(scratch("trim-tiny"))
+            .unwrap()
+            .with_max_bytes(10);
+        tiny.put(&key(4), &code).unwrap();
+        assert!(tiny.get(&key(4)).is_some());
     }
 
     #[test]
