@@ -5,13 +5,13 @@
 use std::cell::RefCell;
 
 use crate::bindings::hymes::program::types as wire;
-use crate::{Evidence, Keypoint, Memory, Observation, Program, types::Written};
+use crate::{Evidence, Keypoint, Memory, Name, Observation, Program, types::Written};
 
 /// What the host last gave this instance.
 #[derive(Default)]
 struct Held {
     memory: Option<Memory>,
-    names: Vec<String>,
+    names: Vec<Name>,
     instruction: String,
 }
 
@@ -25,7 +25,7 @@ impl Held {
             self.memory = Some(Memory::from(memory));
         }
         if let Some(names) = sync.names {
-            self.names = names;
+            self.names = names.into_iter().map(Name::from).collect();
         }
         if let Some(instruction) = sync.instruction {
             self.instruction = instruction;
@@ -134,7 +134,7 @@ pub fn init<P: Program>(
         // Whatever the instance held before belongs to another episode.
         *held = Held {
             memory: None,
-            names,
+            names: names.into_iter().map(Name::from).collect(),
             instruction: instruction.clone(),
         };
         let observation = held.observation(observation)?;

@@ -103,7 +103,7 @@ pub use skills::{
     pressed, reach_above, released_at_rule, released_in, resting_near, skill_stage, tipped, travel,
 };
 pub use text::{after, between, mentions, parse_count, split_list, strip_article};
-pub use types::{Evidence, Keypoint, Memory, Observation};
+pub use types::{Evidence, Keypoint, Memory, Name, Observation};
 pub use verify::{
     check, ee_above, ee_below, ee_near, gripper_above, gripper_below, judge, judge_confident,
     judge_rule, keypoint, vote,

@@ -5,12 +5,103 @@
 
 use crate::{Binding, Chunk, Counter, Latch, Proprio, Stage, Vec3, VlmVerdict};
 
+/// A keypoint's name: shared text that reads as a `str` (`&*name`, `name.as_str()`, `name ==
+/// "cup"`). The host sends the names once; sharing them lets the SDK hand every call its keypoints
+/// without copying a name (16 copies and frees were about 5,500 of a trivial call's 14,000 fuel).
+#[derive(Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
+pub struct Name(std::sync::Arc<str>);
+
+impl Name {
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::ops::Deref for Name {
+    type Target = str;
+    fn deref(&self) -> &str {
+        &self.0
+    }
+}
+
+impl AsRef<str> for Name {
+    fn as_ref(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::borrow::Borrow<str> for Name {
+    fn borrow(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::fmt::Debug for Name {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        std::fmt::Debug::fmt(&*self.0, f)
+    }
+}
+
+impl std::fmt::Display for Name {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        std::fmt::Display::fmt(&*self.0, f)
+    }
+}
+
+impl From<&str> for Name {
+    fn from(name: &str) -> Self {
+        Name(name.into())
+    }
+}
+
+impl From<String> for Name {
+    fn from(name: String) -> Self {
+        Name(name.into())
+    }
+}
+
+impl From<Name> for String {
+    fn from(name: Name) -> Self {
+        name.0.to_string()
+    }
+}
+
+impl PartialEq<str> for Name {
+    fn eq(&self, other: &str) -> bool {
+        *self.0 == *other
+    }
+}
+
+impl PartialEq<&str> for Name {
+    fn eq(&self, other: &&str) -> bool {
+        *self.0 == **other
+    }
+}
+
+impl PartialEq<String> for Name {
+    fn eq(&self, other: &String) -> bool {
+        *self.0 == **other
+    }
+}
+
+impl PartialEq<Name> for str {
+    fn eq(&self, other: &Name) -> bool {
+        *self == *other.0
+    }
+}
+
+impl PartialEq<Name> for &str {
+    fn eq(&self, other: &Name) -> bool {
+        **self == *other.0
+    }
+}
+
 /// A named scene point as perception grounded it (a detector on a real robot, the simulator's
 /// ground truth with optional noise in the arena).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Keypoint {
     /// Symbolic name, e.g. "butter", "plate 2", "button 1". Unique within an observation.
-    pub name: String,
+    pub name: Name,
     /// Last grounded position. When `visible` is false, this is the last known position.
     pub position: Vec3,
     /// Whether perception sees the point in this frame (false when occluded or removed).
@@ -127,5 +218,24 @@ impl Memory {
     /// F_t, in insertion order.
     pub fn latches(&self) -> &[Latch] {
         &self.latches
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Name;
+
+    #[test]
+    fn a_name_reads_and_compares_as_its_text() {
+        let name = Name::from("plate 2");
+        assert_eq!(name, "plate 2");
+        assert_eq!("plate 2", name);
+        assert_eq!(name, String::from("plate 2"));
+        assert_ne!(name, "plate 1");
+        assert!(name.starts_with("plate"));
+        assert_eq!(name.as_str(), "plate 2");
+        assert_eq!(format!("{name} / {name:?}"), "plate 2 / \"plate 2\"");
+        assert_eq!(String::from(name.clone()), "plate 2");
+        assert_eq!(name.clone(), Name::from(String::from("plate 2")));
     }
 }

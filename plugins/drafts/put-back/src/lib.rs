@@ -51,7 +51,7 @@ impl Program for PutBack {
         let start = obs.position(&block).ok_or("the block has no position")?;
         let pad = nearest(&obs.keypoints, &start, |k| k.name.starts_with("pad"))
             .filter(|k| k.position.distance_xy(&start) <= ON_PAD_M)
-            .map(|k| k.name.clone())
+            .map(|k| k.name.to_string())
             .ok_or("the block stands on no pad")?;
         let plan = [
             Skill::Pick {
