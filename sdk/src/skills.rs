@@ -313,6 +313,40 @@ pub fn reach_above(point: Vec3, height_m: f64) -> Term {
     reach(point.raised(height_m))
 }
 
+/// Steer toward `point`: to `above_m` over it while the end effector `ee` is further than
+/// `over_m` from it in the table plane, then to `at_m` over it. Far away, the approach height
+/// keeps the arm clear of what stands around; once over it, the target comes down to the pose the
+/// skill ends in (the grasp, the release), so the guidance keeps the end effector on the right
+/// object or spot (where memory matters: which one) without pulling it back up out of the
+/// policy's own descent, which a reach toward the approach point would fight.
+pub fn approach(ee: &Vec3, point: Vec3, above_m: f64, at_m: f64, over_m: f64) -> Term {
+    approach_weighted(ee, point, above_m, at_m, over_m, 1.0)
+}
+
+/// [`approach`] with the term over the point weighted `at_weight` (the approach's weight is 1).
+pub fn approach_weighted(
+    ee: &Vec3,
+    point: Vec3,
+    above_m: f64,
+    at_m: f64,
+    over_m: f64,
+    at_weight: f64,
+) -> Term {
+    if ee.distance_xy(&point) > over_m {
+        reach_above(point, above_m)
+    } else {
+        reach_above(point, at_m).weight(at_weight)
+    }
+}
+
+/// Steer toward a point `above_m` over `point` until the end effector `ee` is over it (within
+/// `over_m` of it in the table plane), then not at all (`None`, [`crate::Constraint::none`]): for
+/// a skill whose last part is the policy's own motion in place (a pour's tilt, a press), which any
+/// reach would fight.
+pub fn steer_until_over(ee: &Vec3, point: Vec3, above_m: f64, over_m: f64) -> Option<Term> {
+    (ee.distance_xy(&point) > over_m).then(|| reach_above(point, above_m))
+}
+
 /// The window's latest sample shows the jaw shut on `object`: gripper at or below
 /// [`GRIPPER_SHUT`], the object's keypoint visible within `radius_m` of the end effector and at
 /// least `lifted_m` above `rest` (where it lay: a failed grasp leaves it there).

@@ -22,7 +22,13 @@
 //!   the moving gripper until the lift was verified, pulling the arm up);
 //! - an object let go outside the destination sends the plan back to its pick stage, with its
 //!   new resting place remembered, instead of waiting forever for a placement that did not happen;
-//! - the search for unseen objects and the averaged positions above (perception became honest).
+//! - the search for unseen objects and the averaged positions above (perception became honest);
+//! - once over the object the pick stage steers down to the grasp pose, more heavily, instead of
+//!   holding a target 4 cm above it (which pulled the arm out of its own descent, while the faded
+//!   guidance let it close the jaw 3-4 cm beside the object), and it keeps the arm off every other
+//!   object and off the spots the moved ones were picked from (the memoryless policy goes back to
+//!   the first object's spot): `approach_weighted` and `avoid`, P(0) -> P on development seeds
+//!   10000.. and 20000.. in plugins/README.md.
 //!
 //! Every threshold is the program's own knowledge of the SO-101 and of kitchen containers, each
 //! with its reason; none is read from the simulator.
@@ -34,6 +40,30 @@ struct Transfer;
 /// Steering target height above a keypoint, metres: the approach height the arena policy was
 /// demonstrated (it descends and grasps on its own as the guidance fades near the target).
 const ABOVE_M: f64 = 0.04;
+/// Picking, the steering target comes down from [`ABOVE_M`] over the object to its centre (where
+/// the demonstrations close the jaw) once the end effector is this close to it in the table
+/// plane, metres: the SO-101's jaw closes on an object whose centre is within about 2 cm of the
+/// tool point, plus some of perception's noise. A target left 4 cm above the object pulls the arm
+/// back up out of the policy's own descent to the grasp.
+const PICK_OVER_M: f64 = 0.03;
+/// The grasp pose: this far above the object's keypoint (its centre), metres.
+const GRASP_AT_M: f64 = 0.0;
+/// The weight of the reach to the grasp pose (the approach's is 1). Eq. 9 scales the guidance by
+/// the progress made since the stage began, so a few centimetres off the object count as nearly
+/// done and the guidance has faded to a few percent: too weak to correct a policy that descends
+/// 3-4 cm beside it (onto the spot it was demonstrated picking from). The heavier term restarts
+/// the guidance for the last centimetres. Chosen on development seeds 10000.. (1, 5 and 20 tried;
+/// plugins/README.md).
+const GRASP_WEIGHT: f64 = 20.0;
+/// Picking, the end effector is kept this far from the centre of every other object of the plan
+/// (and from where each one already moved was picked), metres: about half an object's 5 cm width,
+/// so a jaw closing there would take that object, while the target, at least an object's width
+/// away, stays reachable.
+const AVOID_M: f64 = 0.03;
+/// The weight of those keep-out terms: heavy enough that entering one dominates the residual, so
+/// eq. 9's scale comes back to full strength and pushes the arm out (a grasp at the wrong object
+/// is the memory failure itself). Set by that reasoning, not swept.
+const AVOID_WEIGHT: f64 = 100.0;
 /// Searching: the end effector this far above a container's opening, metres. From a few
 /// centimetres above a 9-10 cm opening the wrist camera, pointing down along the tool, sees its
 /// whole floor.
@@ -118,6 +148,25 @@ fn objects(memory: &Memory) -> Vec<String> {
     names
 }
 
+/// Where the arm must not grasp while picking `object`: every other object of the plan where it
+/// rests now, and where each one already moved was picked from (a memoryless policy goes back
+/// there: it saw that spot's object picked first).
+fn wrong_spots(memory: &Memory, object: &str) -> Vec<Vec3> {
+    let mut spots = Vec::new();
+    for other in objects(memory) {
+        if other == object {
+            continue;
+        }
+        if let Some(at) = memory.point(&format!("picked {other} at")) {
+            spots.push(at);
+        }
+        if let Some(at) = memory.seen(&other) {
+            spots.push(at);
+        }
+    }
+    spots
+}
+
 /// Where to look for objects not seen yet: the named source, else every container in view other
 /// than the destination, in the order perception first saw them.
 fn candidates(memory: &Memory, obs: &Observation) -> Vec<String> {
@@ -190,6 +239,7 @@ impl Program for Transfer {
     }
 
     fn select(memory: &Memory, obs: Observation, _instruction: &str) -> Result<Constraint, String> {
+        let ee = &obs.proprio.ee_position;
         let target = match memory.skill() {
             // In the gripper: the policy lifts on its own.
             Some(Skill::Pick { object }) if obs.gripping(&object, GRASP_RADIUS_M) => None,
@@ -197,7 +247,17 @@ impl Program for Transfer {
                 .seen(&object)
                 .or_else(|| memory.locate(&obs, &object))
             {
-                Some(p) => Some(p.raised(ABOVE_M)),
+                // Down to the grasp once over it, and never at another object.
+                Some(p) => {
+                    let grasp =
+                        approach_weighted(ee, p, ABOVE_M, GRASP_AT_M, PICK_OVER_M, GRASP_WEIGHT);
+                    let c = wrong_spots(memory, &object)
+                        .into_iter()
+                        .fold(Constraint::from(grasp), |c, spot| {
+                            c.and(avoid(spot, AVOID_M).weight(AVOID_WEIGHT))
+                        });
+                    return Ok(c);
+                }
                 // Not seen yet: look into where it may be.
                 None => search_target(memory, &obs)
                     .and_then(|c| memory.fixture(&obs, &c))
