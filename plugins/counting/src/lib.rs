@@ -32,7 +32,16 @@
 //!   the usual 3-of-5 vote works;
 //! - the button task ends at rest ("return to rest"), not hovering over the button;
 //! - once an object is in the gripper the pick stage stops steering;
-//! - an object let go outside its container sends the plan back to its pick stage.
+//! - an object let go outside its container sends the plan back to its pick stage;
+//! - once over the object the pick stage steers down to the grasp pose, more heavily, and keeps
+//!   the arm off the plan's other object (as the transfer program); the pour and press stages
+//!   stop steering once over the target or the button (a reach 9 cm over the target, or 4 cm over
+//!   the button, fought the tilt and the push);
+//! - a pour after the first starts with the bottle still tipped, and the policy (demonstrated one
+//!   pour) kept it tipped: until it is upright again the stage gives the policy the demonstrated
+//!   next step's words (place the bottle in its container), under which it turns the bottle back,
+//!   while the steering holds it over the target. P(0) -> P on development seeds 10000.. and
+//!   20000.. in plugins/README.md.
 //!
 //! Every threshold is the program's own knowledge of the SO-101 and of the task, each with its
 //! reason; none is read from the simulator.
@@ -51,6 +60,10 @@ const POUR_ABOVE_M: f64 = 0.09;
 /// centre in the table plane, metres: the targets (a frypan, a plate of cookies) are about 10 cm
 /// across.
 const POUR_RADIUS_M: f64 = 0.05;
+/// The pour stage stops steering once the end effector is this close to the pour target's
+/// centre in the table plane, metres: well inside [`POUR_RADIUS_M`], so the tool's sway as the
+/// policy tips the bottle (demonstrated as a wrist roll in place) keeps it over the target.
+const POUR_OVER_M: f64 = 0.03;
 /// Wrist roll away from the grasp roll that counts as tipped, radians: sauce runs out of a bottle
 /// tilted past about 60 degrees from upright.
 const TIPPED_RAD: f64 = 1.05;
@@ -69,6 +82,10 @@ const PRESS_DEPTH_M: f64 = 0.012;
 /// ... within this distance of its centre in the table plane, metres (on a button some 4-5 cm
 /// across).
 const PRESS_RADIUS_M: f64 = 0.022;
+/// The press stage stops steering once the fingertip is this close to the button's centre in the
+/// table plane, metres: inside [`PRESS_RADIUS_M`] with room for the few mm the finger sways as it
+/// goes down; the push itself (demonstrated straight down from 5 cm above) is the policy's.
+const PRESS_OVER_M: f64 = 0.015;
 /// The fingertip this far above the button's top re-arms the press, metres: clear of the button
 /// by more than its travel and perception's noise.
 const PRESS_REARM_M: f64 = 0.025;
@@ -84,6 +101,21 @@ const GRASP_RADIUS_M: f64 = 0.035;
 /// A held object has come up at least this far from where it lay, metres: several times
 /// perception's ~5 mm noise, well under a lift.
 const LIFTED_M: f64 = 0.03;
+/// Picking, the steering target comes down from [`ABOVE_M`] over the object to its centre (where
+/// the demonstrations close the jaw) once the end effector is this close to it in the table
+/// plane, metres: the SO-101's jaw closes on an object whose centre is within about 2 cm of the
+/// tool point, plus some of perception's noise.
+const PICK_OVER_M: f64 = 0.03;
+/// The grasp pose: this far above the object's keypoint (its centre), metres.
+const GRASP_AT_M: f64 = 0.0;
+/// The weight of the reach to the grasp pose (the approach's is 1): as in the transfer program
+/// (chosen there on development seeds), it brings eq. 9's faded guidance back for the last
+/// centimetres.
+const GRASP_WEIGHT: f64 = 20.0;
+/// Picking, the end effector is kept this far from the centre of the plan's other object, metres
+/// (about half an object's width), with this weight (entering it dominates the residual).
+const AVOID_M: f64 = 0.03;
+const AVOID_WEIGHT: f64 = 100.0;
 /// A released object is in a container when its keypoint is this close to the opening's centre
 /// along x and y, metres: the frypan and the drainer are about 10 cm across.
 const CONTAINER_HALF_M: f64 = 0.04;
@@ -306,22 +338,43 @@ impl Program for Counting {
     }
 
     fn select(memory: &Memory, obs: Observation, _instruction: &str) -> Result<Constraint, String> {
-        let target = match memory.skill() {
+        let ee = &obs.proprio.ee_position;
+        let term = match memory.skill() {
             // In the gripper: the policy lifts on its own.
             Some(Skill::Pick { object }) if obs.gripping(&object, GRASP_RADIUS_M) => None,
-            Some(Skill::Pick { object }) => memory
-                .seen(&object)
-                .or_else(|| memory.locate(&obs, &object))
-                .map(|p| p.raised(ABOVE_M)),
-            Some(Skill::PlaceIn { container, .. }) => {
-                memory.fixture(&obs, &container).map(|p| p.raised(ABOVE_M))
+            // Down to the grasp once over it, and never at the other object.
+            Some(Skill::Pick { object }) => {
+                let Some(p) = memory
+                    .seen(&object)
+                    .or_else(|| memory.locate(&obs, &object))
+                else {
+                    return Ok(Constraint::none());
+                };
+                let grasp =
+                    approach_weighted(ee, p, ABOVE_M, GRASP_AT_M, PICK_OVER_M, GRASP_WEIGHT);
+                let c = ["first", "bottle"]
+                    .iter()
+                    .filter_map(|role| memory.text(role))
+                    .filter(|other| *other != object)
+                    .filter_map(|other| memory.seen(other))
+                    .fold(Constraint::from(grasp), |c, spot| {
+                        c.and(avoid(spot, AVOID_M).weight(AVOID_WEIGHT))
+                    });
+                return Ok(c);
             }
-            Some(Skill::Pour { .. }) => {
-                fixture_of(memory, &obs, "over").map(|p| p.raised(POUR_ABOVE_M))
+            Some(Skill::PlaceIn { container, .. }) => memory
+                .fixture(&obs, &container)
+                .map(|p| reach_above(p, ABOVE_M)),
+            // Over the target the tilt is the policy's; still tipped from the pour before, the
+            // bottle is held over the target while the policy turns it back.
+            Some(Skill::Pour { .. }) if !memory.armed("pour") => {
+                fixture_of(memory, &obs, "over").map(|p| reach_above(p, POUR_ABOVE_M))
             }
-            Some(Skill::Press { .. }) => {
-                fixture_of(memory, &obs, "button").map(|p| p.raised(ABOVE_M))
-            }
+            Some(Skill::Pour { .. }) => fixture_of(memory, &obs, "over")
+                .and_then(|p| steer_until_over(ee, p, POUR_ABOVE_M, POUR_OVER_M)),
+            // Over the button the push is the policy's.
+            Some(Skill::Press { .. }) => fixture_of(memory, &obs, "button")
+                .and_then(|p| steer_until_over(ee, p, ABOVE_M, PRESS_OVER_M)),
             Some(Skill::Rest) => {
                 // Back to rest, and never down onto the button again on the way (a press after
                 // the last one is a task failed).
@@ -336,7 +389,7 @@ impl Program for Counting {
             }
             _ => None,
         };
-        Ok(target.map_or_else(Constraint::none, |p| reach(p).into()))
+        Ok(term.map_or_else(Constraint::none, Constraint::from))
     }
 
     fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
@@ -408,6 +461,31 @@ impl Program for Counting {
             memory.rearm_when("press", obs.proprio.ee_position.z > top.z + PRESS_REARM_M);
         }
         let skill = memory.skill();
+        // Pour 2 and later begin with the bottle still tipped from the pour before, and the
+        // policy (demonstrated one pour, then turning the bottle back upright under "place the
+        // bottle in its container") holds it tipped while told to pour: no pour can be counted
+        // until it is upright again. So, until it is, the stage tells the policy the
+        // demonstrated next step (the steering keeps the bottle over the target meanwhile).
+        if let Some(Skill::Pour { n }) = &skill {
+            let wanted = match (
+                memory.armed("pour"),
+                memory.text("bottle"),
+                memory.text("finally"),
+            ) {
+                (false, Some(bottle), Some(finally)) => Skill::PlaceIn {
+                    object: bottle.to_string(),
+                    container: finally.to_string(),
+                }
+                .instruction(),
+                _ => Skill::Pour { n: *n }.instruction(),
+            };
+            let active = memory.active() as usize;
+            if let Some(stage) = memory.plan_mut().get_mut(active)
+                && stage.instruction != wanted
+            {
+                stage.instruction = wanted;
+            }
+        }
         // A pour: the bottle tipped over the target at the ends of control steps for long enough.
         if let Some(Skill::Pour { n }) = &skill {
             let ee = &obs.proprio.ee_position;
