@@ -339,6 +339,34 @@ pub fn approach_weighted(
     }
 }
 
+/// Within this distance of a steering point in the table plane, metres, an end effector below
+/// the approach height is coming down beside it ([`approach_guarded`]): two widths of the
+/// tabletop objects (about 5 cm), where the neighbouring object or spot a memoryless policy
+/// confuses with the right one stands. Further out the arm is still travelling.
+pub const BESIDE_M: f64 = 0.10;
+
+/// [`approach_weighted`], and the approach weighted `low_weight` too while the end effector is
+/// below the approach height beside the point (within [`BESIDE_M`] but not over it): coming down
+/// there, the arm is on its way to the wrong place (a memoryless policy's demonstrated spot), and
+/// eq. 9's guidance, faded by the progress already made, is too weak to bring it over.
+pub fn approach_guarded(
+    ee: &Vec3,
+    point: Vec3,
+    above_m: f64,
+    at_m: f64,
+    over_m: f64,
+    at_weight: f64,
+    low_weight: f64,
+) -> Term {
+    let term = approach_weighted(ee, point, above_m, at_m, over_m, at_weight);
+    let off = ee.distance_xy(&point);
+    if off > over_m && off <= BESIDE_M && ee.z < point.z + above_m {
+        term.weight(low_weight)
+    } else {
+        term
+    }
+}
+
 /// Steer toward a point `above_m` over `point` until the end effector `ee` is over it (within
 /// `over_m` of it in the table plane), then not at all (`None`, [`crate::Constraint::none`]): for
 /// a skill whose last part is the policy's own motion in place (a pour's tilt, a press), which any

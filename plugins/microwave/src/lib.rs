@@ -19,7 +19,12 @@
 //! - an object let go outside the microwave, or well away from the remembered spot, sends the plan
 //!   back to its pick stage (with where it landed remembered);
 //! - positions are averages over sightings (perception's positions are noisy), and the origin is
-//!   the first object's resting place when it was picked, not its first noisy sighting.
+//!   the first object's resting place when it was picked, not its first noisy sighting;
+//! - once over the object the pick stage steers down to the grasp pose instead of holding a
+//!   target 4 cm above it, and an arm coming down beside it (the memoryless policy goes back to
+//!   the first object's spot for the second) is steered back over it at full strength
+//!   (`approach_guarded`): P(0) -> P on development seeds 10000.. and 20000.. in
+//!   plugins/README.md.
 //!
 //! Every threshold is the program's own knowledge of the SO-101 and of the task, each with its
 //! reason; none is read from the simulator.
@@ -34,6 +39,24 @@ const ABOVE_M: f64 = 0.04;
 /// A held object's centre is this close to the end effector, metres: the SO-101's jaw holds an
 /// object's centre within about 2 cm of the tool point, plus perception's few-mm noise.
 const GRASP_RADIUS_M: f64 = 0.035;
+/// Picking, the steering target comes down from [`ABOVE_M`] over the object to its centre (where
+/// the demonstrations close the jaw) once the end effector is this close to it in the table
+/// plane, metres: the SO-101's jaw closes on an object whose centre is within about 2 cm of the
+/// tool point, plus some of perception's noise.
+const PICK_OVER_M: f64 = 0.03;
+/// The grasp pose: this far above the object's keypoint (its centre), metres.
+const GRASP_AT_M: f64 = 0.0;
+/// The weight of the reach to the grasp pose (the approach's is 1). Unlike the transfer program's
+/// 20, heavier grasp terms (5, 20) lost most occlusion episodes on development seeds 10000..
+/// (plugins/README.md): these objects lie low (a box of cookies is 1-2 cm tall), and the heavy
+/// pull toward its centre drove the arm into the table.
+const GRASP_WEIGHT: f64 = 1.0;
+/// The weight of the approach while the end effector comes down beside the object (below
+/// [`ABOVE_M`] over it, within [`BESIDE_M`] but not over it): the memoryless policy comes down on
+/// the spot the first object was picked from, 4-6 cm from the second, where eq. 9's guidance has
+/// faded to a few percent; the heavier term brings it back to full strength. Chosen on development
+/// seeds 10000.. (5 and 20 tried).
+const LOW_WEIGHT: f64 = 20.0;
 /// A held object has come up at least this far from where it lay, metres: several times
 /// perception's ~5 mm noise, well under a lift.
 const LIFTED_M: f64 = 0.03;
@@ -146,18 +169,40 @@ impl Program for Microwave {
     }
 
     fn select(memory: &Memory, obs: Observation, _instruction: &str) -> Result<Constraint, String> {
+        let ee = &obs.proprio.ee_position;
         let target = match memory.skill() {
             // In the gripper: the policy lifts on its own.
             Some(Skill::Pick { object }) if obs.gripping(&object, GRASP_RADIUS_M) => None,
-            Some(Skill::Pick { object }) => memory
-                .seen(&object)
-                .or_else(|| memory.locate(&obs, &object)),
-            Some(Skill::PlaceIn { container, .. }) => memory.fixture(&obs, &container),
-            Some(Skill::PlaceWhere { .. }) => memory.point("origin"),
+            // Down to the grasp once over it, and back over it when coming down beside it (the
+            // memoryless policy goes back to the spot the first object was picked from).
+            Some(Skill::Pick { object }) => {
+                let Some(p) = memory
+                    .seen(&object)
+                    .or_else(|| memory.locate(&obs, &object))
+                else {
+                    return Ok(Constraint::none());
+                };
+                let grasp = approach_guarded(
+                    ee,
+                    p,
+                    ABOVE_M,
+                    GRASP_AT_M,
+                    PICK_OVER_M,
+                    GRASP_WEIGHT,
+                    LOW_WEIGHT,
+                );
+                return Ok(grasp.into());
+            }
+            Some(Skill::PlaceIn { container, .. }) => memory
+                .fixture(&obs, &container)
+                .map(|p| reach_above(p, ABOVE_M)),
+            Some(Skill::PlaceWhere { .. }) => {
+                memory.point("origin").map(|p| reach_above(p, ABOVE_M))
+            }
             // Opening and closing are not aliased: the policy does them on its own.
             _ => None,
         };
-        Ok(target.map_or_else(Constraint::none, |p| reach_above(p, ABOVE_M).into()))
+        Ok(target.map_or_else(Constraint::none, Constraint::from))
     }
 
     fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
