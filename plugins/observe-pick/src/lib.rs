@@ -13,7 +13,9 @@
 //!
 //! Refined from the first draft (plugins/drafts/observe-pick): once the block is in the gripper
 //! the pick stage stops steering (the lift stage then steers up); positions are averaged over
-//! noisy sightings; the card and the block may be seen after the first step.
+//! noisy sightings; the card and the block may be seen after the first step; once over the block
+//! the pick stage steers down to the grasp pose instead of holding a target 4 cm above it
+//! (`approach`, as the other programs).
 //!
 //! Every threshold is the program's own knowledge of the SO-101 and of the task, each with its
 //! reason; none is read from the simulator.
@@ -34,6 +36,13 @@ const GRASP_RADIUS_M: f64 = 0.035;
 /// Picked: the block at least this far above where it lay, metres (several times perception's
 /// noise).
 const LIFTED_M: f64 = 0.03;
+/// Picking, the steering target comes down from [`ABOVE_M`] over the block to its centre (where
+/// the demonstrations close the jaw) once the end effector is this close to it in the table
+/// plane, metres: the SO-101's jaw closes on an object whose centre is within about 2 cm of the
+/// tool point, plus some of perception's noise.
+const PICK_OVER_M: f64 = 0.03;
+/// The grasp pose: this far above the block's keypoint (its centre), metres.
+const GRASP_AT_M: f64 = 0.0;
 /// Lifted: the block at least this far above where it lay, metres: held up well clear of the
 /// table and the other blocks (a block is 3 cm tall), not just off the pad. The plan ends on this
 /// stage, so it asks for a clear lift.
@@ -103,9 +112,16 @@ impl Program for ObservePick {
         let target = memory.text("target");
         let term = match (memory.skill(), target) {
             (Some(Skill::Pick { object }), _) if obs.gripping(&object, GRASP_RADIUS_M) => None,
-            (Some(Skill::Pick { object }), _) => memory
-                .locate(&obs, &object)
-                .map(|p| reach_above(p, ABOVE_M)),
+            // Down to the grasp once over the block.
+            (Some(Skill::Pick { object }), _) => memory.locate(&obs, &object).map(|p| {
+                approach(
+                    &obs.proprio.ee_position,
+                    p,
+                    ABOVE_M,
+                    GRASP_AT_M,
+                    PICK_OVER_M,
+                )
+            }),
             (Some(Skill::Lift { .. }), Some(t)) => memory
                 .point("picked at")
                 .or_else(|| memory.seen(t))

@@ -15,7 +15,10 @@
 //! - the block let go outside the tray, or well away from its pad, sends the plan back to the
 //!   pick stage before (with where it landed remembered);
 //! - positions are averages over noisy sightings, and the origin is where the block rested when it
-//!   was picked.
+//!   was picked;
+//! - once over the block a pick stage steers down to the grasp pose instead of holding a target
+//!   4 cm above it (which pulled the arm out of its own descent): `approach`, P(0) -> P on
+//!   development seeds 10000.. and 20000.. in plugins/README.md.
 //!
 //! Every threshold is the program's own knowledge of the SO-101 and of the task, each with its
 //! reason; none is read from the simulator.
@@ -33,6 +36,13 @@ const GRASP_RADIUS_M: f64 = 0.035;
 /// Picked: the block at least this far above where it lay, metres (several times perception's
 /// noise).
 const LIFTED_M: f64 = 0.03;
+/// Picking, the steering target comes down from [`ABOVE_M`] over the block to its centre (where
+/// the demonstrations close the jaw) once the end effector is this close to it in the table
+/// plane, metres: the SO-101's jaw closes on an object whose centre is within about 2 cm of the
+/// tool point, plus some of perception's noise.
+const PICK_OVER_M: f64 = 0.03;
+/// The grasp pose: this far above the block's keypoint (its centre), metres.
+const GRASP_AT_M: f64 = 0.0;
 /// Released in the tray: the block within this distance of the tray's centre along x and y,
 /// metres (a tray some 8 cm across).
 const TRAY_HALF_M: f64 = 0.035;
@@ -123,6 +133,7 @@ impl Program for PutBack {
     }
 
     fn select(memory: &Memory, obs: Observation, _instruction: &str) -> Result<Constraint, String> {
+        let ee = &obs.proprio.ee_position;
         let target = match memory.skill() {
             // In the gripper: the policy lifts on its own.
             Some(Skill::Pick { object } | Skill::PickAgain { object })
@@ -130,14 +141,20 @@ impl Program for PutBack {
             {
                 None
             }
+            // Down to the grasp once over the block.
             Some(Skill::Pick { object } | Skill::PickAgain { object }) => memory
                 .seen(&object)
-                .or_else(|| memory.locate(&obs, &object)),
-            Some(Skill::PlaceIn { container, .. }) => memory.fixture(&obs, &container),
-            Some(Skill::PutBack { .. }) => memory.point("origin position"),
+                .or_else(|| memory.locate(&obs, &object))
+                .map(|p| approach(ee, p, ABOVE_M, GRASP_AT_M, PICK_OVER_M)),
+            Some(Skill::PlaceIn { container, .. }) => memory
+                .fixture(&obs, &container)
+                .map(|p| reach_above(p, ABOVE_M)),
+            Some(Skill::PutBack { .. }) => memory
+                .point("origin position")
+                .map(|p| reach_above(p, ABOVE_M)),
             _ => None,
         };
-        Ok(target.map_or_else(Constraint::none, |p| reach_above(p, ABOVE_M).into()))
+        Ok(target.map_or_else(Constraint::none, Constraint::from))
     }
 
     fn verify(memory: &Memory, evidence: Evidence) -> Result<Judgment, String> {
