@@ -107,5 +107,5 @@ pub use text::{after, between, mentions, parse_count, split_list, strip_article}
 pub use types::{Evidence, Keypoint, Memory, Observation};
 pub use verify::{
     check, ee_above, ee_below, ee_near, gripper_above, gripper_below, judge, judge_confident,
-    judge_rule, keypoint, vote,
+    judge_rule, judge_unless_seen, keypoint, vote,
 };

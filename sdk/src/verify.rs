@@ -112,6 +112,24 @@ pub fn judge_confident(
     judge_rule(rule, &trusted, what)
 }
 
+/// [`judge_confident`], but with the VLM not asked about `object` while perception sees it in the
+/// window's evidence: where the detector reports the object visible, the program's rule on its
+/// keypoint already judges what the camera shows (held and lifted, or not), and a confident VLM
+/// "done" against it is the VLM's error (its errors run in streaks, so three of five windows can
+/// agree on one). The VLM's verdict counts where perception cannot judge: the object hidden (in
+/// the jaw, in a closed container) or not reported.
+pub fn judge_unless_seen(
+    rule: bool,
+    evidence: &Evidence,
+    what: &str,
+    min_confidence: f32,
+    object: &str,
+) -> Judgment {
+    let seen = evidence.keypoint(object).is_some_and(|k| k.visible);
+    let min = if seen { f32::INFINITY } else { min_confidence };
+    judge_confident(rule, evidence, what, min)
+}
+
 /// The k-of-w vote (paper eq. 11): true when at least `k` of the last `w` judgments are true.
 /// With fewer than `w` judgments so far, the ones present are counted.
 pub fn vote(k: u32, w: u32, judgments: &[bool]) -> bool {

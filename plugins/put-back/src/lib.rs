@@ -18,7 +18,11 @@
 //!   was picked;
 //! - once over the block a pick stage steers down to the grasp pose instead of holding a target
 //!   4 cm above it (which pulled the arm out of its own descent): `approach`, P(0) -> P on
-//!   development seeds 10000.. and 20000.. in plugins/README.md.
+//!   development seeds 10000.. and 20000.. in plugins/README.md;
+//! - a pick's VLM "holding" counts only while perception does not see the object
+//!   (`judge_unless_seen`): where the detector sees it, the keypoint rule already judges held and
+//!   lifted, and the simulated VLM's streaks of confident errors had advanced picks that never
+//!   happened.
 //!
 //! Every threshold is the program's own knowledge of the SO-101 and of the task, each with its
 //! reason; none is read from the simulator.
@@ -163,7 +167,13 @@ impl Program for PutBack {
                 let rule = memory.seen(&object).is_some_and(|rest| {
                     holding(&evidence, &object, &rest, LIFTED_M, GRASP_RADIUS_M)
                 });
-                judged(rule, &evidence, &format!("holding the {object}"))
+                judge_unless_seen(
+                    rule,
+                    &evidence,
+                    &format!("holding the {object}"),
+                    MIN_VLM_CONFIDENCE,
+                    &object,
+                )
             }
             Some(Skill::PlaceIn { object, container }) => {
                 let tray = memory

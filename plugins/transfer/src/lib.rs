@@ -28,7 +28,11 @@
 //!   guidance let it close the jaw 3-4 cm beside the object), and it keeps the arm off every other
 //!   object and off the spots the moved ones were picked from (the memoryless policy goes back to
 //!   the first object's spot): `approach_weighted` and `avoid`, P(0) -> P on development seeds
-//!   10000.. and 20000.. in plugins/README.md.
+//!   10000.. and 20000.. in plugins/README.md;
+//! - a pick's VLM "holding" counts only while perception does not see the object
+//!   (`judge_unless_seen`): where the detector sees it, the keypoint rule already judges held and
+//!   lifted, and the simulated VLM's streaks of confident errors had advanced picks that never
+//!   happened.
 //!
 //! Every threshold is the program's own knowledge of the SO-101 and of kitchen containers, each
 //! with its reason; none is read from the simulator.
@@ -277,7 +281,13 @@ impl Program for Transfer {
                 let rule = memory.seen(&object).is_some_and(|rest| {
                     holding(&evidence, &object, &rest, LIFTED_M, GRASP_RADIUS_M)
                 });
-                judged(rule, &evidence, &format!("holding the {object}"))
+                judge_unless_seen(
+                    rule,
+                    &evidence,
+                    &format!("holding the {object}"),
+                    MIN_VLM_CONFIDENCE,
+                    &object,
+                )
             }
             Some(Skill::PlaceIn { object, container }) => {
                 let opening = memory
