@@ -42,6 +42,10 @@ const MAX_LAG: u32 = 16;
 /// A reach target must be within this of what the expert goes for, in the table plane, metres:
 /// the reference is one noisy sighting (~5 mm per axis), the target an average of several.
 const TARGET_XY_M: f64 = 0.025;
+/// Over the target of a pour or a press: the end effector within this of it in the table plane,
+/// metres (the bundled counting program stops steering within 3 cm of its averaged position for a
+/// pour, 1.5 cm for a press; the reference here is one noisy sighting, so [`POSITION_M`] more).
+const OVER_XY_M: f64 = 0.03 + POSITION_M;
 
 /// The program family that serves a task.
 fn family(task: &Task) -> &'static str {
@@ -354,7 +358,13 @@ fn judge_episode(task: &Task, f: &Finished) -> Vec<String> {
             let hit = target.is_some_and(|p| {
                 ((p.x - expected[0]).powi(2) + (p.y - expected[1]).powi(2)).sqrt() <= TARGET_XY_M
             });
-            if hit {
+            // A pour's tilt and a press are the policy's own motion in place: over the target a
+            // program may stop steering rather than fight it.
+            let ee = &observation.proprio.ee_position;
+            let over = ((ee.x - expected[0]).powi(2) + (ee.y - expected[1]).powi(2)).sqrt()
+                <= OVER_XY_M;
+            let in_place = name.starts_with("pour ") || name.starts_with("press ");
+            if hit || (in_place && target.is_none() && over) {
                 steered += 1;
             } else {
                 off.push((
@@ -362,6 +372,7 @@ fn judge_episode(task: &Task, f: &Finished) -> Vec<String> {
                     name.clone(),
                     target.map(|p| [p.x, p.y, p.z]),
                     expected,
+                    [ee.x, ee.y],
                 ));
             }
         }
@@ -403,7 +414,7 @@ fn judge_episode(task: &Task, f: &Finished) -> Vec<String> {
     }
     if !off.is_empty() {
         why.push(format!(
-            "off the expert's target (step, stage, target, expected): {off:?}"
+            "off the expert's target (step, stage, target, expected, end effector): {off:?}"
         ));
     }
     if steered == 0 {
