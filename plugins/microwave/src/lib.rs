@@ -23,8 +23,8 @@
 //! - once over the object the pick stage steers down to the grasp pose instead of holding a
 //!   target 4 cm above it, and an arm coming down beside it (the memoryless policy goes back to
 //!   the first object's spot for the second) is steered back over it at full strength
-//!   (`approach_guarded`): P(0) -> P on development seeds 10000.. and 20000.. in
-//!   plugins/README.md;
+//!   (`approach_guarded`), and so is an arm coming down beside the microwave's opening: P(0) -> P
+//!   on development seeds 10000.. and 20000.. in plugins/README.md;
 //! - a pick's VLM "holding" counts only while perception does not see the object
 //!   (`judge_unless_seen`): where the detector sees it, the keypoint rule already judges held and
 //!   lifted, and the simulated VLM's streaks of confident errors had advanced picks that never
@@ -197,9 +197,12 @@ impl Program for Microwave {
                 );
                 return Ok(grasp.into());
             }
-            Some(Skill::PlaceIn { container, .. }) => memory
-                .fixture(&obs, &container)
-                .map(|p| reach_above(p, ABOVE_M)),
+            // Over the opening; brought back over it when coming down beside it (the cookies let
+            // go over the rim fall outside). Not for the remembered spot: guarding that one
+            // scored lower on development seeds (plugins/README.md).
+            Some(Skill::PlaceIn { container, .. }) => memory.fixture(&obs, &container).map(|p| {
+                approach_guarded(ee, p, ABOVE_M, ABOVE_M, CONTAINER_HALF_M, 1.0, LOW_WEIGHT)
+            }),
             Some(Skill::PlaceWhere { .. }) => {
                 memory.point("origin").map(|p| reach_above(p, ABOVE_M))
             }
