@@ -33,8 +33,9 @@
 //! - the button task ends at rest ("return to rest"), not hovering over the button;
 //! - once an object is in the gripper the pick stage stops steering;
 //! - an object let go outside its container sends the plan back to its pick stage;
-//! - once over the object the pick stage steers down to the grasp pose, more heavily, and keeps
-//!   the arm off the plan's other object (as the transfer program); the pour and press stages
+//! - once over the object the pick stage steers down to the grasp pose, brings an arm coming down
+//!   beside it back over it at full strength, and keeps the arm off the plan's other object (as
+//!   the transfer program); the pour and press stages
 //!   stop steering once over the target or the button (a reach 9 cm over the target, or 4 cm over
 //!   the button, fought the tilt and the push);
 //! - a pour after the first starts with the bottle still tipped, and the policy (demonstrated one
@@ -112,10 +113,13 @@ const LIFTED_M: f64 = 0.03;
 const PICK_OVER_M: f64 = 0.03;
 /// The grasp pose: this far above the object's keypoint (its centre), metres.
 const GRASP_AT_M: f64 = 0.0;
-/// The weight of the reach to the grasp pose (the approach's is 1): as in the transfer program
-/// (chosen there on development seeds), it brings eq. 9's faded guidance back for the last
-/// centimetres.
-const GRASP_WEIGHT: f64 = 20.0;
+/// The weights of the reach to the grasp pose and of the approach while the end effector comes
+/// down beside the object (the approach's own is 1): as in the transfer program (chosen there on
+/// development seeds), the heavier term brings eq. 9's faded guidance back to full strength when
+/// the policy descends a few centimetres beside the bottle. A heavy grasp term (20, without the
+/// guard) left most bottle picks a few cm off; with the guard too it lost every episode.
+const GRASP_WEIGHT: f64 = 1.0;
+const LOW_WEIGHT: f64 = 20.0;
 /// Picking, the end effector is kept this far from the centre of the plan's other object, metres
 /// (about half an object's width), with this weight (entering it dominates the residual).
 const AVOID_M: f64 = 0.03;
@@ -354,8 +358,15 @@ impl Program for Counting {
                 else {
                     return Ok(Constraint::none());
                 };
-                let grasp =
-                    approach_weighted(ee, p, ABOVE_M, GRASP_AT_M, PICK_OVER_M, GRASP_WEIGHT);
+                let grasp = approach_guarded(
+                    ee,
+                    p,
+                    ABOVE_M,
+                    GRASP_AT_M,
+                    PICK_OVER_M,
+                    GRASP_WEIGHT,
+                    LOW_WEIGHT,
+                );
                 let c = ["first", "bottle"]
                     .iter()
                     .filter_map(|role| memory.text(role))

@@ -23,12 +23,12 @@
 //! - an object let go outside the destination sends the plan back to its pick stage, with its
 //!   new resting place remembered, instead of waiting forever for a placement that did not happen;
 //! - the search for unseen objects and the averaged positions above (perception became honest);
-//! - once over the object the pick stage steers down to the grasp pose, more heavily, instead of
-//!   holding a target 4 cm above it (which pulled the arm out of its own descent, while the faded
-//!   guidance let it close the jaw 3-4 cm beside the object), and it keeps the arm off every other
-//!   object and off the spots the moved ones were picked from (the memoryless policy goes back to
-//!   the first object's spot): `approach_weighted` and `avoid`, P(0) -> P on development seeds
-//!   10000.. and 20000.. in plugins/README.md;
+//! - once over the object the pick stage steers down to the grasp pose instead of holding a target
+//!   4 cm above it (which pulled the arm out of its own descent), brings an arm coming down beside
+//!   the object back over it at full strength (the faded guidance let it close the jaw 3-4 cm
+//!   beside it), and keeps the arm off every other object and off the spots the moved ones were
+//!   picked from (the memoryless policy goes back to the first object's spot): `approach_guarded`
+//!   and `avoid`, P(0) -> P on development seeds 10000.. and 20000.. in plugins/README.md;
 //! - a pick's VLM "holding" counts only while perception does not see the object
 //!   (`judge_unless_seen`): where the detector sees it, the keypoint rule already judges held and
 //!   lifted, and the simulated VLM's streaks of confident errors had advanced picks that never
@@ -52,13 +52,17 @@ const ABOVE_M: f64 = 0.04;
 const PICK_OVER_M: f64 = 0.03;
 /// The grasp pose: this far above the object's keypoint (its centre), metres.
 const GRASP_AT_M: f64 = 0.0;
-/// The weight of the reach to the grasp pose (the approach's is 1). Eq. 9 scales the guidance by
-/// the progress made since the stage began, so a few centimetres off the object count as nearly
-/// done and the guidance has faded to a few percent: too weak to correct a policy that descends
-/// 3-4 cm beside it (onto the spot it was demonstrated picking from). The heavier term restarts
-/// the guidance for the last centimetres. Chosen on development seeds 10000.. (1, 5 and 20 tried;
-/// plugins/README.md).
-const GRASP_WEIGHT: f64 = 20.0;
+/// The weight of the reach to the grasp pose (the approach's is 1).
+const GRASP_WEIGHT: f64 = 1.0;
+/// The weight of the approach while the end effector comes down beside the object (below
+/// [`ABOVE_M`] over it, within [`BESIDE_M`] but not over it). Eq. 9 scales the guidance by the
+/// progress made since the stage began, so a few centimetres off the object count as nearly done
+/// and the guidance has faded to a few percent: too weak to stop a policy that descends 3-4 cm
+/// beside the object (onto the spot it was demonstrated picking from); the heavier term brings it
+/// back to full strength. Chosen on development seeds 10000.. and 20000.. (plugins/README.md:
+/// grasp weights 1, 5, 20 without the guard first; then this; a heavy grasp term together with
+/// the guard lost almost every episode).
+const LOW_WEIGHT: f64 = 20.0;
 /// Picking, the end effector is kept this far from the centre of every other object of the plan
 /// (and from where each one already moved was picked), metres: about half an object's 5 cm width,
 /// so a jaw closing there would take that object, while the target, at least an object's width
@@ -251,10 +255,18 @@ impl Program for Transfer {
                 .seen(&object)
                 .or_else(|| memory.locate(&obs, &object))
             {
-                // Down to the grasp once over it, and never at another object.
+                // Down to the grasp once over it, back over it when coming down beside it, and
+                // never at another object.
                 Some(p) => {
-                    let grasp =
-                        approach_weighted(ee, p, ABOVE_M, GRASP_AT_M, PICK_OVER_M, GRASP_WEIGHT);
+                    let grasp = approach_guarded(
+                        ee,
+                        p,
+                        ABOVE_M,
+                        GRASP_AT_M,
+                        PICK_OVER_M,
+                        GRASP_WEIGHT,
+                        LOW_WEIGHT,
+                    );
                     let c = wrong_spots(memory, &object)
                         .into_iter()
                         .fold(Constraint::from(grasp), |c, spot| {
