@@ -361,8 +361,8 @@ fn judge_episode(task: &Task, f: &Finished) -> Vec<String> {
             // A pour's tilt and a press are the policy's own motion in place: over the target a
             // program may stop steering rather than fight it.
             let ee = &observation.proprio.ee_position;
-            let over = ((ee.x - expected[0]).powi(2) + (ee.y - expected[1]).powi(2)).sqrt()
-                <= OVER_XY_M;
+            let over =
+                ((ee.x - expected[0]).powi(2) + (ee.y - expected[1]).powi(2)).sqrt() <= OVER_XY_M;
             let in_place = name.starts_with("pour ") || name.starts_with("press ");
             if hit || (in_place && target.is_none() && over) {
                 steered += 1;
