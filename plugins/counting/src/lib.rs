@@ -41,8 +41,10 @@
 //! - a pour after the first starts with the bottle still tipped, and the policy (demonstrated one
 //!   pour) kept it tipped: until it is upright again the stage gives the policy the demonstrated
 //!   next step's words (place the bottle in its container), under which it turns the bottle back,
-//!   while the steering holds it over the target. P(0) -> P on development seeds 10000.. and
-//!   20000.. in plugins/README.md;
+//!   while the steering holds it over the target;
+//! - presses past the two the policy was demonstrated are given the first press's words (told
+//!   "press 3" after two presses, the policy went to rest). P(0) -> P on development seeds
+//!   10000.. and 20000.. in plugins/README.md;
 //! - a pick's VLM "holding" counts only while perception does not see the object
 //!   (`judge_unless_seen`): where the detector sees it, the keypoint rule already judges held and
 //!   lifted, and the simulated VLM's streaks of confident errors had advanced picks that never
@@ -91,6 +93,9 @@ const PRESS_RADIUS_M: f64 = 0.022;
 /// table plane, metres: inside [`PRESS_RADIUS_M`] with room for the few mm the finger sways as it
 /// goes down; the push itself (demonstrated straight down from 5 cm above) is the policy's.
 const PRESS_OVER_M: f64 = 0.015;
+/// Presses in a row the arena policy was demonstrated (host/policy/assets/arena-policy/README.md:
+/// its demonstrations press once or twice).
+const DEMONSTRATED_PRESSES: u32 = 2;
 /// The fingertip this far above the button's top re-arms the press, metres: clear of the button
 /// by more than its travel and perception's noise.
 const PRESS_REARM_M: f64 = 0.025;
@@ -487,6 +492,21 @@ impl Program for Counting {
         // bottle in its container") holds it tipped while told to pour: no pour can be counted
         // until it is upright again. So, until it is, the stage tells the policy the
         // demonstrated next step (the steering keeps the bottle over the target meanwhile).
+        // The demonstrations press once or twice, then return to rest: after two presses the
+        // policy, told "press 3", goes to rest. A third press and later are the same motor skill
+        // as the first, so the stage gives the policy the first press's words (the count is the
+        // program's).
+        if let Some(Skill::Press { n }) = &skill
+            && *n > DEMONSTRATED_PRESSES
+        {
+            let wanted = Skill::Press { n: 1 }.instruction();
+            let active = memory.active() as usize;
+            if let Some(stage) = memory.plan_mut().get_mut(active)
+                && stage.instruction != wanted
+            {
+                stage.instruction = wanted;
+            }
+        }
         if let Some(Skill::Pour { n }) = &skill {
             let wanted = match (
                 memory.armed("pour"),
