@@ -61,6 +61,10 @@ const GRASP_WEIGHT: f64 = 1.0;
 /// faded to a few percent; the heavier term brings it back to full strength. Chosen on development
 /// seeds 10000.. (5 and 20 tried).
 const LOW_WEIGHT: f64 = 20.0;
+/// The same weight for the place into the microwave: lighter, since the arm carries the object
+/// there and a full-strength pull made it lurch and drop it beside the microwave (a trace on
+/// development seeds); chosen on development seeds 10000.. and 20000.. (20, 10 and 5 tried).
+const PLACE_LOW_WEIGHT: f64 = 5.0;
 /// A held object has come up at least this far from where it lay, metres: several times
 /// perception's ~5 mm noise, well under a lift.
 const LIFTED_M: f64 = 0.03;
@@ -201,7 +205,15 @@ impl Program for Microwave {
             // go over the rim fall outside). Not for the remembered spot: guarding that one
             // scored lower on development seeds (plugins/README.md).
             Some(Skill::PlaceIn { container, .. }) => memory.fixture(&obs, &container).map(|p| {
-                approach_guarded(ee, p, ABOVE_M, ABOVE_M, CONTAINER_HALF_M, 1.0, LOW_WEIGHT)
+                approach_guarded(
+                    ee,
+                    p,
+                    ABOVE_M,
+                    ABOVE_M,
+                    CONTAINER_HALF_M,
+                    1.0,
+                    PLACE_LOW_WEIGHT,
+                )
             }),
             Some(Skill::PlaceWhere { .. }) => {
                 memory.point("origin").map(|p| reach_above(p, ABOVE_M))
