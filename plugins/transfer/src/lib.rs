@@ -28,7 +28,8 @@
 //!   the object back over it at full strength (the faded guidance let it close the jaw 3-4 cm
 //!   beside it), and keeps the arm off every other object and off the spots the moved ones were
 //!   picked from (the memoryless policy goes back to the first object's spot): `approach_guarded`
-//!   and `avoid`, P(0) -> P on development seeds 10000.. and 20000.. in plugins/README.md;
+//!   and `avoid`, P(0) -> P on development seeds 10000.. and 20000.. in plugins/README.md; the
+//!   place is guarded the same way, lightly (the policy let go some 5 cm short of the plate);
 //! - a pick's VLM "holding" counts only while perception does not see the object
 //!   (`judge_unless_seen`): where the detector sees it, the keypoint rule already judges held and
 //!   lifted, and the simulated VLM's streaks of confident errors had advanced picks that never
@@ -63,6 +64,12 @@ const GRASP_WEIGHT: f64 = 1.0;
 /// grasp weights 1, 5, 20 without the guard first; then this; a heavy grasp term together with
 /// the guard lost almost every episode).
 const LOW_WEIGHT: f64 = 20.0;
+/// The same guard for the place, lighter (the arm carries the object): the policy also lets go
+/// some 5 cm short of the destination, where the faded guidance no longer holds it over it. As
+/// the microwave program's (chosen there); here on development seeds 10000.. it changed
+/// nothing, on 20000.. it lifted the transfers (plugins/README.md). The counting program's
+/// places scored lower with it and keep the plain reach.
+const PLACE_LOW_WEIGHT: f64 = 5.0;
 /// Picking, the end effector is kept this far from the centre of every other object of the plan
 /// (and from where each one already moved was picked), metres: about half an object's 5 cm width,
 /// so a jaw closing there would take that object, while the target, at least an object's width
@@ -280,7 +287,20 @@ impl Program for Transfer {
                     .map(|c| c.raised(LOOK_M)),
             },
             Some(Skill::PlaceIn { container, .. }) => {
-                memory.fixture(&obs, &container).map(|p| p.raised(ABOVE_M))
+                return Ok(memory
+                    .fixture(&obs, &container)
+                    .map(|p| {
+                        approach_guarded(
+                            ee,
+                            p,
+                            ABOVE_M,
+                            ABOVE_M,
+                            CONTAINER_HALF_M,
+                            1.0,
+                            PLACE_LOW_WEIGHT,
+                        )
+                    })
+                    .map_or_else(Constraint::none, Constraint::from));
             }
             _ => None,
         };
