@@ -125,7 +125,8 @@ fn check_refuses_random_truncated_and_core_bytes() {
 #[test]
 fn check_prints_a_twenty_megabyte_error_string_cut_and_escaped() {
     let path = fixtures().path("oversize");
-    // Room for the program to build its 20 MB string.
+    // Room for the program to build its 20 MB string, in memory, fuel and time (the 200 ms
+    // default deadline is about this machine's speed: under load the string took longer).
     let out = hymes(&[
         "check",
         path.to_str().unwrap(),
@@ -135,6 +136,8 @@ fn check_prints_a_twenty_megabyte_error_string_cut_and_escaped() {
         "256",
         "--fuel",
         "2000000000",
+        "--deadline-ms",
+        "20000",
     ]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     // A declined smoke `init` is not a failure of the program: `check` says so and exits 0.
