@@ -219,6 +219,12 @@ impl Memory {
         self.point(&format!("{SEEN_PREFIX}{name}"))
     }
 
+    /// Where to pick `name` up: its remembered resting place (`seen <name>`, averaged over the
+    /// sightings while it lay still) when there is one, else [`Memory::locate`].
+    pub fn resting_or_located(&self, observation: &Observation, name: &str) -> Option<Vec3> {
+        self.seen(name).or_else(|| self.locate(observation, name))
+    }
+
     /// Where `name` is, as far as this memory knows: its position now when `observation` sees it,
     /// else the remembered `seen <name>`, else the last known position perception reports.
     pub fn locate(&self, observation: &Observation, name: &str) -> Option<Vec3> {
@@ -275,6 +281,26 @@ mod tests {
             }],
             cue: None,
         }
+    }
+
+    #[test]
+    fn a_pick_goes_to_the_resting_place_before_the_position_now() {
+        let mut m = Memory::new([stage("a", "a")]);
+        // Nothing remembered: where perception sees it now.
+        assert_eq!(
+            m.resting_or_located(&observation(true, 0.3), "butter"),
+            Some(vec3(0.3, 0.1, 0.02))
+        );
+        m.bind_point("seen butter", vec3(0.2, 0.1, 0.02));
+        // Remembered: the resting place, even while a sighting puts it elsewhere.
+        assert_eq!(
+            m.resting_or_located(&observation(true, 0.3), "butter"),
+            Some(vec3(0.2, 0.1, 0.02))
+        );
+        assert_eq!(
+            m.resting_or_located(&observation(true, 0.3), "toaster"),
+            None
+        );
     }
 
     #[test]

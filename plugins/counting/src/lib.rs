@@ -357,10 +357,7 @@ impl Program for Counting {
             Some(Skill::Pick { object }) if obs.gripping(&object, GRASP_RADIUS_M) => None,
             // Down to the grasp once over it, and never at the other object.
             Some(Skill::Pick { object }) => {
-                let Some(p) = memory
-                    .seen(&object)
-                    .or_else(|| memory.locate(&obs, &object))
-                else {
+                let Some(p) = memory.resting_or_located(&obs, &object) else {
                     return Ok(Constraint::none());
                 };
                 let grasp = approach_guarded(

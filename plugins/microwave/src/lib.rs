@@ -184,10 +184,7 @@ impl Program for Microwave {
             // Down to the grasp once over it, and back over it when coming down beside it (the
             // memoryless policy goes back to the spot the first object was picked from).
             Some(Skill::Pick { object }) => {
-                let Some(p) = memory
-                    .seen(&object)
-                    .or_else(|| memory.locate(&obs, &object))
-                else {
+                let Some(p) = memory.resting_or_located(&obs, &object) else {
                     return Ok(Constraint::none());
                 };
                 let grasp = approach_guarded(

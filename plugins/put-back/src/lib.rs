@@ -147,8 +147,7 @@ impl Program for PutBack {
             }
             // Down to the grasp once over the block.
             Some(Skill::Pick { object } | Skill::PickAgain { object }) => memory
-                .seen(&object)
-                .or_else(|| memory.locate(&obs, &object))
+                .resting_or_located(&obs, &object)
                 .map(|p| approach(ee, p, ABOVE_M, GRASP_AT_M, PICK_OVER_M)),
             Some(Skill::PlaceIn { container, .. }) => memory
                 .fixture(&obs, &container)

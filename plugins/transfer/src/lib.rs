@@ -258,10 +258,7 @@ impl Program for Transfer {
         let target = match memory.skill() {
             // In the gripper: the policy lifts on its own.
             Some(Skill::Pick { object }) if obs.gripping(&object, GRASP_RADIUS_M) => None,
-            Some(Skill::Pick { object }) => match memory
-                .seen(&object)
-                .or_else(|| memory.locate(&obs, &object))
-            {
+            Some(Skill::Pick { object }) => match memory.resting_or_located(&obs, &object) {
                 // Down to the grasp once over it, back over it when coming down beside it, and
                 // never at another object.
                 Some(p) => {
