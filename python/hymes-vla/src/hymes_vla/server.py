@@ -1,0 +1,220 @@
+"""The hymes-velocity/1 server: websockets' sync server, a thread per connection, one lock around
+the model. Each connection holds its own prefixes (at most `max_prefixes`; one more evicts the
+oldest)."""
+
+from __future__ import annotations
+
+import threading
+import traceback
+from collections import OrderedDict
+from typing import Any
+
+import numpy as np
+
+from . import protocol as p
+from .models import Adapter
+
+NOISE_AT_ONE = "noise-at-one"
+NOISE_AT_ZERO = "noise-at-zero"
+TIMES = (NOISE_AT_ONE, NOISE_AT_ZERO)
+
+# Frames up to this size are read and answered `too-large` when over p.MAX_FRAME; a frame over it
+# closes the connection (websocket close 1009) instead of being buffered.
+READ_LIMIT = 2 * p.MAX_FRAME
+
+
+class VelocityService:
+    """The protocol's logic over one adapter, independent of the transport (one per server)."""
+
+    def __init__(
+        self,
+        adapter: Adapter,
+        time: str = NOISE_AT_ONE,
+        action_space: str = "joint-positions",
+        max_batch: int = 16,
+        max_prefixes: int = 8,
+        lock: threading.Lock | None = None,
+    ):
+        if time not in TIMES:
+            raise ValueError(f"time must be one of {TIMES}")
+        self.adapter = adapter
+        self.time = time
+        self.action_space = action_space
+        self.max_batch = max_batch
+        self.max_prefixes = max_prefixes
+        self.lock = lock or threading.Lock()
+
+    def metadata(self) -> dict[str, Any]:
+        meta = {"type": "metadata", "protocol": p.PROTOCOL, "version": p.VERSION}
+        meta.update(self.adapter.metadata())
+        meta.update(
+            {
+                "time": self.time,
+                "action_space": self.action_space,
+                "max_batch": self.max_batch,
+                "max_prefixes": self.max_prefixes,
+            }
+        )
+        return meta
+
+    def session(self) -> "Session":
+        return Session(self)
+
+
+class Session:
+    """One connection's state: its prefixes, by id, oldest first."""
+
+    def __init__(self, service: VelocityService):
+        self.service = service
+        self.adapter = service.adapter
+        self.prefixes: OrderedDict[int, Any] = OrderedDict()
+        self.next_id = 1
+
+    def handle_frame(self, frame: Any) -> dict[str, Any]:
+        """One request frame -> its reply (an `error` reply for anything refused or raised)."""
+        seq = None
+        try:
+            message = p.unpack(frame)
+            seq = p.request_seq(message)
+            return self.handle(message, seq)
+        except p.ProtocolError as err:
+            return p.error(err.code, err.message, err.seq if err.seq is not None else seq)
+        except Exception as err:  # the model raised
+            detail = traceback.format_exception_only(type(err), err)[-1].strip()
+            return p.error(p.INTERNAL, detail, seq)
+
+    def handle(self, message: dict[str, Any], seq: int | None) -> dict[str, Any]:
+        kind = message.get("type")
+        if not isinstance(kind, str):
+            raise p.ProtocolError(p.BAD_REQUEST, "a request needs a str `type`", seq)
+        handler = {
+            "prefix": self._prefix,
+            "velocity": self._velocity,
+            "sample": self._sample,
+            "release": self._release,
+        }.get(kind)
+        if handler is None:
+            raise p.ProtocolError(p.BAD_REQUEST, f"unknown request type {kind!r}", seq)
+        seq = p.get_int(message, "seq", seq)
+        return handler(message, seq)
+
+    # -- requests ------------------------------------------------------------------------------
+
+    def _prefix(self, message: dict[str, Any], seq: int) -> dict[str, Any]:
+        a = self.adapter
+        images = message.get("images")
+        if not isinstance(images, dict):
+            raise p.ProtocolError(p.BAD_REQUEST, "`images` must be a map of camera name -> |u1 [B, H, W, 3]", seq)
+        state = p.get_array(message, "state", "<f4", (None, a.state_dim), seq)
+        batch = state.shape[0]
+        if batch < 1:
+            raise p.ProtocolError(p.SHAPE, "`state`: a batch needs at least one row", seq)
+        if batch > self.service.max_batch:
+            raise p.ProtocolError(p.TOO_LARGE, f"batch {batch} is over max_batch {self.service.max_batch}", seq)
+        pixels = {}
+        for camera in a.cameras:
+            if camera.name not in images:
+                raise p.ProtocolError(p.BAD_REQUEST, f"`images` lacks camera {camera.name!r}", seq)
+            pixels[camera.name] = p.get_array(
+                images, camera.name, "|u1", (batch, camera.height, camera.width, 3), seq, where=images
+            )
+        unknown = sorted(set(images) - {c.name for c in a.cameras}, key=str)
+        if unknown:
+            raise p.ProtocolError(p.BAD_REQUEST, f"`images` has cameras the model does not read: {unknown}", seq)
+        prompt = tokens = mask = None
+        if "tokens" in message:
+            tokens = p.get_array(message, "tokens", "<i8", (batch, None), seq)
+            mask = p.get_array(message, "token_mask", "|b1", tokens.shape, seq)
+        else:
+            prompt = message.get("prompt")
+            if not isinstance(prompt, list) or not all(isinstance(s, str) for s in prompt):
+                raise p.ProtocolError(p.BAD_REQUEST, "`prompt` must be a list of B str (or send `tokens`)", seq)
+            if len(prompt) != batch:
+                raise p.ProtocolError(p.SHAPE, f"`prompt`: expected {batch} str, got {len(prompt)}", seq)
+        with self.service.lock:
+            handle = a.prefix(pixels, state, prompt=prompt, tokens=tokens, token_mask=mask)
+        ident = self.next_id
+        self.next_id += 1
+        self.prefixes[ident] = handle
+        while len(self.prefixes) > self.service.max_prefixes:
+            self.prefixes.popitem(last=False)
+        return {"type": "prefix", "seq": seq, "prefix": ident, "batch": batch}
+
+    def _lookup(self, message: dict[str, Any], seq: int):
+        ident = p.get_int(message, "prefix", seq)
+        handle = self.prefixes.get(ident)
+        if handle is None:
+            raise p.ProtocolError(p.UNKNOWN_PREFIX, f"prefix {ident} is not held on this connection", seq)
+        return handle
+
+    def _chunk_shape(self, handle) -> tuple[int, int, int]:
+        return (handle.batch, self.adapter.chunk, self.adapter.padded_dim)
+
+    def _velocity(self, message: dict[str, Any], seq: int) -> dict[str, Any]:
+        handle = self._lookup(message, seq)
+        x = p.get_array(message, "x", "<f4", self._chunk_shape(handle), seq)
+        t = p.get_array(message, "t", "<f4", (handle.batch,), seq)
+        if self.service.time == NOISE_AT_ZERO:
+            t = (np.float32(1.0) - t).astype(np.float32)  # tau -> LeRobot's t
+        with self.service.lock:
+            v = self.adapter.velocity(handle, x, t)
+        if self.service.time == NOISE_AT_ZERO:
+            v = -v  # LeRobot's u = eps - a -> the paper's v = a - eps
+        return {"type": "velocity", "seq": seq, "v": np.ascontiguousarray(v, dtype=np.float32)}
+
+    def _sample(self, message: dict[str, Any], seq: int) -> dict[str, Any]:
+        handle = self._lookup(message, seq)
+        noise = p.get_array(message, "noise", "<f4", self._chunk_shape(handle), seq)
+        with self.service.lock:
+            actions = self.adapter.sample(handle, noise)
+        return {"type": "chunk", "seq": seq, "actions": np.ascontiguousarray(actions, dtype=np.float32)}
+
+    def _release(self, message: dict[str, Any], seq: int) -> dict[str, Any]:
+        ident = p.get_int(message, "prefix", seq)
+        self.prefixes.pop(ident, None)
+        return {"type": "released", "seq": seq}
+
+
+# ---------------------------------------------------------------------------------------------
+# Transport
+
+
+def _connection_handler(service: VelocityService):
+    from websockets.exceptions import ConnectionClosed
+
+    def handler(connection) -> None:
+        session = service.session()
+        try:
+            connection.send(p.pack(service.metadata()))
+            for frame in connection:
+                connection.send(p.pack(session.handle_frame(frame)))
+        except ConnectionClosed:
+            pass
+        finally:
+            session.prefixes.clear()
+
+    return handler
+
+
+def make_server(service: VelocityService, host: str = "127.0.0.1", port: int = 0):
+    """A websockets sync server (not yet serving); its port is `server.socket.getsockname()[1]`."""
+    from websockets.sync.server import serve
+
+    return serve(
+        _connection_handler(service),
+        host,
+        port,
+        compression=None,
+        max_size=READ_LIMIT,
+        # No keepalive pings: a client busy between requests need not answer them; it has its own
+        # timeouts.
+        ping_interval=None,
+    )
+
+
+def serve_in_background(service: VelocityService, host: str = "127.0.0.1", port: int = 0):
+    """Start serving on a daemon thread; returns (server, port). `server.shutdown()` stops it."""
+    server = make_server(service, host, port)
+    thread = threading.Thread(target=server.serve_forever, name="hymes-vla", daemon=True)
+    thread.start()
+    return server, server.socket.getsockname()[1]

@@ -1,0 +1,84 @@
+"""What does not need a real model: `internal` errors, and the command line's first line."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from conftest import Client
+from hymes_vla import protocol as p
+from hymes_vla.models import Camera
+from hymes_vla.server import VelocityService, serve_in_background
+
+
+class BrokenAdapter:
+    """Answers the prefix, then raises in the model."""
+
+    description = "broken"
+    cameras = [Camera("observation.images.base", 8, 8)]
+    state_dim, action_dim, chunk, padded_dim, steps = 2, 2, 4, 3, 10
+
+    def metadata(self):
+        return {"model": self.description, "chunk": self.chunk, "action_dim": 2, "padded_dim": 3,
+                "steps": 10, "normalization": {"mean": np.zeros(2, np.float32), "std": np.ones(2, np.float32)},
+                "images": [{"name": "observation.images.base", "height": 8, "width": 8}],
+                "state_dim": 2, "prompt": "text"}
+
+    def prefix(self, images, state, prompt=None, tokens=None, token_mask=None):
+        class Handle:
+            batch = state.shape[0]
+
+        return Handle()
+
+    def velocity(self, handle, x, t):
+        raise RuntimeError("the model fell over")
+
+    sample = velocity
+
+
+def test_a_model_that_raises_is_internal_and_the_connection_stays():
+    server, port = serve_in_background(VelocityService(BrokenAdapter()))
+    try:
+        client = Client(f"ws://127.0.0.1:{port}")
+        prefix = client.request({"type": "prefix", "images": {"observation.images.base": np.zeros((1, 8, 8, 3), np.uint8)},
+                                 "state": np.zeros((1, 2), np.float32), "prompt": ["x"]})
+        assert prefix["type"] == "prefix"
+        for _ in range(2):
+            reply = client.request({"type": "velocity", "prefix": prefix["prefix"],
+                                    "x": np.zeros((1, 4, 3), np.float32), "t": np.ones(1, np.float32)})
+            assert reply["type"] == "error" and reply["code"] == "internal" and reply["seq"] == client.seq
+            assert "the model fell over" in reply["message"]
+        client.close()
+    finally:
+        server.shutdown()
+
+
+def test_command_line_prints_its_address_first():
+    env = dict(os.environ, HF_HUB_OFFLINE="1", PYTHONPATH=str(Path(__file__).parents[1] / "src"))
+    child = subprocess.Popen(
+        [sys.executable, "-m", "hymes_vla", "--model", "smolvla", "--tiny", "--port", "0",
+         "--time", "noise-at-zero", "--action-dim", "4", "--state-dim", "5",
+         "--camera", "observation.images.top:96x128", "--camera", "observation.images.wrist"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, text=True,
+    )
+    try:
+        line = child.stdout.readline().strip()
+        assert line.startswith("listening on ws://127.0.0.1:"), line
+        client = Client(line.removeprefix("listening on "))
+        meta = client.metadata
+        assert meta["time"] == "noise-at-zero" and meta["action_dim"] == 4 and meta["state_dim"] == 5
+        assert meta["images"] == [{"name": "observation.images.top", "height": 96, "width": 128},
+                                  {"name": "observation.images.wrist", "height": 224, "width": 224}]
+        request = {"type": "prefix", "state": np.zeros((1, 5), np.float32), "prompt": ["go"],
+                   "images": {c["name"]: np.zeros((1, c["height"], c["width"], 3), np.uint8) for c in meta["images"]}}
+        reply = client.request(request)
+        assert reply["type"] == "prefix", reply
+        v = client.request({"type": "velocity", "prefix": reply["prefix"], "x": np.zeros((1, 50, 32), np.float32),
+                            "t": np.zeros(1, np.float32)})
+        assert v["type"] == "velocity" and v["v"].shape == (1, 50, 32)
+        client.close()
+    finally:
+        child.kill()
+        child.wait()
