@@ -519,11 +519,19 @@ def _checkpoint_normalizers(path_or_id: str, config) -> tuple[Normalizer, Normal
     return state, action
 
 
+PALIGEMMA_TOKENIZER = "google/paligemma-3b-pt-224"  # what LeRobot's pi0 and pi0.5 processors load
+
+
+def load_tokenizer(name: str):
+    """The model's tokenizer, as LeRobot's TokenizerProcessorStep loads it (local cache or hub)."""
+    from transformers import AutoTokenizer
+
+    return AutoTokenizer.from_pretrained(name)
+
+
 def build_checkpoint(kind: str, path_or_id: str, device: str = "cpu") -> Adapter:
     """A real checkpoint (a folder LeRobot saved, or a hub id already in the local cache or
     reachable): its weights, its tokenizer, its normalisation statistics."""
-    from transformers import AutoTokenizer
-
     if kind == "pi0":
         from lerobot.policies.pi0.modeling_pi0 import PI0Policy as policy_class
     elif kind == "pi05":
@@ -534,10 +542,10 @@ def build_checkpoint(kind: str, path_or_id: str, device: str = "cpu") -> Adapter
     policy.to(device)
     config = policy.config
     if kind == "smolvla":
-        hf = AutoTokenizer.from_pretrained(config.vlm_model_name)
+        hf = load_tokenizer(config.vlm_model_name)
         tokenizer = Tokenizer(int(config.tokenizer_max_length), config.pad_language_to, hf)
     else:
-        hf = AutoTokenizer.from_pretrained("google/paligemma-3b-pt-224")
+        hf = load_tokenizer(PALIGEMMA_TOKENIZER)
         tokenizer = Tokenizer(int(config.tokenizer_max_length), "max_length", hf)
     state_norm, action_norm = _checkpoint_normalizers(path_or_id, config)
     return Adapter(kind, policy, f"{path_or_id} ({kind}, checkpoint)", tokenizer, state_norm, action_norm, device)
