@@ -1,5 +1,6 @@
 """Times one model through the protocol: the prefix and the velocity step, in the model alone and
-as a round trip over a localhost websocket (the difference is the transport's cost).
+as a round trip over a localhost websocket, and the round trip with a stand-in model that answers
+zeros at once (the transport's own cost: msgpack, the websocket, the checks).
 
     python -m hymes_vla.bench --model smolvla --tiny            # transport round trip, tiny model
     python -m hymes_vla.bench --model smolvla --full --repeat 5 # full-size SmolVLA, random weights
@@ -13,6 +14,7 @@ import os
 import statistics
 import sys
 import time
+from types import SimpleNamespace
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,6 +88,31 @@ def main(argv: list[str] | None = None) -> int:
     ws.close()
     server.shutdown()
 
+    # The transport alone: the same metadata and arrays, a model that answers zeros at once.
+    class Null:
+        def __init__(self, real):
+            self.real = real
+            self.cameras, self.state_dim = real.cameras, real.state_dim
+            self.chunk, self.padded_dim = real.chunk, real.padded_dim
+
+        def metadata(self):
+            return self.real.metadata()
+
+        def prefix(self, images, state, **_):
+            return SimpleNamespace(batch=state.shape[0])
+
+        def velocity(self, handle, x, t):
+            return np.zeros_like(x)
+
+    server, port = serve_in_background(VelocityService(Null(adapter), max_batch=max(16, args.batch)))
+    ws = connect(f"ws://127.0.0.1:{port}", compression=None, max_size=None, proxy=None, legacy=True)
+    p.unpack(ws.recv())
+    prefix = call(request)["prefix"]
+    call({"type": "velocity", "prefix": prefix, "x": x, "t": t})
+    velocity_null = timed(lambda: call({"type": "velocity", "prefix": prefix, "x": x, "t": t}), max(args.repeat, 200))
+    ws.close()
+    server.shutdown()
+
     ms = lambda xs: f"median {statistics.median(xs) * 1e3:.2f} ms (min {min(xs) * 1e3:.2f}, n {len(xs)})"  # noqa: E731
     print(f"model: {adapter.description}; {params:,} parameters; built in {build_s:.1f} s; "
           f"batch {b}; torch threads {torch.get_num_threads()}; device {args.device}")
@@ -93,8 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"prefix, round trip:       {ms(prefix_wire)}")
     print(f"velocity, model alone:    {ms(velocity_model)}")
     print(f"velocity, round trip:     {ms(velocity_wire)}")
-    print(f"transport per velocity:   {(statistics.median(velocity_wire) - statistics.median(velocity_model)) * 1e3:.2f} ms "
-          f"(round trip minus model, medians; x and v {x.nbytes} bytes each)")
+    print(f"velocity, no model:       {ms(velocity_null)} (the transport alone: a stand-in answering zeros)")
     return 0
 
 
