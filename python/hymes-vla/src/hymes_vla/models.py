@@ -28,6 +28,7 @@ from .protocol import BAD_REQUEST, ProtocolError
 MODELS = ("pi0", "pi05", "smolvla")
 STATE_KEY = "observation.state"
 DEFAULT_CAMERA = "observation.images.base"
+EMPTY_CAMERA = "observation.images.empty_camera_"
 
 # The fallback tokenizer of models without one at hand offline: UTF-8 byte b -> id FALLBACK_OFFSET + b.
 FALLBACK_OFFSET = 1000
@@ -152,10 +153,12 @@ class Adapter:
         self.action_norm = action_norm
         self.device = torch.device(device)
         features = self.config.input_features
+        # The cameras a client sends; LeRobot's `empty_cameras` placeholders it fills in itself
+        # (a -1 image, masked out) when they are absent from the batch.
         self.cameras = [
             Camera(name, int(feat.shape[1]), int(feat.shape[2]))
             for name, feat in features.items()
-            if name in self.config.image_features
+            if name in self.config.image_features and not name.startswith(EMPTY_CAMERA)
         ]
         self.state_dim = int(features[STATE_KEY].shape[0]) if STATE_KEY in features else 0
         self.action_dim = int(self.config.output_features["action"].shape[0])
