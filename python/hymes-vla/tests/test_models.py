@@ -205,3 +205,36 @@ def test_a_frame_over_the_limit_is_too_large(connect):
     reply = client.request({"type": "velocity", "prefix": 1, "x": big, "t": np.ones(1, np.float32)}, seq=7)
     assert reply["type"] == "error" and reply["code"] == "too-large" and reply["seq"] is None
     assert_usable(client)
+
+
+@pytest.mark.parametrize("kind", ["pi0", "smolvla"])
+def test_concurrent_connections_integrate_independently(connect, kind):
+    """Two clients integrating at once (SmolVLA appends to and crops each prefix's cache; the
+    server's lock keeps the calls apart): each still gets exactly LeRobot's chunk."""
+    import threading
+
+    clients = [connect(kind) for _ in range(2)]
+    results, errors = {}, []
+
+    def run(index):
+        try:
+            client = clients[index]
+            meta = client.metadata
+            prefix = make_prefix(client, batch=1, seed=10 + index)
+            noise = noise_for(meta, 1, seed=20 + index)
+            x, dt = noise.copy(), -1.0 / meta["steps"]
+            for k in range(meta["steps"]):
+                x = x + np.float32(dt) * velocity(client, prefix, x, np.full(1, 1.0 + k * dt, np.float32))
+            results[index] = (x, sample(client, prefix, noise))
+        except Exception as error:  # surfaced below
+            errors.append(error)
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=120)
+    assert not errors, errors
+    for x, reference in results.values():
+        assert np.abs(x - reference).max() <= TOLERANCE
+    assert np.abs(results[0][1] - results[1][1]).max() > 1e-4
