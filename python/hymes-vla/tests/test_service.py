@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from conftest import Client
 from hymes_vla import protocol as p
@@ -56,11 +57,14 @@ def test_a_model_that_raises_is_internal_and_the_connection_stays():
 
 
 def test_command_line_prints_its_address_first():
+    from websockets.exceptions import ConnectionClosed
+
     env = dict(os.environ, HF_HUB_OFFLINE="1", PYTHONPATH=str(Path(__file__).parents[1] / "src"))
     child = subprocess.Popen(
         [sys.executable, "-m", "hymes_vla", "--model", "smolvla", "--tiny", "--port", "0",
          "--time", "noise-at-zero", "--action-dim", "4", "--state-dim", "5",
-         "--camera", "observation.images.top:96x128", "--camera", "observation.images.wrist"],
+         "--camera", "observation.images.top:96x128", "--camera", "observation.images.wrist",
+         "--fault", "exit", "--fault-after", "1"],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, text=True,
     )
     try:
@@ -78,7 +82,73 @@ def test_command_line_prints_its_address_first():
         v = client.request({"type": "velocity", "prefix": reply["prefix"], "x": np.zeros((1, 50, 32), np.float32),
                             "t": np.zeros(1, np.float32)})
         assert v["type"] == "velocity" and v["v"].shape == (1, 50, 32)
-        client.close()
+        # --fault exit: the second velocity call ends the process, as a killed server would.
+        with pytest.raises(ConnectionClosed):
+            client.request({"type": "velocity", "prefix": reply["prefix"], "x": np.zeros((1, 50, 32), np.float32),
+                            "t": np.zeros(1, np.float32)})
+        assert child.wait(timeout=30) == 3
     finally:
         child.kill()
         child.wait()
+
+
+def fault_server(kind=None, after=1, delay_s=0.0):
+    from hymes_vla.server import Faults
+
+    class Echo(BrokenAdapter):
+        def velocity(self, handle, x, t):
+            return x + 1
+
+    return serve_in_background(VelocityService(Echo(), faults=Faults(kind, after, delay_s)))
+
+
+def start_episode(port):
+    client = Client(f"ws://127.0.0.1:{port}")
+    prefix = client.request({"type": "prefix", "images": {"observation.images.base": np.zeros((1, 8, 8, 3), np.uint8)},
+                             "state": np.zeros((1, 2), np.float32), "prompt": ["x"]})["prefix"]
+    x = np.zeros((1, 4, 3), np.float32)
+    good = client.request({"type": "velocity", "prefix": prefix, "x": x, "t": np.ones(1, np.float32)})
+    assert good["type"] == "velocity" and (good["v"] == 1).all()
+    return client, prefix, x
+
+
+@pytest.mark.parametrize("kind", ["malformed", "wrong-shape", "wrong-seq", "non-finite", "close"])
+def test_faults_for_testing_clients(kind):
+    from websockets.exceptions import ConnectionClosed
+
+    server, port = fault_server(kind)
+    try:
+        client, prefix, x = start_episode(port)
+        request = {"type": "velocity", "prefix": prefix, "x": x, "t": np.ones(1, np.float32)}
+        if kind == "close":
+            with pytest.raises(ConnectionClosed):
+                client.request(request)
+            return
+        if kind == "malformed":
+            with pytest.raises(p.ProtocolError):
+                client.request(request)
+            return
+        reply = client.request(request)
+        if kind == "wrong-shape":
+            assert reply["v"].shape == (1, 4, 2)
+        elif kind == "wrong-seq":
+            assert reply["seq"] == client.seq + 1
+        else:
+            assert np.isnan(reply["v"]).any()
+        client.close()
+    finally:
+        server.shutdown()
+
+
+def test_delayed_replies():
+    import time
+
+    server, port = fault_server(delay_s=0.2)
+    try:
+        client, prefix, x = start_episode(port)
+        started = time.perf_counter()
+        client.request({"type": "velocity", "prefix": prefix, "x": x, "t": np.ones(1, np.float32)})
+        assert time.perf_counter() - started >= 0.2
+        client.close()
+    finally:
+        server.shutdown()

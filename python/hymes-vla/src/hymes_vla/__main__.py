@@ -66,6 +66,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="random models: the initialisation seed")
     parser.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:1, ...)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    testing = parser.add_argument_group("testing clients (misbehaviour on purpose; never for serving)")
+    testing.add_argument("--delay-ms", type=float, default=0.0, help="delay every velocity reply")
+    testing.add_argument("--fault", choices=["malformed", "wrong-shape", "wrong-seq", "non-finite", "close", "exit"],
+                         help="replace velocity replies by this fault")
+    testing.add_argument("--fault-after", type=int, default=0, metavar="N",
+                         help="good velocity replies per connection before the fault")
     args = parser.parse_args(argv)
     if not args.checkpoint:
         # Random models are built from configuration alone; never reach for the hub.
@@ -74,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from . import models
-    from .server import VelocityService, make_server
+    from .server import Faults, VelocityService, make_server
 
     torch.set_num_threads(args.threads)
     # LeRobot prints while it builds; keep stdout's first line for the address.
@@ -86,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         action_space=args.action_space,
         max_batch=args.max_batch,
         max_prefixes=args.max_prefixes,
+        faults=Faults(args.fault, args.fault_after, args.delay_ms / 1000.0),
     )
     server = make_server(service, args.host, args.port)
     host, port = server.socket.getsockname()[:2]

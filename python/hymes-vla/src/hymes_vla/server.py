@@ -4,9 +4,12 @@ oldest)."""
 
 from __future__ import annotations
 
+import os
 import threading
 import traceback
 from collections import OrderedDict
+from dataclasses import dataclass
+from time import sleep
 from typing import Any
 
 import numpy as np
@@ -34,9 +37,11 @@ class VelocityService:
         max_batch: int = 16,
         max_prefixes: int = 8,
         lock: threading.Lock | None = None,
+        faults: "Faults | None" = None,
     ):
         if time not in TIMES:
             raise ValueError(f"time must be one of {TIMES}")
+        self.faults = faults or Faults()
         self.adapter = adapter
         self.time = time
         self.action_space = action_space
@@ -179,15 +184,62 @@ class Session:
 # Transport
 
 
+FAULTS = ("malformed", "wrong-shape", "wrong-seq", "non-finite", "close", "exit")
+
+
+@dataclass
+class Faults:
+    """Misbehaviour on purpose, for testing clients (hymes' failure handling), never for serving:
+    each velocity reply is delayed by `delay_s`; after `after` good velocity replies on a
+    connection, every further one is replaced by the fault `kind`:
+
+    - malformed: a frame that is not msgpack; wrong-shape: v with one column too few;
+      wrong-seq: the reply's seq off by one; non-finite: v with a NaN;
+    - close: the server closes the connection instead of replying;
+    - exit: the whole server process exits (status 3) instead of replying, as if killed.
+    """
+
+    kind: str | None = None
+    after: int = 0
+    delay_s: float = 0.0
+
+    def __post_init__(self):
+        if self.kind is not None and self.kind not in FAULTS:
+            raise ValueError(f"fault must be one of {FAULTS}")
+
+
 def _connection_handler(service: VelocityService):
     from websockets.exceptions import ConnectionClosed
 
+    faults = service.faults
+
     def handler(connection) -> None:
         session = service.session()
+        velocities = 0
         try:
             connection.send(p.pack(service.metadata()))
             for frame in connection:
-                connection.send(p.pack(session.handle_frame(frame)))
+                reply = session.handle_frame(frame)
+                if reply.get("type") == "velocity":
+                    velocities += 1
+                    if faults.delay_s:
+                        sleep(faults.delay_s)
+                    if faults.kind is not None and velocities > faults.after:
+                        if faults.kind == "malformed":
+                            connection.send(b"\xc1 not msgpack")
+                            continue
+                        if faults.kind == "close":
+                            connection.close()
+                            return
+                        if faults.kind == "exit":
+                            os._exit(3)
+                        if faults.kind == "wrong-shape":
+                            reply["v"] = np.ascontiguousarray(reply["v"][..., :-1])
+                        elif faults.kind == "wrong-seq":
+                            reply["seq"] += 1
+                        elif faults.kind == "non-finite":
+                            reply["v"].flat[0] = np.nan
+                connection.send(p.pack(reply))
         except ConnectionClosed:
             pass
         finally:
