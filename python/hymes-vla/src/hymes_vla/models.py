@@ -13,8 +13,10 @@ local path or hub id, with its normalisation statistics and its tokenizer).
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
+import shutil
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -387,8 +389,17 @@ def _smolvlm_config_dir(size: str) -> str:
         scale_factor=4,
         image_token_id=49190,
     )
-    folder = os.path.join(tempfile.gettempdir(), f"hymes-vla-smolvlm-{size}-{os.getpid()}")
-    config.save_pretrained(folder)
+    # One folder per configuration, shared by every process that builds it; written whole, then
+    # renamed into place, so a concurrent build never reads half a file.
+    digest = hashlib.sha256(config.to_json_string().encode()).hexdigest()[:12]
+    folder = os.path.join(tempfile.gettempdir(), f"hymes-vla-smolvlm-{size}-{digest}")
+    if not os.path.isfile(os.path.join(folder, "config.json")):
+        staging = tempfile.mkdtemp(prefix=f"hymes-vla-smolvlm-{size}-", dir=tempfile.gettempdir())
+        config.save_pretrained(staging)
+        try:
+            os.rename(staging, folder)
+        except OSError:  # another process got there first
+            shutil.rmtree(staging, ignore_errors=True)
     return folder
 
 
