@@ -29,7 +29,8 @@ fn setup<'a>(
 ) -> RunSetup<'a> {
     RunSetup {
         simulator,
-        policy_dir: POLICY.get_or_init(hymes_policy::arena_policy_dir),
+        policy: POLICY
+            .get_or_init(|| hymes_policy::PolicySource::Folder(hymes_policy::arena_policy_dir())),
         program,
         mode,
         actor,
@@ -37,7 +38,7 @@ fn setup<'a>(
     }
 }
 
-static POLICY: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
+static POLICY: std::sync::OnceLock<hymes_policy::PolicySource> = std::sync::OnceLock::new();
 
 #[test]
 fn a_program_failure_ends_its_episode_and_the_run_goes_on() {
@@ -154,7 +155,7 @@ fn a_missing_policy_is_a_clear_error() {
     let jobs = jobs(&[task.spec()], Some(1), 0);
     let setup = RunSetup {
         simulator: &sim,
-        policy_dir: std::path::Path::new("no/such/policy"),
+        policy: &hymes_policy::PolicySource::Folder("no/such/policy".into()),
         program: None,
         mode: Mode::Baseline,
         actor: Actor::Policy,

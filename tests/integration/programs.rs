@@ -431,10 +431,10 @@ pub(crate) fn expert_episodes(
     jobs: &[Job],
     config: &LoopConfig,
 ) -> Vec<Finished> {
-    let policy_dir = hymes_policy::arena_policy_dir();
+    let policy = hymes_policy::PolicySource::Folder(hymes_policy::arena_policy_dir());
     let setup = RunSetup {
         simulator,
-        policy_dir: &policy_dir,
+        policy: &policy,
         program: Some(program),
         mode: Mode::Hymes,
         actor: Actor::Expert,

@@ -147,6 +147,15 @@ impl Environment for ArenaEnvironment {
         self.arena.borrow().render().to_png().ok()
     }
 
+    fn frame_rgb(&self) -> Option<hymes_env::Frame> {
+        let image = self.arena.borrow().render();
+        Some(hymes_env::Frame {
+            width: image.width,
+            height: image.height,
+            rgb: image.rgb,
+        })
+    }
+
     /// One row: five joints then the jaw, radians. Missing or non-finite entries hold their
     /// joint; past the step limit nothing executes.
     fn execute(&mut self, row: &[f64]) {

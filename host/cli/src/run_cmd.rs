@@ -16,7 +16,7 @@ use anyhow::{Context, Result, bail};
 use hymes_arena::{ArenaSimulator, Item, Task, TaskKind, registry};
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
 use hymes_loop::{Actor, Arm, LoopConfig, PaceConfig, RunSetup, Sources, VlmBackend, jobs};
-use hymes_policy::AdaptiveSchedule;
+use hymes_policy::{AdaptiveSchedule, PolicySource};
 use hymes_runtime::{Limits, Program};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -64,7 +64,9 @@ pub struct RunArgs {
 /// Options `run` and `bench` share.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Common {
-    /// The policy folder (default: the committed arena policy).
+    /// The motor policy: a policy folder (ONNX graphs, or a `[remote]` manifest naming a
+    /// velocity server) or a server's address, ws://HOST:PORT (default: the committed arena
+    /// policy).
     #[arg(long)]
     policy: Option<PathBuf>,
     /// Refuse a program that is not an intact artifact signed by a key in this folder.
@@ -258,15 +260,40 @@ pub fn load_program(path: &Path, trust: Option<&Path>) -> Result<Loaded> {
 
 /// The motor policy every task runs by default: the single committed arena policy
 /// (`host/policy/assets/arena-policy`, one checkpoint for the platform as the paper's); `--policy`
-/// overrides it.
-pub fn policy_for(chosen: Option<&Path>) -> PathBuf {
-    chosen.map_or_else(hymes_policy::arena_policy_dir, Path::to_path_buf)
+/// overrides it with a folder or a velocity server's `ws://` address.
+pub fn policy_for(chosen: Option<&Path>) -> PolicySource {
+    match chosen {
+        None => PolicySource::Folder(hymes_policy::arena_policy_dir()),
+        Some(p) => match p.to_str() {
+            Some(s) => PolicySource::parse(s),
+            None => PolicySource::Folder(p.to_path_buf()),
+        },
+    }
 }
 
-/// A policy folder's name and the sha256 of its manifest (which pins every graph's digest).
-pub fn policy_identity(dir: &Path) -> Result<Identity> {
-    let manifest = hymes_policy::Manifest::load(dir)
-        .map_err(|e| anyhow::anyhow!("cannot load the policy {}: {e}", dir.display()))?;
+/// A policy's name and digest: for a folder, the sha256 of its manifest (which pins every
+/// graph's digest; a remote folder's names its server); for a server's address, of the address.
+pub fn policy_identity(source: &PolicySource) -> Result<Identity> {
+    let dir = match source {
+        PolicySource::Url(url) => {
+            return Ok(Identity {
+                name: format!("remote {url}"),
+                digest: hymes_policy::policy::sha256_hex(url.as_bytes()),
+            });
+        }
+        PolicySource::Folder(dir) => dir,
+    };
+    let failed = |e: &dyn std::fmt::Display| {
+        anyhow::anyhow!("cannot load the policy {}: {e}", dir.display())
+    };
+    if let Some(remote) = hymes_policy::motor::RemoteManifest::load(dir).map_err(|e| failed(&e))? {
+        let text = toml::to_string(&remote).unwrap_or_default();
+        return Ok(Identity {
+            name: remote.name.clone(),
+            digest: hymes_policy::policy::sha256_hex(text.as_bytes()),
+        });
+    }
+    let manifest = hymes_policy::Manifest::load(dir).map_err(|e| failed(&e))?;
     Ok(Identity {
         name: manifest.name.clone(),
         digest: hymes_policy::policy::sha256_hex(manifest.to_toml().as_bytes()),
@@ -374,7 +401,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     let bar = progress(jobs.len(), args.common.quiet, arm.as_str());
     let setup = RunSetup {
         simulator: &simulator,
-        policy_dir: &policy_dir,
+        policy: &policy_dir,
         program: loaded.as_ref().map(|l| &l.program),
         mode,
         actor: if args.common.expert {
@@ -507,7 +534,7 @@ fn run_arm(
     let mut outcomes = Vec::with_capacity(all.len());
     // One loop run per (program family, policy): every episode of a run shares one loaded
     // program and one policy.
-    let mut groups: Vec<(&'static str, PathBuf, Vec<hymes_loop::Job>)> = Vec::new();
+    let mut groups: Vec<(&'static str, PolicySource, Vec<hymes_loop::Job>)> = Vec::new();
     for job in &all {
         let task = simulator
             .task(&job.task.id)
@@ -534,7 +561,7 @@ fn run_arm(
         };
         let setup = RunSetup {
             simulator: &simulator,
-            policy_dir,
+            policy: policy_dir,
             program,
             mode: arm.arm.mode(),
             actor,

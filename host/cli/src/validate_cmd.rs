@@ -458,7 +458,7 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
             return Ok(Vec::new());
         }
         // One loop run per policy, jobs in their order.
-        let mut groups: Vec<(std::path::PathBuf, Vec<Job>)> = Vec::new();
+        let mut groups: Vec<(hymes_policy::PolicySource, Vec<Job>)> = Vec::new();
         for job in jobs {
             let task = simulator
                 .task(&job.task.id)
@@ -473,7 +473,7 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
         for (dir, group) in &groups {
             let setup = RunSetup {
                 simulator: &simulator,
-                policy_dir: dir,
+                policy: dir,
                 program: Some(program),
                 mode: Mode::Hymes,
                 actor,

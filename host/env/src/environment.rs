@@ -49,6 +49,15 @@ pub struct CameraView {
     pub text: Option<String>,
 }
 
+/// A camera frame, 8-bit RGB, row-major, no padding.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Frame {
+    pub width: u32,
+    pub height: u32,
+    /// `width * height * 3` bytes.
+    pub rgb: Vec<u8>,
+}
+
 /// The world as the robot meets it: sense, act, nothing else.
 pub trait Environment {
     /// What [`execute`](Environment::execute) takes.
@@ -70,6 +79,11 @@ pub trait Environment {
     fn camera(&self) -> CameraView;
     /// The scene camera's frame now as PNG bytes, when the environment renders one.
     fn frame_png(&self) -> Option<Vec<u8>>;
+    /// The scene camera's frame now as RGB pixels (what a VLA policy reads), when the
+    /// environment renders one.
+    fn frame_rgb(&self) -> Option<Frame> {
+        None
+    }
     /// Execute one action row (`action_space().dim()` numbers).
     fn execute(&mut self, row: &[f64]);
 }

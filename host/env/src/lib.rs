@@ -18,7 +18,7 @@ mod perception;
 mod scorer;
 mod task;
 
-pub use environment::{ActionSpace, CameraView, Environment, Proprio, Sighting};
+pub use environment::{ActionSpace, CameraView, Environment, Frame, Proprio, Sighting};
 pub use perception::{
     DEFAULT_KEYPOINT_NOISE_M, Keypoint, Percept, Perception, PerceptionConfig, SimulatedDetector,
 };

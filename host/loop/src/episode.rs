@@ -21,8 +21,8 @@ use std::sync::Arc;
 use hymes_env::{ActionSpace, Environment, Perception, Scorer, SimulatedDetector, VlmTruth};
 use hymes_policy::constraint as native;
 use hymes_policy::{
-    ActionAdapter, AdaptiveSchedule, Normalization, Objective, Rng, SafetyEnvelope, ScheduleState,
-    Verdict,
+    ActionAdapter, AdaptiveSchedule, CameraNeed, Objective, PolicySpec, RgbFrame, Rng,
+    SafetyEnvelope, ScheduleState, Verdict,
 };
 use hymes_runtime::types::{self as wit, Constraint, Evidence, Memory, Observation};
 use hymes_runtime::{Program, ProgramError};
@@ -347,12 +347,11 @@ impl Slot {
     pub(crate) fn lambda(
         &mut self,
         adapter: &ActionAdapter,
-        norm: &Normalization,
-        horizon: usize,
+        spec: &PolicySpec,
         schedule: &AdaptiveSchedule,
     ) -> Option<f64> {
         let stage = self.stage_index()?;
-        let hold = self.world.env.hold();
+        let hold = spec.widen(&self.world.env.hold());
         let s = &mut self.steering;
         // A program reward steers too (its residual is not measured here: the program's reward
         // runs only where the sampler needs it).
@@ -361,6 +360,7 @@ impl Slot {
             .as_ref()
             .filter(|c| !c.terms.is_empty() || c.custom.is_some())?;
         if s.residual_stage != Some(stage) {
+            let norm = &spec.normalization;
             let objective = Objective {
                 constraint: c,
                 adapter,
@@ -370,15 +370,40 @@ impl Slot {
                 .iter()
                 .copied()
                 .cycle()
-                .take(horizon * hold.len())
+                .take(spec.horizon * hold.len())
                 .collect();
             let value = objective
-                .value(&norm.normalize(&held), horizon, None)
+                .value(&norm.normalize(&held), spec.horizon, None)
                 .unwrap_or(0.0);
             s.residual = -value;
             s.residual_stage = Some(stage);
         }
         Some(s.schedule_state.lambda(schedule, stage, s.residual))
+    }
+
+    /// The policy server failed while serving this episode: it ends (the arm holds).
+    pub(crate) fn policy_failed(&mut self, message: &str) {
+        self.fail_with("policy-server", message.to_string());
+    }
+
+    /// The robot's state as a remote policy reads it: the action-space row that holds the arm
+    /// (SO-101: five joints, then the jaw, radians).
+    pub(crate) fn policy_state(&self) -> Vec<f64> {
+        self.world.env.hold()
+    }
+
+    /// One frame per camera the policy names. The environment's scene camera serves each (the
+    /// arena has one), resized to the size asked for (nearest pixel) when it differs.
+    pub(crate) fn policy_frames(&self, cameras: &[CameraNeed]) -> Result<Vec<RgbFrame>, String> {
+        let frame = self
+            .world
+            .env
+            .frame_rgb()
+            .ok_or("the policy needs camera frames and the environment renders none")?;
+        Ok(cameras
+            .iter()
+            .map(|c| resize_nearest(&frame, c.width, c.height))
+            .collect())
     }
 
     /// Envelope, execute, perceive.
@@ -733,4 +758,26 @@ impl Slot {
             outcome,
         })
     }
+}
+
+/// `frame` at `width` x `height`, nearest pixel (the same frame when the size is already right).
+fn resize_nearest(frame: &hymes_env::Frame, width: u32, height: u32) -> RgbFrame {
+    if (frame.width, frame.height) == (width, height) {
+        return RgbFrame {
+            width,
+            height,
+            rgb: frame.rgb.clone(),
+        };
+    }
+    let (sw, sh) = (frame.width.max(1) as usize, frame.height.max(1) as usize);
+    let mut rgb = Vec::with_capacity(width as usize * height as usize * 3);
+    for v in 0..height as usize {
+        let sv = (v * sh / height.max(1) as usize).min(sh - 1);
+        for u in 0..width as usize {
+            let su = (u * sw / width.max(1) as usize).min(sw - 1);
+            let at = (sv * sw + su) * 3;
+            rgb.extend_from_slice(frame.rgb.get(at..at + 3).unwrap_or(&[0, 0, 0]));
+        }
+    }
+    RgbFrame { width, height, rgb }
 }

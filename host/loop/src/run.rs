@@ -6,7 +6,6 @@
 //! noise stream, VLM, PACE vote and program instance, so an episode's result does not depend on
 //! thread count, scheduling or which other jobs ran.
 
-use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
@@ -55,8 +54,8 @@ pub struct Finished {
 /// Why a run could not run (an episode's own failure is in its outcome instead).
 #[derive(Debug, thiserror::Error)]
 pub enum LoopError {
-    #[error("cannot load the policy from {dir}: {message}")]
-    Policy { dir: PathBuf, message: String },
+    #[error("cannot open the policy {policy}: {message}")]
+    Policy { policy: String, message: String },
     #[error(
         "the policy's actions ({dim} numbers a row) do not fit the environment's {space} ({expected})"
     )]
@@ -82,7 +81,8 @@ pub enum LoopError {
 pub struct RunSetup<'a> {
     /// Starts each episode's environment and scorer.
     pub simulator: &'a dyn Simulator,
-    pub policy_dir: &'a Path,
+    /// The motor policy: a local folder, a remote folder or a server's address.
+    pub policy: &'a hymes_policy::PolicySource,
     /// The loaded program (each episode runs in its own fresh instance of it).
     pub program: Option<&'a Program>,
     pub mode: Mode,
@@ -93,7 +93,7 @@ pub struct RunSetup<'a> {
 impl std::fmt::Debug for RunSetup<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("RunSetup")
-            .field("policy_dir", &self.policy_dir)
+            .field("policy", &self.policy)
             .field("mode", &self.mode)
             .field("actor", &self.actor)
             .finish_non_exhaustive()

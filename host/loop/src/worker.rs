@@ -1,13 +1,16 @@
-//! A worker thread: its own policy session and guided sampler, running lockstep blocks.
+//! A worker thread: its own policy session (a local ONNX policy, or a connection to a velocity
+//! server) and guided sampler, running lockstep blocks.
 
 use std::sync::mpsc;
 
 use hymes_env::ActionSpace;
 use hymes_policy::constraint as native;
 use hymes_policy::{
-    ActionAdapter, Episode as SamplerEpisode, Guidance, GuidedSampler, Normalization, Objective,
-    Policy, RewardProvider, SafetyEnvelope, so101_adapter,
+    ActionAdapter, Episode as SamplerEpisode, FieldError, Guidance, GuidedSampler, LocalPolicy,
+    MotorPolicy, Objective, Policy, PolicyObservation, PolicySource, PolicySpec, RewardProvider,
+    RgbFrame, SafetyEnvelope, SampleError, so101_adapter,
 };
+use hymes_remote::RemotePolicy;
 use hymes_runtime::Program;
 
 use crate::config::Actor;
@@ -22,31 +25,83 @@ fn action_space_parts(space: ActionSpace) -> (ActionAdapter, SafetyEnvelope) {
     }
 }
 
+/// Opens the policy `source` names: its spec, and a session unless the expert acts (a local
+/// expert run needs no ONNX Runtime beyond the manifest check; a remote one asks the server for
+/// its shapes).
+pub(crate) fn open_policy(
+    source: &PolicySource,
+    actor: Actor,
+) -> Result<(PolicySpec, Option<Box<dyn MotorPolicy>>), LoopError> {
+    let failed = |message: String| LoopError::Policy {
+        policy: source.to_string(),
+        message,
+    };
+    let remote = match source {
+        PolicySource::Url(url) => Some(
+            RemotePolicy::open(url, hymes_remote::Timeouts::default())
+                .map_err(|e| failed(e.to_string()))?,
+        ),
+        PolicySource::Folder(dir) => {
+            match hymes_policy::motor::RemoteManifest::load(dir)
+                .map_err(|e| failed(e.to_string()))?
+            {
+                Some(m) => {
+                    Some(RemotePolicy::from_manifest(&m).map_err(|e| failed(e.to_string()))?)
+                }
+                None => None,
+            }
+        }
+    };
+    if let Some(r) = remote {
+        return Ok((r.spec().clone(), Some(Box::new(r))));
+    }
+    let PolicySource::Folder(dir) = source else {
+        return Err(failed("not a policy folder".into()));
+    };
+    if actor == Actor::Expert {
+        let m = hymes_policy::Manifest::load(dir).map_err(|e| failed(e.to_string()))?;
+        return Ok((LocalPolicy::spec_of(&m), None));
+    }
+    let policy = LocalPolicy::new(Policy::load(dir).map_err(|e| failed(e.to_string()))?);
+    Ok((policy.spec().clone(), Some(Box::new(policy))))
+}
+
+/// What one live episode shows the policy this control step.
+struct Shown {
+    vector: Vec<f32>,
+    state: Vec<f64>,
+    frames: Vec<RgbFrame>,
+    instruction: String,
+}
+
 /// A worker thread's own policy session and sampler.
 pub(crate) struct Worker<'a> {
     setup: RunSetup<'a>,
-    policy: Option<Policy>,
+    policy: Option<Box<dyn MotorPolicy>>,
+    spec: PolicySpec,
     sampler: GuidedSampler,
-    norm: Normalization,
-    horizon: usize,
-    dim: usize,
 }
 
 impl<'a> Worker<'a> {
     pub(crate) fn new(setup: RunSetup<'a>) -> Result<Worker<'a>, LoopError> {
-        let policy = Policy::load(setup.policy_dir).map_err(|e| LoopError::Policy {
-            dir: setup.policy_dir.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        let m = policy.manifest.clone();
-        // The expert needs no policy session (nor ONNX Runtime) beyond the manifest check.
-        let policy = (setup.actor == Actor::Policy).then_some(policy);
+        let (spec, policy) = open_policy(setup.policy, setup.actor)?;
+        if !spec.fixed_batch
+            && let Some(p) = &policy
+            && let Some(max) = p.max_batch()
+            && setup.config.batch > max
+        {
+            return Err(LoopError::Policy {
+                policy: setup.policy.to_string(),
+                message: format!(
+                    "the loop runs {} episodes a batch, the server takes at most {max} (use --batch {max})",
+                    setup.config.batch
+                ),
+            });
+        }
         Ok(Worker {
             setup,
-            sampler: GuidedSampler::new(m.sampling.steps, m.sampling.time_convention),
-            norm: m.action_normalization(),
-            horizon: m.actions.horizon,
-            dim: m.actions.dim,
+            sampler: GuidedSampler::new(spec.steps, spec.convention),
+            spec,
             policy,
         })
     }
@@ -62,9 +117,9 @@ impl<'a> Worker<'a> {
         for (job, program) in block.iter().zip(programs) {
             let slot = Slot::start(job, program, setup)?;
             let space = slot.action_space();
-            if space.dim() != self.dim {
+            if space.dim() != self.spec.action_dim {
                 return Err(LoopError::ActionSpace {
-                    dim: self.dim,
+                    dim: self.spec.action_dim,
                     space: format!("{space:?}"),
                     expected: space.dim(),
                 });
@@ -98,7 +153,13 @@ impl<'a> Worker<'a> {
             // An episode whose program reward failed while sampling has ended: nothing runs.
             for (&i, chunk) in active.iter().zip(chunks) {
                 if slots[i].live() {
-                    slots[i].execute(chunk, self.horizon, self.dim, &envelope, setup);
+                    slots[i].execute(
+                        chunk,
+                        self.spec.horizon,
+                        self.spec.action_dim,
+                        &envelope,
+                        setup,
+                    );
                 }
             }
             for &i in &active {
@@ -116,58 +177,117 @@ impl<'a> Worker<'a> {
         Ok(())
     }
 
-    /// One guided chunk per active episode, in one batched sampling call.
+    /// One guided chunk per active episode, in one batched sampling call. A remote policy's
+    /// failure ends the episodes of the call (`policy-server`, the arm held) and returns no
+    /// chunks; the next call reconnects.
     fn sample(
         &mut self,
         slots: &mut [Slot],
         active: &[usize],
         adapter: &ActionAdapter,
     ) -> Result<Vec<Option<Sampled>>, LoopError> {
+        match self.sample_or_fail(slots, active, adapter) {
+            Err(Failed::Remote(message)) => {
+                for &i in active {
+                    if slots[i].live() {
+                        slots[i].policy_failed(&message);
+                    }
+                }
+                Ok(active.iter().map(|_| None).collect())
+            }
+            Err(Failed::Run(e)) => Err(e),
+            Ok(out) => Ok(out),
+        }
+    }
+
+    fn sample_or_fail(
+        &mut self,
+        slots: &mut [Slot],
+        active: &[usize],
+        adapter: &ActionAdapter,
+    ) -> Result<Vec<Option<Sampled>>, Failed> {
         let Some(policy) = self.policy.as_mut() else {
             return Ok(active.iter().map(|_| None).collect());
         };
-        // Every call has the same shape: `batch` rows, each episode in the row its seed gives
-        // (seeds of a block are distinct mod batch), idle rows zero. ONNX Runtime's kernels pick
-        // their path by batch size, so a varying batch would make an episode's numbers depend on
-        // which others happen to run beside it.
-        let rows = self.setup.config.batch.max(1);
-        let row: Vec<usize> = active
-            .iter()
-            .map(|&i| (slots[i].job.seed % rows as u64) as usize)
-            .collect();
+        let spec = &self.spec;
+        // A local policy's calls all have the same shape: `batch` rows, each episode in the row
+        // its seed gives (seeds of a block are distinct mod batch), idle rows zero. ONNX
+        // Runtime's kernels pick their path by batch size, so a varying batch would make an
+        // episode's numbers depend on which others happen to run beside it. A remote policy
+        // gets one row per live episode (an idle row costs a real model's time).
+        let rows = if spec.fixed_batch {
+            self.setup.config.batch.max(1)
+        } else {
+            active.len()
+        };
+        let row: Vec<usize> = if spec.fixed_batch {
+            active
+                .iter()
+                .map(|&i| (slots[i].job.seed % rows as u64) as usize)
+                .collect()
+        } else {
+            (0..active.len()).collect()
+        };
         let mut row_episode: Vec<Option<usize>> = vec![None; rows];
         for (k, &r) in row.iter().enumerate() {
             match row_episode.get_mut(r) {
                 Some(slot @ None) => *slot = Some(k),
                 _ => {
-                    return Err(LoopError::Sampling(format!(
+                    return Err(Failed::Run(LoopError::Sampling(format!(
                         "two episodes of one batch share row {r} (seeds must be distinct mod {rows})"
-                    )));
+                    ))));
                 }
             }
         }
-        let odim = policy.manifest.observation.dim;
-        let mut obs = vec![0.0f64; rows * odim];
-        let mut instructions = vec![String::new(); rows];
-        for (&i, &r) in active.iter().zip(&row) {
-            instructions[r] = slots[i].policy_instruction().to_string();
-            let input = slots[i].policy_input();
-            if input.len() != odim {
-                return Err(LoopError::Sampling(format!(
-                    "the environment gives the policy {} numbers, its manifest expects {odim}",
-                    input.len()
-                )));
-            }
-            for (o, v) in obs[r * odim..(r + 1) * odim].iter_mut().zip(input) {
-                *o = f64::from(v);
-            }
+        // What each live episode shows the policy, as its spec asks.
+        let mut shown = Vec::with_capacity(active.len());
+        for &i in active {
+            let slot = &slots[i];
+            let vector = match spec.needs.vector {
+                Some(dim) => {
+                    let input = slot.policy_input();
+                    if input.len() != dim {
+                        return Err(Failed::Run(LoopError::Sampling(format!(
+                            "the environment gives the policy {} numbers, its manifest expects {dim}",
+                            input.len()
+                        ))));
+                    }
+                    input
+                }
+                None => Vec::new(),
+            };
+            let frames = if spec.needs.cameras.is_empty() {
+                Vec::new()
+            } else {
+                slot.policy_frames(&spec.needs.cameras)
+                    .map_err(|e| Failed::Run(LoopError::Sampling(e)))?
+            };
+            shown.push(Shown {
+                vector,
+                state: if spec.needs.state.is_some() {
+                    slot.policy_state()
+                } else {
+                    Vec::new()
+                },
+                frames,
+                instruction: slot.policy_instruction().to_string(),
+            });
         }
-        let instructions: Vec<&str> = instructions.iter().map(String::as_str).collect();
-        let contexts = policy
-            .encode_instructed(&obs, &instructions)
-            .map_err(|e| LoopError::Sampling(e.to_string()))?;
+        let observations: Vec<PolicyObservation<'_>> = row_episode
+            .iter()
+            .map(|k| match k {
+                Some(k) => PolicyObservation {
+                    vector: &shown[*k].vector,
+                    state: &shown[*k].state,
+                    frames: &shown[*k].frames,
+                    instruction: &shown[*k].instruction,
+                },
+                None => PolicyObservation::EMPTY,
+            })
+            .collect();
+        let contexts = policy.condition(&observations).map_err(Failed::field)?;
         let cdim = contexts.len() / rows;
-        let n = self.horizon * self.dim;
+        let n = spec.horizon * spec.field_dim;
         let mut noises: Vec<Vec<f32>> = vec![vec![0.0; n]; rows];
         for (&i, &r) in active.iter().zip(&row) {
             noises[r] = slots[i].steering.noise.normals(n);
@@ -175,12 +295,7 @@ impl<'a> Worker<'a> {
         // Residual and lambda per steered episode.
         let mut lambdas = Vec::with_capacity(active.len());
         for &i in active {
-            let lambda = slots[i].lambda(
-                adapter,
-                &self.norm,
-                self.horizon,
-                &self.setup.config.schedule,
-            );
+            let lambda = slots[i].lambda(adapter, spec, &self.setup.config.schedule);
             lambdas.push(lambda);
         }
         // Each active episode's grounded constraint and, when it asks for the program's own
@@ -211,7 +326,7 @@ impl<'a> Worker<'a> {
                     objective: Objective {
                         constraint: c,
                         adapter,
-                        normalization: &self.norm,
+                        normalization: &spec.normalization,
                     },
                     lambda,
                     options: self.setup.config.options,
@@ -225,11 +340,13 @@ impl<'a> Worker<'a> {
                 provider: provider.map(|p| p as &mut dyn RewardProvider),
             });
         }
-        let mut samples = self
-            .sampler
-            .sample(policy, &mut episodes)
-            .map_err(|e| LoopError::Sampling(e.to_string()))?;
+        let sampled = self.sampler.sample(&mut **policy, &mut episodes);
         drop(episodes);
+        let mut samples = match sampled {
+            Ok(s) => s,
+            Err(SampleError::Field(FieldError::Remote(m))) => return Err(Failed::Remote(m)),
+            Err(e) => return Err(Failed::Run(LoopError::Sampling(e.to_string()))),
+        };
         // A program reward that failed ends its episode (typed), before its chunk runs.
         let failed: Vec<(usize, hymes_runtime::ProgramError)> = parts
             .into_iter()
@@ -243,11 +360,26 @@ impl<'a> Worker<'a> {
         for (k, &r) in row.iter().enumerate() {
             let s = &mut samples[r];
             out.push(Some(Sampled {
-                chunk: self.norm.denormalize(&s.chunk),
+                chunk: spec.actions_of(&spec.normalization.denormalize(&s.chunk)),
                 value: s.reward.take(),
                 lambda: lambdas[k],
             }));
         }
         Ok(out)
+    }
+}
+
+/// Why a sampling call failed: the policy server (the episodes end, the run goes on) or the run.
+enum Failed {
+    Remote(String),
+    Run(LoopError),
+}
+
+impl Failed {
+    fn field(e: FieldError) -> Self {
+        match e {
+            FieldError::Remote(m) => Failed::Remote(m),
+            e => Failed::Run(LoopError::Sampling(e.to_string())),
+        }
     }
 }

@@ -208,13 +208,13 @@ fn toy(id: &str) -> TaskSpec {
 /// steered by it (the loop needs a policy folder even so: the arena's, for its manifest).
 fn expert<'a>(
     simulator: &'a dyn Simulator,
-    policy_dir: &'a std::path::Path,
+    policy: &'a hymes_policy::PolicySource,
     program: Option<&'a Program>,
     config: &'a LoopConfig,
 ) -> RunSetup<'a> {
     RunSetup {
         simulator,
-        policy_dir,
+        policy,
         program,
         mode: if program.is_some() {
             Mode::Hymes
@@ -232,7 +232,7 @@ fn the_loop_runs_a_world_it_has_never_heard_of() {
         record_steps: true,
         ..LoopConfig::default()
     };
-    let policy_dir = hymes_policy::arena_policy_dir();
+    let policy_dir = hymes_policy::PolicySource::Folder(hymes_policy::arena_policy_dir());
     let setup = expert(&ToySimulator, &policy_dir, None, &config);
     let mut finished = Vec::new();
     let outcomes = run(setup, &jobs(&[toy("toy")], None, 0), |f| {
@@ -264,7 +264,7 @@ fn the_loop_runs_a_world_it_has_never_heard_of() {
 #[test]
 fn a_task_the_simulator_does_not_know_is_a_clear_error() {
     let config = LoopConfig::default();
-    let policy_dir = hymes_policy::arena_policy_dir();
+    let policy_dir = hymes_policy::PolicySource::Folder(hymes_policy::arena_policy_dir());
     let setup = expert(&ToySimulator, &policy_dir, None, &config);
     let Err(err) = run(setup, &jobs(&[toy("nope")], Some(1), 0), |_| {}) else {
         panic!("an unknown task ran");
@@ -292,7 +292,7 @@ fn fixture_on_toy(fixture: &str, task: &str, config: &LoopConfig) -> Vec<Finishe
     let program: Program = Sandbox::new(Limits::default())
         .and_then(|s| s.load(&bytes))
         .unwrap_or_else(|e| panic!("the {fixture} fixture loads: {e}"));
-    let policy_dir = hymes_policy::arena_policy_dir();
+    let policy_dir = hymes_policy::PolicySource::Folder(hymes_policy::arena_policy_dir());
     let setup = expert(&ToySimulator, &policy_dir, Some(&program), config);
     let mut finished = Vec::new();
     run(setup, &jobs(&[toy(task)], Some(1), 0), |f| {
@@ -451,7 +451,7 @@ fn a_slow_first_episode_holds_no_finished_episode_back_from_the_trace() {
         workers: 2,
         ..LoopConfig::default()
     };
-    let policy_dir = hymes_policy::arena_policy_dir();
+    let policy_dir = hymes_policy::PolicySource::Folder(hymes_policy::arena_policy_dir());
     let setup = expert(&simulator, &policy_dir, None, &config);
     let dir = std::env::temp_dir().join(format!("hymes-seams-{}-slow", std::process::id()));
     std::fs::create_dir_all(&dir).expect("scratch dir");
@@ -513,7 +513,7 @@ fn big_plan_on_toy(instruction: &str) -> Finished {
         record_steps: true,
         ..LoopConfig::default()
     };
-    let policy_dir = hymes_policy::arena_policy_dir();
+    let policy_dir = hymes_policy::PolicySource::Folder(hymes_policy::arena_policy_dir());
     let setup = expert(&ToySimulator, &policy_dir, Some(&program), &config);
     let task = TaskSpec {
         instruction: instruction.into(),

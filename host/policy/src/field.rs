@@ -54,6 +54,10 @@ pub enum FieldError {
     },
     #[error("velocity field backend: {0}")]
     Backend(String),
+    /// A remote policy's server failed (unreachable, closed, timed out, answered an error or
+    /// nonsense): the episodes it served end, the run goes on.
+    #[error("policy server: {0}")]
+    Remote(String),
 }
 
 /// A batched velocity field: `x` is batch x horizon x action_dim, `time` one number per episode,

@@ -7,6 +7,8 @@
 //!   gradient back.
 //! - [`field`]: the velocity-field trait and the two time conventions of the field.
 //! - [`language`]: the word tokenizer and vocabulary of a language-conditioned policy.
+//! - [`motor`]: the loop's policy seam ([`MotorPolicy`]: condition on an observation, then
+//!   integrate as a field), the local ONNX policy as one, [`PolicySource`] for `--policy`.
 //! - [`sampler`]: the guided sampler (eq. 8), the adaptive schedule (eq. 9) and VLS's options.
 //! - [`policy`]: the policy folder (`policy.toml` + ONNX graphs, see POLICY_FORMAT.md) and its
 //!   inference through ONNX Runtime (`ort`, loaded dynamically).
@@ -25,6 +27,7 @@ pub mod constraint;
 pub mod envelope;
 pub mod field;
 pub mod language;
+pub mod motor;
 mod normalization;
 pub mod policy;
 mod rng;
@@ -47,6 +50,10 @@ pub use constraint::{
 pub use envelope::{Enveloped, HoldReason, SafetyEnvelope, Verdict};
 pub use field::{FieldError, TimeConvention, VelocityField};
 pub use language::{Vocabulary, VocabularyError};
+pub use motor::{
+    CameraNeed, LocalPolicy, MotorPolicy, Needs, PolicyObservation, PolicySource, PolicySpec,
+    RgbFrame,
+};
 pub use normalization::Normalization;
 pub use policy::{Manifest, ManifestError, Policy, PolicyError, RuntimeError};
 pub use rng::Rng;

@@ -1,0 +1,320 @@
+//! msgpack messages in openpi's numpy convention (VELOCITY_PROTOCOL.md, "Transport").
+//!
+//! A message is a msgpack map with str keys; an array inside it is a map
+//! `{b"__ndarray__": true, b"data": <bin>, b"dtype": "<f4", b"shape": [..]}` with **bin** keys
+//! (what openpi-client's `msgpack_numpy` writes and reads). Only `<f4`, `<i8`, `|u1` and `|b1`
+//! are read; anything else is refused, and nothing is ever unpickled.
+
+use rmpv::Value;
+
+/// Why a message or an array in it could not be read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CodecError {
+    #[error("not msgpack: {0}")]
+    Msgpack(String),
+    #[error("not a map")]
+    NotMap,
+    #[error("`{0}` is missing")]
+    Missing(String),
+    #[error("`{key}`: {reason}")]
+    Invalid { key: String, reason: String },
+}
+
+/// The element types the protocol carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Dtype {
+    F32,
+    I64,
+    U8,
+    Bool,
+}
+
+impl Dtype {
+    pub fn name(self) -> &'static str {
+        match self {
+            Dtype::F32 => "<f4",
+            Dtype::I64 => "<i8",
+            Dtype::U8 => "|u1",
+            Dtype::Bool => "|b1",
+        }
+    }
+
+    fn size(self) -> usize {
+        match self {
+            Dtype::F32 => 4,
+            Dtype::I64 => 8,
+            Dtype::U8 | Dtype::Bool => 1,
+        }
+    }
+
+    fn parse(s: &str) -> Option<Self> {
+        // numpy writes "<f4" on little-endian machines; "=" and "|" mean native / no order.
+        match s {
+            "<f4" | "=f4" | "float32" => Some(Dtype::F32),
+            "<i8" | "=i8" | "int64" => Some(Dtype::I64),
+            "|u1" | "<u1" | "uint8" => Some(Dtype::U8),
+            "|b1" | "<b1" | "bool" => Some(Dtype::Bool),
+            _ => None,
+        }
+    }
+}
+
+/// An array as it travels: element type, shape and raw little-endian bytes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Array {
+    pub dtype: Dtype,
+    pub shape: Vec<usize>,
+    pub data: Vec<u8>,
+}
+
+impl Array {
+    pub fn f32(shape: Vec<usize>, values: &[f32]) -> Self {
+        Self {
+            dtype: Dtype::F32,
+            shape,
+            data: values.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        }
+    }
+
+    pub fn i64(shape: Vec<usize>, values: &[i64]) -> Self {
+        Self {
+            dtype: Dtype::I64,
+            shape,
+            data: values.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        }
+    }
+
+    pub fn u8(shape: Vec<usize>, values: Vec<u8>) -> Self {
+        Self {
+            dtype: Dtype::U8,
+            shape,
+            data: values,
+        }
+    }
+
+    /// The numbers of an `<f4` array.
+    pub fn to_f32(&self) -> Option<Vec<f32>> {
+        (self.dtype == Dtype::F32).then(|| {
+            self.data
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect()
+        })
+    }
+
+    /// The msgpack-numpy map.
+    pub fn to_value(&self) -> Value {
+        Value::Map(vec![
+            (Value::Binary(b"__ndarray__".to_vec()), Value::Boolean(true)),
+            (
+                Value::Binary(b"data".to_vec()),
+                Value::Binary(self.data.clone()),
+            ),
+            (
+                Value::Binary(b"dtype".to_vec()),
+                Value::from(self.dtype.name()),
+            ),
+            (
+                Value::Binary(b"shape".to_vec()),
+                Value::Array(self.shape.iter().map(|&d| Value::from(d as u64)).collect()),
+            ),
+        ])
+    }
+
+    /// Reads a msgpack-numpy map; `key` names it in errors.
+    pub fn from_value(value: &Value, key: &str) -> Result<Self, CodecError> {
+        let bad = |reason: &str| CodecError::Invalid {
+            key: key.to_string(),
+            reason: reason.to_string(),
+        };
+        let Value::Map(pairs) = value else {
+            return Err(bad("not an array (a msgpack-numpy map)"));
+        };
+        let field = |name: &[u8]| {
+            pairs.iter().find_map(|(k, v)| match k {
+                // bin keys, as openpi writes them; str keys are read too.
+                Value::Binary(b) if b == name => Some(v),
+                Value::String(s) if s.as_bytes() == name => Some(v),
+                _ => None,
+            })
+        };
+        if field(b"__ndarray__").and_then(Value::as_bool) != Some(true) {
+            return Err(bad("not an array (no __ndarray__ marker)"));
+        }
+        let dtype_name = field(b"dtype")
+            .and_then(Value::as_str)
+            .ok_or_else(|| bad("dtype is not a string"))?;
+        let dtype = Dtype::parse(dtype_name).ok_or_else(|| {
+            bad(&format!(
+                "dtype {dtype_name:?} is refused (only <f4, <i8, |u1, |b1)"
+            ))
+        })?;
+        let shape: Vec<usize> = match field(b"shape") {
+            Some(Value::Array(dims)) => dims
+                .iter()
+                .map(|d| d.as_u64().map(|d| d as usize))
+                .collect::<Option<_>>()
+                .ok_or_else(|| bad("shape holds a non-integer"))?,
+            _ => return Err(bad("shape is not an array")),
+        };
+        let data = match field(b"data") {
+            Some(Value::Binary(b)) => b.clone(),
+            _ => return Err(bad("data is not bin")),
+        };
+        let count = shape
+            .iter()
+            .try_fold(1usize, |n, &d| n.checked_mul(d))
+            .ok_or_else(|| bad("shape overflows"))?;
+        if count.checked_mul(dtype.size()) != Some(data.len()) {
+            return Err(bad(&format!(
+                "shape {shape:?} of {} needs {} bytes, data has {}",
+                dtype.name(),
+                count.saturating_mul(dtype.size()),
+                data.len()
+            )));
+        }
+        Ok(Self { dtype, shape, data })
+    }
+}
+
+/// A message map from (str key, value) pairs.
+pub fn message(pairs: Vec<(&str, Value)>) -> Value {
+    Value::Map(
+        pairs
+            .into_iter()
+            .map(|(k, v)| (Value::from(k), v))
+            .collect(),
+    )
+}
+
+/// msgpack bytes of a value.
+pub fn to_bytes(value: &Value) -> Vec<u8> {
+    let mut out = Vec::new();
+    // Writing into a Vec cannot fail.
+    let _ = rmpv::encode::write_value(&mut out, value);
+    out
+}
+
+/// The value of msgpack bytes, which must be one map and nothing after it.
+pub fn from_bytes(bytes: &[u8]) -> Result<Value, CodecError> {
+    let mut cursor = bytes;
+    // Bounded nesting: a hostile peer cannot exhaust the stack with deep arrays.
+    let value = rmpv::decode::read_value_with_max_depth(&mut cursor, 64)
+        .map_err(|e| CodecError::Msgpack(e.to_string()))?;
+    if !cursor.is_empty() {
+        return Err(CodecError::Msgpack(format!(
+            "{} bytes after the message",
+            cursor.len()
+        )));
+    }
+    if !matches!(value, Value::Map(_)) {
+        return Err(CodecError::NotMap);
+    }
+    Ok(value)
+}
+
+/// A map's value under the str key `key`.
+pub fn get<'v>(map: &'v Value, key: &str) -> Option<&'v Value> {
+    match map {
+        Value::Map(pairs) => pairs.iter().find_map(|(k, v)| match k {
+            Value::String(s) if s.as_str() == Some(key) => Some(v),
+            Value::Binary(b) if b == key.as_bytes() => Some(v),
+            _ => None,
+        }),
+        _ => None,
+    }
+}
+
+/// The str under `key`.
+pub fn get_str<'v>(map: &'v Value, key: &str) -> Result<&'v str, CodecError> {
+    let v = get(map, key).ok_or_else(|| CodecError::Missing(key.into()))?;
+    v.as_str().ok_or_else(|| CodecError::Invalid {
+        key: key.into(),
+        reason: "not a string".into(),
+    })
+}
+
+/// The non-negative integer under `key`.
+pub fn get_u64(map: &Value, key: &str) -> Result<u64, CodecError> {
+    let v = get(map, key).ok_or_else(|| CodecError::Missing(key.into()))?;
+    v.as_u64().ok_or_else(|| CodecError::Invalid {
+        key: key.into(),
+        reason: "not a non-negative integer".into(),
+    })
+}
+
+/// The array under `key`.
+pub fn get_array(map: &Value, key: &str) -> Result<Array, CodecError> {
+    let v = get(map, key).ok_or_else(|| CodecError::Missing(key.into()))?;
+    Array::from_value(v, key)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arrays_round_trip_with_bin_keys() {
+        let a = Array::f32(vec![2, 3], &[1.0, -2.5, 3.0, 0.0, 1e-7, 7.0]);
+        let v = a.to_value();
+        // The keys are bin, as openpi's msgpack_numpy writes them.
+        let Value::Map(pairs) = &v else {
+            panic!("not a map")
+        };
+        assert!(pairs.iter().all(|(k, _)| matches!(k, Value::Binary(_))));
+        let back = Array::from_value(&v, "x").expect("reads back");
+        assert_eq!(back, a);
+        assert_eq!(
+            back.to_f32().expect("f32"),
+            vec![1.0, -2.5, 3.0, 0.0, 1e-7, 7.0]
+        );
+    }
+
+    #[test]
+    fn refused_dtypes_and_bad_sizes_are_named() {
+        let mut v = Array::f32(vec![1], &[1.0]).to_value();
+        if let Value::Map(pairs) = &mut v {
+            pairs[2].1 = Value::from("|O");
+        }
+        let e = Array::from_value(&v, "x").expect_err("object dtype refused");
+        assert!(e.to_string().contains("\"|O\" is refused"), "{e}");
+        let short = Array {
+            dtype: Dtype::F32,
+            shape: vec![3],
+            data: vec![0; 8],
+        };
+        let e = Array::from_value(&short.to_value(), "v").expect_err("short data");
+        assert!(e.to_string().contains("needs 12 bytes, data has 8"), "{e}");
+        let huge = Array {
+            dtype: Dtype::F32,
+            shape: vec![usize::MAX, 4],
+            data: vec![],
+        };
+        let e = Array::from_value(&huge.to_value(), "v").expect_err("overflow");
+        assert!(e.to_string().contains("overflows"), "{e}");
+    }
+
+    #[test]
+    fn messages_must_be_one_map() {
+        assert_eq!(
+            from_bytes(&to_bytes(&Value::from(3))),
+            Err(CodecError::NotMap)
+        );
+        let mut bytes = to_bytes(&message(vec![("type", Value::from("x"))]));
+        bytes.push(0);
+        assert!(
+            from_bytes(&bytes)
+                .expect_err("trailing")
+                .to_string()
+                .contains("after")
+        );
+        assert!(matches!(
+            from_bytes(&[0x82, 0xa4]),
+            Err(CodecError::Msgpack(_))
+        ));
+        let ok =
+            from_bytes(&to_bytes(&message(vec![("type", Value::from("x"))]))).expect("a map reads");
+        assert_eq!(get_str(&ok, "type"), Ok("x"));
+        assert_eq!(get_u64(&ok, "seq"), Err(CodecError::Missing("seq".into())));
+    }
+}
