@@ -8,6 +8,7 @@ mod budgets;
 mod episode_loop;
 mod hostile;
 mod programs;
+mod remote;
 mod sandbox;
 mod versions;
 

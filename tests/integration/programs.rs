@@ -85,7 +85,7 @@ fn component(family: &str, draft: bool) -> PathBuf {
     ))
 }
 
-fn load(family: &str, draft: bool) -> Program {
+pub(crate) fn load(family: &str, draft: bool) -> Program {
     let path = component(family, draft);
     let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     Sandbox::new(crate::hostile::relaxed())

@@ -48,6 +48,10 @@ pub struct RunArgs {
     /// First seed; episode k uses seed S + k.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// End each episode after at most this many arena steps (default: the task's own limit).
+    /// For quick checks of a slow policy: the scores are then not the protocol's.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    step_limit: Option<u32>,
     /// Write an MCAP trace of every episode.
     #[arg(long)]
     record: Option<PathBuf>,
@@ -300,6 +304,38 @@ pub fn policy_identity(source: &PolicySource) -> Result<Identity> {
     })
 }
 
+/// What a remote policy's calls cost in a run of `wall` over `control_steps`: the round trips,
+/// the server's own model time, and what the host added (the run's time less the model's:
+/// transport, guidance, envelope, program calls, the simulator), per control step and as a share
+/// of the model's time. `None` when no remote policy ran.
+fn remote_cost(wall: std::time::Duration, control_steps: u64) -> Option<String> {
+    let t = hymes_remote::totals::totals();
+    if t.calls == 0 {
+        return None;
+    }
+    let mut line = format!(
+        "policy server: {} prefixes, {} velocity calls, round trips {:.2} s",
+        t.prefixes,
+        t.velocities,
+        t.round_trip.as_secs_f64()
+    );
+    if t.reported == t.calls && t.model > std::time::Duration::ZERO {
+        let added = wall.saturating_sub(t.model).as_secs_f64();
+        let steps = control_steps.max(1) as f64;
+        line += &format!(
+            "; the model {:.2} s (the server's own timing); the host added {:.2} s, {:.1} ms a \
+             control step, {:.2} % of the model's time",
+            t.model.as_secs_f64(),
+            added,
+            1e3 * added / steps,
+            100.0 * added / t.model.as_secs_f64()
+        );
+    } else {
+        line += "; the server reports no model time (model_ms)";
+    }
+    Some(line)
+}
+
 fn config(common: &Common, record: bool, frame_every: Option<u32>) -> LoopConfig {
     LoopConfig {
         pace: PaceConfig {
@@ -353,9 +389,12 @@ struct RunReport<'a> {
 }
 
 pub fn run(args: RunArgs) -> Result<ExitCode> {
-    let Some(task) = Task::by_id(&args.task) else {
+    let Some(mut task) = Task::by_id(&args.task) else {
         bail!("no task {:?}: `hymes tasks` lists them", args.task);
     };
+    if let Some(limit) = args.step_limit {
+        task.step_limit = task.step_limit.min(limit);
+    }
     let policy_dir = policy_for(args.common.policy.as_deref());
     let policy = policy_identity(&policy_dir)?;
     let arm = match (args.baseline, args.oracle) {
@@ -441,7 +480,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         100.0 * s.csr,
         100.0 * s.tsr,
         if failures > 0 {
-            format!("  ({failures} ended by a program failure)")
+            format!("  ({failures} ended by a failure)")
         } else {
             String::new()
         }
@@ -453,6 +492,10 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
                 o.seed, f.kind, f.control_step, f.message
             );
         }
+    }
+    let control_steps: u64 = outcomes.iter().map(|o| u64::from(o.control_steps)).sum();
+    if let Some(line) = remote_cost(started.elapsed(), control_steps) {
+        println!("{line}");
     }
     if let Some(path) = &args.report {
         let n = args.episodes.unwrap_or(task.episodes);

@@ -279,6 +279,7 @@ impl Connection {
         let bytes = codec::to_bytes(&codec::message(fields));
         let timeout = self.timeouts.request;
         let socket = &mut self.socket;
+        let started = std::time::Instant::now();
         let frame = self.runtime.block_on(async {
             tokio::time::timeout(timeout, async {
                 socket
@@ -297,7 +298,10 @@ impl Connection {
             what: what.into(),
             reason,
         };
+        let round_trip = started.elapsed();
         let map = codec::from_bytes(&frame).map_err(|e| bad(e.to_string()))?;
+        let model_ms = codec::get(&map, "model_ms").and_then(rmpv::Value::as_f64);
+        crate::totals::add(what, round_trip, model_ms);
         let kind = codec::get_str(&map, "type").map_err(|e| bad(e.to_string()))?;
         if kind == "error" {
             return Err(RemoteError::Server {

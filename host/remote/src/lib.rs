@@ -9,6 +9,8 @@
 //! - [`codec`]: msgpack messages in openpi's numpy convention;
 //! - [`client`]: one connection, its metadata, one call at a time with a timeout;
 //! - [`RemotePolicy`]: the loop's seam over a connection, reconnecting after a failure;
+//! - [`totals`]: what this process's calls cost, the server's own model time beside the round
+//!   trip (`hymes run` reports the host's added cost from them);
 //! - [`toy`]: a velocity server in Rust with a known field and injectable faults, for tests.
 //!
 //! A failure of the server (unreachable, closed mid-episode, a timeout, an `error` reply, a reply
@@ -18,6 +20,7 @@
 
 pub mod client;
 pub mod codec;
+pub mod totals;
 pub mod toy;
 
 pub use client::{Connection, Metadata, PrefixRequest, Prompt, RemoteError, Timeouts};

@@ -153,6 +153,10 @@ impl ToyServer {
                     let accepted =
                         tokio::time::timeout(Duration::from_millis(20), listener.accept()).await;
                     if let Ok(Ok((stream, _))) = accepted {
+                        // A killed server takes no one (the listener closes within 20 ms).
+                        if inner.killed.load(Ordering::SeqCst) {
+                            break;
+                        }
                         let shared = inner.clone();
                         tokio::spawn(async move { serve(stream, shared).await });
                     }

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 import traceback
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -137,13 +138,15 @@ class Session:
             if len(prompt) != batch:
                 raise p.ProtocolError(p.SHAPE, f"`prompt`: expected {batch} str, got {len(prompt)}", seq)
         with self.service.lock:
+            started = time.perf_counter()
             handle = a.prefix(pixels, state, prompt=prompt, tokens=tokens, token_mask=mask)
+            model_ms = 1e3 * (time.perf_counter() - started)
         ident = self.next_id
         self.next_id += 1
         self.prefixes[ident] = handle
         while len(self.prefixes) > self.service.max_prefixes:
             self.prefixes.popitem(last=False)
-        return {"type": "prefix", "seq": seq, "prefix": ident, "batch": batch}
+        return {"type": "prefix", "seq": seq, "prefix": ident, "batch": batch, "model_ms": model_ms}
 
     def _lookup(self, message: dict[str, Any], seq: int):
         ident = p.get_int(message, "prefix", seq)
@@ -162,17 +165,26 @@ class Session:
         if self.service.time == NOISE_AT_ZERO:
             t = (np.float32(1.0) - t).astype(np.float32)  # tau -> LeRobot's t
         with self.service.lock:
+            started = time.perf_counter()
             v = self.adapter.velocity(handle, x, t)
+            model_ms = 1e3 * (time.perf_counter() - started)
         if self.service.time == NOISE_AT_ZERO:
             v = -v  # LeRobot's u = eps - a -> the paper's v = a - eps
-        return {"type": "velocity", "seq": seq, "v": np.ascontiguousarray(v, dtype=np.float32)}
+        return {"type": "velocity", "seq": seq, "v": np.ascontiguousarray(v, dtype=np.float32), "model_ms": model_ms}
 
     def _sample(self, message: dict[str, Any], seq: int) -> dict[str, Any]:
         handle = self._lookup(message, seq)
         noise = p.get_array(message, "noise", "<f4", self._chunk_shape(handle), seq)
         with self.service.lock:
+            started = time.perf_counter()
             actions = self.adapter.sample(handle, noise)
-        return {"type": "chunk", "seq": seq, "actions": np.ascontiguousarray(actions, dtype=np.float32)}
+            model_ms = 1e3 * (time.perf_counter() - started)
+        return {
+            "type": "chunk",
+            "seq": seq,
+            "actions": np.ascontiguousarray(actions, dtype=np.float32),
+            "model_ms": model_ms,
+        }
 
     def _release(self, message: dict[str, Any], seq: int) -> dict[str, Any]:
         ident = p.get_int(message, "prefix", seq)
