@@ -319,13 +319,15 @@ fn remote_cost(wall: std::time::Duration, control_steps: u64) -> Option<String> 
         t.velocities,
         t.round_trip.as_secs_f64()
     );
-    if t.reported == t.calls && t.model > std::time::Duration::ZERO {
+    if t.reported == t.timed && t.model > std::time::Duration::ZERO {
         let added = wall.saturating_sub(t.model).as_secs_f64();
         let steps = control_steps.max(1) as f64;
+        let transport = t.round_trip.saturating_sub(t.model).as_secs_f64();
         line += &format!(
-            "; the model {:.2} s (the server's own timing); the host added {:.2} s, {:.1} ms a \
-             control step, {:.2} % of the model's time",
+            "; the model {:.2} s (the server's own timing), transport {:.3} ms a call; the host \
+             added {:.2} s, {:.1} ms a control step, {:.2} % of the model's time",
             t.model.as_secs_f64(),
+            1e3 * transport / t.calls as f64,
             added,
             1e3 * added / steps,
             100.0 * added / t.model.as_secs_f64()

@@ -216,6 +216,9 @@ impl VelocityField for RemotePolicy {
         self.metadata.chunk
     }
 
+    /// The field's columns are the padded ones (the real actions are the first
+    /// `metadata.action_dim`).
+    #[allow(clippy::misnamed_getters)]
     fn action_dim(&self) -> usize {
         self.metadata.padded_dim
     }

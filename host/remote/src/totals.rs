@@ -18,6 +18,8 @@ pub struct Totals {
     pub model: Duration,
     /// Replies that reported `model_ms`.
     pub reported: u64,
+    /// Replies that may report it (prefix, velocity, sample).
+    pub timed: u64,
 }
 
 static TOTALS: Mutex<Totals> = Mutex::new(Totals {
@@ -27,6 +29,7 @@ static TOTALS: Mutex<Totals> = Mutex::new(Totals {
     round_trip: Duration::ZERO,
     model: Duration::ZERO,
     reported: 0,
+    timed: 0,
 });
 
 pub(crate) fn add(what: &str, round_trip: Duration, model_ms: Option<f64>) {
@@ -36,6 +39,9 @@ pub(crate) fn add(what: &str, round_trip: Duration, model_ms: Option<f64>) {
         "prefix" => t.prefixes += 1,
         "velocity" => t.velocities += 1,
         _ => {}
+    }
+    if matches!(what, "prefix" | "velocity" | "sample") {
+        t.timed += 1;
     }
     t.round_trip += round_trip;
     if let Some(ms) = model_ms.filter(|ms| ms.is_finite() && *ms >= 0.0 && *ms < 1e9) {

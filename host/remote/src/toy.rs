@@ -327,6 +327,14 @@ fn answer(
     next_id: &mut u64,
 ) -> Answer {
     let c = &shared.config;
+    let started = std::time::Instant::now();
+    // The toy's own compute time, as a real server reports its model's.
+    let model_ms = || {
+        (
+            "model_ms",
+            Value::F64(started.elapsed().as_secs_f64() * 1e3),
+        )
+    };
     let reply = |v: Value| Answer::Reply(v);
     let map = match codec::from_bytes(bytes) {
         Ok(m) => m,
@@ -429,6 +437,7 @@ fn answer(
                 ("seq", Value::from(seq)),
                 ("prefix", Value::from(id)),
                 ("batch", Value::from(batch as u64)),
+                model_ms(),
             ]))
         }
         "velocity" | "sample" => {
@@ -474,6 +483,7 @@ fn answer(
                         "actions",
                         Array::f32(vec![batch, c.chunk, c.padded_dim], &x).to_value(),
                     ),
+                    model_ms(),
                 ]));
             }
             let t = match codec::get_array(&map, "t") {
@@ -520,6 +530,7 @@ fn answer(
                 ("type", Value::from("velocity")),
                 ("seq", Value::from(seq)),
                 ("v", Array::f32(shape, &v).to_value()),
+                model_ms(),
             ]);
             match fault {
                 Some(f) => Answer::Fault(f.kind, value),
