@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use hymes_arena::{ArenaSimulator, Task};
 use hymes_loop::record::{EpisodeOutcome, Mode};
-use hymes_loop::{Actor, LoopConfig, RunSetup, jobs, run};
+use hymes_loop::{Actor, LoopConfig, LoopError, RunSetup, jobs, run};
 use hymes_policy::PolicySource;
 use hymes_remote::toy::{Fault, FaultKind, ToyConfig, ToyServer};
 
@@ -18,27 +18,53 @@ fn task() -> Task {
     }
 }
 
-/// `episodes` episodes of [`task`] against `server` (the transfer program steering when
-/// `hymes`), `batch` episodes a lockstep batch, one worker.
-fn episodes(server: &ToyServer, episodes: u32, batch: usize, hymes: bool) -> Vec<EpisodeOutcome> {
+/// `episodes` episodes of [`task`] with `policy` (the transfer program steering when `hymes`),
+/// `batch` episodes a lockstep batch, one worker.
+fn run_with(
+    policy: &PolicySource,
+    episodes: u32,
+    batch: usize,
+    hymes: bool,
+) -> Result<Vec<EpisodeOutcome>, LoopError> {
     let task = task();
     let simulator = ArenaSimulator::new(vec![task.clone()]);
     let config = LoopConfig {
         workers: 1,
         batch,
+        record_steps: true,
         ..LoopConfig::default()
     };
     let program = hymes.then(|| crate::programs::load("transfer", false));
-    let policy = PolicySource::Url(server.url.clone());
     let setup = RunSetup {
         simulator: &simulator,
-        policy: &policy,
+        policy,
         program: program.as_ref(),
         mode: if hymes { Mode::Hymes } else { Mode::Baseline },
         actor: Actor::Policy,
         config: &config,
     };
-    run(setup, &jobs(&[task.spec()], Some(episodes), 0), |_| {}).expect("the run goes on")
+    let mut steered = 0;
+    let outcomes = run(setup, &jobs(&[task.spec()], Some(episodes), 0), |f| {
+        steered += f
+            .steps
+            .iter()
+            .filter(|s| s.lambda.is_some_and(|l| l > 0.0))
+            .count();
+    })?;
+    // The program's constraint steered the remote chunks (and nothing steers the baseline).
+    assert_eq!(steered > 0, hymes, "{steered} steered control steps");
+    Ok(outcomes)
+}
+
+/// [`run_with`] the toy `server`'s address; the run must go on whatever the server does.
+fn episodes(server: &ToyServer, episodes: u32, batch: usize, hymes: bool) -> Vec<EpisodeOutcome> {
+    run_with(
+        &PolicySource::Url(server.url.clone()),
+        episodes,
+        batch,
+        hymes,
+    )
+    .expect("the run goes on")
 }
 
 #[test]
@@ -132,23 +158,7 @@ fn a_slow_server_past_the_timeout_ends_the_episode_typed() {
         ),
     )
     .unwrap();
-    let task = task();
-    let simulator = ArenaSimulator::new(vec![task.clone()]);
-    let config = LoopConfig {
-        workers: 1,
-        batch: 1,
-        ..LoopConfig::default()
-    };
-    let policy = PolicySource::Folder(dir.clone());
-    let setup = RunSetup {
-        simulator: &simulator,
-        policy: &policy,
-        program: None,
-        mode: Mode::Baseline,
-        actor: Actor::Policy,
-        config: &config,
-    };
-    let outcomes = run(setup, &jobs(&[task.spec()], Some(2), 0), |_| {}).unwrap();
+    let outcomes = run_with(&PolicySource::Folder(dir.clone()), 2, 1, false).unwrap();
     let _ = std::fs::remove_dir_all(&dir);
     let f = outcomes[0].failure.as_ref().expect("timed out");
     assert_eq!(f.kind, "policy-server");
@@ -163,34 +173,19 @@ fn a_batch_over_the_servers_limit_and_an_unreachable_server_are_clear_errors() {
         ..ToyConfig::default()
     })
     .unwrap();
-    let task = task();
-    let simulator = ArenaSimulator::new(vec![task.clone()]);
-    let config = LoopConfig {
-        workers: 1,
-        batch: 4,
-        ..LoopConfig::default()
-    };
-    let policy = PolicySource::Url(server.url.clone());
-    let setup = RunSetup {
-        simulator: &simulator,
-        policy: &policy,
-        program: None,
-        mode: Mode::Baseline,
-        actor: Actor::Policy,
-        config: &config,
-    };
-    let e = run(setup, &jobs(&[task.spec()], Some(1), 0), |_| {}).unwrap_err();
+    let e = run_with(&PolicySource::Url(server.url.clone()), 1, 4, false).unwrap_err();
     assert!(e.to_string().contains("at most 2 (use --batch 2)"), "{e}");
     drop(server);
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .unwrap()
         .port();
-    let policy = PolicySource::Url(format!("ws://127.0.0.1:{port}"));
-    let setup = RunSetup {
-        policy: &policy,
-        ..setup
-    };
-    let e = run(setup, &jobs(&[task.spec()], Some(1), 0), |_| {}).unwrap_err();
+    let e = run_with(
+        &PolicySource::Url(format!("ws://127.0.0.1:{port}")),
+        1,
+        1,
+        false,
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("cannot connect"), "{e}");
 }

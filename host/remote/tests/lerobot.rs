@@ -8,21 +8,17 @@
 //! These need the pinned Python 3.12 venv (scripts/setup-vla, several GB). `scripts/test` makes
 //! it and sets HYMES_VLA=1; without it each test says it was skipped and why.
 
+mod support;
+
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::Duration;
 
-use hymes_policy::constraint::{Constraint, Steps, Term, TermKind};
-use hymes_policy::{
-    Episode, FieldError, Guidance, GuidanceOptions, GuidedSampler, MotorPolicy, Objective,
-    PolicyObservation, RgbFrame, TimeConvention, so101_adapter,
-};
+use hymes_policy::{FieldError, MotorPolicy, RgbFrame, TimeConvention};
 use hymes_remote::{RemotePolicy, Timeouts};
-use nalgebra::Vector3;
-
-const HOME: [f64; 6] = [0.0, -1.17, 0.66, 1.28, 0.0, 0.3];
+use support::integrate;
 
 /// A server process, killed when dropped.
 struct Served {
@@ -86,16 +82,6 @@ fn frame() -> RgbFrame {
     }
 }
 
-fn reach() -> Constraint {
-    let home = hymes_so101::tcp_position(&[HOME[0], HOME[1], HOME[2], HOME[3], HOME[4]]);
-    Constraint::of([Term::new(
-        TermKind::Reach {
-            target: home + Vector3::new(0.06, 0.0, -0.04),
-        },
-        Steps::All,
-    )])
-}
-
 fn noise(n: usize) -> Vec<f32> {
     // Deterministic standard-ish normals (Box-Muller on a fixed sequence).
     (0..n)
@@ -105,48 +91,6 @@ fn noise(n: usize) -> Vec<f32> {
             (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
         })
         .collect()
-}
-
-/// Conditions on HOME and integrates `eps` through the server (hymes's Euler loop), steered by
-/// `lambda`; returns the model-space chunk and R on it.
-fn integrate(
-    policy: &mut RemotePolicy,
-    eps: &[f32],
-    lambda: Option<f64>,
-) -> Result<(Vec<f32>, f64), FieldError> {
-    let frames = [frame()];
-    let rows = [PolicyObservation {
-        vector: &[],
-        state: &HOME,
-        frames: &frames,
-        instruction: "pick butter",
-    }];
-    let context = policy.condition(&rows)?;
-    let spec = policy.spec().clone();
-    let (adapter, constraint) = (so101_adapter(), reach());
-    let objective = Objective {
-        constraint: &constraint,
-        adapter: &adapter,
-        normalization: &spec.normalization,
-    };
-    let mut episodes = [Episode {
-        context: &context,
-        noise: eps,
-        guidance: lambda.map(|lambda| Guidance {
-            objective,
-            lambda,
-            options: GuidanceOptions::default(),
-        }),
-        provider: None,
-    }];
-    let mut sampler = GuidedSampler::new(spec.steps, spec.convention);
-    let mut out = sampler.sample(policy, &mut episodes).map_err(|e| match e {
-        hymes_policy::SampleError::Field(f) => f,
-        other => FieldError::Backend(other.to_string()),
-    })?;
-    let x = out.remove(0).chunk;
-    let r = objective.value(&x, spec.horizon, None).expect("R");
-    Ok((x, r))
 }
 
 fn check_against_sample_actions(model: &str) {
@@ -162,7 +106,7 @@ fn check_against_sample_actions(model: &str) {
         "{model}"
     );
     let eps = noise(spec.horizon * spec.field_dim);
-    let (x, _) = integrate(&mut policy, &eps, None).expect("integrates");
+    let (x, _) = integrate(&mut policy, &frame(), "pick butter", &eps, None).expect("integrates");
     let reference = policy
         .reference_sample(&eps)
         .expect("the server samples")
@@ -206,9 +150,11 @@ fn guidance_raises_r_on_a_lerobot_chunk_and_the_sign_matters() {
     let mut policy = RemotePolicy::open(&served.url, Timeouts::default()).expect("connects");
     let spec = policy.spec().clone();
     let eps = noise(spec.horizon * spec.field_dim);
-    let (_, r0) = integrate(&mut policy, &eps, None).expect("unsteered");
-    let (_, up) = integrate(&mut policy, &eps, Some(5.0)).expect("steered");
-    let (_, down) = integrate(&mut policy, &eps, Some(-5.0)).expect("steered the wrong way");
+    let (_, r0) = integrate(&mut policy, &frame(), "pick butter", &eps, None).expect("unsteered");
+    let (_, up) =
+        integrate(&mut policy, &frame(), "pick butter", &eps, Some(5.0)).expect("steered");
+    let (_, down) = integrate(&mut policy, &frame(), "pick butter", &eps, Some(-5.0))
+        .expect("steered the wrong way");
     eprintln!("smolvla: R unsteered {r0:.4}, lambda 5 {up:.4}, lambda -5 {down:.4}");
     assert!(up > r0 + 1e-3, "lambda 5 gives R {up}, unsteered {r0}");
     assert!(down < r0 - 1e-3, "lambda -5 gives R {down}, unsteered {r0}");
@@ -224,7 +170,7 @@ fn misbehaving(args: &[&str], timeouts: Timeouts, says: &str) {
     };
     let mut policy = RemotePolicy::open(&served.url, timeouts).expect("connects");
     let eps = noise(policy.spec().horizon * policy.spec().field_dim);
-    match integrate(&mut policy, &eps, None) {
+    match integrate(&mut policy, &frame(), "pick butter", &eps, None) {
         Err(FieldError::Remote(m)) => assert!(m.contains(says), "{args:?}: {m}"),
         other => panic!("{args:?}: not a remote failure: {:?}", other.map(|r| r.1)),
     }

@@ -2,18 +2,14 @@
 //! integration through the protocol, guidance under both time conventions, and every failure
 //! the loop must survive, each a typed error.
 
+mod support;
+
 use std::time::Duration;
 
-use hymes_policy::constraint::{Constraint, Steps, Term, TermKind};
-use hymes_policy::{
-    Episode, FieldError, Guidance, GuidanceOptions, GuidedSampler, MotorPolicy, Objective,
-    PolicyObservation, RgbFrame, TimeConvention, so101_adapter,
-};
+use hymes_policy::{FieldError, MotorPolicy, PolicyObservation, RgbFrame, TimeConvention};
 use hymes_remote::toy::{Fault, FaultKind, ToyConfig, ToyServer};
 use hymes_remote::{RemoteError, RemotePolicy, Timeouts};
-use nalgebra::Vector3;
-
-const HOME: [f64; 6] = [0.0, -1.17, 0.66, 1.28, 0.0, 0.3];
+use support::{HOME, integrate};
 
 fn frame() -> RgbFrame {
     RgbFrame {
@@ -27,56 +23,6 @@ fn noise(n: usize, seed: u32) -> Vec<f32> {
     (0..n)
         .map(|i| (((i as u32 * 7 + seed * 13) % 11) as f32 - 5.0) / 5.0)
         .collect()
-}
-
-fn reach() -> Constraint {
-    // 6 cm in front of and 4 cm below where the arm is at HOME: reachable.
-    let home = hymes_so101::tcp_position(&[HOME[0], HOME[1], HOME[2], HOME[3], HOME[4]]);
-    Constraint::of([Term::new(
-        TermKind::Reach {
-            target: home + Vector3::new(0.06, 0.0, -0.04),
-        },
-        Steps::All,
-    )])
-}
-
-/// One chunk through the server: conditioned on HOME, integrated by hymes with `lambda` (None:
-/// unsteered); the chunk (model space, all columns) and R on it.
-fn chunk(policy: &mut RemotePolicy, lambda: Option<f64>) -> Result<(Vec<f32>, f64), FieldError> {
-    let frames = [frame()];
-    let rows = [PolicyObservation {
-        vector: &[],
-        state: &HOME,
-        frames: &frames,
-        instruction: "pick the butter",
-    }];
-    let context = policy.condition(&rows)?;
-    let spec = policy.spec().clone();
-    let (adapter, constraint) = (so101_adapter(), reach());
-    let objective = Objective {
-        constraint: &constraint,
-        adapter: &adapter,
-        normalization: &spec.normalization,
-    };
-    let eps = noise(spec.horizon * spec.field_dim, 3);
-    let mut episodes = [Episode {
-        context: &context,
-        noise: &eps,
-        guidance: lambda.map(|lambda| Guidance {
-            objective,
-            lambda,
-            options: GuidanceOptions::default(),
-        }),
-        provider: None,
-    }];
-    let mut sampler = GuidedSampler::new(spec.steps, spec.convention);
-    let mut samples = sampler.sample(policy, &mut episodes).map_err(|e| match e {
-        hymes_policy::SampleError::Field(f) => f,
-        other => FieldError::Backend(other.to_string()),
-    })?;
-    let x = samples.remove(0).chunk;
-    let r = objective.value(&x, spec.horizon, None).expect("R");
-    Ok((x, r))
 }
 
 fn open(config: ToyConfig) -> (ToyServer, RemotePolicy) {
@@ -274,4 +220,11 @@ fn an_observation_the_server_cannot_take_is_refused_before_sending() {
     let e = policy.condition(&nine).expect_err("over max_batch");
     assert!(e.to_string().contains("at most 8"), "{e}");
     assert_eq!(server.stats().prefixes, 0);
+}
+
+/// One chunk through the server, conditioned on HOME: the chunk (model space, all columns) and R.
+fn chunk(policy: &mut RemotePolicy, lambda: Option<f64>) -> Result<(Vec<f32>, f64), FieldError> {
+    let spec = policy.spec().clone();
+    let eps = noise(spec.horizon * spec.field_dim, 3);
+    integrate(policy, &frame(), "pick the butter", &eps, lambda)
 }
