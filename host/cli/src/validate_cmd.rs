@@ -64,7 +64,9 @@ pub struct ValidateArgs {
     /// Run only shard I of N (1-based: 1/N .. N/N); `hymes merge` combines the shards' reports.
     #[arg(long, value_parser = parse_shard)]
     shard: Option<Shard>,
-    /// The policy folder (default: the committed arena policy).
+    /// The motor policy: a policy folder (ONNX graphs, or a `[remote]` manifest naming a
+    /// velocity server) or a server's address, ws://HOST:PORT (default: the committed arena
+    /// policy).
     #[arg(long)]
     policy: Option<PathBuf>,
     /// Let the arena's scripted expert move the arm (tests the program, not the policy).
