@@ -39,11 +39,24 @@ impl Memory {
     /// `sightings <name>`), while fewer than [`FIXTURE_SAMPLES`] are in; returns the estimate.
     /// Nothing is bound before the item is seen.
     pub fn track_fixture(&mut self, observation: &Observation, name: &str) -> Option<Vec3> {
+        self.track_fixture_up_to(observation, name, FIXTURE_SAMPLES)
+    }
+
+    /// [`Memory::track_fixture`] with another cap on the sightings averaged: for a fixture whose
+    /// position a judgment needs to better than [`FIXTURE_SAMPLES`]'s millimetre (the mean of `n`
+    /// sightings of noise `s` per axis is off by about `s / sqrt(n)`); `i64::MAX` averages every
+    /// sighting.
+    pub fn track_fixture_up_to(
+        &mut self,
+        observation: &Observation,
+        name: &str,
+        samples: i64,
+    ) -> Option<Vec3> {
         let binding = format!("{FIXTURE_PREFIX}{name}");
         let counter = format!("sightings {name}");
         let n = self.counter(&counter);
         let current = self.point(&binding);
-        if n < FIXTURE_SAMPLES
+        if n < samples
             && let Some(k) = observation.keypoint(name)
             && k.visible
         {
@@ -171,6 +184,25 @@ mod tests {
         let frozen = m.fixture(&obs, "button").unwrap();
         assert!(frozen.x < 0.3 && frozen.x > 0.29);
         assert_eq!(m.fixture(&obs, "plate"), None);
+    }
+
+    #[test]
+    fn a_fixture_can_be_averaged_over_more_sightings() {
+        let mut m = Memory::new([stage("a", "a")]);
+        let far = vec3(0.2, 0.0, 0.2);
+        for i in 0..200 {
+            let x = if i % 2 == 0 { 0.21 } else { 0.23 };
+            m.track_fixture_up_to(
+                &observation("button", vec3(x, 0.0, 0.03), true, far, 1.0),
+                "button",
+                100,
+            );
+        }
+        assert_eq!(m.counter("sightings button"), 100);
+        let mean = m
+            .fixture(&observation("plate", far, true, far, 1.0), "button")
+            .unwrap();
+        assert!((mean.x - 0.22).abs() < 1e-9);
     }
 
     #[test]

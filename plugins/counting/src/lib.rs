@@ -49,6 +49,11 @@
 //!   (`judge_unless_seen`): where the detector sees it, the keypoint rule already judges held and
 //!   lifted, and the simulated VLM's streaks of confident errors had advanced picks that never
 //!   happened.
+//! - a press is the fingertip 1 cm below the button's top (its actuation point, not 12 mm past
+//!   it) within its 2 cm radius, the top at the button's known 3 cm height and its centre averaged
+//!   over every sighting: the 12 mm rule against a top perceived to about 1 mm missed shallow
+//!   presses the button counted, and the policy then pressed once more (plugins/README.md,
+//!   refinement 10).
 //!
 //! Every threshold is the program's own knowledge of the SO-101 and of the task, each with its
 //! reason; none is read from the simulator.
@@ -81,14 +86,32 @@ const UPRIGHT_RAD: f64 = 0.35;
 /// between the ends of control steps (sauce takes a moment to start running: a quarter second
 /// tipped pours some; a brush past the tilt does not).
 const POUR_HELD_S: f64 = 0.25;
-/// A press: the fingertip this far below the button's top, metres: past most of a push button's
-/// 1-2 cm of travel, so that only an unambiguous press counts (a shallow one may not have
-/// registered; counting it would end the task one press short). On development seeds
-/// 10000-10009 a shallower 8 mm counted presses that did not register.
-const PRESS_DEPTH_M: f64 = 0.012;
-/// ... within this distance of its centre in the table plane, metres (on a button some 4-5 cm
-/// across).
-const PRESS_RADIUS_M: f64 = 0.022;
+/// A press: the fingertip this far below the button's top, metres: the button's actuation point,
+/// 1 cm down its travel (the button's own specification, as a real push button's datasheet gives
+/// it; the demonstrated press goes 2 cm down). The judgment must sit at the actuation point, not
+/// to either side of it: a press the program misses makes the policy press once more, a press it
+/// counts that did not register ends the task one short, both fail the task, so neither way of
+/// erring is the safe one. The policy's pushes end anywhere from a few mm to 2 cm down, many
+/// near 1 cm: the earlier 12 mm ("only an unambiguous press") missed the 10-12 mm ones the button
+/// counted (plugins/README.md, refinement 10); the 8 mm before it counted ones that had not
+/// registered.
+const PRESS_DEPTH_M: f64 = 0.010;
+/// ... within this distance of its centre in the table plane, metres: the button's radius (it is
+/// 4 cm across); a fingertip past its edge does not push it. Its centre is averaged over every
+/// sighting ([`BUTTON_SIGHTINGS`]), so no margin for perception's noise is added (22 mm counted
+/// pushes beside the button).
+const PRESS_RADIUS_M: f64 = 0.020;
+/// The button's top is this high above the table, metres: the button's own height (3 cm), on the
+/// table the SO-101 stands on (z = 0 in its base frame). Perceived, the top was off by up to
+/// 1.6 mm after the 32 sightings the SDK's fixtures average, a sixth of the actuation depth;
+/// known, the depth of a press is the arm's own encoders against the button's geometry.
+const BUTTON_TOP_M: f64 = 0.03;
+/// The button's centre in the table plane is the mean of up to this many sightings (the SDK's
+/// fixtures stop at [`FIXTURE_SAMPLES`], about 1 mm): a push near the button's edge is judged by
+/// the millimetre, and the mean of n sightings of perception's ~5 mm noise per axis is off by
+/// about 5 mm / sqrt(n), so the button, which never moves and is in view all episode, is averaged
+/// over every sighting (0.5 mm after 100 control steps, 0.34 mm after a four-press episode's 220).
+const BUTTON_SIGHTINGS: i64 = i64::MAX;
 /// The press stage stops steering once the fingertip is this close to the button's centre in the
 /// table plane, metres: inside [`PRESS_RADIUS_M`] with room for the few mm the finger sways as it
 /// goes down; the push itself (demonstrated straight down from 5 cm above) is the policy's.
@@ -320,6 +343,14 @@ fn fixture_of(memory: &Memory, obs: &Observation, role: &str) -> Option<Vec3> {
     memory.fixture(obs, memory.text(role)?)
 }
 
+/// The button's top: its centre as perceived (averaged), at the button's height ([`BUTTON_TOP_M`]).
+fn button_top(centre: Vec3) -> Vec3 {
+    Vec3 {
+        z: BUTTON_TOP_M,
+        ..centre
+    }
+}
+
 /// The same, from the bindings alone (`verify` has no observation).
 fn fixture_bound(memory: &Memory, evidence: &Evidence, role: &str) -> Option<Vec3> {
     let name = memory.text(role)?;
@@ -443,6 +474,7 @@ impl Program for Counting {
             Some(Skill::Press { n }) => {
                 let rule = memory.armed("press")
                     && fixture_bound(memory, &evidence, "button")
+                        .map(button_top)
                         .is_some_and(|top| pressed(&evidence, &top, PRESS_DEPTH_M, PRESS_RADIUS_M));
                 judged(rule, &evidence, &format!("button pressed (press {n})"))
             }
@@ -480,7 +512,7 @@ impl Program for Counting {
         let roll = memory.number("grasp roll").unwrap_or(0.0);
         let tilt = (obs.proprio.wrist_roll() - roll).abs();
         memory.rearm_when("pour", tilt < UPRIGHT_RAD);
-        if let Some(top) = fixture_of(memory, &obs, "button") {
+        if let Some(top) = fixture_of(memory, &obs, "button").map(button_top) {
             memory.rearm_when("press", obs.proprio.ee_position.z > top.z + PRESS_REARM_M);
         }
         let skill = memory.skill();
@@ -607,12 +639,15 @@ impl Counting {
     /// Fold this observation into what the memory knows: the fixtures' averaged positions and
     /// where the objects to pick rest.
     fn observe(memory: &mut Memory, obs: &Observation) {
-        let fixtures: Vec<String> = ["over", "finally", "first into", "button"]
+        let fixtures: Vec<String> = ["over", "finally", "first into"]
             .iter()
             .filter_map(|role| memory.text(role).map(str::to_string))
             .collect();
         for f in &fixtures {
             memory.track_fixture(obs, f);
+        }
+        if let Some(button) = memory.text("button").map(str::to_string) {
+            memory.track_fixture_up_to(obs, &button, BUTTON_SIGHTINGS);
         }
         let objects: Vec<String> = ["first", "bottle"]
             .iter()
