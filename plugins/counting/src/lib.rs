@@ -50,10 +50,9 @@
 //!   lifted, and the simulated VLM's streaks of confident errors had advanced picks that never
 //!   happened.
 //! - a press is the fingertip 1 cm below the button's top (its actuation point, not 12 mm past
-//!   it) within its 2 cm radius, the top at the button's known 3 cm height and its centre averaged
-//!   over every sighting: the 12 mm rule against a top perceived to about 1 mm missed shallow
-//!   presses the button counted, and the policy then pressed once more (plugins/README.md,
-//!   refinement 10).
+//!   it) within its 2 cm radius, the top (as perceived) averaged over every sighting rather than
+//!   32: the 12 mm rule against a top perceived to about 1 mm missed shallow presses the button
+//!   counted, and the policy then pressed once more (plugins/README.md, refinement 10).
 //!
 //! Every threshold is the program's own knowledge of the SO-101 and of the task, each with its
 //! reason; none is read from the simulator.
@@ -101,14 +100,9 @@ const PRESS_DEPTH_M: f64 = 0.010;
 /// sighting ([`BUTTON_SIGHTINGS`]), so no margin for perception's noise is added (22 mm counted
 /// pushes beside the button).
 const PRESS_RADIUS_M: f64 = 0.020;
-/// The button's top is this high above the table, metres: the button's own height (3 cm), on the
-/// table the SO-101 stands on (z = 0 in its base frame). Perceived, the top was off by up to
-/// 1.6 mm after the 32 sightings the SDK's fixtures average, a sixth of the actuation depth;
-/// known, the depth of a press is the arm's own encoders against the button's geometry.
-const BUTTON_TOP_M: f64 = 0.03;
-/// The button's centre in the table plane is the mean of up to this many sightings (the SDK's
-/// fixtures stop at [`FIXTURE_SAMPLES`], about 1 mm): a push near the button's edge is judged by
-/// the millimetre, and the mean of n sightings of perception's ~5 mm noise per axis is off by
+/// The button's position (its top, as perception reports it) is the mean of up to this many
+/// sightings (the SDK's fixtures stop at [`FIXTURE_SAMPLES`], about 1 mm): a press is judged by the
+/// millimetre, in depth against the perceived top and near the button's edge, and the mean of n sightings of perception's ~5 mm noise per axis is off by
 /// about 5 mm / sqrt(n), so the button, which never moves and is in view all episode, is averaged
 /// over every sighting (0.5 mm after 100 control steps, 0.34 mm after a four-press episode's 220).
 const BUTTON_SIGHTINGS: i64 = i64::MAX;
@@ -343,14 +337,6 @@ fn fixture_of(memory: &Memory, obs: &Observation, role: &str) -> Option<Vec3> {
     memory.fixture(obs, memory.text(role)?)
 }
 
-/// The button's top: its centre as perceived (averaged), at the button's height ([`BUTTON_TOP_M`]).
-fn button_top(centre: Vec3) -> Vec3 {
-    Vec3 {
-        z: BUTTON_TOP_M,
-        ..centre
-    }
-}
-
 /// The same, from the bindings alone (`verify` has no observation).
 fn fixture_bound(memory: &Memory, evidence: &Evidence, role: &str) -> Option<Vec3> {
     let name = memory.text(role)?;
@@ -474,7 +460,6 @@ impl Program for Counting {
             Some(Skill::Press { n }) => {
                 let rule = memory.armed("press")
                     && fixture_bound(memory, &evidence, "button")
-                        .map(button_top)
                         .is_some_and(|top| pressed(&evidence, &top, PRESS_DEPTH_M, PRESS_RADIUS_M));
                 judged(rule, &evidence, &format!("button pressed (press {n})"))
             }
@@ -512,7 +497,7 @@ impl Program for Counting {
         let roll = memory.number("grasp roll").unwrap_or(0.0);
         let tilt = (obs.proprio.wrist_roll() - roll).abs();
         memory.rearm_when("pour", tilt < UPRIGHT_RAD);
-        if let Some(top) = fixture_of(memory, &obs, "button").map(button_top) {
+        if let Some(top) = fixture_of(memory, &obs, "button") {
             memory.rearm_when("press", obs.proprio.ee_position.z > top.z + PRESS_REARM_M);
         }
         let skill = memory.skill();
