@@ -49,6 +49,10 @@
 //!   (`judge_unless_seen`): where the detector sees it, the keypoint rule already judges held and
 //!   lifted, and the simulated VLM's streaks of confident errors had advanced picks that never
 //!   happened.
+//! - a press is the fingertip 1 cm below the button's top (its actuation point, not 12 mm past
+//!   it) within its 2 cm radius, the top (as perceived) averaged over every sighting rather than
+//!   32: the 12 mm rule against a top perceived to about 1 mm missed shallow presses the button
+//!   counted, and the policy then pressed once more (plugins/README.md, refinement 10).
 //!
 //! Every threshold is the program's own knowledge of the SO-101 and of the task, each with its
 //! reason; none is read from the simulator.
@@ -81,14 +85,27 @@ const UPRIGHT_RAD: f64 = 0.35;
 /// between the ends of control steps (sauce takes a moment to start running: a quarter second
 /// tipped pours some; a brush past the tilt does not).
 const POUR_HELD_S: f64 = 0.25;
-/// A press: the fingertip this far below the button's top, metres: past most of a push button's
-/// 1-2 cm of travel, so that only an unambiguous press counts (a shallow one may not have
-/// registered; counting it would end the task one press short). On development seeds
-/// 10000-10009 a shallower 8 mm counted presses that did not register.
-const PRESS_DEPTH_M: f64 = 0.012;
-/// ... within this distance of its centre in the table plane, metres (on a button some 4-5 cm
-/// across).
-const PRESS_RADIUS_M: f64 = 0.022;
+/// A press: the fingertip this far below the button's top, metres: the button's actuation point,
+/// 1 cm down its travel (the button's own specification, as a real push button's datasheet gives
+/// it; the demonstrated press goes 2 cm down). The judgment must sit at the actuation point, not
+/// to either side of it: a press the program misses makes the policy press once more, a press it
+/// counts that did not register ends the task one short, both fail the task, so neither way of
+/// erring is the safe one. The policy's pushes end anywhere from a few mm to 2 cm down, many
+/// near 1 cm: the earlier 12 mm ("only an unambiguous press") missed the 10-12 mm ones the button
+/// counted (plugins/README.md, refinement 10); the 8 mm before it counted ones that had not
+/// registered.
+const PRESS_DEPTH_M: f64 = 0.010;
+/// ... within this distance of its centre in the table plane, metres: the button's radius (it is
+/// 4 cm across); a fingertip past its edge does not push it. Its centre is averaged over every
+/// sighting ([`BUTTON_SIGHTINGS`]), so no margin for perception's noise is added (22 mm counted
+/// pushes beside the button).
+const PRESS_RADIUS_M: f64 = 0.020;
+/// The button's position (its top, as perception reports it) is the mean of up to this many
+/// sightings (the SDK's fixtures stop at [`FIXTURE_SAMPLES`], about 1 mm): a press is judged by the
+/// millimetre, in depth against the perceived top and near the button's edge, and the mean of n sightings of perception's ~5 mm noise per axis is off by
+/// about 5 mm / sqrt(n), so the button, which never moves and is in view all episode, is averaged
+/// over every sighting (0.5 mm after 100 control steps, 0.34 mm after a four-press episode's 220).
+const BUTTON_SIGHTINGS: i64 = i64::MAX;
 /// The press stage stops steering once the fingertip is this close to the button's centre in the
 /// table plane, metres: inside [`PRESS_RADIUS_M`] with room for the few mm the finger sways as it
 /// goes down; the push itself (demonstrated straight down from 5 cm above) is the policy's.
@@ -607,12 +624,15 @@ impl Counting {
     /// Fold this observation into what the memory knows: the fixtures' averaged positions and
     /// where the objects to pick rest.
     fn observe(memory: &mut Memory, obs: &Observation) {
-        let fixtures: Vec<String> = ["over", "finally", "first into", "button"]
+        let fixtures: Vec<String> = ["over", "finally", "first into"]
             .iter()
             .filter_map(|role| memory.text(role).map(str::to_string))
             .collect();
         for f in &fixtures {
             memory.track_fixture(obs, f);
+        }
+        if let Some(button) = memory.text("button").map(str::to_string) {
+            memory.track_fixture_up_to(obs, &button, BUTTON_SIGHTINGS);
         }
         let objects: Vec<String> = ["first", "bottle"]
             .iter()
