@@ -239,7 +239,7 @@ impl Connection {
             url: url.into(),
             message,
         };
-        let (mut socket, metadata) = runtime.block_on(async {
+        let (socket, metadata) = runtime.block_on(async {
             let connecting = tokio_tungstenite::connect_async_with_config(url, Some(config), false);
             let (mut socket, _) = tokio::time::timeout(timeouts.connect, connecting)
                 .await
@@ -255,7 +255,6 @@ impl Connection {
                 codec::from_bytes(&first).map_err(|e| RemoteError::Metadata(e.to_string()))?;
             Ok::<_, RemoteError>((socket, Metadata::parse(&map)?))
         })?;
-        let _ = &mut socket;
         Ok(Self {
             runtime,
             socket,
@@ -408,26 +407,6 @@ impl Connection {
 
     fn chunk_shape(&self, batch: usize) -> Vec<usize> {
         vec![batch, self.metadata.chunk, self.metadata.padded_dim]
-    }
-
-    /// Sends a raw frame and reads one back (tests of the server's error replies).
-    pub fn raw(&mut self, bytes: Vec<u8>) -> Result<Vec<u8>, RemoteError> {
-        let timeout = self.timeouts.request;
-        let socket = &mut self.socket;
-        self.runtime.block_on(async {
-            tokio::time::timeout(timeout, async {
-                socket
-                    .send(Message::Binary(bytes.into()))
-                    .await
-                    .map_err(|e| transport("raw", e))?;
-                read_frame(socket).await
-            })
-            .await
-            .map_err(|_| RemoteError::Timeout {
-                what: "raw".into(),
-                ms: timeout.as_millis() as u64,
-            })?
-        })
     }
 }
 
