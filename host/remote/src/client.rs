@@ -478,3 +478,74 @@ async fn read_frame(socket: &mut Socket) -> Result<Vec<u8>, RemoteError> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A well-formed metadata map with `key` replaced by `value`.
+    fn metadata_with(key: &str, value: Value) -> Value {
+        let mut pairs = vec![
+            ("type", Value::from("metadata")),
+            ("protocol", Value::from(PROTOCOL)),
+            ("version", Value::from(VERSION)),
+            ("model", Value::from("test")),
+            ("chunk", Value::from(50u64)),
+            ("action_dim", Value::from(6u64)),
+            ("padded_dim", Value::from(32u64)),
+            ("steps", Value::from(10u64)),
+            ("time", Value::from("noise-at-one")),
+            ("action_space", Value::from("joint-positions")),
+            (
+                "normalization",
+                codec::message(vec![
+                    ("mean", Array::f32(vec![6], &[0.0; 6]).to_value()),
+                    ("std", Array::f32(vec![6], &[1.0; 6]).to_value()),
+                ]),
+            ),
+            ("images", Value::Array(vec![])),
+            ("state_dim", Value::from(6u64)),
+            ("prompt", Value::from("text")),
+            ("max_batch", Value::from(8u64)),
+            ("max_prefixes", Value::from(4u64)),
+        ];
+        for pair in &mut pairs {
+            if pair.0 == key {
+                pair.1 = value.clone();
+            }
+        }
+        codec::message(pairs)
+    }
+
+    #[test]
+    fn good_metadata_parses() {
+        let m = Metadata::parse(&metadata_with("model", Value::from("x"))).expect("parses");
+        assert_eq!((m.chunk, m.action_dim, m.padded_dim), (50, 6, 32));
+        assert_eq!(m.time, TimeConvention::NoiseAtOne);
+    }
+
+    #[test]
+    fn bad_metadata_is_refused_naming_what_is_wrong() {
+        let std = codec::message(vec![
+            ("mean", Array::f32(vec![6], &[0.0; 6]).to_value()),
+            (
+                "std",
+                Array::f32(vec![6], &[1.0, 1.0, 0.0, 1.0, 1.0, 1.0]).to_value(),
+            ),
+        ]);
+        for (key, value, says) in [
+            ("version", Value::from(2u64), "hymes-velocity version 2"),
+            ("protocol", Value::from("other"), "other version 1"),
+            ("type", Value::from("prefix"), "is not `metadata`"),
+            ("padded_dim", Value::from(4u64), "below `action_dim` 6"),
+            ("chunk", Value::from(0u64), "`chunk` is 0"),
+            ("time", Value::from("backwards"), "unknown time convention"),
+            ("prompt", Value::from("speech"), "unknown prompt kind"),
+            ("normalization", std, "std must be positive"),
+            ("images", Value::from(3u64), "`images` is not a list"),
+        ] {
+            let e = Metadata::parse(&metadata_with(key, value)).expect_err(key);
+            assert!(e.to_string().contains(says), "{key}: {e}");
+        }
+    }
+}
