@@ -17,7 +17,7 @@ pub fn workspace_root() -> PathBuf {
         .unwrap_or_default()
 }
 
-/// Built components by name: `loop` for `tests/fixtures/loop`, `counting` and `observe-pick` for
+/// Built components by name: `loop` for `tests/fixtures/loop`, `counting`, `observe-pick` and `lift` for
 /// their crates in `plugins/`.
 #[derive(Debug)]
 pub struct Fixtures {
@@ -28,7 +28,9 @@ impl Fixtures {
     /// Path of a built component.
     pub fn path(&self, name: &str) -> PathBuf {
         let file = match name {
-            "counting" | "observe-pick" => format!("hymes_plugin_{}", name.replace('-', "_")),
+            "counting" | "observe-pick" | "lift" => {
+                format!("hymes_plugin_{}", name.replace('-', "_"))
+            }
             other => format!("hostile_{}", other.replace('-', "_")),
         };
         self.dir.join(format!("{file}.wasm"))

@@ -17,6 +17,7 @@ pub mod check;
 pub mod compile_child;
 pub mod replay_cmd;
 pub mod run_cmd;
+pub mod serve_cmd;
 pub mod train_cmd;
 pub mod validate_cmd;
 
@@ -56,6 +57,8 @@ enum Command {
     Run(run_cmd::RunArgs),
     /// The whole arena, baseline vs HyMeS with the same weights: the paper's Table 1.
     Bench(run_cmd::BenchArgs),
+    /// Serve steered action chunks over openpi's websocket policy protocol (LIBERO, RoboMemArena).
+    Serve(serve_cmd::Args),
     /// Re-run a program's verify and update on a trace's recorded evidence.
     Replay(replay_cmd::Args),
     /// Validate a candidate program for CI: load, trust, limits, determinism, scores, reference.
@@ -99,6 +102,7 @@ pub fn main() -> ExitCode {
         Command::Train(args) => train_cmd::run(args),
         Command::Run(args) => run_cmd::run(args),
         Command::Bench(args) => run_cmd::bench(args),
+        Command::Serve(args) => serve_cmd::run(args),
         Command::Replay(args) => replay_cmd::run(args),
         Command::Validate(args) => validate_cmd::validate(args),
         Command::Merge(args) => validate_cmd::merge(args),

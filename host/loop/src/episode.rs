@@ -760,24 +760,12 @@ impl Slot {
     }
 }
 
-/// `frame` at `width` x `height`, nearest pixel (the same frame when the size is already right).
+/// `frame` at `width` x `height`, nearest pixel.
 fn resize_nearest(frame: &hymes_env::Frame, width: u32, height: u32) -> RgbFrame {
-    if (frame.width, frame.height) == (width, height) {
-        return RgbFrame {
-            width,
-            height,
-            rgb: frame.rgb.clone(),
-        };
+    RgbFrame {
+        width: frame.width,
+        height: frame.height,
+        rgb: frame.rgb.clone(),
     }
-    let (sw, sh) = (frame.width.max(1) as usize, frame.height.max(1) as usize);
-    let mut rgb = Vec::with_capacity(width as usize * height as usize * 3);
-    for v in 0..height as usize {
-        let sv = (v * sh / height.max(1) as usize).min(sh - 1);
-        for u in 0..width as usize {
-            let su = (u * sw / width.max(1) as usize).min(sw - 1);
-            let at = (sv * sw + su) * 3;
-            rgb.extend_from_slice(frame.rgb.get(at..at + 3).unwrap_or(&[0, 0, 0]));
-        }
-    }
-    RgbFrame { width, height, rgb }
+    .resized(width, height)
 }

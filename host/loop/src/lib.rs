@@ -42,6 +42,7 @@ pub mod protocol;
 pub mod record;
 mod replay;
 mod run;
+mod served;
 mod stage_switch;
 pub mod trace;
 mod vlm;
@@ -66,6 +67,7 @@ pub use replay::{
     ActiveStage, Divergence, ReplayError, ReplayReport, Start, Transition, replay, replay_from,
 };
 pub use run::{Finished, Job, LoopError, RunSetup, blocks, finished_bound, jobs, run};
+pub use served::{ServedConfig, ServedEpisode, ServedError, ServedStep};
 pub use trace::{
     RecordedEpisode, Recovered, Trace, TraceError, TraceReader, TraceSummary, TraceWriter,
 };

@@ -23,6 +23,26 @@ pub struct RgbFrame {
     pub rgb: Vec<u8>,
 }
 
+impl RgbFrame {
+    /// This frame at `width` x `height`, nearest pixel (a copy when the size is already right).
+    pub fn resized(&self, width: u32, height: u32) -> RgbFrame {
+        if (self.width, self.height) == (width, height) {
+            return self.clone();
+        }
+        let (sw, sh) = (self.width.max(1) as usize, self.height.max(1) as usize);
+        let mut rgb = Vec::with_capacity(width as usize * height as usize * 3);
+        for v in 0..height as usize {
+            let sv = (v * sh / height.max(1) as usize).min(sh - 1);
+            for u in 0..width as usize {
+                let su = (u * sw / width.max(1) as usize).min(sw - 1);
+                let at = (sv * sw + su) * 3;
+                rgb.extend_from_slice(self.rgb.get(at..at + 3).unwrap_or(&[0, 0, 0]));
+            }
+        }
+        RgbFrame { width, height, rgb }
+    }
+}
+
 /// A camera a policy reads, by the name it knows it by.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct CameraNeed {

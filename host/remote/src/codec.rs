@@ -2,7 +2,7 @@
 //!
 //! A message is a msgpack map with str keys; an array inside it is a map
 //! `{b"__ndarray__": true, b"data": <bin>, b"dtype": "<f4", b"shape": [..]}` with **bin** keys
-//! (what openpi-client's `msgpack_numpy` writes and reads). Only `<f4`, `<i8`, `|u1` and `|b1`
+//! (what openpi-client's `msgpack_numpy` writes and reads). Only `<f4`, `<f8`, `<i8`, `|u1` and `|b1`
 //! are read; anything else is refused, and nothing is ever unpickled.
 
 use rmpv::Value;
@@ -24,6 +24,8 @@ pub enum CodecError {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Dtype {
     F32,
+    /// float64: what openpi's clients send their state as (numpy's default float).
+    F64,
     I64,
     U8,
     Bool,
@@ -33,6 +35,7 @@ impl Dtype {
     pub fn name(self) -> &'static str {
         match self {
             Dtype::F32 => "<f4",
+            Dtype::F64 => "<f8",
             Dtype::I64 => "<i8",
             Dtype::U8 => "|u1",
             Dtype::Bool => "|b1",
@@ -42,7 +45,7 @@ impl Dtype {
     fn size(self) -> usize {
         match self {
             Dtype::F32 => 4,
-            Dtype::I64 => 8,
+            Dtype::F64 | Dtype::I64 => 8,
             Dtype::U8 | Dtype::Bool => 1,
         }
     }
@@ -51,6 +54,7 @@ impl Dtype {
         // numpy writes "<f4" on little-endian machines; "=" and "|" mean native / no order.
         match s {
             "<f4" | "=f4" | "float32" => Some(Dtype::F32),
+            "<f8" | "=f8" | "float64" => Some(Dtype::F64),
             "<i8" | "=i8" | "int64" => Some(Dtype::I64),
             "|u1" | "<u1" | "uint8" => Some(Dtype::U8),
             "|b1" | "<b1" | "bool" => Some(Dtype::Bool),
@@ -102,6 +106,22 @@ impl Array {
         })
     }
 
+    /// The numbers of a float array (`<f4` or `<f8`), as f64.
+    pub fn to_f64(&self) -> Option<Vec<f64>> {
+        match self.dtype {
+            Dtype::F32 => self
+                .to_f32()
+                .map(|v| v.into_iter().map(f64::from).collect()),
+            Dtype::F64 => Some(
+                self.data
+                    .chunks_exact(8)
+                    .map(|b| f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
+                    .collect(),
+            ),
+            _ => None,
+        }
+    }
+
     /// The msgpack-numpy map.
     pub fn to_value(&self) -> Value {
         Value::Map(vec![
@@ -146,7 +166,7 @@ impl Array {
             .ok_or_else(|| bad("dtype is not a string"))?;
         let dtype = Dtype::parse(dtype_name).ok_or_else(|| {
             bad(&format!(
-                "dtype {dtype_name:?} is refused (only <f4, <i8, |u1, |b1)"
+                "dtype {dtype_name:?} is refused (only <f4, <f8, <i8, |u1, |b1)"
             ))
         })?;
         let shape: Vec<usize> = match field(b"shape") {

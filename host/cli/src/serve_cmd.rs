@@ -1,0 +1,118 @@
+//! `hymes serve`: an openpi-compatible policy server whose sessions a program steers
+//! (crate hymes-serve).
+
+use std::net::{IpAddr, SocketAddr};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use hymes_policy::PolicySource;
+use hymes_serve::{ServeConfig, Server};
+
+use crate::run_cmd::{load_program, policy_identity};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The policy folder (a local ONNX policy: `ee-delta` for LIBERO's clients, `joint-positions`
+    /// for an SO-101's).
+    #[arg(long)]
+    policy: PathBuf,
+    /// The program component (or signed artifact) that steers every session.
+    #[arg(long)]
+    program: PathBuf,
+    /// Refuse a program that is not an intact artifact signed by a key in this folder.
+    #[arg(long)]
+    trust: Option<PathBuf>,
+    /// The address to listen on.
+    #[arg(long, default_value = "127.0.0.1")]
+    host: IpAddr,
+    /// The port (0: any free port; the first line printed names it).
+    #[arg(long, default_value_t = 8000)]
+    port: u16,
+    /// Sessions served at once; a connection past it gets a text frame saying so.
+    #[arg(long, default_value_t = 64)]
+    max_sessions: usize,
+    /// Close a session after this many seconds without a request.
+    #[arg(long, default_value_t = 300.0)]
+    idle_timeout_s: f64,
+    /// End an episode after this many requests (a text frame; the client's next request starts
+    /// a new episode). Unbounded by default.
+    #[arg(long)]
+    episode_requests: Option<u32>,
+    /// Rows of each chunk sent back (openpi's LIBERO client executes 5 and needs at least 5).
+    #[arg(long, default_value_t = 5)]
+    rows: usize,
+    /// Require `Authorization: Api-Key <key>`, the key read from this environment variable
+    /// (off by default).
+    #[arg(long)]
+    api_key_env: Option<String>,
+    /// Write a trace per session (session-<id>.mcap) into this folder.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Seed of the episodes' noise streams.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The largest request frame, MiB.
+    #[arg(long, default_value_t = 16)]
+    max_frame_mib: usize,
+    /// Policy sessions sampling at once (default: one per core).
+    #[arg(long, default_value_t = 0)]
+    policies: usize,
+}
+
+pub fn run(args: Args) -> Result<ExitCode> {
+    if !(args.idle_timeout_s.is_finite() && args.idle_timeout_s > 0.0) {
+        bail!(
+            "--idle-timeout-s {} is not a positive number of seconds",
+            args.idle_timeout_s
+        );
+    }
+    if args.max_frame_mib == 0 || args.max_frame_mib > 1024 {
+        bail!(
+            "--max-frame-mib {} is out of range (1 to 1024)",
+            args.max_frame_mib
+        );
+    }
+    let api_key = match &args.api_key_env {
+        None => None,
+        Some(var) => {
+            let key = std::env::var(var)
+                .with_context(|| format!("--api-key-env {var}: the variable is not set"))?;
+            if key.is_empty() {
+                bail!("--api-key-env {var}: the variable is empty");
+            }
+            Some(key)
+        }
+    };
+    let source = PolicySource::Folder(args.policy.clone());
+    let policy_identity = policy_identity(&source)?;
+    let loaded = load_program(&args.program, args.trust.as_deref())?;
+    let mut config = ServeConfig::new(
+        args.policy.clone(),
+        policy_identity,
+        loaded.program,
+        loaded.identity,
+    );
+    config.addr = SocketAddr::new(args.host, args.port);
+    config.max_sessions = args.max_sessions.max(1);
+    config.idle_timeout = Duration::from_secs_f64(args.idle_timeout_s);
+    config.episode_requests = args.episode_requests;
+    config.served.rows = args.rows.max(1);
+    config.api_key = api_key;
+    config.record = args.record.clone();
+    config.seed = args.seed;
+    config.max_frame_bytes = args.max_frame_mib << 20;
+    config.policies = args.policies;
+    let server = Server::start(config)?;
+    println!("hymes serve: listening on ws://{}", server.addr());
+    eprintln!(
+        "hymes serve: policy {}, program {}; GET http://{}/healthz; Ctrl-C stops",
+        args.policy.display(),
+        args.program.display(),
+        server.addr()
+    );
+    server.wait_for_ctrl_c();
+    eprintln!("hymes serve: stopped");
+    Ok(ExitCode::SUCCESS)
+}

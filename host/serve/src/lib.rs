@@ -1,0 +1,653 @@
+//! # hymes-serve: an openpi-compatible policy server that steers
+//!
+//! `hymes serve` speaks openpi's websocket policy protocol (the one openpi's LIBERO, ALOHA and
+//! DROID runtimes and RoboMemArena's evaluation use), so a robot or a benchmark keeps its client
+//! and gets steered action chunks: each connection is a session with its own program instance,
+//! memory, eq. 9 schedule and PACE vote ([`hymes_loop::ServedEpisode`]).
+//!
+//! Per connection: an HTTP head is peeked first (`GET /healthz` answers 200 and closes; an
+//! optional api key is checked on the upgrade, `Authorization: Api-Key <key>`, compared in
+//! constant time), then the websocket: one binary metadata frame, then request -> reply, each
+//! a msgpack map in openpi's numpy convention. A reply is `actions` (an `<f4` ndarray, rows x the
+//! action dimension), `server_timing` and `hymes` (the session's state: episode, request, stage,
+//! the program's counters). Anything wrong with a request is a text frame starting `hymes: ` that
+//! names it (the openpi client raises it as `RuntimeError`), and that session ends; the others
+//! are untouched. Past `max_sessions`, a connection gets a text frame saying so and is closed;
+//! an idle session times out.
+//!
+//! Program and policy calls are synchronous (wasmtime, ONNX Runtime): each request runs on
+//! tokio's blocking pool, and the policy sessions are a pool of their own ([`PolicyPool`]), one
+//! per worker, so requests of different sessions run side by side.
+
+mod http;
+pub mod observation;
+mod session;
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::Duration;
+
+use futures_util::{SinkExt, StreamExt};
+use hymes_loop::record::{Identity, RunMeta};
+use hymes_loop::{LoopConfig, LoopSettings, ServedConfig, StageJudge};
+use hymes_policy::{LocalPolicy, Manifest, MotorPolicy, Policy, PolicySpec, SafetyEnvelope};
+use hymes_remote::codec;
+use hymes_runtime::Program;
+use hymes_runtime::types::Memory;
+use rmpv::Value;
+use tokio::io::AsyncReadExt;
+use tokio::net::{TcpListener, TcpStream};
+use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
+use tokio_tungstenite::tungstenite::{self, Message};
+
+pub use observation::{BadRequest, Perception, RequestKeypoints, Space};
+
+/// Everything `hymes serve` is started with.
+pub struct ServeConfig {
+    /// The policy folder (a local ONNX policy).
+    pub policy: PathBuf,
+    /// Its identity (name, digest) for the metadata and traces.
+    pub policy_identity: Identity,
+    /// The loaded program; every episode runs in a fresh instance of it.
+    pub program: Program,
+    pub program_identity: Identity,
+    /// Where to listen (`127.0.0.1:8000` by default; port 0 takes any free port).
+    pub addr: SocketAddr,
+    /// Sessions served at once; a connection past it is refused with a text frame.
+    pub max_sessions: usize,
+    /// A session with no request for this long is closed.
+    pub idle_timeout: Duration,
+    /// Requests an episode is served before it ends (a text frame; the next request starts a
+    /// new episode). None: no bound.
+    pub episode_requests: Option<u32>,
+    /// Clients must send `Authorization: Api-Key <key>` when set.
+    pub api_key: Option<String>,
+    /// A trace per session (`session-<id>.mcap`) in this folder.
+    pub record: Option<PathBuf>,
+    pub served: ServedConfig,
+    /// Seeds every episode's noise stream (with the session and episode numbers).
+    pub seed: u64,
+    /// The largest request frame, bytes.
+    pub max_frame_bytes: usize,
+    /// Policy sessions (requests sampled at once); 0: one per core.
+    pub policies: usize,
+    /// Where keypoints for the program come from.
+    pub perception: Box<dyn Perception>,
+    /// Every served request, for tests and logs.
+    pub events: Option<std::sync::mpsc::Sender<ServeEvent>>,
+}
+
+impl std::fmt::Debug for ServeConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ServeConfig")
+            .field("policy", &self.policy)
+            .field("addr", &self.addr)
+            .field("max_sessions", &self.max_sessions)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ServeConfig {
+    /// The defaults for a policy folder and a loaded program.
+    pub fn new(
+        policy: PathBuf,
+        policy_identity: Identity,
+        program: Program,
+        program_identity: Identity,
+    ) -> ServeConfig {
+        ServeConfig {
+            policy,
+            policy_identity,
+            program,
+            program_identity,
+            addr: SocketAddr::from(([127, 0, 0, 1], 8000)),
+            max_sessions: 64,
+            idle_timeout: Duration::from_secs(300),
+            episode_requests: None,
+            api_key: None,
+            record: None,
+            served: ServedConfig {
+                rows: 5,
+                ..ServedConfig::default()
+            },
+            seed: 0,
+            max_frame_bytes: 16 << 20,
+            policies: 0,
+            perception: Box::new(RequestKeypoints),
+            events: None,
+        }
+    }
+}
+
+/// One served request, as the server saw it.
+#[derive(Debug, Clone)]
+pub enum ServeEvent {
+    Request {
+        session: u64,
+        /// The session's episode, from 1.
+        episode: u32,
+        /// The request's number in its episode, from 1.
+        request: u32,
+        prompt: String,
+        /// Each top-level key of the request with what it held (`<f8 [8]`, `str`, ...).
+        schema: Vec<(String, String)>,
+        /// `observation/state` as sent.
+        state: Vec<f64>,
+        ee_position: [f64; 3],
+        /// The active stage after this request's update, and whether the plan is done.
+        stage: u32,
+        plan_done: bool,
+        /// Whether a constraint steered this request's chunk.
+        steered: bool,
+        memory: Arc<Memory>,
+        /// The rows sent.
+        actions: Vec<f64>,
+    },
+}
+
+/// Why the server could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error("cannot load the policy {path}: {message}")]
+    Policy { path: PathBuf, message: String },
+    #[error("cannot listen on {addr}: {source}")]
+    Bind {
+        addr: SocketAddr,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot start the server's runtime: {0}")]
+    Runtime(std::io::Error),
+    #[error("cannot create the record folder {path}: {source}")]
+    Record {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// The policy sessions requests borrow one at a time.
+pub struct PolicyPool {
+    free: Mutex<Vec<Box<dyn MotorPolicy>>>,
+    returned: Condvar,
+}
+
+impl std::fmt::Debug for PolicyPool {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PolicyPool").finish_non_exhaustive()
+    }
+}
+
+impl PolicyPool {
+    pub fn new(policies: Vec<Box<dyn MotorPolicy>>) -> PolicyPool {
+        PolicyPool {
+            free: Mutex::new(policies),
+            returned: Condvar::new(),
+        }
+    }
+
+    /// Runs `f` with a policy session, waiting for one to be free.
+    pub fn with<R>(&self, f: impl FnOnce(&mut dyn MotorPolicy) -> R) -> R {
+        let mut policy = {
+            let mut free = self
+                .free
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            loop {
+                if let Some(p) = free.pop() {
+                    break p;
+                }
+                free = self
+                    .returned
+                    .wait(free)
+                    .unwrap_or_else(std::sync::PoisonError::into_inner);
+            }
+        };
+        // Back in the pool even when `f` panics.
+        struct Return<'a> {
+            pool: &'a PolicyPool,
+            policy: Option<Box<dyn MotorPolicy>>,
+        }
+        impl Drop for Return<'_> {
+            fn drop(&mut self) {
+                if let Some(p) = self.policy.take() {
+                    self.pool
+                        .free
+                        .lock()
+                        .unwrap_or_else(std::sync::PoisonError::into_inner)
+                        .push(p);
+                    self.pool.returned.notify_one();
+                }
+            }
+        }
+        let mut guard = Return {
+            pool: self,
+            policy: None,
+        };
+        let out = f(&mut *policy);
+        guard.policy = Some(policy);
+        out
+    }
+}
+
+/// What every session shares.
+pub(crate) struct Engine {
+    pub(crate) program: Mutex<Program>,
+    pub(crate) spec: PolicySpec,
+    pub(crate) space: Space,
+    pub(crate) envelope: SafetyEnvelope,
+    pub(crate) pool: PolicyPool,
+    pub(crate) perception: Box<dyn Perception>,
+    pub(crate) episode_requests: Option<u32>,
+    pub(crate) served: ServedConfig,
+    pub(crate) seed: u64,
+    pub(crate) record: Option<PathBuf>,
+    pub(crate) run_meta: RunMeta,
+    pub(crate) events: Option<Mutex<std::sync::mpsc::Sender<ServeEvent>>>,
+    policy_identity: Identity,
+    program_identity: Identity,
+    max_sessions: usize,
+    idle_timeout: Duration,
+    api_key: Option<String>,
+    max_frame_bytes: usize,
+    live: AtomicUsize,
+    next_session: AtomicU64,
+}
+
+impl Engine {
+    /// The metadata frame a session gets on connect.
+    fn metadata(&self, session: u64) -> Vec<u8> {
+        codec::to_bytes(&codec::message(vec![
+            ("server", Value::from("hymes")),
+            ("version", Value::from(env!("CARGO_PKG_VERSION"))),
+            ("session", Value::from(session)),
+            (
+                "policy",
+                codec::message(vec![
+                    ("name", Value::from(self.policy_identity.name.as_str())),
+                    ("digest", Value::from(self.policy_identity.digest.as_str())),
+                ]),
+            ),
+            (
+                "program",
+                codec::message(vec![
+                    ("name", Value::from(self.program_identity.name.as_str())),
+                    ("digest", Value::from(self.program_identity.digest.as_str())),
+                ]),
+            ),
+            ("action_space", Value::from(self.space.name())),
+            ("action_dim", Value::from(self.space.action_dim() as u64)),
+            ("state_dim", Value::from(self.space.state_dim() as u64)),
+            (
+                "chunk",
+                Value::from(self.served.rows.clamp(1, self.spec.horizon.max(1)) as u64),
+            ),
+            ("horizon", Value::from(self.spec.horizon as u64)),
+            (
+                "episode_requests",
+                self.episode_requests.map_or(Value::Nil, Value::from),
+            ),
+        ]))
+    }
+}
+
+/// A running server.
+#[derive(Debug)]
+pub struct Server {
+    addr: SocketAddr,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Server {
+    /// Loads the policy, binds `config.addr` and starts serving on a thread of its own.
+    pub fn start(config: ServeConfig) -> Result<Server, ServeError> {
+        let failed = |message: String| ServeError::Policy {
+            path: config.policy.clone(),
+            message,
+        };
+        let manifest = Manifest::load(&config.policy).map_err(|e| failed(e.to_string()))?;
+        let space = Space::of(&manifest).map_err(failed)?;
+        let workers = match config.policies {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            n => n,
+        };
+        let mut policies: Vec<Box<dyn MotorPolicy>> = Vec::with_capacity(workers);
+        for _ in 0..workers {
+            let p = Policy::load(&config.policy).map_err(|e| failed(e.to_string()))?;
+            policies.push(Box::new(LocalPolicy::new(p)));
+        }
+        let spec = policies[0].spec().clone();
+        if spec.action_dim != space.action_dim() {
+            return Err(failed(format!(
+                "its actions have {} numbers, the {} space {}",
+                spec.action_dim,
+                space.name(),
+                space.action_dim()
+            )));
+        }
+        if let Some(dir) = &config.record {
+            std::fs::create_dir_all(dir).map_err(|source| ServeError::Record {
+                path: dir.clone(),
+                source,
+            })?;
+        }
+        let listener =
+            std::net::TcpListener::bind(config.addr).map_err(|source| ServeError::Bind {
+                addr: config.addr,
+                source,
+            })?;
+        listener
+            .set_nonblocking(true)
+            .map_err(ServeError::Runtime)?;
+        let addr = listener.local_addr().map_err(ServeError::Runtime)?;
+        let loop_config = LoopConfig {
+            execute_steps: config.served.rows,
+            schedule: config.served.schedule,
+            options: config.served.options,
+            pace: config.served.pace.clone(),
+            vlm: hymes_loop::VlmBackend::None,
+            ..LoopConfig::default()
+        };
+        let engine = Arc::new(Engine {
+            program: Mutex::new(config.program),
+            envelope: space.envelope(),
+            spec,
+            space,
+            pool: PolicyPool::new(policies),
+            perception: config.perception,
+            episode_requests: config.episode_requests,
+            served: config.served,
+            seed: config.seed,
+            record: config.record,
+            run_meta: RunMeta {
+                hymes_version: env!("CARGO_PKG_VERSION").into(),
+                mode: hymes_loop::record::Mode::Hymes,
+                judge: StageJudge::Pace,
+                policy: config.policy_identity.clone(),
+                program: Some(config.program_identity.clone()),
+                settings: LoopSettings::of(&loop_config),
+            },
+            events: config.events.map(Mutex::new),
+            policy_identity: config.policy_identity,
+            program_identity: config.program_identity,
+            max_sessions: config.max_sessions.max(1),
+            idle_timeout: config.idle_timeout,
+            api_key: config.api_key,
+            max_frame_bytes: config.max_frame_bytes,
+            live: AtomicUsize::new(0),
+            next_session: AtomicU64::new(1),
+        });
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .max_blocking_threads(engine.max_sessions.clamp(4, 512))
+            .build()
+            .map_err(ServeError::Runtime)?;
+        let (stop, stopped) = tokio::sync::oneshot::channel();
+        let thread = std::thread::Builder::new()
+            .name("hymes-serve".into())
+            .spawn(move || {
+                runtime.block_on(async move {
+                    let listener = match TcpListener::from_std(listener) {
+                        Ok(l) => l,
+                        Err(e) => {
+                            tracing::error!("cannot listen: {e}");
+                            return;
+                        }
+                    };
+                    tokio::select! {
+                        () = accept(listener, engine) => {}
+                        _ = stopped => {}
+                    }
+                });
+                runtime.shutdown_timeout(Duration::from_secs(2));
+            })
+            .map_err(ServeError::Runtime)?;
+        Ok(Server {
+            addr,
+            stop: Some(stop),
+            thread: Some(thread),
+        })
+    }
+
+    /// Where it listens.
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Serves until the process gets Ctrl-C (SIGINT).
+    pub fn wait_for_ctrl_c(mut self) {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build();
+        if let Ok(rt) = runtime {
+            let _ = rt.block_on(tokio::signal::ctrl_c());
+        }
+        self.shutdown();
+    }
+
+    fn shutdown(&mut self) {
+        if let Some(stop) = self.stop.take() {
+            let _ = stop.send(());
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+async fn accept(listener: TcpListener, engine: Arc<Engine>) {
+    loop {
+        match listener.accept().await {
+            Ok((stream, peer)) => {
+                let _ = stream.set_nodelay(true);
+                tokio::spawn(connection(stream, peer, Arc::clone(&engine)));
+            }
+            Err(e) => {
+                // Out of descriptors and the like: wait a little rather than spin.
+                tracing::warn!("accept: {e}");
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        }
+    }
+}
+
+/// Counts a live session and uncounts it when dropped.
+struct Live<'a>(&'a AtomicUsize);
+
+impl Drop for Live<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+async fn connection(mut stream: TcpStream, peer: SocketAddr, engine: Arc<Engine>) {
+    let head = match http::peek_head(&stream, Duration::from_secs(10)).await {
+        Ok(h) => h,
+        Err(e) => {
+            tracing::debug!(%peer, "no request: {e}");
+            return;
+        }
+    };
+    match head {
+        http::Head::Health => {
+            let body = format!(
+                "{{\"status\":\"ok\",\"sessions\":{},\"max_sessions\":{}}}",
+                engine.live.load(Ordering::SeqCst),
+                engine.max_sessions
+            );
+            let _ = http::respond(&mut stream, "200 OK", "application/json", &body).await;
+            return;
+        }
+        http::Head::Other { method, path } => {
+            let body = format!(
+                "hymes serve: no {method} {path}: connect a websocket (openpi's protocol) or GET /healthz\n"
+            );
+            let _ = http::respond(&mut stream, "404 Not Found", "text/plain", &body).await;
+            return;
+        }
+        http::Head::Websocket => {}
+    }
+    let key = engine.api_key.clone();
+    let check = move |request: &tungstenite::handshake::server::Request,
+                      response: tungstenite::handshake::server::Response| {
+        match &key {
+            Some(key)
+                if !http::authorized(
+                    request.headers().get("authorization").map(|v| v.as_bytes()),
+                    key,
+                ) =>
+            {
+                let mut refused = tungstenite::handshake::server::ErrorResponse::new(Some(
+                    "hymes: missing or wrong api key (Authorization: Api-Key <key>)".into(),
+                ));
+                *refused.status_mut() = tungstenite::http::StatusCode::UNAUTHORIZED;
+                Err(refused)
+            }
+            _ => Ok(response),
+        }
+    };
+    let config = WebSocketConfig::default()
+        .max_message_size(Some(engine.max_frame_bytes))
+        .max_frame_size(Some(engine.max_frame_bytes));
+    let mut ws =
+        match tokio_tungstenite::accept_hdr_async_with_config(stream, check, Some(config)).await {
+            Ok(ws) => ws,
+            Err(e) => {
+                tracing::debug!(%peer, "handshake: {e}");
+                return;
+            }
+        };
+    // The bound on sessions.
+    let now = engine.live.fetch_add(1, Ordering::SeqCst) + 1;
+    let _live = Live(&engine.live);
+    if now > engine.max_sessions {
+        let _ = ws
+            .send(Message::text(format!(
+                "hymes: too many sessions: {} are being served ({} at most); try again later",
+                now - 1,
+                engine.max_sessions
+            )))
+            .await;
+        let _ = ws.close(None).await;
+        return;
+    }
+    let id = engine.next_session.fetch_add(1, Ordering::SeqCst);
+    if ws.send(Message::binary(engine.metadata(id))).await.is_err() {
+        return;
+    }
+    tracing::info!(%peer, session = id, "session started");
+    let mut session = Some(session::Session::new(id, Arc::clone(&engine)));
+    let why = loop {
+        let next = tokio::time::timeout(engine.idle_timeout, ws.next()).await;
+        let message = match next {
+            Err(_) => {
+                let _ = ws
+                    .send(Message::text(format!(
+                        "hymes: session {id} idle for {} s: closed",
+                        engine.idle_timeout.as_secs_f64()
+                    )))
+                    .await;
+                break "idle";
+            }
+            Ok(None) => break "client closed",
+            Ok(Some(Err(tungstenite::Error::Capacity(e)))) => {
+                let size = match e {
+                    tungstenite::error::CapacityError::MessageTooLong { size, .. } => size,
+                    _ => 0,
+                };
+                let _ = ws
+                    .send(Message::text(format!(
+                        "hymes: bad request: frame too large ({e}); the limit is {} bytes",
+                        engine.max_frame_bytes
+                    )))
+                    .await;
+                let _ = ws.flush().await;
+                drain(ws.get_mut(), size).await;
+                break "frame too large";
+            }
+            Ok(Some(Err(e))) => {
+                tracing::debug!(session = id, "read: {e}");
+                break "connection error";
+            }
+            Ok(Some(Ok(m))) => m,
+        };
+        let bytes = match message {
+            Message::Binary(b) => b,
+            Message::Text(_) => {
+                let _ = ws
+                    .send(Message::text(
+                        "hymes: bad request: a text frame; requests are binary msgpack frames",
+                    ))
+                    .await;
+                break "text frame";
+            }
+            Message::Close(_) => break "client closed",
+            // Pings are answered by the websocket layer.
+            _ => continue,
+        };
+        let Some(mut s) = session.take() else {
+            break "internal error";
+        };
+        let worked = tokio::task::spawn_blocking(move || {
+            let outcome = s.handle(&bytes);
+            (s, outcome)
+        })
+        .await;
+        let Ok((s, outcome)) = worked else {
+            let _ = ws
+                .send(Message::text(format!(
+                    "hymes: session {id} ended: internal error"
+                )))
+                .await;
+            break "internal error";
+        };
+        session = Some(s);
+        match outcome {
+            session::Outcome::Reply(reply) => {
+                if ws.send(Message::binary(reply)).await.is_err() {
+                    break "client gone";
+                }
+            }
+            session::Outcome::EpisodeEnded(text) => {
+                if ws.send(Message::text(text)).await.is_err() {
+                    break "client gone";
+                }
+            }
+            session::Outcome::Fatal(text) => {
+                tracing::info!(session = id, "{text}");
+                let _ = ws.send(Message::text(text)).await;
+                break "ended";
+            }
+        }
+    };
+    let _ = ws.close(None).await;
+    tracing::info!(session = id, "session closed: {why}");
+    if let Some(s) = session {
+        let _ = tokio::task::spawn_blocking(move || s.close(why)).await;
+    }
+}
+
+/// Reads and drops up to `size` bytes (an oversized frame's rest, so the client can finish
+/// sending it and read the reason), for at most five seconds.
+async fn drain(stream: &mut TcpStream, size: usize) {
+    let mut left = size.saturating_add(1 << 16);
+    let mut buf = vec![0u8; 1 << 16];
+    let _ = tokio::time::timeout(Duration::from_secs(5), async {
+        while left > 0 {
+            match stream.read(&mut buf).await {
+                Ok(0) | Err(_) => break,
+                Ok(n) => left = left.saturating_sub(n),
+            }
+        }
+    })
+    .await;
+}
