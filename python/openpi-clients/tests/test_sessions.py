@@ -1,0 +1,117 @@
+"""Sessions: each connection its own program memory (the test program's `requests` counter), the
+bound on sessions, and episodes ended by --episode-requests."""
+
+import concurrent.futures
+import threading
+
+import pytest
+
+from clients import (
+    RECV_TIMEOUT_S,
+    check_actions,
+    close,
+    healthy,
+    libero_observation,
+    policy,
+    raw,
+    robomemarena_observation,
+)
+
+SESSIONS = 64
+REQUESTS = 3
+
+
+def test_concurrent_sessions_each_keep_their_own_memory(server):
+    """64 openpi clients at once (one thread each), 3 requests each: every reply's
+    `hymes.counters.requests` is that session's own request number, and the session ids differ."""
+    sessions = min(SESSIONS, server.max_sessions)
+    barrier = threading.Barrier(sessions, timeout=60)
+
+    def run(i):
+        client = policy(server)
+        try:
+            meta = client.get_server_metadata()
+            barrier.wait()  # every session is open before any sends: all 64 are concurrent
+            seen = []
+            for n in range(1, REQUESTS + 1):
+                obs = libero_observation() if i % 2 else robomemarena_observation()
+                reply = client.infer(obs)
+                check_actions(reply, meta)
+                info = reply["hymes"]
+                seen.append((n, info["request"], info["counters"].get("requests"), info["session"]))
+                barrier.wait()  # lock-step, so requests of different sessions interleave
+            return meta["session"], seen
+        finally:
+            close(client)
+
+    with concurrent.futures.ThreadPoolExecutor(max_workers=sessions) as pool:
+        results = list(pool.map(run, range(sessions)))
+
+    ids = [sid for sid, _ in results]
+    assert len(set(ids)) == sessions, f"session ids repeat: {sorted(ids)}"
+    for sid, seen in results:
+        for n, request, counter, reply_sid in seen:
+            assert reply_sid == sid, f"session {sid}: reply {n} says session {reply_sid}"
+            assert request == n, f"session {sid}: reply {n} says request {request}"
+            assert counter == n, (
+                f"session {sid}: reply {n} has counters.requests {counter}: "
+                "sessions share (or lose) program memory"
+            )
+    healthy(server)
+
+
+def test_past_max_sessions_is_refused_and_others_served(server):
+    """With --max-sessions open, one more connection gets "hymes: too many sessions ..." and is
+    closed; the open ones keep being served, and after one closes a new one is admitted."""
+    clients = []
+    try:
+        for _ in range(server.max_sessions):
+            clients.append(policy(server))
+        with raw(server) as extra:
+            frame = extra.recv(timeout=RECV_TIMEOUT_S)
+            assert isinstance(frame, str), (
+                f"session {server.max_sessions + 1} of --max-sessions {server.max_sessions} was admitted "
+                "(got binary metadata); was the server started with another --max-sessions? (pass it)"
+            )
+            assert frame.startswith("hymes: too many sessions"), frame
+            print(frame)
+            import websockets
+
+            with pytest.raises(websockets.ConnectionClosed):
+                extra.recv(timeout=RECV_TIMEOUT_S)
+        check_actions(clients[0].infer(libero_observation()), clients[0].get_server_metadata())
+        close(clients.pop())
+    finally:
+        for client in clients:
+            close(client)
+    healthy(server)
+
+
+def test_episode_requests_ends_episode_and_new_prompt_starts_fresh(server):
+    """After N requests in an episode the server answers "hymes: episode ended ..." (openpi's
+    client raises it; LIBERO's main.py catches it and goes on to its next episode on the same
+    connection); a new prompt then starts a new episode with fresh program memory."""
+    n = server.episode_requests
+    if not n:
+        pytest.skip("the server was not started with --episode-requests (pass --episode-requests N to test it)")
+    client = policy(server)
+    try:
+        meta = client.get_server_metadata()
+        first = None
+        for k in range(1, n + 1):
+            info = client.infer(libero_observation("task one"))["hymes"]
+            first = first if first is not None else info["episode"]
+            assert info["episode"] == first and info["counters"].get("requests") == k, info
+        with pytest.raises(RuntimeError) as ended:
+            client.infer(libero_observation("task one"))
+        text = str(ended.value).split("\n", 1)[-1]
+        assert text.startswith("hymes: episode ended"), text
+        print(text)
+        reply = client.infer(libero_observation("task two"))
+        check_actions(reply, meta)
+        info = reply["hymes"]
+        assert info["episode"] != first, f"a new prompt after the end should start a new episode: {info}"
+        assert info["counters"].get("requests") == 1, f"a new episode should start with fresh memory: {info}"
+        assert info["session"] == meta["session"], info
+    finally:
+        close(client)
