@@ -115,3 +115,28 @@ def test_episode_requests_ends_episode_and_new_prompt_starts_fresh(server):
         assert info["session"] == meta["session"], info
     finally:
         close(client)
+
+
+def test_episode_end_then_same_prompt_starts_next_episode(server):
+    """openpi's LIBERO main.py with --args.num-trials-per-task > 1 (50 by default) sends the same
+    prompt again after an episode ends (it never calls reset(), which sends nothing anyway): the
+    request after "hymes: episode ended" must start the next episode, not end again."""
+    n = server.episode_requests
+    if not n:
+        pytest.skip("the server was not started with --episode-requests (pass --episode-requests N to test it)")
+    client = policy(server)
+    try:
+        meta = client.get_server_metadata()
+        episodes = []
+        for trial in range(2):
+            for k in range(1, n + 1):
+                reply = client.infer(libero_observation("the same task"))
+                check_actions(reply, meta)
+                info = reply["hymes"]
+                assert info["counters"].get("requests") == k, f"trial {trial + 1}, request {k}: {info}"
+                episodes.append(info["episode"])
+            with pytest.raises(RuntimeError, match="hymes: episode ended"):
+                client.infer(libero_observation("the same task"))
+        assert episodes[0] != episodes[-1], f"both trials ran in one episode: {episodes}"
+    finally:
+        close(client)
