@@ -17,7 +17,11 @@ def test_metadata_on_connect(server):
     missing = {"server", "policy", "program", "action_space", "action_dim", "chunk", "session"} - set(meta)
     assert not missing, f"metadata lacks {sorted(missing)}: {meta}"
     assert meta["server"] == "hymes", meta
-    assert isinstance(meta["policy"], str) and meta["policy"], meta
+    policy = meta["policy"]
+    if isinstance(policy, dict):  # {name, digest}, like the program
+        assert isinstance(policy.get("name"), str) and policy["name"], f"policy should name itself: {policy}"
+    else:
+        assert isinstance(policy, str) and policy, f"policy should be a name or {{name, digest}}: {policy!r}"
     program = meta["program"]
     assert isinstance(program, dict) and {"name", "digest"} <= set(program), f"program should be {{name, digest}}: {program}"
     assert isinstance(program["name"], str) and program["name"], program
