@@ -8,6 +8,7 @@ history arrays (../shared/facts/openpi-protocol.md, robomemarena.md).
 from __future__ import annotations
 
 import contextlib
+import time
 
 import numpy as np
 import websockets.sync.client
@@ -52,10 +53,29 @@ def robomemarena_observation(prompt: str = "put the butter and the popcorn in th
     return obs
 
 
+# How long a client waits for a session slot: the server frees a closed session's slot a moment
+# after the close handshake, so a test that needs every slot right after another closed its
+# sessions may be refused "too many sessions" for a few milliseconds (a slot that stays taken
+# longer than this is a leak, and fails).
+SLOT_WAIT_S = 5.0
+
+
 def policy(server, **kwargs) -> WebsocketClientPolicy:
-    """openpi's client, made the way openpi's LIBERO client makes it (host, port), with the key."""
+    """openpi's client, made the way openpi's LIBERO client makes it (host, port), with the key.
+    openpi's client reads the first frame as msgpack, so a text refusal ("hymes: too many
+    sessions") raises TypeError there: that is retried for SLOT_WAIT_S."""
     kwargs.setdefault("api_key", server.api_key)
-    return WebsocketClientPolicy(server.host, server.port, **kwargs)
+    deadline = time.monotonic() + SLOT_WAIT_S
+    while True:
+        try:
+            return WebsocketClientPolicy(server.host, server.port, **kwargs)
+        except TypeError:
+            if time.monotonic() > deadline:
+                raise AssertionError(
+                    f"the server sent a text frame instead of metadata for {SLOT_WAIT_S} s "
+                    "(refused: too many sessions? a closed session's slot not freed?)"
+                ) from None
+            time.sleep(0.05)
 
 
 def close(client: WebsocketClientPolicy) -> None:
