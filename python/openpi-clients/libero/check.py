@@ -83,7 +83,7 @@ def main() -> int:
         if json.loads(schema) != LIBERO_SCHEMA:
             problems.append(f"{count} request(s) with schema {schema}, want {json.dumps(LIBERO_SCHEMA, sort_keys=True)}")
     shapes = collections.Counter(
-        json.dumps(r.get("actions", {"missing": r.get("schema")}), sort_keys=True, default=str)
+        f"{r['actions']['dtype']}{r['actions']['shape']}" if "actions" in r else f"no actions: {r.get('schema')}"
         for r in replies
     )
     bad_replies = [r for r in replies if not (
