@@ -1,11 +1,11 @@
 """Options and shared helpers for the openpi-client suite against a running `hymes serve`.
 
     python -m pytest python/openpi-clients/tests --server ws://127.0.0.1:8000 \
-        [--api-key KEY] [--max-sessions 64] [--episode-requests N]
+        [--api-key KEY] [--max-sessions 64] [--episode-requests N] [--idle-timeout-s S]
 
 The server is started by the caller (the suite never starts one): `--server` is required, and a run
 without it stops with a usage error instead of skipping. `--api-key`, `--max-sessions` and
-`--episode-requests` say how that server was started, so the tests of those features know what to
+`--episode-requests`, `--idle-timeout-s` say how that server was started, so the tests of those features know what to
 expect; a test whose feature the server was not started with is skipped with the reason printed.
 """
 
@@ -28,6 +28,9 @@ def pytest_addoption(parser):
     group.addoption("--max-sessions", type=int, default=64, help="the server's --max-sessions (default 64)")
     group.addoption(
         "--episode-requests", type=int, default=None, help="the server's --episode-requests, when it was given"
+    )
+    group.addoption(
+        "--idle-timeout-s", type=float, default=None, help="the server's --idle-timeout-s, when it is short enough to wait for"
     )
 
 
@@ -57,6 +60,7 @@ class Server:
         self.api_key = config.getoption("--api-key")
         self.max_sessions = config.getoption("--max-sessions")
         self.episode_requests = config.getoption("--episode-requests")
+        self.idle_timeout_s = config.getoption("--idle-timeout-s")
 
     @property
     def headers(self):

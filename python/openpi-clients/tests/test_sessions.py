@@ -3,8 +3,10 @@ bound on sessions, and episodes ended by --episode-requests."""
 
 import concurrent.futures
 import threading
+import time
 
 import pytest
+import websockets
 
 from clients import (
     RECV_TIMEOUT_S,
@@ -12,9 +14,11 @@ from clients import (
     close,
     healthy,
     libero_observation,
+    metadata,
     policy,
     raw,
     robomemarena_observation,
+    session,
 )
 
 SESSIONS = 64
@@ -75,8 +79,6 @@ def test_past_max_sessions_is_refused_and_others_served(server):
             )
             assert frame.startswith("hymes: too many sessions"), frame
             print(frame)
-            import websockets
-
             with pytest.raises(websockets.ConnectionClosed):
                 extra.recv(timeout=RECV_TIMEOUT_S)
         check_actions(clients[0].infer(libero_observation()), clients[0].get_server_metadata())
@@ -140,3 +142,29 @@ def test_episode_end_then_same_prompt_starts_next_episode(server):
         assert episodes[0] != episodes[-1], f"both trials ran in one episode: {episodes}"
     finally:
         close(client)
+
+
+def test_idle_session_times_out_and_others_served(server):
+    """A session with no request for --idle-timeout-s gets a "hymes: " text frame and is closed;
+    a session that keeps asking is not."""
+    idle_s = server.idle_timeout_s
+    if not idle_s:
+        pytest.skip("no --idle-timeout-s given (start the server with a short one, e.g. 2, and pass it)")
+    if idle_s > 30:
+        pytest.skip(f"--idle-timeout-s {idle_s} is too long to wait for in a test")
+    with raw(server) as idle, session(server) as busy:
+        metadata(idle)
+        meta = busy.get_server_metadata()
+        started = time.monotonic()
+        asked = 0
+        while time.monotonic() - started < idle_s * 1.5:
+            asked += 1  # a prompt of its own each time: no --episode-requests budget runs out
+            check_actions(busy.infer(libero_observation(f"keep asking {asked}")), meta)
+            time.sleep(idle_s / 4)
+        frame = idle.recv(timeout=idle_s + RECV_TIMEOUT_S)
+        assert isinstance(frame, str) and frame.startswith("hymes: "), f"want a text frame saying why: {frame!r:.200}"
+        assert "idle" in frame.lower(), frame
+        print(frame)
+        with pytest.raises(websockets.ConnectionClosed):
+            idle.recv(timeout=RECV_TIMEOUT_S)
+        check_actions(busy.infer(libero_observation("asked after the idle one closed")), meta)
