@@ -12,7 +12,7 @@ import pytest
 import websockets
 from openpi_client import msgpack_numpy
 
-from clients import RECV_TIMEOUT_S, healthy, libero_observation, metadata, raw, session
+from clients import RECV_TIMEOUT_S, check_actions, healthy, libero_observation, metadata, raw, session
 
 CLOSE_TIMEOUT_S = 10  # how long the server may take to close a connection it refused
 ERROR_PREFIX = "Error in inference server:\n"  # what openpi's client puts before the server's text
@@ -133,8 +133,6 @@ def test_error_in_one_session_leaves_a_concurrent_one_alone(server):
     """A session open before another's malformed frame keeps being served on its connection."""
     with session(server) as steady:
         meta = steady.get_server_metadata()
-        from clients import check_actions
-
         check_actions(steady.infer(libero_observation()), meta)
         with raw(server) as bad:
             metadata(bad)
