@@ -636,16 +636,17 @@ async fn connection(mut stream: TcpStream, peer: SocketAddr, engine: Arc<Engine>
     }
 }
 
-/// Reads and drops up to `size` bytes (an oversized frame's rest, so the client can finish
-/// sending it and read the reason), for at most five seconds.
+/// Reads and drops what the client still sends of an oversized frame (at most `size` bytes more,
+/// part of which the websocket layer has already read), so that it can finish sending and read
+/// the reason: until it pauses for 200 ms, closes, or five seconds pass.
 async fn drain(stream: &mut TcpStream, size: usize) {
-    let mut left = size.saturating_add(1 << 16);
+    let mut left = size;
     let mut buf = vec![0u8; 1 << 16];
     let _ = tokio::time::timeout(Duration::from_secs(5), async {
         while left > 0 {
-            match stream.read(&mut buf).await {
-                Ok(0) | Err(_) => break,
-                Ok(n) => left = left.saturating_sub(n),
+            match tokio::time::timeout(Duration::from_millis(200), stream.read(&mut buf)).await {
+                Ok(Ok(n)) if n > 0 => left = left.saturating_sub(n),
+                _ => break,
             }
         }
     })

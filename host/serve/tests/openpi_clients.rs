@@ -104,12 +104,38 @@ fn openpi_client_suite_against_hymes_serve() {
     let Some(python) = openpi_python() else {
         return;
     };
-    let (server, events) = start(|_| {});
-    pytest(&python, &server, &[]);
+    let (server, events) = start(|c| c.max_sessions = 64);
+    pytest(&python, &server, &["--max-sessions", "64"]);
     // The server side saw the real client's requests.
     assert!(
         events.try_iter().count() > 64,
         "fewer requests than sessions"
+    );
+}
+
+/// The bounds the suite checks when it is told them: a small session bound, an episode budget,
+/// a short idle timeout.
+#[test]
+fn openpi_client_suite_against_the_servers_bounds() {
+    let Some(python) = openpi_python() else {
+        return;
+    };
+    let (server, _events) = start(|c| {
+        c.max_sessions = 8;
+        c.episode_requests = Some(3);
+        c.idle_timeout = Duration::from_secs(2);
+    });
+    pytest(
+        &python,
+        &server,
+        &[
+            "--max-sessions",
+            "8",
+            "--episode-requests",
+            "3",
+            "--idle-timeout-s",
+            "2",
+        ],
     );
 }
 
