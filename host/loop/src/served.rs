@@ -205,12 +205,6 @@ impl ServedEpisode {
         &self.program
     }
 
-    /// The step the last reply opened, as far as it is known (its state never came back): for
-    /// a trace when the episode ends.
-    pub fn take_open(&mut self) -> Option<StepRecord> {
-        self.open.take().map(|o| o.record)
-    }
-
     /// One request: `observation` is the state the rows sent last led to (o_{t+1}), `shown` what
     /// the policy sees of it. Closes the step before (returned as its record) and opens the next
     /// (the rows to send). `adapter` maps this request's chunk to the end effector (an ee-delta

@@ -225,15 +225,12 @@ impl Session {
         }
     }
 
-    /// Ends the current episode (its trace's last step is the one whose state never came back).
+    /// Ends the current episode. Its trace holds every step the next request closed; the last
+    /// chunk sent, whose state never came back (no verify, no update), is not a step of it.
     pub(crate) fn end_episode(&mut self, why: &str) {
-        let Some(mut episode) = self.episode.take() else {
+        let Some(episode) = self.episode.take() else {
             return;
         };
-        let open = episode.take_open();
-        if let Some(record) = open {
-            self.record(&record);
-        }
         let Some(t) = self.trace.as_mut().filter(|t| t.open) else {
             return;
         };

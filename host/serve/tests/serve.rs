@@ -521,8 +521,23 @@ fn a_recorded_session_is_a_trace_with_its_steps() {
         assert_eq!(trace.episodes.len(), 1);
         let episode = &trace.episodes[0];
         assert_eq!(episode.meta.instruction, "lift");
-        assert_eq!(episode.steps.len(), 4, "every request a step");
-        assert!(episode.steps[1].query.is_some() || episode.steps[0].query.is_some());
+        // Each request closes the step before it; the last chunk's state never came back.
+        assert_eq!(episode.steps.len(), 3, "4 requests close 3 steps");
+        assert!(
+            episode.steps.iter().any(|s| s.query.is_some()),
+            "PACE queried"
+        );
+        // The trace replays: the same program judges the recorded evidence the same way.
+        let mut program = Sandbox::new(Limits::default())
+            .expect("sandbox")
+            .load(&hymes_tests::fixtures().bytes("lift"))
+            .expect("lift");
+        let report = hymes_loop::replay(&mut program, &trace.run, episode);
+        assert_eq!(report.replayed_steps, 3);
+        assert!(
+            report.divergence.is_none() && report.error.is_none(),
+            "{report:?}"
+        );
     }
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
