@@ -673,8 +673,20 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     policy_identity(&policy_for(args.common.policy.as_deref()))?;
     let started = Instant::now();
     let built = build_bundled()?;
+    // Only the families the tasks use (plugins/ also holds programs for other hosts, e.g. lift
+    // for `hymes serve`), each with its variants (`counting-draft`).
+    let families: Vec<&str> = tasks.iter().map(family).collect();
     let mut programs = BTreeMap::new();
     for (name, path) in &built {
+        let used = families.iter().any(|f| {
+            name == f
+                || name
+                    .strip_prefix(f)
+                    .is_some_and(|rest| rest.starts_with('-'))
+        });
+        if !used {
+            continue;
+        }
         programs.insert(
             name.clone(),
             load_program(path, args.common.trust.as_deref())?,
