@@ -106,7 +106,7 @@ impl Session {
         if new_episode {
             self.end_episode(if self.ended { "ended" } else { "new episode" });
             if let Err(e) = self.start_episode(&request) {
-                return Outcome::Fatal(format!("hymes: {e}"));
+                return Outcome::Fatal(format!("hymes: session {} ended: {e}", self.id));
             }
         } else if let Some(n) = engine.episode_requests
             && self.served >= n

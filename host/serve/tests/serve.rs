@@ -24,11 +24,19 @@ fn policy_dir() -> std::path::PathBuf {
 
 /// A server with the libero-hold policy and the lift program, `configure`d, on a free port.
 fn start(configure: impl FnOnce(&mut ServeConfig)) -> (Server, mpsc::Receiver<ServeEvent>) {
-    let bytes = hymes_tests::fixtures().bytes("lift");
+    start_with("lift", configure)
+}
+
+/// The same with the program fixture `program` (a bundled program or a hostile one).
+fn start_with(
+    fixture: &str,
+    configure: impl FnOnce(&mut ServeConfig),
+) -> (Server, mpsc::Receiver<ServeEvent>) {
+    let bytes = hymes_tests::fixtures().bytes(fixture);
     let program = Sandbox::new(Limits::default())
         .expect("sandbox")
         .load(&bytes)
-        .expect("the lift program loads");
+        .expect("the program loads");
     let identity = |name: &str| Identity {
         name: name.into(),
         digest: "0".repeat(64),
@@ -37,7 +45,7 @@ fn start(configure: impl FnOnce(&mut ServeConfig)) -> (Server, mpsc::Receiver<Se
         policy_dir(),
         identity("libero-hold"),
         program,
-        identity("lift.wasm"),
+        identity(&format!("{fixture}.wasm")),
     );
     config.addr = "127.0.0.1:0".parse().expect("addr");
     config.policies = 2;
@@ -541,4 +549,38 @@ fn a_recorded_session_is_a_trace_with_its_steps() {
     }
     drop(server);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A hostile program's failure ends its own session with the reason; a session it serves well
+/// (its "behave" instruction) goes on beside it.
+#[test]
+fn a_failing_program_ends_its_session_with_the_reason_and_no_other() {
+    for (fixture, why) in [("panic", "the plan is lost"), ("loop", "")] {
+        let (server, _events) = start_with(fixture, |_| {});
+        let mut good = connect(&server);
+        metadata(&mut good);
+        ask(&mut good, libero_request(&START, "behave")).expect("a program that behaves");
+        let mut bad = connect(&server);
+        metadata(&mut bad);
+        let started = std::time::Instant::now();
+        let text = ask(&mut bad, libero_request(&START, "misbehave")).expect_err(fixture);
+        assert!(
+            text.starts_with("hymes: session")
+                && text.contains("the program failed")
+                && text.contains(why),
+            "{fixture}: {text}"
+        );
+        assert!(
+            started.elapsed() < Duration::from_secs(20),
+            "{fixture}: the failure took {:?}",
+            started.elapsed()
+        );
+        assert!(
+            matches!(bad.read(), Ok(Message::Close(_)) | Err(_)),
+            "{fixture}: the failed session was not closed"
+        );
+        for _ in 0..2 {
+            ask(&mut good, libero_request(&START, "behave")).expect("the other session goes on");
+        }
+    }
 }
