@@ -86,4 +86,9 @@ pub trait Environment {
     }
     /// Execute one action row (`action_space().dim()` numbers).
     fn execute(&mut self, row: &[f64]);
+    /// Why the environment can execute nothing more (a real arm's bus fault, a stop request), if
+    /// so: the loop ends the episode as a failure with it. A simulator never faults.
+    fn fault(&self) -> Option<String> {
+        None
+    }
 }

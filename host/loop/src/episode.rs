@@ -695,6 +695,12 @@ impl Slot {
             ledger.digest.update(m.active.to_le_bytes());
         }
         self.observation = record.observation.clone();
+        if self.ledger.ended.is_none()
+            && let Some(fault) = self.world.env.fault()
+        {
+            // A real arm that faulted holds; nothing more executes.
+            self.fail_with("robot", fault);
+        }
         if self.ledger.ended.is_none() {
             // The goal predicate ends both arms' episodes; "plan done" is the program's own claim,
             // scored by the same predicate.
