@@ -92,9 +92,10 @@ impl Calibrator {
         std::array::from_fn(|i| (self.min[i], self.max[i]))
     }
 
-    /// The calibration (drive mode 0 for every motor, as LeRobot's SO-101 has it), checked: a
-    /// joint that was not moved has no range and is an error naming it.
-    pub fn finish(&self) -> Result<Calibration, CalibrationError> {
+    /// The calibration (drive mode 0 for every motor, as LeRobot's SO-101 has it), checked, and
+    /// its ranges written to the servos' position limits (as LeRobot does). A joint that was not
+    /// moved has no range: an error naming it, and nothing written.
+    pub fn finish(&self, bus: &mut Bus) -> Result<Calibration, FinishError> {
         let motors = std::array::from_fn(|i| MotorCalibration {
             id: self.ids[i],
             drive_mode: 0,
@@ -104,6 +105,22 @@ impl Calibrator {
         });
         let calibration = Calibration { motors };
         calibration.check()?;
+        for m in calibration.motors {
+            write_eeprom(
+                bus,
+                m.id,
+                &[(MIN_POSITION_LIMIT, m.range_min), (MAX_POSITION_LIMIT, m.range_max)],
+            )?;
+        }
         Ok(calibration)
     }
+}
+
+/// Why a calibration could not be finished.
+#[derive(Debug, thiserror::Error)]
+pub enum FinishError {
+    #[error("{0} (move every joint through its whole range)")]
+    Calibration(#[from] CalibrationError),
+    #[error("bus: {0}")]
+    Bus(#[from] BusError),
 }

@@ -22,7 +22,7 @@ mod guard;
 mod keypoints;
 
 pub use arm::{ArmError, MOTORS, MotorState, So101};
-pub use calibrate::Calibrator;
+pub use calibrate::{Calibrator, FinishError};
 pub use calibration::{Calibration, CalibrationError, MOTOR_NAMES, MotorCalibration};
 pub use environment::{
     NoGroundTruth, PolicyInput, RobotConfig, RobotEnvironment, RobotSimulator, RobotStats,
