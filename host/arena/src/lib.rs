@@ -64,6 +64,7 @@ pub use catalog::Item;
 pub use expert::{EXPERT_NOISE_M, Expert, ExpertScore, run_expert, score_expert};
 pub use observation::{
     GroundTruth, ItemTruth, POLICY_OBS_DIM, POLICY_OBS_LAYOUT, PolicyObservation, SLOT_DIM,
+    policy_vector,
 };
 pub use render::{FRAME_SIZE, RenderError, RgbImage};
 pub use setup::{CUE_STEPS, Cue};

@@ -29,7 +29,9 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
-use crate::catalog::ITEM_COUNT;
+use hymes_env::{CameraView, Proprio};
+
+use crate::catalog::{ITEM_COUNT, Item};
 
 /// Length of [`POLICY_OBS_LAYOUT`]'s vector.
 pub const POLICY_OBS_DIM: usize = 128;
@@ -80,9 +82,61 @@ pub struct GroundTruth {
     pub hidden: BTreeMap<String, String>,
 }
 
+/// The policy's observation vector from what a robot senses, in the layout above: its
+/// proprioception and what the cameras show (items by name; a card's text as the cue). A real
+/// arm's environment (hymes-robot) builds the arena policy's input with it; in the arena it gives
+/// the same vector as [`Arena::policy_observation`](crate::Arena::policy_observation) (the
+/// arena's camera view lists exactly the items in view, at their positions).
+pub fn policy_vector(proprio: &Proprio, view: &CameraView) -> PolicyObservation {
+    let mut o = [0.0f32; POLICY_OBS_DIM];
+    for (k, v) in proprio.joints_rad.iter().take(5).enumerate() {
+        o[k] = *v as f32;
+    }
+    o[5] = proprio.gripper as f32;
+    for k in 0..3 {
+        o[6 + k] = proprio.ee_position_m[k] as f32;
+    }
+    for sighting in &view.in_view {
+        if let Some(item) = Item::ALL.into_iter().find(|i| i.name() == sighting.name) {
+            let at = SLOTS_AT + item.slot() * SLOT_DIM;
+            let p = sighting.position_m;
+            o[at..at + 4].copy_from_slice(&[p[0] as f32, p[1] as f32, p[2] as f32, 1.0]);
+        }
+    }
+    match view.text.as_deref().map(str::trim) {
+        Some("red") => o[CUE_AT] = 1.0,
+        Some("green") => o[CUE_AT + 1] = 1.0,
+        Some("blue") => o[CUE_AT + 2] = 1.0,
+        Some(n) => {
+            if let Ok(n @ 1..=4) = n.parse::<usize>() {
+                o[CUE_AT + 2 + n] = 1.0;
+            }
+        }
+        None => {}
+    }
+    o
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_vector_from_the_senses_is_the_arenas_own() {
+        use hymes_env::Environment;
+        for (task, seed) in [("real-button-count", 3), ("real-observe-pick", 1)] {
+            let task = crate::Task::by_id(task).expect("registered");
+            let sim = crate::ArenaSimulator::new(vec![task.clone()]);
+            let (mut env, mut scorer) = sim.start(&task.spec(), seed).unwrap();
+            for _ in 0..20 {
+                let direct = env.policy_input();
+                let sensed = policy_vector(&env.proprio(), &env.camera());
+                assert_eq!(direct, sensed.to_vec(), "{}", task.id);
+                let row = hymes_env::Scorer::expert(&mut scorer, 1).unwrap();
+                env.execute(&row);
+            }
+        }
+    }
 
     #[test]
     fn layout_tiles_the_vector() {
