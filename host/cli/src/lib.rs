@@ -16,6 +16,7 @@ pub mod chart;
 pub mod check;
 pub mod compile_child;
 pub mod replay_cmd;
+pub mod robot_cmd;
 pub mod run_cmd;
 pub mod train_cmd;
 pub mod validate_cmd;
@@ -58,6 +59,8 @@ enum Command {
     Bench(run_cmd::BenchArgs),
     /// Re-run a program's verify and update on a trace's recorded evidence.
     Replay(replay_cmd::Args),
+    /// A real SO-101 on a serial port: scan, calibrate, status, home, run (docs/so101.md).
+    Robot(robot_cmd::RobotArgs),
     /// Validate a candidate program for CI: load, trust, limits, determinism, scores, reference.
     Validate(validate_cmd::ValidateArgs),
     /// Combine `validate --shard` reports into the report one machine would have written.
@@ -100,6 +103,7 @@ pub fn main() -> ExitCode {
         Command::Run(args) => run_cmd::run(args),
         Command::Bench(args) => run_cmd::bench(args),
         Command::Replay(args) => replay_cmd::run(args),
+        Command::Robot(args) => robot_cmd::run(args),
         Command::Validate(args) => validate_cmd::validate(args),
         Command::Merge(args) => validate_cmd::merge(args),
         Command::Compile {
