@@ -5,16 +5,19 @@
 //! the joint limits and limits each row's step from the row before. This guard compares with the
 //! *measured* position instead: a target up to `max_relative_rad` away passes, one further (up to
 //! `refuse_above_rad`) is clamped to that reach, and a jump beyond that, or a non-finite or
-//! mis-sized row, is refused: nothing is sent and the arm holds.
+//! mis-sized row, is refused: nothing is sent and the arm holds. The jaw moves faster than the
+//! arm joints (the envelope's 0.15 rad a row against 0.05), so its reach and refusal are scaled
+//! by the same factor, 3.
 
-use hymes_so101::{ARM_JOINTS, Action};
+use hymes_so101::{ARM_JOINTS, Action, MAX_GRIPPER_STEP_RAD, MAX_STEP_RAD};
 
 /// The guard's reach, radians per row.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Guard {
-    /// Largest move from the measured position a row may ask of a joint (clamped beyond).
+    /// Largest move from the measured position a row may ask of an arm joint (clamped beyond;
+    /// the jaw's is scaled, see the module docs).
     pub max_relative_rad: f64,
-    /// A row asking more than this of any joint is refused.
+    /// A row asking more than this of an arm joint is refused (the jaw's is scaled).
     pub refuse_above_rad: f64,
 }
 
@@ -52,19 +55,24 @@ impl Guard {
         let mut action = *current;
         let mut joints = Vec::new();
         for (i, (&target, &now)) in row.iter().zip(current).enumerate() {
+            let scale = if i < ARM_JOINTS {
+                1.0
+            } else {
+                MAX_GRIPPER_STEP_RAD / MAX_STEP_RAD
+            };
+            let (reach, refuse) = (scale * self.max_relative_rad, scale * self.refuse_above_rad);
             if !target.is_finite() {
                 return Guarded::Refused(format!("motor {i}: the target is not a finite number"));
             }
             let delta = target - now;
-            if delta.abs() > self.refuse_above_rad {
+            if delta.abs() > refuse {
                 return Guarded::Refused(format!(
-                    "motor {i}: a jump of {delta:.3} rad from {now:.3} (more than {} rad)",
-                    self.refuse_above_rad
+                    "motor {i}: a jump of {delta:.3} rad from {now:.3} (more than {refuse} rad)"
                 ));
             }
-            action[i] = if delta.abs() > self.max_relative_rad {
+            action[i] = if delta.abs() > reach {
                 joints.push(i);
-                now + self.max_relative_rad.copysign(delta)
+                now + reach.copysign(delta)
             } else {
                 target
             };
@@ -95,6 +103,9 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
+        // The jaw's reach is three times an arm joint's.
+        let jaw = [0.0, -1.0, 0.5, 1.2, 0.0, 0.55];
+        assert_eq!(g.check(&now, &jaw), Guarded::Passed(jaw));
         let jump = [0.0, -1.0, 0.5, 1.2, 1.5, 0.3];
         assert!(matches!(g.check(&now, &jump), Guarded::Refused(r) if r.contains("motor 4")));
         assert!(matches!(
