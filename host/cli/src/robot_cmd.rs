@@ -33,6 +33,8 @@ pub struct RobotArgs {
     command: RobotCommand,
 }
 
+// Parsed once per process: the size of the run's arguments does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, clap::Subcommand)]
 enum RobotCommand {
     /// List the servos that answer on the bus (ids and model numbers).
@@ -216,15 +218,16 @@ fn scan(args: ScanArgs) -> Result<ExitCode> {
     let mut found = 0;
     for id in 1..=args.max_id.min(hymes_feetech::packet::MAX_ID) {
         if bus.ping(id).is_ok() {
-            let model = bus
-                .read(id, MODEL_NUMBER)
-                .map_or_else(|e| format!("model unreadable: {e}"), |m| {
+            let model = bus.read(id, MODEL_NUMBER).map_or_else(
+                |e| format!("model unreadable: {e}"),
+                |m| {
                     if m == i32::from(STS3215_MODEL) {
                         format!("model {m} (STS3215)")
                     } else {
                         format!("model {m}")
                     }
-                });
+                },
+            );
             println!("id {id}: {model}");
             found += 1;
         }
@@ -267,11 +270,12 @@ fn say(text: &str) {
 }
 
 fn calibrate(args: CalibrateArgs) -> Result<ExitCode> {
-    let ids: [u8; 6] = args
-        .ids
-        .as_slice()
-        .try_into()
-        .map_err(|_| anyhow::anyhow!("--ids takes six ids (shoulder_pan .. gripper), got {}", args.ids.len()))?;
+    let ids: [u8; 6] = args.ids.as_slice().try_into().map_err(|_| {
+        anyhow::anyhow!(
+            "--ids takes six ids (shoulder_pan .. gripper), got {}",
+            args.ids.len()
+        )
+    })?;
     let mut bus = args.port.open()?;
     let enter = enter_presses();
     say(&format!(
@@ -279,7 +283,9 @@ fn calibrate(args: CalibrateArgs) -> Result<ExitCode> {
         args.port.port
     ));
     let mut calibrator = Calibrator::begin(&mut bus, ids)?;
-    say("Step 1/2: pose the arm in the middle of its range (every joint mid-travel), then press Enter.");
+    say(
+        "Step 1/2: pose the arm in the middle of its range (every joint mid-travel), then press Enter.",
+    );
     let _ = enter.recv();
     let offsets = calibrator.record_middle(&mut bus)?;
     say(&format!("homing offsets: {offsets:?}"));
@@ -458,7 +464,10 @@ fn run_robot(args: RunArgs) -> Result<ExitCode> {
         task.step_limit = task.step_limit.min(limit);
     }
     if !(args.control_hz.is_finite() && (1.0..=200.0).contains(&args.control_hz)) {
-        bail!("--control-hz {} is not a rate from 1 to 200", args.control_hz);
+        bail!(
+            "--control-hz {} is not a rate from 1 to 200",
+            args.control_hz
+        );
     }
     let guard = Guard {
         max_relative_rad: args.max_relative_target,
@@ -468,7 +477,10 @@ fn run_robot(args: RunArgs) -> Result<ExitCode> {
         bail!("--max-relative-target must be > 0 and at most --refuse-jump");
     }
     if !(args.keypoint_noise.is_finite() && (0.0..1.0).contains(&args.keypoint_noise)) {
-        bail!("--keypoint-noise {} is not a noise level in metres", args.keypoint_noise);
+        bail!(
+            "--keypoint-noise {} is not a noise level in metres",
+            args.keypoint_noise
+        );
     }
     let policy_source = policy_for(args.policy.as_deref());
     let policy = policy_identity(&policy_source)?;
@@ -698,7 +710,9 @@ fn install_ctrl_c(arm: SharedArm, stop: Arc<AtomicBool>, on_exit: OnExit) {
         if presses.fetch_add(1, Ordering::Relaxed) == 0 {
             stop.store(true, Ordering::Relaxed);
             let _ = lock(&arm).hold();
-            eprintln!("stopping: the arm holds; the episode ends at its next row (Ctrl-C again to exit)");
+            eprintln!(
+                "stopping: the arm holds; the episode ends at its next row (Ctrl-C again to exit)"
+            );
         } else {
             finish_torque(&arm, on_exit);
             std::process::exit(130);

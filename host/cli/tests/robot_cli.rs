@@ -4,9 +4,9 @@
 //! (scripts/test sets it); skipped, saying so, without it.
 #![allow(clippy::unwrap_used)]
 
-mod support;
 #[path = "../../feetech/tests/support/bridge.rs"]
 mod bridge;
+mod support;
 
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Command, Stdio};
@@ -31,7 +31,11 @@ const FILE: &str = r#"{
 fn ticks(status: &str) -> Vec<i64> {
     status
         .lines()
-        .filter(|l| l.split_whitespace().nth(1).is_some_and(|id| id.parse::<u8>().is_ok()))
+        .filter(|l| {
+            l.split_whitespace()
+                .nth(1)
+                .is_some_and(|id| id.parse::<u8>().is_ok())
+        })
         .map(|l| l.split_whitespace().nth(2).unwrap().parse().unwrap())
         .collect()
 }
@@ -51,14 +55,27 @@ fn scan_status_and_an_episode_of_real_button_count_on_six_simulated_servos() {
     let scan = hymes(&["robot", "scan", "--port", port, "--timeout-ms", "100"]);
     assert_eq!(scan.code, 0, "{}{}", scan.stdout, scan.stderr);
     for id in IDS {
-        assert!(scan.stdout.contains(&format!("id {id}: model 777 (STS3215)")), "{}", scan.stdout);
+        assert!(
+            scan.stdout
+                .contains(&format!("id {id}: model 777 (STS3215)")),
+            "{}",
+            scan.stdout
+        );
     }
-    assert!(scan.stdout.contains("6 servo(s) answered"), "{}", scan.stdout);
+    assert!(
+        scan.stdout.contains("6 servo(s) answered"),
+        "{}",
+        scan.stdout
+    );
 
     // The servos do not hold the file's limits yet: refused, naming the register, until written.
     let refused = hymes(&["robot", "status", "--port", port, "--calibration", cal]);
     assert_eq!(refused.code, 2);
-    assert!(refused.stderr.contains("Min_Position_Limit"), "{}", refused.stderr);
+    assert!(
+        refused.stderr.contains("Min_Position_Limit"),
+        "{}",
+        refused.stderr
+    );
     let mut args = vec!["robot", "status", "--port", port, "--calibration", cal];
     args.extend(timeout);
     args.push("--write-calibration");
@@ -99,8 +116,15 @@ fn scan_status_and_an_episode_of_real_button_count_on_six_simulated_servos() {
     let episode = &json["episodes"][0];
     assert!(episode["rows"].as_u64().unwrap() > 0, "{episode}");
     assert!(json["safety"]["rows"].as_u64().unwrap() > 0, "{json}");
-    assert_eq!(json["safety"]["faults"].as_array().unwrap().len(), 0, "{json}");
-    assert!(json.get("tsr").is_none(), "no TSR quoted without ground truth");
+    assert_eq!(
+        json["safety"]["faults"].as_array().unwrap().len(),
+        0,
+        "{json}"
+    );
+    assert!(
+        json.get("tsr").is_none(),
+        "no TSR quoted without ground truth"
+    );
 
     // The simulated servos followed the policy's goals: the arm is not where it started.
     let mut args = vec!["robot", "status", "--port", port, "--calibration", cal];
@@ -109,7 +133,11 @@ fn scan_status_and_an_episode_of_real_button_count_on_six_simulated_servos() {
     assert_eq!(after.code, 0, "{}{}", after.stdout, after.stderr);
     let moved = ticks(&after.stdout);
     assert_eq!(moved.len(), 6);
-    assert_ne!(moved, [2048; 6], "the policy moved the arm: {}", after.stdout);
+    assert_ne!(
+        moved, [2048; 6],
+        "the policy moved the arm: {}",
+        after.stdout
+    );
 }
 
 #[test]
@@ -123,7 +151,14 @@ fn a_guided_calibration_driven_through_stdin_writes_lerobots_file() {
         bridge.control(&format!("set {id} present_position {m}"));
     }
     let mut child = Command::new(env!("CARGO_BIN_EXE_hymes"))
-        .args(["robot", "calibrate", "--port", &bridge.pty, "--timeout-ms", "300"])
+        .args([
+            "robot",
+            "calibrate",
+            "--port",
+            &bridge.pty,
+            "--timeout-ms",
+            "300",
+        ])
         .arg("--output")
         .arg(&output)
         .stdin(Stdio::piped())
@@ -137,7 +172,10 @@ fn a_guided_calibration_driven_through_stdin_writes_lerobots_file() {
         let mut seen = String::new();
         loop {
             let mut line = String::new();
-            assert!(stdout.read_line(&mut line).unwrap() > 0, "no {text:?} in {seen}");
+            assert!(
+                stdout.read_line(&mut line).unwrap() > 0,
+                "no {text:?} in {seen}"
+            );
             seen += &line;
             if line.contains(text) {
                 return seen;
@@ -147,7 +185,14 @@ fn a_guided_calibration_driven_through_stdin_writes_lerobots_file() {
     wait_for("Step 1/2");
     writeln!(stdin).unwrap();
     wait_for("Step 2/2");
-    let extremes = [(800, 3300), (700, 3400), (900, 3100), (850, 3200), (10, 4000), (2047, 3500)];
+    let extremes = [
+        (800, 3300),
+        (700, 3400),
+        (900, 3100),
+        (850, 3200),
+        (10, 4000),
+        (2047, 3500),
+    ];
     for (id, (lo, hi)) in IDS.iter().zip(extremes) {
         bridge.control(&format!("set {id} present_position {lo}"));
         std::thread::sleep(Duration::from_millis(150));

@@ -333,7 +333,14 @@ mod tests {
         let (mut bus, _) = bus(vec![]);
         let e = bus.ping(7).unwrap_err();
         assert!(
-            matches!(e.root(), BusError::Timeout { id: 7, instruction: Instruction::Ping, .. }),
+            matches!(
+                e.root(),
+                BusError::Timeout {
+                    id: 7,
+                    instruction: Instruction::Ping,
+                    ..
+                }
+            ),
             "{e}"
         );
     }
@@ -361,7 +368,13 @@ mod tests {
         let (mut b, script) = bus(vec![status(2, 0x24, &[])]);
         let e = b.write(2, GOAL_POSITION, 100).unwrap_err();
         assert!(
-            matches!(e, BusError::Servo { id: 2, status: ServoStatus(0x24) }),
+            matches!(
+                e,
+                BusError::Servo {
+                    id: 2,
+                    status: ServoStatus(0x24)
+                }
+            ),
             "{e}"
         );
         assert!(e.to_string().contains("overheating, checksum"), "{e}");
@@ -375,7 +388,10 @@ mod tests {
         let mut answers = status(1, 0, &[0xB8, 0x0B]);
         answers.extend(status(2, 0, &[0x00, 0x08]));
         let (mut b, script) = bus(vec![answers]);
-        assert_eq!(b.sync_read(&[1, 2], PRESENT_POSITION).unwrap(), [3000, 2048]);
+        assert_eq!(
+            b.sync_read(&[1, 2], PRESENT_POSITION).unwrap(),
+            [3000, 2048]
+        );
         b.sync_write(GOAL_POSITION, &[(1, 100), (2, 4095)]).unwrap();
         let sent = script.sent.lock().unwrap();
         assert_eq!(

@@ -105,7 +105,11 @@ mod tests {
         assert_eq!(GOAL_POSITION.decode(&[0xB8, 0x0B]), Some(3000));
         assert_eq!(HOMING_OFFSET.encode(-904), Some(vec![0x88, 0x0B]));
         assert_eq!(HOMING_OFFSET.decode(&[0x88, 0x0B]), Some(-904));
-        assert_eq!(HOMING_OFFSET.encode(2048), None, "past the 11-bit magnitude");
+        assert_eq!(
+            HOMING_OFFSET.encode(2048),
+            None,
+            "past the 11-bit magnitude"
+        );
         assert_eq!(TORQUE_ENABLE.encode(256), None);
         assert_eq!(TORQUE_ENABLE.encode(-1), None);
         assert_eq!(PRESENT_POSITION.decode(&[1]), None, "a short read");

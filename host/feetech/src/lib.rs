@@ -30,8 +30,8 @@
 //! Tested against feetech-cli's STS3215 model on a pseudo-terminal (python/feetech-bridge), with
 //! the official SDK scservo_sdk talking to the same bus in the same test.
 
-pub mod control_table;
 mod bus;
+pub mod control_table;
 mod error;
 pub mod packet;
 mod transport;

@@ -7,8 +7,6 @@ use crate::error::PacketError;
 pub const BROADCAST_ID: u8 = 0xFE;
 /// The largest id a servo can have.
 pub const MAX_ID: u8 = 0xFC;
-/// The largest LEN byte a packet can carry.
-const MAX_LEN: u8 = 0xFF;
 
 /// An instruction the driver sends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -41,12 +39,10 @@ pub fn checksum(body: &[u8]) -> u8 {
 /// The instruction packet `FF FF id len inst params.. chk`. Refused when the parameters do not
 /// fit one packet (253 bytes at most).
 pub fn instruction(id: u8, inst: Instruction, params: &[u8]) -> Result<Vec<u8>, PacketError> {
-    let len = u8::try_from(params.len() + 2)
-        .ok()
-        .filter(|l| *l <= MAX_LEN)
-        .ok_or(PacketError::TooLong {
-            params: params.len(),
-        })?;
+    // LEN is one byte: 253 parameters at most.
+    let len = u8::try_from(params.len() + 2).map_err(|_| PacketError::TooLong {
+        params: params.len(),
+    })?;
     let mut packet = Vec::with_capacity(params.len() + 6);
     packet.extend_from_slice(&[0xFF, 0xFF, id, len, inst as u8]);
     packet.extend_from_slice(params);
@@ -121,7 +117,11 @@ pub fn to_sign_magnitude(value: i32, sign_bit: u8) -> Option<u16> {
     if sign_bit > 15 || magnitude >= limit {
         return None;
     }
-    let raw = if value < 0 { magnitude | limit } else { magnitude };
+    let raw = if value < 0 {
+        magnitude | limit
+    } else {
+        magnitude
+    };
     u16::try_from(raw).ok()
 }
 

@@ -20,7 +20,11 @@ pub enum ArmError {
     #[error("bus: {0}")]
     Bus(#[from] BusError),
     #[error("{motor} (id {id}) is not an STS3215: model number {model}, expected 777")]
-    Model { motor: &'static str, id: u8, model: i32 },
+    Model {
+        motor: &'static str,
+        id: u8,
+        model: i32,
+    },
     #[error(
         "{motor} (id {id}): the servo's {register} is {servo}, the calibration file says {file}; \
          pass --write-calibration to write the file's values to the servos (torque off), or \
@@ -51,7 +55,8 @@ pub struct MotorState {
 }
 
 /// The calibration registers a servo must hold for a file to apply.
-const CALIBRATION_REGISTERS: [Register; 3] = [HOMING_OFFSET, MIN_POSITION_LIMIT, MAX_POSITION_LIMIT];
+const CALIBRATION_REGISTERS: [Register; 3] =
+    [HOMING_OFFSET, MIN_POSITION_LIMIT, MAX_POSITION_LIMIT];
 
 fn file_value(register: Register, m: &crate::MotorCalibration) -> i32 {
     match register.address {

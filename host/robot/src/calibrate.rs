@@ -26,7 +26,11 @@ pub struct Calibrator {
     samples: u32,
 }
 
-fn write_eeprom(bus: &mut Bus, id: u8, values: &[(hymes_feetech::Register, i32)]) -> Result<(), BusError> {
+fn write_eeprom(
+    bus: &mut Bus,
+    id: u8,
+    values: &[(hymes_feetech::Register, i32)],
+) -> Result<(), BusError> {
     bus.write(id, LOCK, 0)?;
     for (register, value) in values {
         bus.write(id, *register, *value)?;
@@ -109,7 +113,10 @@ impl Calibrator {
             write_eeprom(
                 bus,
                 m.id,
-                &[(MIN_POSITION_LIMIT, m.range_min), (MAX_POSITION_LIMIT, m.range_max)],
+                &[
+                    (MIN_POSITION_LIMIT, m.range_min),
+                    (MAX_POSITION_LIMIT, m.range_max),
+                ],
             )?;
         }
         Ok(calibration)

@@ -20,7 +20,7 @@
 
 use std::path::Path;
 
-use hymes_so101::{Action, ARM_JOINTS, gripper_opening, jaw_rad_from_opening};
+use hymes_so101::{ARM_JOINTS, Action, gripper_opening, jaw_rad_from_opening};
 use serde::{Deserialize, Serialize};
 
 /// The motors in action order, as LeRobot names them (ids 1..6).
@@ -51,9 +51,13 @@ pub struct MotorCalibration {
 pub enum CalibrationError {
     #[error("cannot read the calibration {path}: {message}")]
     Read { path: String, message: String },
-    #[error("the calibration is not LeRobot's JSON (motor name -> id, drive_mode, homing_offset, range_min, range_max): {0}")]
+    #[error(
+        "the calibration is not LeRobot's JSON (motor name -> id, drive_mode, homing_offset, range_min, range_max): {0}"
+    )]
     Json(String),
-    #[error("the calibration has no motor {0:?} (an SO-101 has shoulder_pan, shoulder_lift, elbow_flex, wrist_flex, wrist_roll, gripper)")]
+    #[error(
+        "the calibration has no motor {0:?} (an SO-101 has shoulder_pan, shoulder_lift, elbow_flex, wrist_flex, wrist_roll, gripper)"
+    )]
     Missing(&'static str),
     #[error("the calibration names a motor {0:?} that an SO-101 does not have")]
     Unknown(String),
@@ -65,7 +69,9 @@ pub enum CalibrationError {
     },
     #[error("motor {motor}: drive_mode {drive_mode} is neither 0 nor 1")]
     DriveMode { motor: &'static str, drive_mode: u8 },
-    #[error("motor {motor}: homing_offset {offset} is outside -2047..=2047 (the register's 11 bits)")]
+    #[error(
+        "motor {motor}: homing_offset {offset} is outside -2047..=2047 (the register's 11 bits)"
+    )]
     HomingOffset { motor: &'static str, offset: i32 },
     #[error("motors {first} and {second} have the same id {id}")]
     DuplicateId {
@@ -263,7 +269,10 @@ mod tests {
         for v in &a[..5] {
             assert!(v.abs() < 0.002, "{a:?}");
         }
-        for ticks in [[1000, 1000, 1000, 1000, 100, 2100], [3400, 3000, 3100, 3200, 4000, 3400]] {
+        for ticks in [
+            [1000, 1000, 1000, 1000, 100, 2100],
+            [3400, 3000, 3100, 3200, 4000, 3400],
+        ] {
             let back = c.to_ticks(&c.to_action(&ticks));
             for (t, b) in ticks.iter().zip(back) {
                 assert!((t - b.unwrap()).abs() <= 1, "{ticks:?} -> {back:?}");
@@ -299,10 +308,7 @@ mod tests {
         let cases: [(String, &str); 9] = [
             ("not json".into(), "not LeRobot's JSON"),
             ("[1, 2]".into(), "not LeRobot's JSON"),
-            (
-                LEROBOT_FILE.replace("\"id\": 6,", ""),
-                "missing field `id`",
-            ),
+            (LEROBOT_FILE.replace("\"id\": 6,", ""), "missing field `id`"),
             (
                 LEROBOT_FILE.replace("\"gripper\"", "\"jaw\""),
                 "motor \"jaw\" that an SO-101 does not have",
@@ -320,7 +326,10 @@ mod tests {
                 "shoulder_lift and elbow_flex have the same id 2",
             ),
             (
-                LEROBOT_FILE.replace("\"drive_mode\": 0, \"homing_offset\": -986", "\"drive_mode\": 2, \"homing_offset\": -986"),
+                LEROBOT_FILE.replace(
+                    "\"drive_mode\": 0, \"homing_offset\": -986",
+                    "\"drive_mode\": 2, \"homing_offset\": -986",
+                ),
                 "drive_mode 2",
             ),
             (

@@ -36,7 +36,8 @@ pub type SharedArm = Arc<Mutex<So101>>;
 
 /// Locks the arm (a panicked holder leaves the arm usable: every operation is one transaction).
 pub fn lock(arm: &SharedArm) -> MutexGuard<'_, So101> {
-    arm.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    arm.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 /// Builds the policy's observation vector from what the robot senses (the policy's layout is the

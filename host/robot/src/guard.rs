@@ -37,7 +37,10 @@ impl Default for Guard {
 pub enum Guarded {
     Passed(Action),
     /// Some targets were pulled in to the reach; `joints` says which.
-    Clamped { action: Action, joints: Vec<usize> },
+    Clamped {
+        action: Action,
+        joints: Vec<usize>,
+    },
     /// Nothing is sent.
     Refused(String),
 }

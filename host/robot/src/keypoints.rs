@@ -66,7 +66,10 @@ pub fn parse_line(line: &str) -> Result<CameraView, String> {
             return Err("a keypoint without a name".into());
         }
         if !p.position_m.iter().all(|v| v.is_finite()) {
-            return Err(format!("keypoint {:?}: a position that is not finite", p.name));
+            return Err(format!(
+                "keypoint {:?}: a position that is not finite",
+                p.name
+            ));
         }
         in_view.push(Sighting {
             name: p.name,
@@ -130,7 +133,10 @@ impl SocketKeypoints {
 
     /// Lines that were not the format, so far.
     pub fn dropped(&self) -> u64 {
-        self.latest.lock().unwrap_or_else(|p| p.into_inner()).dropped
+        self.latest
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .dropped
     }
 }
 
@@ -162,11 +168,18 @@ mod tests {
 
     #[test]
     fn lines_parse_and_bad_ones_are_refused_by_reason() {
-        let v = parse_line(r#"{"keypoints": [{"name": "button", "position_m": [0.2, 0.0, 0.03]}], "text": "3"}"#)
-            .unwrap();
+        let v = parse_line(
+            r#"{"keypoints": [{"name": "button", "position_m": [0.2, 0.0, 0.03]}], "text": "3"}"#,
+        )
+        .unwrap();
         assert_eq!(v.in_view[0].name, "button");
         assert_eq!(v.text.as_deref(), Some("3"));
-        assert!(parse_line(r#"{"keypoints": []}"#).unwrap().in_view.is_empty());
+        assert!(
+            parse_line(r#"{"keypoints": []}"#)
+                .unwrap()
+                .in_view
+                .is_empty()
+        );
         assert!(parse_line("nope").is_err());
         assert!(parse_line(r#"{"keypoints": [{"name": "", "position_m": [0, 0, 0]}]}"#).is_err());
         assert!(parse_line(r#"{"keypoints": [{"name": "a", "position_m": [0, 0]}]}"#).is_err());
@@ -194,7 +207,10 @@ mod tests {
         assert_eq!(source.view().in_view[0].position_m, [0.2, -0.05, 0.03]);
         assert_eq!(source.dropped(), 1);
         std::thread::sleep(Duration::from_millis(400));
-        assert!(source.view().in_view.is_empty(), "a stale view shows nothing");
+        assert!(
+            source.view().in_view.is_empty(),
+            "a stale view shows nothing"
+        );
         drop(source);
         assert!(!path.exists());
         let _ = std::fs::remove_dir_all(&dir);

@@ -78,9 +78,20 @@ fn a_guided_calibration_round_trips_through_the_servos() {
     let offsets = calibrator.record_middle(&mut b).unwrap();
     assert_eq!(offsets, middle.map(|m| m - 2047));
     assert_eq!(b.read(1, HOMING_OFFSET).unwrap(), 253, "written to EEPROM");
-    assert_eq!(b.read(2, PRESENT_POSITION).unwrap(), 2047, "the pose now reads mid-turn");
+    assert_eq!(
+        b.read(2, PRESENT_POSITION).unwrap(),
+        2047,
+        "the pose now reads mid-turn"
+    );
     // Each joint through its range (the bridge moves the simulated horns).
-    let extremes = [(800, 3300), (700, 3400), (900, 3100), (850, 3200), (10, 4000), (2047, 3500)];
+    let extremes = [
+        (800, 3300),
+        (700, 3400),
+        (900, 3100),
+        (850, 3200),
+        (10, 4000),
+        (2047, 3500),
+    ];
     for (id, (lo, hi)) in IDS.iter().zip(extremes) {
         bridge.control(&format!("set {id} present_position {lo}"));
         calibrator.sample(&mut b).unwrap();
@@ -90,7 +101,13 @@ fn a_guided_calibration_round_trips_through_the_servos() {
     let calibration = calibrator.finish(&mut b).unwrap();
     assert_eq!(calibration.motors[0].range_min, 800);
     assert_eq!(calibration.motors[0].range_max, 3300);
-    assert_eq!((calibration.motors[4].range_min, calibration.motors[4].range_max), (0, 4095));
+    assert_eq!(
+        (
+            calibration.motors[4].range_min,
+            calibration.motors[4].range_max
+        ),
+        (0, 4095)
+    );
     // Written as LeRobot's JSON and read back, it drives the arm: an action out, the same in.
     let reread = Calibration::from_json(&calibration.to_json()).unwrap();
     assert_eq!(reread, calibration);
@@ -112,7 +129,14 @@ fn a_file_the_servos_do_not_hold_is_refused_unless_written() {
     file.motors[2].homing_offset = 120;
     let e = So101::connect(bus(&bridge.pty), file, false).unwrap_err();
     assert!(
-        matches!(e, ArmError::Mismatch { motor: "shoulder_pan", register: "Min_Position_Limit", .. }),
+        matches!(
+            e,
+            ArmError::Mismatch {
+                motor: "shoulder_pan",
+                register: "Min_Position_Limit",
+                ..
+            }
+        ),
         "{e}"
     );
     let mut arm = So101::connect(bus(&bridge.pty), file, true).unwrap();
@@ -126,11 +150,19 @@ fn the_environment_follows_rows_refuses_a_jump_and_holds_on_a_silent_bus() {
     let Some(mut bridge) = bridge::start("environment_faults", &IDS) else {
         return;
     };
-    let arm = So101::connect(bus(&bridge.pty), Calibration::from_json(FILE).unwrap(), true).unwrap();
+    let arm = So101::connect(
+        bus(&bridge.pty),
+        Calibration::from_json(FILE).unwrap(),
+        true,
+    )
+    .unwrap();
     let sim = simulator(arm, RobotConfig::default());
     let mut env = sim.start(&task(100)).unwrap();
     let start = env.hold();
-    assert!(start[..5].iter().all(|v| v.abs() < 0.01), "mid-range is zero: {start:?}");
+    assert!(
+        start[..5].iter().all(|v| v.abs() < 0.01),
+        "mid-range is zero: {start:?}"
+    );
     // A small move is followed: the simulated servos reach their goals.
     let mut row = start.clone();
     row[0] += 0.05;
@@ -147,7 +179,10 @@ fn the_environment_follows_rows_refuses_a_jump_and_holds_on_a_silent_bus() {
     assert!((env.hold()[1] - start[1]).abs() < 0.003);
     let stats = sim.stats();
     assert_eq!(stats.refused_rows, 1);
-    assert!(stats.last_refusal.unwrap().contains("motor 1"), "names the motor");
+    assert!(
+        stats.last_refusal.unwrap().contains("motor 1"),
+        "names the motor"
+    );
     // Beyond the reach but not a jump: clamped to it.
     let mut far = env.hold();
     far[2] += 0.3;
@@ -167,7 +202,9 @@ fn the_environment_follows_rows_refuses_a_jump_and_holds_on_a_silent_bus() {
     bridge.control("answer");
     // It held where it was last measured (the hold needs no answer: a sync write).
     let goals = lock(&sim.arm).goal_ticks().unwrap();
-    let held = lock(&sim.arm).calibration().to_ticks(&before.try_into().unwrap());
+    let held = lock(&sim.arm)
+        .calibration()
+        .to_ticks(&before.try_into().unwrap());
     for (g, h) in goals.iter().zip(held) {
         assert!((g - h.unwrap()).abs() <= 1, "{goals:?} vs {held:?}");
     }
@@ -179,7 +216,12 @@ fn the_watchdog_holds_a_stalled_arm_and_a_stop_ends_the_episode() {
     let Some(mut bridge) = bridge::start("watchdog", &IDS) else {
         return;
     };
-    let arm = So101::connect(bus(&bridge.pty), Calibration::from_json(FILE).unwrap(), true).unwrap();
+    let arm = So101::connect(
+        bus(&bridge.pty),
+        Calibration::from_json(FILE).unwrap(),
+        true,
+    )
+    .unwrap();
     let config = RobotConfig {
         watchdog: Duration::from_millis(200),
         ..RobotConfig::default()

@@ -26,7 +26,10 @@ pub struct Bridge {
 pub fn repo_root() -> PathBuf {
     let mut dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     while !dir.join("python/feetech-bridge/bridge.py").is_file() {
-        assert!(dir.pop(), "cannot find python/feetech-bridge above the crate");
+        assert!(
+            dir.pop(),
+            "cannot find python/feetech-bridge above the crate"
+        );
     }
     dir
 }
@@ -43,7 +46,12 @@ pub fn venv_python() -> PathBuf {
         String::from_utf8_lossy(&out.stderr)
     );
     let text = String::from_utf8_lossy(&out.stdout);
-    PathBuf::from(text.lines().last().expect("setup-feetech prints the venv's python").trim())
+    PathBuf::from(
+        text.lines()
+            .last()
+            .expect("setup-feetech prints the venv's python")
+            .trim(),
+    )
 }
 
 /// Starts a bridge with servos `ids`, or None (printing why) when HYMES_FEETECH is not 1.
@@ -69,13 +77,18 @@ pub fn start(test: &str, ids: &[u8]) -> Option<Bridge> {
     let stdin = child.stdin.take().unwrap();
     let mut stdout = BufReader::new(child.stdout.take().unwrap());
     let mut first = String::new();
-    stdout.read_line(&mut first).expect("the bridge's first line");
+    stdout
+        .read_line(&mut first)
+        .expect("the bridge's first line");
     let pty = first
         .trim()
         .strip_prefix("pty ")
         .unwrap_or_else(|| panic!("HYMES_FEETECH=1 but the bridge did not start: {first:?}"))
         .to_string();
-    assert!(Path::new(&pty).exists(), "the bridge's pty {pty} does not exist");
+    assert!(
+        Path::new(&pty).exists(),
+        "the bridge's pty {pty} does not exist"
+    );
     Some(Bridge {
         child,
         stdin,
@@ -93,7 +106,11 @@ impl Bridge {
         self.stdin.flush().unwrap();
         let mut ack = String::new();
         self.stdout.read_line(&mut ack).unwrap();
-        assert_eq!(ack.trim(), format!("ok {line}"), "the bridge refused {line:?}");
+        assert_eq!(
+            ack.trim(),
+            format!("ok {line}"),
+            "the bridge refused {line:?}"
+        );
     }
 
     /// Runs a python snippet with the venv's python, the pty's path as `sys.argv[1]`; its stdout.
