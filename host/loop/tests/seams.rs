@@ -42,6 +42,8 @@ struct Toy {
     /// A slow episode: its first step waits until this many episodes have reached the caller (or
     /// 60 s went by).
     gate: Option<(Arc<AtomicUsize>, usize)>,
+    /// The `toy-fault` task: the environment faults (a real arm's bus) from this step on.
+    fault_at: Option<u32>,
 }
 
 /// `toy-vlm`: the VLM sees "done" from this step on; the goal holds from `VLM_GOAL_AT`.
@@ -62,7 +64,13 @@ impl Environment for ToyEnv {
         f64::from(self.0.borrow().step) / 30.0
     }
     fn step_limit_reached(&self) -> bool {
-        self.0.borrow().step >= 200
+        self.0.borrow().step >= 200 || self.fault().is_some()
+    }
+    fn fault(&self) -> Option<String> {
+        let t = self.0.borrow();
+        t.fault_at
+            .filter(|at| t.step >= *at)
+            .map(|at| format!("bus fault at step {at}: no answer"))
     }
     fn proprio(&self) -> hymes_env::Proprio {
         let t = self.0.borrow();
@@ -159,12 +167,13 @@ struct ToySimulator;
 
 impl Simulator for ToySimulator {
     fn episode(&self, task: &TaskSpec, _seed: u64) -> Result<SimulatorEpisode, EnvError> {
-        if !["toy", "toy-stages", "toy-vlm"].contains(&task.id.as_str()) {
+        if !["toy", "toy-stages", "toy-vlm", "toy-fault"].contains(&task.id.as_str()) {
             return Err(EnvError::UnknownTask(task.id.clone()));
         }
         let toy = Rc::new(RefCell::new(Toy {
             stages: task.id == "toy-stages",
             vlm: task.id == "toy-vlm",
+            fault_at: (task.id == "toy-fault").then_some(8),
             ..Toy::default()
         }));
         Ok(SimulatorEpisode {
@@ -259,6 +268,20 @@ fn the_loop_runs_a_world_it_has_never_heard_of() {
             );
         }
     }
+}
+
+#[test]
+fn an_environment_that_faults_ends_its_episode_as_a_robot_failure_naming_the_fault() {
+    let config = LoopConfig::default();
+    let policy_dir = hymes_policy::PolicySource::Folder(hymes_policy::arena_policy_dir());
+    let setup = expert(&ToySimulator, &policy_dir, None, &config);
+    let outcomes = run(setup, &jobs(&[toy("toy-fault")], Some(1), 0), |_| {}).expect("runs");
+    let o = &outcomes[0];
+    assert_eq!(o.ended, "failure");
+    let failure = o.failure.as_ref().expect("a failure");
+    assert_eq!(failure.kind, "robot");
+    assert!(failure.message.contains("bus fault at step 8"), "{failure:?}");
+    assert_eq!(o.arena_steps, 8, "nothing executes after the fault");
 }
 
 #[test]
