@@ -280,7 +280,10 @@ fn an_environment_that_faults_ends_its_episode_as_a_robot_failure_naming_the_fau
     assert_eq!(o.ended, "failure");
     let failure = o.failure.as_ref().expect("a failure");
     assert_eq!(failure.kind, "robot");
-    assert!(failure.message.contains("bus fault at step 8"), "{failure:?}");
+    assert!(
+        failure.message.contains("bus fault at step 8"),
+        "{failure:?}"
+    );
     assert_eq!(o.arena_steps, 8, "nothing executes after the fault");
 }
 
