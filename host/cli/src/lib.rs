@@ -16,6 +16,7 @@ pub mod chart;
 pub mod check;
 pub mod compile_child;
 pub mod replay_cmd;
+pub mod robot_cmd;
 pub mod run_cmd;
 pub mod serve_cmd;
 pub mod train_cmd;
@@ -61,6 +62,8 @@ enum Command {
     Serve(serve_cmd::Args),
     /// Re-run a program's verify and update on a trace's recorded evidence.
     Replay(replay_cmd::Args),
+    /// A real SO-101 on a serial port: scan, calibrate, status, home, run (docs/so101.md).
+    Robot(robot_cmd::RobotArgs),
     /// Validate a candidate program for CI: load, trust, limits, determinism, scores, reference.
     Validate(validate_cmd::ValidateArgs),
     /// Combine `validate --shard` reports into the report one machine would have written.
@@ -104,6 +107,7 @@ pub fn main() -> ExitCode {
         Command::Bench(args) => run_cmd::bench(args),
         Command::Serve(args) => serve_cmd::run(args),
         Command::Replay(args) => replay_cmd::run(args),
+        Command::Robot(args) => robot_cmd::run(args),
         Command::Validate(args) => validate_cmd::validate(args),
         Command::Merge(args) => validate_cmd::merge(args),
         Command::Compile {
