@@ -82,6 +82,11 @@ fn user_cache() -> Result<CodeCache> {
 /// [`Limits::max_component_bytes`] is refused without reading it (nor more than the limit read
 /// should it grow meanwhile).
 pub fn read_component(path: &Path) -> Result<Vec<u8>> {
+    if let Some(text) = path.to_str()
+        && hymes_registry::Reference::is_oci(text)
+    {
+        return crate::registry_cmd::fetch_program(text);
+    }
     let limit = Limits::default().max_component_bytes;
     let file =
         std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;

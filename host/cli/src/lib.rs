@@ -15,6 +15,7 @@ pub mod build;
 pub mod chart;
 pub mod check;
 pub mod compile_child;
+pub mod registry_cmd;
 pub mod replay_cmd;
 pub mod run_cmd;
 pub mod serve_cmd;
@@ -27,6 +28,14 @@ pub mod validate_cmd;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Allow plain HTTP to an oci:// registry that is not on this machine (loopback registries
+    /// always use it).
+    #[arg(long, global = true)]
+    insecure: bool,
+    /// Refuse an oci://...:<tag> program whose digest is not the one this lock file pins
+    /// (`hymes pull --lock FILE` records it).
+    #[arg(long, global = true, value_name = "LOCK_FILE")]
+    locked: Option<std::path::PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -51,6 +60,12 @@ enum Command {
     Sign(artifact_cmd::SignArgs),
     /// Exit 0 only if the artifact is intact and signed by a trusted key.
     Verify(artifact_cmd::VerifyArgs),
+    /// Push a signed artifact to an OCI registry (oci://<registry>/<repository>[:<tag>]).
+    Push(registry_cmd::PushArgs),
+    /// Pull an artifact from an OCI registry by tag or digest, checked against its digests.
+    Pull(registry_cmd::PullArgs),
+    /// Walk an artifact's parents through its registry repository and print the history.
+    Lineage(registry_cmd::LineageArgs),
     /// Train a flow-matching policy on demonstrations and export it as a policy folder.
     Train(train_cmd::Args),
     /// Run one task's episodes: the policy steered by a program (HyMeS) or unsteered.
@@ -88,6 +103,10 @@ pub fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
+    registry_cmd::configure(registry_cmd::PullConfig {
+        insecure: cli.insecure,
+        locked: cli.locked.clone(),
+    });
     let result = match cli.command {
         Command::Build(args) => build::run(args),
         Command::Check(args) => check::run(args),
@@ -99,6 +118,9 @@ pub fn main() -> ExitCode {
         Command::Keygen(args) => artifact_cmd::keygen(args),
         Command::Sign(args) => artifact_cmd::sign(args),
         Command::Verify(args) => artifact_cmd::verify(args),
+        Command::Push(args) => registry_cmd::push(args),
+        Command::Pull(args) => registry_cmd::pull(args),
+        Command::Lineage(args) => registry_cmd::lineage(args),
         Command::Train(args) => train_cmd::run(args),
         Command::Run(args) => run_cmd::run(args),
         Command::Bench(args) => run_cmd::bench(args),
