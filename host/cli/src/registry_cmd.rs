@@ -105,7 +105,10 @@ pub fn push(args: PushArgs) -> Result<ExitCode> {
         Err(e) => return Err(e.into()),
     };
     println!("pushed {}", pushed.reference);
-    println!("artifact {} ({} bytes)", pushed.artifact_digest, pushed.size);
+    println!(
+        "artifact {} ({} bytes)",
+        pushed.artifact_digest, pushed.size
+    );
     Ok(ExitCode::SUCCESS)
 }
 
@@ -199,7 +202,11 @@ fn generation_text(
         line("name", format!("{} {}", m.name, m.version));
         line("parent", m.parent.map_or("none".into(), |d| d.to_string()));
         for edit in &m.lineage {
-            let scores: Vec<String> = edit.scores.iter().map(|(k, v)| format!("{k} {v}")).collect();
+            let scores: Vec<String> = edit
+                .scores
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect();
             line(
                 "edit",
                 format!(
@@ -211,7 +218,9 @@ fn generation_text(
                     } else {
                         format!(", {}", scores.join(", "))
                     },
-                    edit.note.as_ref().map_or(String::new(), |n| format!(": {n}"))
+                    edit.note
+                        .as_ref()
+                        .map_or(String::new(), |n| format!(": {n}"))
                 ),
             );
             for trace in &edit.traces {

@@ -62,39 +62,99 @@ fn lab_a_pushes_lab_b_pulls_checks_and_locks() {
     let (packed, signed): (PathBuf, PathBuf) = (dir.join("a.wasm"), dir.join("a.signed.wasm"));
     let counting = fixtures().path("counting");
     let run = hymes(
-        &["pack", path(&counting), "--manifest", path(&manifest), "-o", path(&packed)],
+        &[
+            "pack",
+            path(&counting),
+            "--manifest",
+            path(&manifest),
+            "-o",
+            path(&packed),
+        ],
         &cache,
     );
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
-    let run = hymes(&["sign", path(&packed), "--key", path(&secret), "-o", path(&signed)], &cache);
+    let run = hymes(
+        &[
+            "sign",
+            path(&packed),
+            "--key",
+            path(&secret),
+            "-o",
+            path(&signed),
+        ],
+        &cache,
+    );
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
 
     // Lab A pushes: the tag is the manifest's version.
     let repo = format!("oci://{address}/lab-a/press-n");
     let run = hymes(&["push", path(&signed), &repo], &cache);
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
-    assert!(run.stdout.starts_with(&format!("pushed {repo}:1.2.0@sha256:")), "{}", run.stdout);
-    let pinned = run.stdout.lines().next().unwrap().trim_start_matches("pushed ").to_string();
+    assert!(
+        run.stdout
+            .starts_with(&format!("pushed {repo}:1.2.0@sha256:")),
+        "{}",
+        run.stdout
+    );
+    let pinned = run
+        .stdout
+        .lines()
+        .next()
+        .unwrap()
+        .trim_start_matches("pushed ")
+        .to_string();
 
     // Lab B pulls by tag, verified and locked.
     let tagged = format!("{repo}:1.2.0");
     let (out, lock) = (dir.join("pulled.wasm"), dir.join("hymes.lock"));
     let run = hymes(
-        &["pull", &tagged, "-o", path(&out), "--trust", path(&trusted), "--lock", path(&lock)],
+        &[
+            "pull",
+            &tagged,
+            "-o",
+            path(&out),
+            "--trust",
+            path(&trusted),
+            "--lock",
+            path(&lock),
+        ],
         &cache,
     );
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
-    assert!(run.stdout.contains(&format!("pulled {pinned}")), "{}", run.stdout);
-    assert!(run.stdout.contains("signed by trusted key"), "{}", run.stdout);
-    assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&signed).unwrap());
+    assert!(
+        run.stdout.contains(&format!("pulled {pinned}")),
+        "{}",
+        run.stdout
+    );
+    assert!(
+        run.stdout.contains("signed by trusted key"),
+        "{}",
+        run.stdout
+    );
+    assert_eq!(
+        std::fs::read(&out).unwrap(),
+        std::fs::read(&signed).unwrap()
+    );
 
     // `--program`-style loading: check by tag prints the resolved digest, under the lock.
     let run = hymes(
-        &["check", &tagged, "--trust", path(&trusted), "--locked", path(&lock)],
+        &[
+            "check",
+            &tagged,
+            "--trust",
+            path(&trusted),
+            "--locked",
+            path(&lock),
+        ],
         &cache,
     );
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
-    assert!(run.stderr.contains(&format!("resolved {tagged} to sha256:")), "{}", run.stderr);
+    assert!(
+        run.stderr
+            .contains(&format!("resolved {tagged} to sha256:")),
+        "{}",
+        run.stderr
+    );
     assert!(run.stdout.contains("trusted"), "{}", run.stdout);
     // By digest, from the cache.
     let run = hymes(&["check", &pinned, "--trust", path(&trusted)], &cache);
@@ -112,28 +172,60 @@ fn lab_a_pushes_lab_b_pulls_checks_and_locks() {
         .map(|e| e.unwrap().path())
         .find(|p| p.extension().is_some_and(|e| e == "key"))
         .unwrap();
-    let run = hymes(&["sign", path(&signed), "--key", path(&other_secret), "-o", path(&resigned)], &cache);
+    let run = hymes(
+        &[
+            "sign",
+            path(&signed),
+            "--key",
+            path(&other_secret),
+            "-o",
+            path(&resigned),
+        ],
+        &cache,
+    );
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
     let run = hymes(&["push", path(&resigned), &tagged], &cache);
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
     let run = hymes(
-        &["check", &tagged, "--trust", path(&trusted), "--locked", path(&lock)],
+        &[
+            "check",
+            &tagged,
+            "--trust",
+            path(&trusted),
+            "--locked",
+            path(&lock),
+        ],
         &cache,
     );
     assert_eq!(run.code, 2, "{}{}", run.stdout, run.stderr);
-    assert!(run.stderr.contains("but the lock file pins"), "{}", run.stderr);
+    assert!(
+        run.stderr.contains("but the lock file pins"),
+        "{}",
+        run.stderr
+    );
 
     // Lineage of one generation (its parent is not in the repository).
     let run = hymes(&["lineage", &tagged, "--trust", path(&trusted)], &cache);
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
-    assert!(run.stdout.contains("agent:code-editor from 2 trace(s)"), "{}", run.stdout);
-    assert!(run.stdout.contains("not in lab-a/press-n"), "{}", run.stdout);
+    assert!(
+        run.stdout.contains("agent:code-editor from 2 trace(s)"),
+        "{}",
+        run.stdout
+    );
+    assert!(
+        run.stdout.contains("not in lab-a/press-n"),
+        "{}",
+        run.stdout
+    );
 
     // Bad references: one line naming what is wrong, exit 2.
     for (reference, expected) in [
         ("https://x/y:1", "unknown scheme `https`"),
         (&*format!("oci://{address}/Bad:1"), "repository component"),
-        (&*format!("oci://{address}/lab-a/press-n:0.0.0"), "tag \"0.0.0\" not found"),
+        (
+            &*format!("oci://{address}/lab-a/press-n:0.0.0"),
+            "tag \"0.0.0\" not found",
+        ),
     ] {
         let run = hymes(&["pull", reference, "-o", path(&out)], &cache);
         assert_eq!(run.code, 2, "{reference}: {}{}", run.stdout, run.stderr);

@@ -185,13 +185,14 @@ impl Client {
         reference: &Reference,
         resolved: &Resolved,
     ) -> Result<Vec<u8>, RegistryError> {
-        let layer = resolved
-            .manifest
-            .wasm_layer()
-            .map_err(|reason| RegistryError::NotAnArtifact {
-                reference: reference.to_string(),
-                reason,
-            })?;
+        let layer =
+            resolved
+                .manifest
+                .wasm_layer()
+                .map_err(|reason| RegistryError::NotAnArtifact {
+                    reference: reference.to_string(),
+                    reason,
+                })?;
         self.fetch_blob(reference, layer, self.max_artifact_bytes)
     }
 
@@ -384,9 +385,7 @@ impl Client {
                 builder = builder.header("Authorization", auth);
             }
             let sent = match &body {
-                Some(body) => builder
-                    .body(body.clone())
-                    .map(|r| self.agent.run(r)),
+                Some(body) => builder.body(body.clone()).map(|r| self.agent.run(r)),
                 None => builder.body(()).map(|r| self.agent.run(r)),
             };
             let response = sent
@@ -441,17 +440,22 @@ impl Client {
                 url.push_str(&format!("{key}={}&", encode(value)));
             }
         }
-        let mut builder = http::Request::builder().method("GET").uri(url.trim_end_matches(['?', '&']));
+        let mut builder = http::Request::builder()
+            .method("GET")
+            .uri(url.trim_end_matches(['?', '&']));
         if let Some(creds) = &self.credentials {
             builder = builder.header("Authorization", creds.basic());
         }
         let request = builder
             .body(())
             .map_err(|e| self.garbage(what, format!("bad token realm {realm:?}: {e}")))?;
-        let mut response = self.agent.run(request).map_err(|e| RegistryError::Unreachable {
-            registry: self.registry.clone(),
-            reason: format!("token service {realm}: {e}"),
-        })?;
+        let mut response = self
+            .agent
+            .run(request)
+            .map_err(|e| RegistryError::Unreachable {
+                registry: self.registry.clone(),
+                reason: format!("token service {realm}: {e}"),
+            })?;
         let status = response.status().as_u16();
         if status != 200 {
             return Err(RegistryError::Auth {
@@ -556,7 +560,12 @@ fn content_length(response: &Response<ureq::Body>) -> Option<u64> {
 }
 
 fn first_line(body: &str) -> String {
-    body.lines().next().unwrap_or("").chars().take(200).collect()
+    body.lines()
+        .next()
+        .unwrap_or("")
+        .chars()
+        .take(200)
+        .collect()
 }
 
 /// `key="value",key=value` pairs of a `WWW-Authenticate` challenge.
@@ -606,7 +615,10 @@ mod tests {
         assert_eq!(
             params,
             [
-                ("realm".to_string(), "https://auth.example/token".to_string()),
+                (
+                    "realm".to_string(),
+                    "https://auth.example/token".to_string()
+                ),
                 ("service".into(), "registry.example".into()),
                 ("scope".into(), "repository:lab/p:pull,push".into()),
             ]

@@ -38,7 +38,10 @@ impl Credentials {
     /// The `Authorization: Basic` header value.
     pub(crate) fn basic(&self) -> String {
         let raw = format!("{}:{}", self.username, self.password);
-        format!("Basic {}", base64::engine::general_purpose::STANDARD.encode(raw))
+        format!(
+            "Basic {}",
+            base64::engine::general_purpose::STANDARD.encode(raw)
+        )
     }
 
     /// Credentials for `registry` from the environment, then docker's config file.
@@ -64,7 +67,10 @@ fn docker_config_path() -> Option<PathBuf> {
 }
 
 /// The `auths` entry for `registry` in the docker config file at `path`.
-pub fn from_docker_config(path: &Path, registry: &str) -> Result<Option<Credentials>, RegistryError> {
+pub fn from_docker_config(
+    path: &Path,
+    registry: &str,
+) -> Result<Option<Credentials>, RegistryError> {
     let bad = |reason: String| RegistryError::Credentials {
         reason: format!("{}: {reason}", path.display()),
     };
@@ -89,9 +95,11 @@ pub fn from_docker_config(path: &Path, registry: &str) -> Result<Option<Credenti
             .map_err(|_| bad(format!("auths.{registry}.auth is not base64")))?;
         let decoded = String::from_utf8(decoded)
             .map_err(|_| bad(format!("auths.{registry}.auth is not UTF-8")))?;
-        let (user, password) = decoded
-            .split_once(':')
-            .ok_or_else(|| bad(format!("auths.{registry}.auth is not base64 of user:password")))?;
+        let (user, password) = decoded.split_once(':').ok_or_else(|| {
+            bad(format!(
+                "auths.{registry}.auth is not base64 of user:password"
+            ))
+        })?;
         return Ok(Some(Credentials::new(user, password)));
     }
     match (
@@ -122,10 +130,14 @@ mod tests {
         assert_eq!(creds, Credentials::new("lab-a", "s3cret"));
         assert!(!format!("{creds:?}").contains("s3cret"));
         assert_eq!(from_docker_config(&path, "quay.io").unwrap(), None);
-        let e = from_docker_config(&path, "other.io").unwrap_err().to_string();
+        let e = from_docker_config(&path, "other.io")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("not base64"), "{e}");
         std::fs::write(&path, "{").unwrap();
-        let e = from_docker_config(&path, "ghcr.io").unwrap_err().to_string();
+        let e = from_docker_config(&path, "ghcr.io")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("not JSON"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -90,7 +90,10 @@ pub fn build(artifact: &[u8], manifest: &Manifest, artifact_digest: Digest) -> (
     let mut annotations = BTreeMap::from([
         (TITLE.to_string(), manifest.name.clone()),
         (VERSION.to_string(), manifest.version.to_string()),
-        (INTERFACE.to_string(), format!("hymes:program@{}", manifest.interface)),
+        (
+            INTERFACE.to_string(),
+            format!("hymes:program@{}", manifest.interface),
+        ),
         (ARTIFACT_DIGEST.to_string(), artifact_digest.to_string()),
     ]);
     if let Some(parent) = manifest.parent {
@@ -163,11 +166,20 @@ mod tests {
 
     #[test]
     fn refuses_manifests_that_are_not_wasm_artifacts() {
-        assert!(OciManifest::parse(b"<html>").unwrap_err().contains("not OCI JSON"));
+        assert!(
+            OciManifest::parse(b"<html>")
+                .unwrap_err()
+                .contains("not OCI JSON")
+        );
         let image = br#"{"schemaVersion":2,"config":{"mediaType":"application/vnd.oci.image.config.v1+json","digest":"sha256:00","size":2},"layers":[]}"#;
         let m = OciManifest::parse(image).unwrap();
         assert!(m.wasm_layer().unwrap_err().contains("config media type"));
-        let v1 = br#"{"schemaVersion":1,"config":{"mediaType":"x","digest":"x","size":1},"layers":[]}"#;
-        assert!(OciManifest::parse(v1).unwrap_err().contains("schemaVersion 1"));
+        let v1 =
+            br#"{"schemaVersion":1,"config":{"mediaType":"x","digest":"x","size":1},"layers":[]}"#;
+        assert!(
+            OciManifest::parse(v1)
+                .unwrap_err()
+                .contains("schemaVersion 1")
+        );
     }
 }

@@ -101,7 +101,11 @@ mod tests {
         let path = dir.join("hymes.lock");
         let r: Reference = "oci://127.0.0.1:5000/lab/p:1.0.0".parse().unwrap();
         let (a, b) = (Digest::of_bytes(b"a"), Digest::of_bytes(b"b"));
-        let e = Lock::read(&path).unwrap().check(&r, a, &path).unwrap_err().to_string();
+        let e = Lock::read(&path)
+            .unwrap()
+            .check(&r, a, &path)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("not in the lock file"), "{e}");
         let mut lock = Lock::default();
         lock.record(&r.at_digest(a), a);

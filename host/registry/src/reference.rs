@@ -158,12 +158,16 @@ fn check_registry(registry: &str) -> Result<(), String> {
                 .all(|b| b.is_ascii_alphanumeric() || b == b'.' || b == b'-')
             && !host.starts_with(['.', '-']));
     if !host_ok {
-        return Err(format!("registry host {host:?} is not a host name or IPv4 address"));
+        return Err(format!(
+            "registry host {host:?} is not a host name or IPv4 address"
+        ));
     }
     if let Some(port) = port
         && !port.parse::<u16>().is_ok_and(|p| p != 0)
     {
-        return Err(format!("registry port {port:?} is not a port number (1-65535)"));
+        return Err(format!(
+            "registry port {port:?} is not a port number (1-65535)"
+        ));
     }
     Ok(())
 }
@@ -174,7 +178,10 @@ fn check_repository(repository: &str) -> Result<(), String> {
         return Err("empty repository name".into());
     }
     if repository.len() > 255 {
-        return Err(format!("repository name longer than 255 characters ({})", repository.len()));
+        return Err(format!(
+            "repository name longer than 255 characters ({})",
+            repository.len()
+        ));
     }
     for component in repository.split('/') {
         let alnum = |b: u8| b.is_ascii_lowercase() || b.is_ascii_digit();
@@ -226,14 +233,20 @@ mod tests {
     #[test]
     fn parses_registry_port_repository_tag_and_digest() {
         let hex = "ab".repeat(32);
-        let r = parse(&format!("oci://127.0.0.1:5000/labs/a/counting:1.2.0@sha256:{hex}")).unwrap();
+        let r = parse(&format!(
+            "oci://127.0.0.1:5000/labs/a/counting:1.2.0@sha256:{hex}"
+        ))
+        .unwrap();
         assert_eq!(r.registry, "127.0.0.1:5000");
         assert_eq!(r.host(), "127.0.0.1");
         assert_eq!(r.repository, "labs/a/counting");
         assert_eq!(r.tag.as_deref(), Some("1.2.0"));
         assert_eq!(r.digest.unwrap().to_string(), format!("sha256:{hex}"));
         assert!(r.is_loopback());
-        assert_eq!(r.to_string(), format!("oci://127.0.0.1:5000/labs/a/counting:1.2.0@sha256:{hex}"));
+        assert_eq!(
+            r.to_string(),
+            format!("oci://127.0.0.1:5000/labs/a/counting:1.2.0@sha256:{hex}")
+        );
         let bare = parse("oci://ghcr.io/lab/prog").unwrap();
         assert_eq!((bare.tag, bare.digest), (None, None));
         assert!(!parse("oci://ghcr.io/lab/prog:v1").unwrap().is_loopback());
@@ -259,7 +272,10 @@ mod tests {
         for (text, expected) in cases {
             let e = parse(text).unwrap_err().to_string();
             assert!(e.contains(expected), "{text}: {e}");
-            assert!(e.contains(text), "{text}: the error names the reference: {e}");
+            assert!(
+                e.contains(text),
+                "{text}: the error names the reference: {e}"
+            );
         }
     }
 }

@@ -86,7 +86,9 @@ fn manifest_with(version: &str, parent: Option<String>) -> String {
 }
 
 fn reference(registry: &Registry, path: &str) -> Reference {
-    format!("oci://{}/{path}", registry.address).parse().unwrap()
+    format!("oci://{}/{path}", registry.address)
+        .parse()
+        .unwrap()
 }
 
 fn scratch(name: &str) -> PathBuf {
@@ -105,13 +107,18 @@ fn push_then_pull_by_tag_and_by_digest() {
     let pushed = client.push(&at, &signed).unwrap();
     // No tag given: the manifest's version is the tag.
     assert_eq!(pushed.reference.tag.as_deref(), Some("1.2.0"));
-    assert_eq!(pushed.artifact_digest, hymes_artifact::Digest::of_artifact(&signed).unwrap());
+    assert_eq!(
+        pushed.artifact_digest,
+        hymes_artifact::Digest::of_artifact(&signed).unwrap()
+    );
 
     let by_tag = pull(&at.with_tag("1.2.0"), &Options::default(), None).unwrap();
     assert_eq!(by_tag.bytes, signed);
     assert_eq!(by_tag.manifest_digest, pushed.manifest_digest);
     assert_eq!(by_tag.reference.digest, Some(pushed.manifest_digest));
-    let verified = TrustPolicy::new([key(1).public()]).check(&by_tag.bytes).unwrap();
+    let verified = TrustPolicy::new([key(1).public()])
+        .check(&by_tag.bytes)
+        .unwrap();
     assert_eq!(verified.digest, pushed.artifact_digest);
 
     // The wasm OCI layout, with the manifest as annotations.
@@ -134,7 +141,10 @@ fn push_then_pull_by_tag_and_by_digest() {
     assert_eq!(second.bytes, signed);
 
     // Pushing the same artifact again gives the same manifest digest (reproducible).
-    assert_eq!(client.push(&at, &signed).unwrap().manifest_digest, pushed.manifest_digest);
+    assert_eq!(
+        client.push(&at, &signed).unwrap().manifest_digest,
+        pushed.manifest_digest
+    );
 }
 
 #[test]
@@ -159,7 +169,10 @@ fn a_blob_tampered_with_in_the_registry_storage_is_refused() {
     let e = pull(&pushed.reference, &Options::default(), None).unwrap_err();
     assert!(matches!(e, RegistryError::DigestMismatch { .. }), "{e}");
     let text = e.to_string();
-    assert!(text.contains("does not match its digest") && text.contains(hex), "{text}");
+    assert!(
+        text.contains("does not match its digest") && text.contains(hex),
+        "{text}"
+    );
 }
 
 #[test]
@@ -167,9 +180,14 @@ fn an_artifact_by_an_untrusted_signer_is_refused_after_the_pull() {
     let Some(registry) = registry() else { return };
     let signed = artifact(&manifest_with("3.0.0", None), 2);
     let at = reference(registry, "lab-c/press-n:3.0.0");
-    Client::new(&at, &Options::default()).unwrap().push(&at, &signed).unwrap();
+    Client::new(&at, &Options::default())
+        .unwrap()
+        .push(&at, &signed)
+        .unwrap();
     let pulled = pull(&at, &Options::default(), None).unwrap();
-    let e = TrustPolicy::new([key(1).public()]).check(&pulled.bytes).unwrap_err();
+    let e = TrustPolicy::new([key(1).public()])
+        .check(&pulled.bytes)
+        .unwrap_err();
     assert!(matches!(e, TrustError::Untrusted { .. }), "{e}");
 }
 
@@ -209,18 +227,41 @@ fn a_layer_claiming_a_gigabyte_is_refused_by_size_before_download() {
         .put_manifest(&at, "1.0.0", &serde_json::to_vec(&manifest).unwrap())
         .unwrap();
     let e = pull(&at, &Options::default(), None).unwrap_err();
-    assert!(matches!(e, RegistryError::TooLarge { size: 1073741824, .. }), "{e}");
-    assert!(e.to_string().contains("over the limit of 67108864 bytes; not fetched"), "{e}");
+    assert!(
+        matches!(
+            e,
+            RegistryError::TooLarge {
+                size: 1073741824,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(
+        e.to_string()
+            .contains("over the limit of 67108864 bytes; not fetched"),
+        "{e}"
+    );
 }
 
 #[test]
 fn a_registry_that_is_down_is_a_clear_error() {
     // A port that was free a moment ago: nothing listens there.
-    let port = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let at: Reference = format!("oci://127.0.0.1:{port}/lab-a/press-n:1.2.0").parse().unwrap();
+    let port = TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let at: Reference = format!("oci://127.0.0.1:{port}/lab-a/press-n:1.2.0")
+        .parse()
+        .unwrap();
     let e = pull(&at, &Options::default(), None).unwrap_err();
     assert!(matches!(e, RegistryError::Unreachable { .. }), "{e}");
-    assert!(e.to_string().starts_with(&format!("127.0.0.1:{port}: registry unreachable")), "{e}");
+    assert!(
+        e.to_string()
+            .starts_with(&format!("127.0.0.1:{port}: registry unreachable")),
+        "{e}"
+    );
 }
 
 /// A server answering every request with `answer`, for `count` requests.
@@ -247,7 +288,11 @@ fn a_registry_answering_garbage_or_errors_is_a_clear_error() {
     let at: Reference = format!("oci://{garbage}/lab/p:1").parse().unwrap();
     let e = pull(&at, &Options::default(), None).unwrap_err();
     assert!(matches!(e, RegistryError::Garbage { .. }), "{e}");
-    assert!(e.to_string().contains("tag \"1\": not a valid answer: manifest is not OCI JSON"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("tag \"1\": not a valid answer: manifest is not OCI JSON"),
+        "{e}"
+    );
 
     let failing = fake(
         "HTTP/1.1 500 Internal Server Error\r\nContent-Length: 9\r\nConnection: close\r\n\r\nboom\nmore",
@@ -255,7 +300,10 @@ fn a_registry_answering_garbage_or_errors_is_a_clear_error() {
     );
     let at: Reference = format!("oci://{failing}/lab/p:1").parse().unwrap();
     let e = pull(&at, &Options::default(), None).unwrap_err();
-    assert_eq!(e.to_string(), format!("{failing}: tag \"1\": HTTP 500: boom"));
+    assert_eq!(
+        e.to_string(),
+        format!("{failing}: tag \"1\": HTTP 500: boom")
+    );
 
     let denied = fake(
         "HTTP/1.1 401 Unauthorized\r\nWWW-Authenticate: Basic realm=\"r\"\r\nContent-Length: 0\r\nConnection: close\r\n\r\n",
@@ -292,7 +340,8 @@ fn lineage_walks_parent_digests_through_the_repository() {
     for bytes in [&first, &second, &third] {
         client.push(&at, bytes).unwrap();
     }
-    let history = hymes_registry::lineage(&at.with_tag("1.2.0"), &Options::default(), None).unwrap();
+    let history =
+        hymes_registry::lineage(&at.with_tag("1.2.0"), &Options::default(), None).unwrap();
     let versions: Vec<String> = history
         .generations
         .iter()
@@ -302,9 +351,13 @@ fn lineage_walks_parent_digests_through_the_repository() {
     assert_eq!(history.missing_parent, None);
 
     // A parent the repository does not hold is reported, not an error.
-    let orphan = artifact(&manifest_with("5.0.0", Some("sha256:".to_string() + &"ab".repeat(32))), 1);
+    let orphan = artifact(
+        &manifest_with("5.0.0", Some("sha256:".to_string() + &"ab".repeat(32))),
+        1,
+    );
     client.push(&at, &orphan).unwrap();
-    let history = hymes_registry::lineage(&at.with_tag("5.0.0"), &Options::default(), None).unwrap();
+    let history =
+        hymes_registry::lineage(&at.with_tag("5.0.0"), &Options::default(), None).unwrap();
     assert_eq!(history.generations.len(), 1);
     assert!(history.missing_parent.is_some());
 }
