@@ -625,4 +625,45 @@ mod tests {
         );
         assert_eq!(encode("sha256:ab/c d"), "sha256%3Aab%2Fc%20d");
     }
+
+    #[test]
+    fn plain_http_only_for_loopback_registries_unless_insecure() {
+        let client = |text: &str, insecure: bool| {
+            let reference: Reference = text.parse().unwrap();
+            let options = Options {
+                insecure,
+                credentials: Some(Credentials::new("u", "p")),
+                ..Options::default()
+            };
+            Client::new(&reference, &options).unwrap().base
+        };
+        assert_eq!(
+            client("oci://127.0.0.1:5000/p:1", false),
+            "http://127.0.0.1:5000"
+        );
+        assert_eq!(
+            client("oci://localhost:5000/p:1", false),
+            "http://localhost:5000"
+        );
+        assert_eq!(client("oci://ghcr.io/lab/p:1", false), "https://ghcr.io");
+        assert_eq!(
+            client("oci://10.0.0.7:5000/p:1", false),
+            "https://10.0.0.7:5000"
+        );
+        assert_eq!(
+            client("oci://10.0.0.7:5000/p:1", true),
+            "http://10.0.0.7:5000"
+        );
+        // The secret never shows in what a client prints about itself.
+        let reference: Reference = "oci://ghcr.io/lab/p:1".parse().unwrap();
+        let options = Options {
+            credentials: Some(Credentials::new("lab-a", "s3cret")),
+            ..Options::default()
+        };
+        let shown = format!("{:?}", Client::new(&reference, &options).unwrap());
+        assert!(
+            shown.contains("lab-a") && !shown.contains("s3cret"),
+            "{shown}"
+        );
+    }
 }
