@@ -360,22 +360,7 @@ impl Slot {
             .as_ref()
             .filter(|c| !c.terms.is_empty() || c.custom.is_some())?;
         if s.residual_stage != Some(stage) {
-            let norm = &spec.normalization;
-            let objective = Objective {
-                constraint: c,
-                adapter,
-                normalization: norm,
-            };
-            let held: Vec<f64> = hold
-                .iter()
-                .copied()
-                .cycle()
-                .take(spec.horizon * hold.len())
-                .collect();
-            let value = objective
-                .value(&norm.normalize(&held), spec.horizon, None)
-                .unwrap_or(0.0);
-            s.residual = -value;
+            s.residual = residual_at_hold(c, adapter, spec, &hold);
             s.residual_stage = Some(stage);
         }
         Some(s.schedule_state.lambda(schedule, stage, s.residual))
@@ -764,6 +749,31 @@ impl Slot {
             outcome,
         })
     }
+}
+
+/// c = -R of the chunk that holds the arm at `hold` (a row of the field's width) for the whole
+/// horizon: eq. 9's residual when a stage starts (0 when R cannot be computed there).
+pub(crate) fn residual_at_hold(
+    constraint: &native::Constraint,
+    adapter: &ActionAdapter,
+    spec: &PolicySpec,
+    hold: &[f64],
+) -> f64 {
+    let norm = &spec.normalization;
+    let objective = Objective {
+        constraint,
+        adapter,
+        normalization: norm,
+    };
+    let held: Vec<f64> = hold
+        .iter()
+        .copied()
+        .cycle()
+        .take(spec.horizon * hold.len())
+        .collect();
+    -objective
+        .value(&norm.normalize(&held), spec.horizon, None)
+        .unwrap_or(0.0)
 }
 
 /// `frame` at `width` x `height`, nearest pixel.

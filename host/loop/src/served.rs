@@ -396,23 +396,8 @@ impl ServedEpisode {
     ) -> Option<f64> {
         let stage = self.memory.active;
         if self.residual_stage != Some(stage) {
-            let norm = &spec.normalization;
-            let objective = Objective {
-                constraint,
-                adapter,
-                normalization: norm,
-            };
-            let row = spec.widen(hold);
-            let held: Vec<f64> = row
-                .iter()
-                .copied()
-                .cycle()
-                .take(spec.horizon * row.len())
-                .collect();
-            let value = objective
-                .value(&norm.normalize(&held), spec.horizon, None)
-                .unwrap_or(0.0);
-            self.residual = -value;
+            self.residual =
+                crate::episode::residual_at_hold(constraint, adapter, spec, &spec.widen(hold));
             self.residual_stage = Some(stage);
         }
         Some(
