@@ -548,13 +548,7 @@ fn run_robot(args: RunArgs) -> Result<ExitCode> {
         program: loaded.as_ref().map(|l| l.identity.clone()),
         settings: config.settings(),
     };
-    let mut writer = match &args.record {
-        Some(path) => Some(
-            hymes_loop::TraceWriter::create(path, &meta)
-                .with_context(|| format!("cannot record to {}", path.display()))?,
-        ),
-        None => None,
-    };
+    let mut writer = crate::run_cmd::trace_writer(args.record.as_deref(), &meta)?;
     let jobs = jobs(&[task.spec()], Some(args.episodes.max(1)), 0);
     let setup = RunSetup {
         simulator: &simulator,

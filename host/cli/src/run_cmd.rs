@@ -239,6 +239,19 @@ impl std::fmt::Debug for Loaded {
     }
 }
 
+/// A trace writer at `record` when one is asked for, headed by `meta`.
+pub fn trace_writer(
+    record: Option<&Path>,
+    meta: &hymes_loop::record::RunMeta,
+) -> Result<Option<hymes_loop::TraceWriter>> {
+    record
+        .map(|path| {
+            hymes_loop::TraceWriter::create(path, meta)
+                .with_context(|| format!("cannot record to {}", path.display()))
+        })
+        .transpose()
+}
+
 /// Reads, admits (under `trust`) and loads a program component.
 pub fn load_program(path: &Path, trust: Option<&Path>) -> Result<Loaded> {
     let bytes = crate::compile_child::read_component(path)?;
@@ -430,13 +443,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         program: loaded.as_ref().map(|l| l.identity.clone()),
         settings: config.settings(),
     };
-    let mut writer = match &args.record {
-        Some(path) => Some(
-            hymes_loop::TraceWriter::create(path, &meta)
-                .with_context(|| format!("cannot record to {}", path.display()))?,
-        ),
-        None => None,
-    };
+    let mut writer = crate::run_cmd::trace_writer(args.record.as_deref(), &meta)?;
     let simulator = ArenaSimulator::new(vec![task.clone()]);
     let jobs = jobs(&[task.spec()], args.episodes, args.seed);
     let bar = progress(jobs.len(), args.common.quiet, arm.as_str());
