@@ -184,28 +184,7 @@ pub fn text(artifact: &Artifact, info: Option<&ProgramInfo>, load_error: Option<
             line("build", or_none(&build));
             line("lineage", format!("{} edit(s)", m.lineage.len()));
             for (i, edit) in m.lineage.iter().enumerate() {
-                let scores = edit
-                    .scores
-                    .iter()
-                    .map(|(k, v)| format!("{k} {v}"))
-                    .collect::<Vec<_>>();
-                line(
-                    "",
-                    format!(
-                        "{}. {} from {} trace(s){}{}",
-                        i + 1,
-                        edit.editor,
-                        edit.traces.len(),
-                        if scores.is_empty() {
-                            String::new()
-                        } else {
-                            format!(", {}", scores.join(", "))
-                        },
-                        edit.note
-                            .as_ref()
-                            .map_or(String::new(), |n| format!(": {n}"))
-                    ),
-                );
+                line("", format!("{}. {}", i + 1, edit_summary(edit)));
             }
         }
         None => line("manifest", "none (not packed)".into()),
@@ -283,4 +262,26 @@ fn read(path: &Path) -> Result<Vec<u8>> {
 
 fn write(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::write(path, bytes).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// One lineage edit in a line: who, from how many traces, its scores, its note.
+pub fn edit_summary(edit: &hymes_artifact::Edit) -> String {
+    let scores: Vec<String> = edit
+        .scores
+        .iter()
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect();
+    format!(
+        "{} from {} trace(s){}{}",
+        edit.editor,
+        edit.traces.len(),
+        if scores.is_empty() {
+            String::new()
+        } else {
+            format!(", {}", scores.join(", "))
+        },
+        edit.note
+            .as_ref()
+            .map_or(String::new(), |n| format!(": {n}"))
+    )
 }

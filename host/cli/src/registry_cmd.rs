@@ -202,27 +202,7 @@ fn generation_text(
         line("name", format!("{} {}", m.name, m.version));
         line("parent", m.parent.map_or("none".into(), |d| d.to_string()));
         for edit in &m.lineage {
-            let scores: Vec<String> = edit
-                .scores
-                .iter()
-                .map(|(k, v)| format!("{k} {v}"))
-                .collect();
-            line(
-                "edit",
-                format!(
-                    "{} from {} trace(s){}{}",
-                    edit.editor,
-                    edit.traces.len(),
-                    if scores.is_empty() {
-                        String::new()
-                    } else {
-                        format!(", {}", scores.join(", "))
-                    },
-                    edit.note
-                        .as_ref()
-                        .map_or(String::new(), |n| format!(": {n}"))
-                ),
-            );
+            line("edit", crate::artifact_cmd::edit_summary(edit));
             for trace in &edit.traces {
                 line("", format!("trace {trace}"));
             }

@@ -256,18 +256,7 @@ impl Client {
         let (config, oci) = layout::build(artifact, &manifest, parts.digest);
         self.upload(reference, &config)?;
         self.upload(reference, artifact)?;
-        let what = format!("manifest for tag {tag:?}");
-        let url = format!("{}/v2/{}/manifests/{tag}", self.base, reference.repository);
-        let mut response = self.send(
-            "PUT",
-            &url,
-            &what,
-            None,
-            Some(layout::MANIFEST_MEDIA_TYPE),
-            Some(oci.clone()),
-        )?;
-        self.expect(&mut response, &[200, 201], &what)?;
-        let manifest_digest = Digest::of_bytes(&oci);
+        let manifest_digest = self.put_manifest(reference, &tag, &oci)?;
         Ok(Pushed {
             reference: reference.with_tag(&tag).at_digest(manifest_digest),
             manifest_digest,
