@@ -59,6 +59,10 @@ pub struct Args {
     /// Euler steps at inference, written to the manifest [default: 10].
     #[arg(long)]
     sampling_steps: Option<usize>,
+    /// Export an exponential moving average of the weights with this decay per step (e.g. 0.999)
+    /// instead of the last step's weights [default: none].
+    #[arg(long)]
+    ema_decay: Option<f64>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -108,6 +112,7 @@ struct TrainSection {
     layers: Option<usize>,
     frequencies: Option<usize>,
     sampling_steps: Option<usize>,
+    ema_decay: Option<f64>,
 }
 
 #[derive(Debug, serde::Deserialize)]
@@ -212,6 +217,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             .or(t.sampling_steps)
             .unwrap_or(d.sampling_steps),
         progress: !args.quiet,
+        ema_decay: args.ema_decay.or(t.ema_decay),
         language: file
             .language
             .as_ref()

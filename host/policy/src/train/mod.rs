@@ -50,6 +50,11 @@ pub struct TrainConfig {
     /// Condition on the instruction as words (an embedding table trained jointly).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub language: Option<LanguageConfig>,
+    /// Export an exponential moving average of the weights instead of the last step's, with this
+    /// decay per step (0.999 averages about the last thousand steps; ramped in as
+    /// `min(decay, (1 + step) / (10 + step))` so the first steps do not weigh the initial weights).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ema_decay: Option<f64>,
 }
 
 impl Default for TrainConfig {
@@ -67,6 +72,7 @@ impl Default for TrainConfig {
             time_convention: TimeConvention::NoiseAtZero,
             progress: false,
             language: None,
+            ema_decay: None,
         }
     }
 }
@@ -129,6 +135,13 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
         return Err(TrainError::Config(
             "steps, batch, horizon and sampling_steps must be positive".into(),
         ));
+    }
+    if let Some(decay) = config.ema_decay
+        && !(0.0..1.0).contains(&decay)
+    {
+        return Err(TrainError::Config(format!(
+            "ema_decay must be in [0, 1), not {decay}"
+        )));
     }
     demos.validate().map_err(TrainError::Config)?;
     let examples = demos.examples(config.horizon);
@@ -215,7 +228,11 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
     if let Some((embedding, _)) = &language {
         vars.push(embedding.table.clone());
     }
-    let mut opt = AdamW::new(vars, params)?;
+    let mut ema = match config.ema_decay {
+        Some(decay) => Some(Ema::new(&vars, decay)?),
+        None => None,
+    };
+    let mut opt = AdamW::new(vars.clone(), params)?;
     let bar = if config.progress {
         indicatif::ProgressBar::new(config.steps as u64)
     } else {
@@ -281,6 +298,9 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
             .sqr()?
             .mean_all()?;
         opt.backward_step(&loss)?;
+        if let Some(ema) = &mut ema {
+            ema.update(&vars, step)?;
+        }
         let value = loss.to_scalar::<f32>()?;
         losses.push(value);
         if step % 25 == 0 {
@@ -289,6 +309,9 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
         bar.inc(1);
     }
     bar.finish_and_clear();
+    if let Some(ema) = &ema {
+        ema.store(&vars)?;
+    }
     Ok(Trained {
         mlp,
         embedding: language.map(|(e, _)| e),
@@ -297,6 +320,41 @@ pub fn train(demos: &Demos, config: &TrainConfig) -> Result<Trained, TrainError>
         observations,
         config: config.clone(),
     })
+}
+
+/// An exponential moving average of the trained variables (the shadow weights diffusion and flow
+/// policies are usually evaluated with: less of the last steps' noise than the final weights).
+struct Ema {
+    decay: f64,
+    shadow: Vec<Tensor>,
+}
+
+impl Ema {
+    fn new(vars: &[candle_core::Var], decay: f64) -> candle_core::Result<Self> {
+        let shadow = vars
+            .iter()
+            .map(|v| v.as_tensor().copy())
+            .collect::<candle_core::Result<_>>()?;
+        Ok(Self { decay, shadow })
+    }
+
+    /// After optimiser step `step` (0-based).
+    fn update(&mut self, vars: &[candle_core::Var], step: usize) -> candle_core::Result<()> {
+        let ramp = (1.0 + step as f64) / (10.0 + step as f64);
+        let d = self.decay.min(ramp);
+        for (s, v) in self.shadow.iter_mut().zip(vars) {
+            *s = ((&*s * d)? + (v.as_tensor() * (1.0 - d))?)?.detach();
+        }
+        Ok(())
+    }
+
+    /// Puts the averaged weights into the variables.
+    fn store(&self, vars: &[candle_core::Var]) -> candle_core::Result<()> {
+        for (s, v) in self.shadow.iter().zip(vars) {
+            v.set(s)?;
+        }
+        Ok(())
+    }
 }
 
 /// File names a trained policy folder holds.

@@ -115,3 +115,80 @@ fn a_lagged_stage_label_reaches_back_at_most_lag_steps_and_never_forward() {
     }
     assert!((0..200).all(|_| language::label_step(3, 12, &mut rng) <= 3));
 }
+
+#[test]
+fn ema_weights_are_an_average_the_same_seed_reproduces() {
+    let demos = bimodal_demos(2, 20);
+    let plain = train(&demos, &small()).expect("train");
+    let with_ema = TrainConfig {
+        ema_decay: Some(0.99),
+        ..small()
+    };
+    let a = train(&demos, &with_ema).expect("train");
+    let b = train(&demos, &with_ema).expect("train");
+    // The same draws: the optimiser's path is unchanged, only the exported weights differ.
+    assert_eq!(a.losses, plain.losses);
+    let (ga, gb) = (
+        export_velocity(&a.mlp).expect("export"),
+        export_velocity(&b.mlp).expect("export"),
+    );
+    assert_eq!(ga, gb, "EMA training is as reproducible as plain training");
+    assert_ne!(ga, export_velocity(&plain.mlp).expect("export"));
+    // The average of trained weights still fits: its flow-matching loss on the data, with the
+    // same noise draws, is near the last step's and far below the initial weights'.
+    let fresh = Mlp::new(plain.mlp.shape, &mut Rng::new(9)).expect("init");
+    let (ema_loss, plain_loss, fresh_loss) = (
+        held_loss(&demos, &a, &a.mlp),
+        held_loss(&demos, &a, &plain.mlp),
+        held_loss(&demos, &a, &fresh),
+    );
+    assert!(
+        ema_loss < 1.5 * plain_loss && ema_loss < 0.6 * fresh_loss,
+        "ema {ema_loss}, last step {plain_loss}, initial {fresh_loss}"
+    );
+    for bad in [1.0, -0.1, f64::NAN] {
+        let err = train(
+            &demos,
+            &TrainConfig {
+                ema_decay: Some(bad),
+                ..small()
+            },
+        )
+        .expect_err("bad decay");
+        assert!(err.to_string().contains("ema_decay"), "{err}");
+    }
+}
+
+/// The flow-matching loss of `mlp` on 512 examples of `demos` with fixed noise.
+fn held_loss(demos: &Demos, t: &Trained, mlp: &Mlp) -> f32 {
+    let config = &t.config;
+    let examples = demos.examples(config.horizon);
+    let mut rng = Rng::new(1234);
+    let (b, n, o) = (512, config.horizon * demos.action_dim, demos.observation_dim);
+    let (mut x, mut target, mut ctx, mut tau) =
+        (vec![0f32; b * n], vec![0f32; b * n], vec![0f32; b * o], vec![0f32; b]);
+    for i in 0..b {
+        let e = &examples[rng.below(examples.len())];
+        let chunk = t.actions.normalize(&e.chunk);
+        ctx[i * o..(i + 1) * o].copy_from_slice(&t.observations.normalize(&e.observation));
+        tau[i] = rng.uniform() as f32;
+        for j in 0..n {
+            let eps = rng.normal() as f32;
+            x[i * n + j] = config.time_convention.interpolate(tau[i], eps, chunk[j]);
+            target[i * n + j] = config.time_convention.target(eps, chunk[j]);
+        }
+    }
+    let dev = Device::Cpu;
+    let v = mlp
+        .forward(
+            &Tensor::from_slice(&x, (b, n), &dev).expect("x"),
+            &Tensor::from_slice(&tau, (b, 1), &dev).expect("tau"),
+            &Tensor::from_slice(&ctx, (b, o), &dev).expect("ctx"),
+        )
+        .expect("forward");
+    (v - Tensor::from_slice(&target, (b, n), &dev).expect("target"))
+        .and_then(|d| d.sqr())
+        .and_then(|d| d.mean_all())
+        .and_then(|d| d.to_scalar::<f32>())
+        .expect("loss")
+}
