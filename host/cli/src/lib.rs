@@ -15,6 +15,7 @@ pub mod build;
 pub mod chart;
 pub mod check;
 pub mod compile_child;
+pub mod learn_cmd;
 pub mod registry_cmd;
 pub mod replay_cmd;
 pub mod robot_cmd;
@@ -83,6 +84,8 @@ enum Command {
     Validate(validate_cmd::ValidateArgs),
     /// Combine `validate --shard` reports into the report one machine would have written.
     Merge(validate_cmd::MergeArgs),
+    /// Let a coding agent revise a program round by round, keeping only validated improvements.
+    Learn(learn_cmd::Args),
     /// Compile a component and exit (how every load bounds compiling in a child process).
     #[command(name = "__compile", hide = true)]
     Compile {
@@ -132,6 +135,7 @@ pub fn main() -> ExitCode {
         Command::Robot(args) => robot_cmd::run(args),
         Command::Validate(args) => validate_cmd::validate(args),
         Command::Merge(args) => validate_cmd::merge(args),
+        Command::Learn(args) => learn_cmd::run(args),
         Command::Compile {
             file,
             memory_mib,

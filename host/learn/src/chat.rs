@@ -1,0 +1,292 @@
+//! `--agent openai:<url>`: an OpenAI-compatible chat-completions server (vLLM, llama.cpp server,
+//! Ollama, a hosted API) as the agent. `<url>` is the API base, e.g. `http://127.0.0.1:8000/v1`;
+//! `/chat/completions` is appended, as `--vlm openai:<url>` does. One request a round: the
+//! workspace's prompt (`PROMPT.md`: the task, the failure digest, the SDK's docs) followed by
+//! every source file of the program, temperature 0. The reply must hold either a unified diff
+//! (a ```diff block, or bare `---`/`+++`/`@@` lines) against `src/`, or a whole `src/lib.rs` in a
+//! ```rust block; it is applied to the workspace. Anything else, a diff that does not apply, or
+//! one that writes outside `src/` (a `build.rs` would run on this machine at build time) ends
+//! the turn with the reason. The model comes from `--agent-model` (or `HYMES_LEARN_MODEL`), the
+//! bearer key from `HYMES_LEARN_API_KEY`; the key is sent only as the `authorization` header and
+//! never written to a log, the report or the state file.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+
+use crate::LearnError;
+use crate::agent::{AgentOutcome, AgentRun, tail};
+
+/// The model's name when none is given.
+pub const MODEL_VAR: &str = "HYMES_LEARN_MODEL";
+/// The bearer key's variable.
+pub const API_KEY_VAR: &str = "HYMES_LEARN_API_KEY";
+
+/// Where and how to ask. Its `Debug` shows whether a key is set, never the key.
+#[derive(Clone, PartialEq)]
+pub struct ChatConfig {
+    /// e.g. `http://127.0.0.1:8000/v1`.
+    pub base_url: String,
+    pub model: String,
+    pub api_key: Option<String>,
+    /// Largest reply read, bytes.
+    pub max_reply_bytes: u64,
+}
+
+impl std::fmt::Debug for ChatConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ChatConfig")
+            .field("base_url", &self.base_url)
+            .field("model", &self.model)
+            .field("api_key", &self.api_key.as_ref().map(|_| "<redacted>"))
+            .finish()
+    }
+}
+
+impl Default for ChatConfig {
+    fn default() -> Self {
+        ChatConfig {
+            base_url: "http://127.0.0.1:8000/v1".into(),
+            model: "default".into(),
+            api_key: None,
+            max_reply_bytes: 4 << 20,
+        }
+    }
+}
+
+const SYSTEM: &str = "You revise a hymes memory program: a Rust crate built for wasm32-wasip2 \
+against hymes-sdk. Read the task, the failure digest and the source. Answer with ONE edit: either \
+a unified diff against the crate's files under src/ (in a ```diff block, paths like \
+src/lib.rs), or the whole new src/lib.rs in a ```rust block. Change only what the failures call \
+for.";
+
+/// The request body: the system message, then the prompt and every source file.
+pub fn request_body(config: &ChatConfig, prompt: &str, sources: &[(String, String)]) -> Value {
+    let mut user = prompt.to_string();
+    for (path, text) in sources {
+        user.push_str(&format!("\n\n## {path}\n\n```rust\n{text}```\n"));
+    }
+    json!({
+        "model": config.model,
+        "temperature": 0,
+        "messages": [
+            {"role": "system", "content": SYSTEM},
+            {"role": "user", "content": user},
+        ],
+    })
+}
+
+/// The crate's `src/**.rs`, sorted, as (relative path, text).
+fn sources(workspace: &Path) -> Result<Vec<(String, String)>, LearnError> {
+    let mut out = Vec::new();
+    let mut stack = vec![workspace.join("src")];
+    while let Some(dir) = stack.pop() {
+        let entries = std::fs::read_dir(&dir).map_err(|e| LearnError::io(&dir, "list", e))?;
+        for entry in entries {
+            let path = entry.map_err(|e| LearnError::io(&dir, "list", e))?.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_some_and(|e| e == "rs") {
+                let rel = path
+                    .strip_prefix(workspace)
+                    .unwrap_or(&path)
+                    .to_string_lossy()
+                    .replace('\\', "/");
+                out.push((rel, crate::error::read_to_string(&path)?));
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The text of the first choice's message.
+pub fn reply_text(body: &str) -> Result<String, String> {
+    let v: Value = serde_json::from_str(body).map_err(|e| format!("the reply is not JSON: {e}"))?;
+    v["choices"][0]["message"]["content"]
+        .as_str()
+        .map(str::to_string)
+        .ok_or_else(|| "the reply has no choices[0].message.content".into())
+}
+
+/// The fenced blocks of `text` whose info string is one of `langs`.
+fn fenced<'a>(text: &'a str, langs: &[&str]) -> Vec<&'a str> {
+    let mut out = Vec::new();
+    let mut rest = text;
+    while let Some(start) = rest.find("```") {
+        let after = &rest[start + 3..];
+        let Some(eol) = after.find('\n') else { break };
+        let lang = after[..eol].trim();
+        let body = &after[eol + 1..];
+        let Some(end) = body
+            .find("\n```")
+            .map(|e| e + 1)
+            .or_else(|| body.starts_with("```").then_some(0))
+        else {
+            break;
+        };
+        if langs.contains(&lang) {
+            out.push(&body[..end]);
+        }
+        rest = &body[end + 3..];
+    }
+    out
+}
+
+/// Apply a model's reply to the workspace: a unified diff against `src/`, or a whole
+/// `src/lib.rs`. Returns a line saying what it did.
+pub fn apply_reply(workspace: &Path, reply: &str) -> Result<String, String> {
+    let src_only = |p: &str| p.starts_with("src/") && p.ends_with(".rs");
+    let diffs = fenced(reply, &["diff", "patch"]);
+    let bare = reply.contains("\n+++ ") || reply.starts_with("--- ");
+    let diff = match (diffs.first(), bare) {
+        (Some(d), _) => Some(d.to_string()),
+        (None, true) => Some(reply.to_string()),
+        (None, false) => None,
+    };
+    if let Some(diff) = diff {
+        let written = crate::patch::apply(workspace, &diff, src_only)?;
+        return Ok(format!(
+            "applied a diff to {}",
+            written
+                .iter()
+                .map(|p| p.strip_prefix(workspace).unwrap_or(p).display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    if let Some(file) = fenced(reply, &["rust", "rs"]).first() {
+        if !file.contains("export_program!") {
+            return Err("the ```rust block is not a whole program (no export_program!)".into());
+        }
+        let path = workspace.join("src/lib.rs");
+        std::fs::write(&path, file).map_err(|e| format!("cannot write src/lib.rs: {e}"))?;
+        return Ok("replaced src/lib.rs".into());
+    }
+    Err("the reply holds neither a unified diff nor a whole src/lib.rs".into())
+}
+
+/// One round's turn of the chat agent.
+pub(crate) fn edit(
+    config: &ChatConfig,
+    workspace: &Path,
+    timeout: Duration,
+    log_dir: &Path,
+) -> Result<AgentRun, LearnError> {
+    let started = Instant::now();
+    let log = log_dir.join("agent.log");
+    let prompt = crate::error::read_to_string(&workspace.join(crate::workspace::PROMPT_FILE))?;
+    let body = request_body(config, &prompt, &sources(workspace)?);
+    let url = format!("{}/chat/completions", config.base_url.trim_end_matches('/'));
+    let agent = ureq::Agent::config_builder()
+        .timeout_global(Some(timeout))
+        .http_status_as_error(false)
+        .build()
+        .new_agent();
+    let mut request = agent.post(&url).header("content-type", "application/json");
+    if let Some(key) = &config.api_key {
+        request = request.header("authorization", &format!("Bearer {key}"));
+    }
+    let mut text = format!("POST {url} (model {})\n", config.model);
+    let outcome = match request.send(body.to_string().as_bytes()) {
+        Ok(mut response) => {
+            let status = response.status().as_u16();
+            let read = response
+                .body_mut()
+                .with_config()
+                .limit(config.max_reply_bytes)
+                .read_to_string();
+            match (status, read) {
+                (200..=299, Ok(body)) => match reply_text(&body) {
+                    Ok(reply) => {
+                        text.push_str(&format!("reply:\n{reply}\n"));
+                        match apply_reply(workspace, &reply) {
+                            Ok(done) => {
+                                text.push_str(&format!("{done}\n"));
+                                AgentOutcome::Exited { code: Some(0) }
+                            }
+                            Err(reason) => AgentOutcome::Failed { reason },
+                        }
+                    }
+                    Err(reason) => AgentOutcome::Failed { reason },
+                },
+                (_, Ok(body)) => AgentOutcome::Failed {
+                    reason: format!("the server answered {status}: {}", tail(&body, 300)),
+                },
+                (_, Err(e)) => AgentOutcome::Failed {
+                    reason: format!("the reply ({status}) is unreadable: {e}"),
+                },
+            }
+        }
+        Err(ureq::Error::Timeout(_)) => AgentOutcome::TimedOut {
+            after_s: timeout.as_secs_f64(),
+        },
+        Err(e) => AgentOutcome::Failed {
+            reason: format!("cannot reach {url}: {e}"),
+        },
+    };
+    if let AgentOutcome::Failed { reason } = &outcome {
+        text.push_str(&format!("failed: {reason}\n"));
+    }
+    crate::error::write(&log, &text)?;
+    Ok(AgentRun {
+        outcome,
+        seconds: started.elapsed().as_secs_f64(),
+        log,
+        tail: tail(&text, 2000),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn debug_never_shows_the_key() {
+        let c = ChatConfig {
+            api_key: Some("sk-secret".into()),
+            ..ChatConfig::default()
+        };
+        assert!(!format!("{c:?}").contains("sk-secret"));
+        assert!(!request_body(&c, "p", &[]).to_string().contains("sk-secret"));
+    }
+
+    #[test]
+    fn replies_are_a_diff_or_a_whole_file_or_refused() {
+        let dir = std::env::temp_dir().join(format!("hymes-learn-chat-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("src")).unwrap();
+        std::fs::write(dir.join("src/lib.rs"), "fn a() {}\nexport_program!(P);\n").unwrap();
+        let diff = "Here you go:\n```diff\n--- a/src/lib.rs\n+++ b/src/lib.rs\n@@ -1 +1 @@\n-fn a() {}\n+fn b() {}\n```\n";
+        assert_eq!(
+            apply_reply(&dir, diff).unwrap(),
+            "applied a diff to src/lib.rs"
+        );
+        assert!(
+            std::fs::read_to_string(dir.join("src/lib.rs"))
+                .unwrap()
+                .starts_with("fn b")
+        );
+        let whole = "```rust\nfn c() {}\nexport_program!(P);\n```";
+        assert_eq!(apply_reply(&dir, whole).unwrap(), "replaced src/lib.rs");
+        assert_eq!(
+            std::fs::read_to_string(dir.join("src/lib.rs")).unwrap(),
+            "fn c() {}\nexport_program!(P);\n"
+        );
+        for (reply, why) in [
+            ("I think it is fine.", "neither a unified diff"),
+            ("```rust\nfn half() {}\n```", "not a whole program"),
+            (
+                "```diff\n--- /dev/null\n+++ b/build.rs\n@@ -0,0 +1 @@\n+fn main() {}\n```",
+                "may not write",
+            ),
+        ] {
+            let e = apply_reply(&dir, reply).unwrap_err();
+            assert!(e.contains(why), "{reply:?}: {e}");
+        }
+        assert!(!dir.join("build.rs").exists());
+        assert!(reply_text("{}").unwrap_err().contains("choices"));
+        assert!(reply_text("nope").unwrap_err().contains("not JSON"));
+    }
+}

@@ -1,0 +1,558 @@
+//! The loop: Edit(P, traces, verdicts), round by round.
+//!
+//! ```text
+//! round 0   copy the crate -> build -> pack (no parent) -> run on development seeds, traced
+//! round r   workspace (copy of the current crate, PROMPT.md, DIGEST.md, SDK.md)
+//!           -> agent (time-bounded, no inherited secrets) -> build (time-bounded)
+//!           -> validate on the same development seeds (load, limits, determinism, scores)
+//!           -> keep if every check passes and TSR >= current TSR + margin: pack with lineage
+//! end       held-out run of the first and the last kept program on evaluation seeds
+//! ```
+//!
+//! The current program's rollouts the agent reads are the run that validated it (its trace is
+//! kept in its round's folder): the loop is deterministic (the determinism check holds every
+//! kept program to it), so running it again on the same seeds would repeat them step for step.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use hymes_artifact::{BuildInfo, Digest, Edit, Manifest};
+use hymes_runtime::Version;
+
+use crate::LearnError;
+use crate::agent::Agent;
+use crate::evaluate::{Evaluation, Evaluator, Plan};
+use crate::report::Report;
+use crate::state::{Fingerprint, Heldout, Kept, Round, STATE_FORMAT, State};
+use crate::workspace;
+
+/// First development seed (EVALUATION.md rule 4); evaluation seeds are below it.
+pub const FIRST_DEVELOPMENT_SEED: u64 = 10_000;
+
+/// What `hymes learn` was asked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    /// The program crate to start from.
+    pub program: PathBuf,
+    /// The output folder (state, rounds, artifacts, report).
+    pub out: PathBuf,
+    pub rounds: u32,
+    /// Development seeds `seed..seed + episodes` of every task, for the rollouts and validation.
+    pub seed: u64,
+    pub episodes: u32,
+    /// Evaluation seeds `eval_seed..eval_seed + eval_episodes`, for the held-out run only.
+    pub eval_seed: u64,
+    pub eval_episodes: u32,
+    /// How much higher a candidate's TSR must be than the current program's, 0..1.
+    pub margin: f64,
+    pub agent_timeout: Duration,
+    pub build_timeout: Duration,
+    /// `policy` or `expert`, for the state's fingerprint.
+    pub actor: String,
+    /// Cargo's target folder for every build (default: `target/` in the output folder).
+    pub target_dir: Option<PathBuf>,
+}
+
+impl Settings {
+    /// Refuse settings that would break the rules of an honest comparison or cannot run.
+    pub fn check(&self) -> Result<(), LearnError> {
+        let bad = |flag, reason: String| Err(LearnError::Setting { flag, reason });
+        if self.seed < FIRST_DEVELOPMENT_SEED {
+            return bad(
+                "--seed",
+                format!(
+                    "{}: learning runs on development seeds, {FIRST_DEVELOPMENT_SEED} and up \
+                     (EVALUATION.md rule 4)",
+                    self.seed
+                ),
+            );
+        }
+        if self.eval_seed + u64::from(self.eval_episodes) > FIRST_DEVELOPMENT_SEED {
+            return bad(
+                "--eval-seed",
+                format!(
+                    "{}..{}: evaluation seeds are below {FIRST_DEVELOPMENT_SEED}",
+                    self.eval_seed,
+                    self.eval_seed + u64::from(self.eval_episodes)
+                ),
+            );
+        }
+        if self.episodes == 0 {
+            return bad("--episodes", "at least 1".into());
+        }
+        if !(0.0..=1.0).contains(&self.margin) {
+            return bad(
+                "--margin",
+                format!("{}: a TSR difference, 0..1", self.margin),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Builds a program crate into a component.
+pub trait Builder {
+    /// Build `crate_dir` with `target_dir` as cargo's target folder within `timeout`; the
+    /// component's path, or why it did not build.
+    fn build(
+        &self,
+        crate_dir: &Path,
+        target_dir: &Path,
+        timeout: Duration,
+    ) -> Result<PathBuf, String>;
+}
+
+/// A path under `out`, as the state file records it.
+fn rel(out: &Path, p: &Path) -> String {
+    p.strip_prefix(out)
+        .unwrap_or(p)
+        .to_string_lossy()
+        .into_owned()
+}
+
+fn round_dir(out: &Path, round: u32) -> PathBuf {
+    out.join(format!("round-{round:03}"))
+}
+
+/// The crate's `[package]` name and version, from its (standalone) manifest.
+fn package(dir: &Path) -> Result<(String, semver::Version), LearnError> {
+    let path = dir.join("Cargo.toml");
+    let t: toml::Table =
+        crate::error::read_to_string(&path)?
+            .parse()
+            .map_err(|e: toml::de::Error| LearnError::Manifest {
+                path: path.clone(),
+                reason: e.message().to_string(),
+            })?;
+    let p = t.get("package");
+    let name = p.and_then(|p| p.get("name")).and_then(|v| v.as_str());
+    let version = p
+        .and_then(|p| p.get("version"))
+        .and_then(|v| v.as_str())
+        .and_then(|v| semver::Version::parse(v).ok());
+    match (name, version) {
+        (Some(n), Some(v)) => Ok((n.to_string(), v)),
+        _ => Err(LearnError::Manifest {
+            path,
+            reason: "no [package] name and semver version".into(),
+        }),
+    }
+}
+
+/// Pack `component` with `lineage` and `parent`, write it to `to`; its digest.
+fn pack(
+    component: &Path,
+    source: &Path,
+    evaluation: &Evaluation,
+    tasks: Vec<String>,
+    round: u32,
+    parent: Option<(&str, &[Edit])>,
+    to: &Path,
+) -> Result<String, LearnError> {
+    let lineage = parent.map_or(&[][..], |(_, l)| l);
+    let (name, mut version) = package(source)?;
+    version.patch += u64::from(round);
+    let interface = evaluation
+        .interface
+        .as_deref()
+        .and_then(Version::parse)
+        .ok_or_else(|| LearnError::Evaluation("a kept program must have loaded".into()))?;
+    let parent = parent
+        .map(|(p, _)| {
+            p.parse::<Digest>()
+                .map_err(|e| LearnError::Evaluation(format!("parent digest {p}: {e}")))
+        })
+        .transpose()?;
+    let manifest = Manifest {
+        name,
+        version,
+        interface,
+        tasks,
+        build: BuildInfo {
+            toolchain: None,
+            source: Some(format!("hymes learn, round {round}")),
+            command: Some("hymes build <round folder>/workspace".into()),
+        },
+        parent,
+        lineage: lineage.to_vec(),
+    };
+    let bytes = std::fs::read(component).map_err(|e| LearnError::io(component, "read", e))?;
+    let (artifact, _) = hymes_artifact::pack(&bytes, &manifest)?;
+    crate::error::write(to, &artifact)?;
+    Ok(Digest::of_artifact(&artifact)?.to_string())
+}
+
+/// Everything the loop drives.
+pub struct Learner<'a> {
+    pub settings: Settings,
+    pub agent: &'a Agent,
+    pub builder: &'a dyn Builder,
+    pub evaluator: &'a dyn Evaluator,
+    /// Called with a line at each step of long work.
+    pub progress: &'a dyn Fn(&str),
+}
+
+impl std::fmt::Debug for Learner<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Learner")
+            .field("settings", &self.settings)
+            .field("agent", self.agent)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Learner<'_> {
+    fn fingerprint(&self) -> Result<Fingerprint, LearnError> {
+        let program = self
+            .settings
+            .program
+            .canonicalize()
+            .map_err(|e| LearnError::io(&self.settings.program, "resolve", e))?;
+        Ok(Fingerprint {
+            program: program.to_string_lossy().into_owned(),
+            tasks: self.evaluator.tasks(),
+            seed: self.settings.seed,
+            episodes: self.settings.episodes,
+            actor: self.settings.actor.clone(),
+            agent: self.agent.describe(),
+            margin: self.settings.margin,
+        })
+    }
+
+    fn plan(&self, record: Option<PathBuf>) -> Plan {
+        Plan {
+            seed: self.settings.seed,
+            episodes: self.settings.episodes,
+            record,
+        }
+    }
+
+    /// Absolute: cargo runs in each workspace.
+    fn target(&self) -> PathBuf {
+        let dir = self
+            .settings
+            .target_dir
+            .clone()
+            .unwrap_or_else(|| self.settings.out.join("target"));
+        std::path::absolute(&dir).unwrap_or(dir)
+    }
+
+    /// Run the loop; resumes from the state in the output folder when there is one.
+    pub fn run(&self) -> Result<Report, LearnError> {
+        self.settings.check()?;
+        let out = &self.settings.out;
+        std::fs::create_dir_all(out).map_err(|e| LearnError::io(out, "create", e))?;
+        let out = out
+            .canonicalize()
+            .map_err(|e| LearnError::io(out, "resolve", e))?;
+        let fingerprint = self.fingerprint()?;
+        let mut state = match State::load(&out)? {
+            Some(s) => {
+                if let Some(field) = s.fingerprint.difference(&fingerprint) {
+                    return Err(LearnError::State {
+                        path: out.join(crate::state::STATE_FILE),
+                        reason: format!(
+                            "holds a learn run whose {field} differs from this one's: use another \
+                             --out, or the same settings to go on"
+                        ),
+                    });
+                }
+                (self.progress)(&format!(
+                    "resuming {}: {} round(s) finished, current TSR {:.3}",
+                    out.display(),
+                    s.finished(),
+                    s.current.evaluation.overall().tsr
+                ));
+                s
+            }
+            None => self.start(&out, fingerprint)?,
+        };
+        for round in state.finished() + 1..=self.settings.rounds {
+            let (r, kept) = self.round(&out, &state, round)?;
+            (self.progress)(&format!(
+                "round {round}/{}: {} ({})",
+                self.settings.rounds,
+                if r.kept { "KEPT" } else { "rejected" },
+                r.reason
+            ));
+            if let Some(kept) = kept {
+                state.current = kept;
+            }
+            state.rounds.push(r);
+            // A new current program needs a new held-out run.
+            state.heldout = None;
+            state.save(&out)?;
+        }
+        let wanted = (self.settings.eval_seed, self.settings.eval_episodes);
+        let fresh = state
+            .heldout
+            .as_ref()
+            .is_some_and(|h| (h.seed, h.episodes) == wanted && h.program == state.current.digest);
+        if self.settings.eval_episodes > 0 && !fresh {
+            state.heldout = Some(self.heldout(&out, &state)?);
+            state.save(&out)?;
+        }
+        let report = Report::of(&state, &self.settings);
+        report.write(&out)?;
+        Ok(report)
+    }
+
+    /// Round 0: the program learning starts from, built, packed and run.
+    fn start(&self, out: &Path, fingerprint: Fingerprint) -> Result<State, LearnError> {
+        let dir = round_dir(out, 0);
+        let _ = std::fs::remove_dir_all(&dir);
+        let source = dir.join("workspace");
+        workspace::copy_crate(&self.settings.program, &source)?;
+        (self.progress)(&format!(
+            "round 0: building {}",
+            self.settings.program.display()
+        ));
+        let built = self
+            .builder
+            .build(&source, &self.target(), self.settings.build_timeout)
+            .map_err(|e| {
+                LearnError::Evaluation(format!("the starting program does not build: {e}"))
+            })?;
+        let component = dir.join("program.wasm");
+        std::fs::copy(&built, &component).map_err(|e| LearnError::io(&built, "copy", e))?;
+        (self.progress)(&format!(
+            "round 0: running it on {} episode(s) of {} task(s), development seeds {}..",
+            self.settings.episodes,
+            fingerprint.tasks.len(),
+            self.settings.seed
+        ));
+        let evaluation = self
+            .evaluator
+            .evaluate(&component, &self.plan(Some(dir.join("rollouts.mcap"))))?;
+        if evaluation.interface.is_none() {
+            return Err(LearnError::Evaluation(format!(
+                "the starting program does not load: {}",
+                evaluation.failed_checks().join("; ")
+            )));
+        }
+        let artifact = dir.join("artifact.wasm");
+        let digest = pack(
+            &component,
+            &source,
+            &evaluation,
+            self.evaluator.tasks(),
+            0,
+            None,
+            &artifact,
+        )?;
+        let o = evaluation.overall();
+        (self.progress)(&format!(
+            "round 0: TSR {:.3}, CSR {:.3} ({digest})",
+            o.tsr, o.csr
+        ));
+        let kept = Kept {
+            round: 0,
+            source: rel(out, &source),
+            artifact: rel(out, &artifact),
+            digest,
+            evaluation,
+            lineage: vec![],
+        };
+        let state = State {
+            format: STATE_FORMAT,
+            fingerprint,
+            initial: kept.clone(),
+            current: kept,
+            rounds: vec![],
+            heldout: None,
+        };
+        state.save(out)?;
+        Ok(state)
+    }
+
+    fn edit(&self, out: &Path, parent: &Kept, candidate: &Evaluation, round: u32) -> Edit {
+        let (p, c) = (parent.evaluation.overall(), candidate.overall());
+        let traces = [&parent.evaluation.trace, &candidate.trace]
+            .into_iter()
+            .flatten()
+            .map(|t| rel(out, t))
+            .collect();
+        Edit {
+            editor: self.agent.editor(),
+            traces,
+            scores: [
+                ("tsr", c.tsr),
+                ("csr", c.csr),
+                ("parent-tsr", p.tsr),
+                ("parent-csr", p.csr),
+                ("round", f64::from(round)),
+                ("episodes", c.episodes as f64),
+            ]
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect(),
+            note: Some(format!(
+                "hymes learn round {round}: TSR {:.3} -> {:.3} on development seeds {}..{}",
+                p.tsr,
+                c.tsr,
+                self.settings.seed,
+                self.settings.seed + u64::from(self.settings.episodes) - 1
+            )),
+        }
+    }
+
+    /// One round: its record, and the program it kept.
+    fn round(
+        &self,
+        out: &Path,
+        state: &State,
+        round: u32,
+    ) -> Result<(Round, Option<Kept>), LearnError> {
+        let started = Instant::now();
+        let dir = round_dir(out, round);
+        // A round a crash cut short starts again from nothing.
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir).map_err(|e| LearnError::io(&dir, "remove", e))?;
+        }
+        let current = &state.current;
+        let ws = dir.join("workspace");
+        workspace::copy_crate(&out.join(&current.source), &ws)?;
+        let last_verdict = state
+            .rounds
+            .last()
+            .filter(|r| !r.kept)
+            .map(|r| r.reason.clone());
+        let digest = crate::digest::digest(&current.evaluation, last_verdict.as_deref());
+        crate::error::write(&ws.join(workspace::DIGEST_FILE), &digest)?;
+        crate::error::write(&ws.join(workspace::SDK_FILE), workspace::sdk_docs(&ws)?)?;
+        let prompt = crate::prompt::prompt(&self.settings, current, round, &digest);
+        crate::error::write(&ws.join(workspace::PROMPT_FILE), prompt)?;
+        let mut record = Round {
+            round,
+            parent: current.digest.clone(),
+            agent: None,
+            changed: vec![],
+            candidate: None,
+            kept: false,
+            reason: String::new(),
+            artifact: None,
+            seconds: 0.0,
+        };
+        let finish = |mut r: Round, reason: String| {
+            r.reason = reason;
+            r.seconds = started.elapsed().as_secs_f64();
+            Ok((r, None))
+        };
+        (self.progress)(&format!(
+            "round {round}/{}: the agent edits {} (bound {:.0} s)",
+            self.settings.rounds,
+            ws.display(),
+            self.settings.agent_timeout.as_secs_f64()
+        ));
+        let turn = self
+            .agent
+            .edit(&ws, round, self.settings.agent_timeout, &dir)?;
+        let refusal = turn.refusal();
+        record.agent = Some(turn);
+        if let Some(why) = refusal {
+            return finish(record, why);
+        }
+        record.changed = workspace::changed_files(&out.join(&current.source), &ws)?;
+        if record.changed.is_empty() {
+            return finish(record, "the agent changed nothing".into());
+        }
+        (self.progress)(&format!(
+            "round {round}/{}: building the candidate ({} changed)",
+            self.settings.rounds,
+            record.changed.join(", ")
+        ));
+        let built = match self
+            .builder
+            .build(&ws, &self.target(), self.settings.build_timeout)
+        {
+            Ok(p) => p,
+            Err(e) => return finish(record, format!("the candidate does not build: {e}")),
+        };
+        let component = dir.join("candidate.wasm");
+        std::fs::copy(&built, &component).map_err(|e| LearnError::io(&built, "copy", e))?;
+        (self.progress)(&format!(
+            "round {round}/{}: validating the candidate on the development seeds",
+            self.settings.rounds
+        ));
+        let candidate = self
+            .evaluator
+            .evaluate(&component, &self.plan(Some(dir.join("rollouts.mcap"))))?;
+        let (now, was) = (candidate.overall(), current.evaluation.overall());
+        let failed = candidate.failed_checks();
+        let reason = if !failed.is_empty() {
+            Some(format!("it fails a check: {}", failed.join("; ")))
+        } else if now.tsr + 1e-9 < was.tsr + self.settings.margin {
+            Some(format!(
+                "TSR {:.3} is not at least the current {:.3} + margin {:.3} (CSR {:.3} vs {:.3})",
+                now.tsr, was.tsr, self.settings.margin, now.csr, was.csr
+            ))
+        } else {
+            None
+        };
+        record.candidate = Some(candidate.clone());
+        if let Some(reason) = reason {
+            return finish(record, reason);
+        }
+        let artifact = dir.join("artifact.wasm");
+        let mut lineage = current.lineage.clone();
+        lineage.push(self.edit(out, current, &candidate, round));
+        let digest = pack(
+            &component,
+            &ws,
+            &candidate,
+            self.evaluator.tasks(),
+            round,
+            Some((&current.digest, &lineage)),
+            &artifact,
+        )?;
+        // The latest kept program, where a user looks first.
+        let best = out.join("program.wasm");
+        std::fs::copy(&artifact, &best).map_err(|e| LearnError::io(&best, "write", e))?;
+        record.kept = true;
+        record.artifact = Some(rel(out, &artifact));
+        record.reason = format!(
+            "TSR {:.3} -> {:.3}, CSR {:.3} -> {:.3}, every check passes",
+            was.tsr, now.tsr, was.csr, now.csr
+        );
+        record.seconds = started.elapsed().as_secs_f64();
+        let kept = Kept {
+            round,
+            source: rel(out, &ws),
+            artifact: rel(out, &artifact),
+            digest,
+            evaluation: candidate,
+            lineage,
+        };
+        Ok((record, Some(kept)))
+    }
+
+    fn heldout(&self, out: &Path, state: &State) -> Result<Heldout, LearnError> {
+        let plan = |name: &str| Plan {
+            seed: self.settings.eval_seed,
+            episodes: self.settings.eval_episodes,
+            record: Some(out.join("heldout").join(name)),
+        };
+        let component = |k: &Kept| out.join(&k.artifact);
+        (self.progress)(&format!(
+            "held-out: the first and the last kept program on evaluation seeds {}..{}",
+            self.settings.eval_seed,
+            self.settings.eval_seed + u64::from(self.settings.eval_episodes)
+        ));
+        let initial = self
+            .evaluator
+            .evaluate(&component(&state.initial), &plan("initial.mcap"))?;
+        let last = if state.current.round == 0 {
+            initial.clone()
+        } else {
+            self.evaluator
+                .evaluate(&component(&state.current), &plan("last.mcap"))?
+        };
+        Ok(Heldout {
+            program: state.current.digest.clone(),
+            seed: self.settings.eval_seed,
+            episodes: self.settings.eval_episodes,
+            initial,
+            last,
+        })
+    }
+}

@@ -1,0 +1,50 @@
+//! # hymes-learn: the heuristic learning loop
+//!
+//! In the paper a coding agent writes the memory program and revises it from rollout feedback,
+//! Edit(P, traces, verdicts). This crate is that loop over hymes' pieces: each round runs the
+//! current program on development seeds with traces, writes a workspace for the agent (a copy of
+//! the program crate, the failure digest, the SDK's docs), runs the agent there (any command,
+//! time-bounded and without inherited secrets, or an OpenAI-compatible chat model), builds and
+//! validates the candidate against the current program on the same seeds, and keeps it only if
+//! it passes every check and beats the current TSR by a margin. Every kept program is packed as
+//! a hymes-artifact whose lineage names its parent, the round, the traces and the scores. A state
+//! file makes a run resumable; a report (JSON and an SVG of TSR by round) and a held-out run on
+//! evaluation seeds close it.
+//!
+//! - [`Learner`] (`learner`): the rounds, the decision, packing, resuming.
+//! - [`Agent`] (`agent`, `chat`, `patch`): who edits, how it is bounded, how a chat model's
+//!   diff or file is applied.
+//! - `workspace`: the agent's folder; `digest`: what it reads of the failures; `prompt`.
+//! - [`Evaluator`] (`evaluate`): how a program is scored and checked; [`LoopEvaluator`] runs
+//!   hymes-loop on the built-in arena.
+//! - [`State`] (`state`) and [`Report`] (`report`).
+//!
+//! `hymes learn` (the CLI) supplies the bounded build ([`Builder`]) and the bounded compile of
+//! candidates ([`Loader`]).
+
+mod agent;
+mod chat;
+mod digest;
+mod error;
+mod evaluate;
+mod learner;
+mod patch;
+mod prompt;
+mod report;
+mod state;
+mod workspace;
+
+pub use agent::{ALLOWED_ENV, Agent, AgentOutcome, AgentRun};
+pub use chat::{API_KEY_VAR, ChatConfig, MODEL_VAR, apply_reply, reply_text, request_body};
+pub use digest::digest;
+pub use error::LearnError;
+pub use evaluate::{
+    Check, Evaluation, Evaluator, Loader, LoopEvaluator, Plan, Score, Status, score,
+};
+pub use learner::{Builder, FIRST_DEVELOPMENT_SEED, Learner, Settings};
+pub use patch::apply as apply_diff;
+pub use report::{HeldoutLine, Report, RoundLine};
+pub use state::{Fingerprint, Heldout, Kept, Round, STATE_FILE, State};
+pub use workspace::{
+    DIGEST_FILE, PROMPT_FILE, SDK_FILE, copy_crate, sdk_docs, standalone_manifest,
+};
