@@ -279,3 +279,105 @@ pub fn digest(evaluation: &Evaluation, verdict: Option<&str>) -> String {
 fn show(p: &Path) -> String {
     p.display().to_string()
 }
+
+#[cfg(test)]
+mod tests {
+    use hymes_loop::record::{Failure, Identity, Mode};
+    use hymes_loop::{Actor, LoopConfig, Protocol, TaskProtocol};
+
+    use super::*;
+    use crate::evaluate::{Check, score};
+
+    fn outcome(index: u32, tsr: f64, ended: &str, failure: Option<Failure>) -> EpisodeOutcome {
+        EpisodeOutcome {
+            index,
+            task: "real-button-count".into(),
+            category: "real".into(),
+            seed: 10_000 + u64::from(index),
+            mode: Mode::Hymes,
+            csr: if tsr > 0.0 { 1.0 } else { 0.5 },
+            tsr,
+            stages: vec![
+                ("press 1".into(), true),
+                ("return to rest".into(), tsr > 0.0),
+            ],
+            control_steps: 18,
+            arena_steps: 72,
+            ended: ended.into(),
+            failure,
+            transitions: vec![(9, "press 1".into())],
+            fuel_peak: 1,
+            episode_fuel: 1,
+            memory_peak: 1,
+            held_chunks: 0,
+            clamped_chunks: 0,
+            digest: String::new(),
+        }
+    }
+
+    #[test]
+    fn the_digest_says_how_each_failed_episode_ended_and_the_verdicts() {
+        let id = Identity {
+            name: "p.wasm".into(),
+            digest: "0123456789abcdef".into(),
+        };
+        let outcomes = vec![
+            outcome(0, 1.0, "goal", None),
+            outcome(1, 0.0, "plan done", None),
+            outcome(
+                2,
+                0.0,
+                "failure",
+                Some(Failure {
+                    control_step: 0,
+                    kind: "out-of-fuel".into(),
+                    message: "`select` used more than its budget".into(),
+                }),
+            ),
+        ];
+        let task = TaskProtocol {
+            id: "real-button-count".into(),
+            category: "real".into(),
+            episodes: 3,
+            seeds: [10_000, 10_002],
+            step_limit: 400,
+            policy: id.clone(),
+            program: Some(id.clone()),
+        };
+        let evaluation = Evaluation {
+            program: id,
+            interface: Some("0.3.0".into()),
+            checks: vec![Check {
+                name: "limits".into(),
+                status: Status::Fail,
+                reason: "1 of 3 episodes ended by a program failure".into(),
+            }],
+            scores: vec![score("*", &outcomes.iter().collect::<Vec<_>>())],
+            outcomes,
+            protocol: Protocol::new(&LoopConfig::default(), Actor::Expert, vec![task]),
+            trace: None,
+        };
+        let d = digest(
+            &evaluation,
+            Some("TSR 0.000 is not at least the current 0.333"),
+        );
+        for expected in [
+            "real-button-count seeds 10000..=10002",
+            "| all | 3 | 0.333 |",
+            "## Failed episodes: 2 of 3",
+            "seed 10001 (episode 1): TSR 0, CSR 0.50, ended by plan done",
+            "claimed its plan done, but the task's goal does not hold",
+            "\"return to rest\" not done",
+            "step 9 left \"press 1\"",
+            "program failure: out-of-fuel at control step 0",
+            "FAIL limits: 1 of 3 episodes",
+            "the last candidate was rejected: TSR 0.000",
+        ] {
+            assert!(d.contains(expected), "no {expected:?} in\n{d}");
+        }
+        assert!(
+            !d.contains("seed 10000 (episode 0)"),
+            "a passing episode is no failure"
+        );
+    }
+}

@@ -279,8 +279,6 @@ impl Learner<'_> {
                 state.current = kept;
             }
             state.rounds.push(r);
-            // A new current program needs a new held-out run.
-            state.heldout = None;
             state.save(&out)?;
         }
         let wanted = (self.settings.eval_seed, self.settings.eval_episodes);
