@@ -52,11 +52,34 @@ pub fn build_component(
         })
 }
 
+/// As [`build_component`], but cargo (and so every build script and proc macro of the crate)
+/// sees only the variables named in `env` of this process's environment: for building code an
+/// agent wrote (`hymes learn`), which must not read the secrets of whoever runs it.
+pub fn build_component_in_env(
+    crate_dir: &Path,
+    target_dir: Option<&Path>,
+    timeout: Duration,
+    env: &[&str],
+) -> Result<PathBuf> {
+    build_with(crate_dir, target_dir, timeout, Some(env))?
+        .pop()
+        .with_context(|| format!("{} built no cdylib", crate_dir.display()))
+}
+
 /// As [`build_component`], every component a workspace builds, in cargo's order.
 pub fn build_components(
     crate_dir: &Path,
     target_dir: Option<&Path>,
     timeout: Duration,
+) -> Result<Vec<PathBuf>> {
+    build_with(crate_dir, target_dir, timeout, None)
+}
+
+fn build_with(
+    crate_dir: &Path,
+    target_dir: Option<&Path>,
+    timeout: Duration,
+    env: Option<&[&str]>,
 ) -> Result<Vec<PathBuf>> {
     let manifest = crate_dir.join("Cargo.toml");
     if !manifest.is_file() {
@@ -71,7 +94,15 @@ pub fn build_components(
     let manifest = crate_dir.join("Cargo.toml");
     // rustup picks the toolchain (rust-toolchain.toml) from the working directory.
     ensure_target(&crate_dir)?;
-    let mut child = Command::new(cargo())
+    let mut command = Command::new(cargo());
+    if let Some(names) = env {
+        command.env_clear().envs(
+            names
+                .iter()
+                .filter_map(|k| std::env::var_os(k).map(|v| (*k, v))),
+        );
+    }
+    let mut child = command
         .current_dir(&crate_dir)
         .args([
             "build",

@@ -95,13 +95,16 @@ pub struct Args {
     compile_timeout: u64,
 }
 
-/// `hymes build`'s bounded cargo build.
+/// `hymes build`'s bounded cargo build, seeing only the agent's allow-list of variables: a
+/// candidate's build script runs on this machine and must not read this process's secrets (an
+/// API key in `HYMES_LEARN_API_KEY`, say).
 #[derive(Debug)]
 struct CargoBuilder;
 
 impl Builder for CargoBuilder {
     fn build(&self, dir: &Path, target: &Path, timeout: Duration) -> Result<PathBuf, String> {
-        crate::build::build_component(dir, Some(target), timeout).map_err(|e| format!("{e:#}"))
+        crate::build::build_component_in_env(dir, Some(target), timeout, hymes_learn::ALLOWED_ENV)
+            .map_err(|e| format!("{e:#}"))
     }
 }
 

@@ -5,7 +5,8 @@
 //!
 //! - the scripted agent (`tests/learn/agent.sh`) fixes the bug, then makes it worse, then makes
 //!   select loop forever, then hangs: learn keeps the fix, with lineage, and rejects the others,
-//!   each with its reason; a rerun on the same folder goes on after the last finished round;
+//!   each with its reason; a rerun on the same folder goes on after the last finished round, a
+//!   round a crash cut short is done again, and other settings on that folder are refused;
 //! - the built-in chat agent against a stub OpenAI-compatible server (a std TcpListener thread)
 //!   that answers with the fix as a unified diff: kept, and the API key is sent but never
 //!   written anywhere.
@@ -71,6 +72,10 @@ fn json(path: &Path) -> Value {
     let text = std::fs::read_to_string(path)
         .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+fn state_after(out: &Path) -> Value {
+    json(&out.join("state.json"))
 }
 
 fn inspect(artifact: &Path) -> Value {
@@ -162,6 +167,51 @@ fn learn_keeps_the_fix_and_rejects_worse_hostile_and_hanging_candidates() {
     );
     let svg = std::fs::read_to_string(out.join("tsr.svg")).expect("tsr.svg");
     assert!(svg.contains("<svg") && svg.contains("TSR by round"));
+    // A crash during round 4: the state holds three rounds and round 4's folder is half
+    // written. The rerun does round 4 again from a clean folder.
+    let mut cut = state_after(&out);
+    cut["rounds"].as_array_mut().expect("rounds").pop();
+    std::fs::write(out.join("state.json"), cut.to_string()).expect("write the state");
+    std::fs::write(out.join("round-004/half-written"), "x").expect("write");
+    let again = learn(&out, &agent, 4, &[]);
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(stderr.contains("3 round(s) finished"), "{stderr}");
+    assert!(!out.join("round-004/half-written").exists());
+    assert_eq!(
+        state_after(&out)["rounds"].as_array().map(Vec::len),
+        Some(4)
+    );
+    // Other settings on the same folder are refused, naming the one that differs.
+    let other = Command::new(env!("CARGO_BIN_EXE_hymes"))
+        .current_dir(repo())
+        .args([
+            "learn",
+            "--program",
+            "tests/learn/draft",
+            "--task",
+            "real-button-count",
+        ])
+        .args([
+            "--expert",
+            "--episodes",
+            "3",
+            "--seed",
+            "10001",
+            "--rounds",
+            "4",
+        ])
+        .args(["--agent", &agent])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("run hymes");
+    assert_eq!(other.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&other.stderr);
+    assert!(
+        stderr.contains("state.json") && stderr.contains("seed differs"),
+        "{stderr}"
+    );
+
     // The agent's workspace had the digest of the failing episodes.
     let digest =
         std::fs::read_to_string(out.join("round-001/workspace/DIGEST.md")).expect("digest");

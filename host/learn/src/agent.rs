@@ -80,10 +80,15 @@ impl Agent {
             });
         }
         if let Some(url) = spec.strip_prefix("openai:") {
-            if !url.starts_with("http://") && !url.starts_with("https://") {
+            // No TLS stack is built in (as for `--vlm openai:`): put a TLS-terminating proxy in
+            // front of a remote https:// server.
+            if !url.starts_with("http://") {
                 return Err(LearnError::Setting {
                     flag: "--agent",
-                    reason: format!("openai:{url}: the url must start with http:// or https://"),
+                    reason: format!(
+                        "openai:{url}: the url must start with http:// (plain HTTP only; put a \
+                         TLS-terminating proxy in front of an https:// server)"
+                    ),
                 });
             }
             return Ok(Agent::Chat(ChatConfig {
@@ -399,6 +404,7 @@ mod tests {
         };
         assert!(err("  ", vec![]).contains("empty"));
         assert!(err("openai:localhost:8000", vec![]).contains("http://"));
+        assert!(err("openai:https://api.example.org/v1", vec![]).contains("proxy"));
         assert!(err("claude -p", vec!["A-B".into()]).contains("not a variable name"));
         assert_eq!(command("sh tests/learn/agent.sh fix").editor(), "agent:sh");
     }

@@ -1,6 +1,7 @@
 //! `--agent openai:<url>`: an OpenAI-compatible chat-completions server (vLLM, llama.cpp server,
-//! Ollama, a hosted API) as the agent. `<url>` is the API base, e.g. `http://127.0.0.1:8000/v1`;
-//! `/chat/completions` is appended, as `--vlm openai:<url>` does. One request a round: the
+//! Ollama, a hosted API behind a TLS-terminating proxy: plain `http://` only, as for `--vlm`) as
+//! the agent. `<url>` is the API base, e.g. `http://127.0.0.1:8000/v1`; `/chat/completions` is
+//! appended, as `--vlm openai:<url>` does. One request a round: the
 //! workspace's prompt (`PROMPT.md`: the task, the failure digest, the SDK's docs) followed by
 //! every source file of the program, temperature 0. The reply must hold either a unified diff
 //! (a ```diff block, or bare `---`/`+++`/`@@` lines) against `src/`, or a whole `src/lib.rs` in a

@@ -1,6 +1,6 @@
 //! The report: `report.json` (settings, every round with its verdict and reason, the kept
 //! programs, the held-out run) and `tsr.svg` (TSR by round: the current program's line, each
-//! candidate a point, kept or rejected).
+//! candidate that was validated a point, kept or rejected).
 
 use std::path::Path;
 
@@ -33,6 +33,8 @@ pub struct RoundLine {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HeldoutLine {
     pub seeds: [u64; 2],
+    /// How the held-out runs were made (EVALUATION.md rule 6).
+    pub protocol: hymes_loop::Protocol,
     pub initial: Vec<Score>,
     pub last: Vec<Score>,
     pub last_program: String,
@@ -102,6 +104,7 @@ impl Report {
                     settings.eval_seed,
                     settings.eval_seed + u64::from(settings.eval_episodes.max(1)) - 1,
                 ],
+                protocol: h.last.protocol.clone(),
                 initial: h.initial.scores.clone(),
                 last: h.last.scores.clone(),
                 last_program: h.program.clone(),
@@ -168,12 +171,8 @@ impl Report {
                 .rounds
                 .iter()
                 .filter(|r| r.kept == kept)
-                .map(|r| {
-                    (
-                        f64::from(r.round),
-                        100.0 * r.candidate.as_ref().map_or(0.0, |c| c.tsr),
-                    )
-                })
+                // A round whose agent failed or whose candidate did not build has no point.
+                .filter_map(|r| Some((f64::from(r.round), 100.0 * r.candidate.as_ref()?.tsr)))
                 .collect();
             chart
                 .draw_series(
