@@ -267,3 +267,33 @@ pub fn compile_bounded(
         .unwrap_or_else(|| format!("the compiling child process failed ({status})"));
     Ok(Err(line))
 }
+
+/// [`load_bounded_with`] as hymes-eval's [`hymes_eval::Compiler`]: the bytes compiled in a child
+/// process under a time bound (`None`: the limits' [`Limits::compile_timeout`]) and a memory
+/// bound, MiB.
+#[derive(Debug, Clone, Copy)]
+pub struct ChildCompiler {
+    pub bound: Option<Duration>,
+    pub memory_mib: u64,
+}
+
+impl Default for ChildCompiler {
+    fn default() -> ChildCompiler {
+        ChildCompiler {
+            bound: None,
+            memory_mib: COMPILE_MEMORY_MIB,
+        }
+    }
+}
+
+impl hymes_eval::Compiler for ChildCompiler {
+    fn compile(
+        &self,
+        bytes: &[u8],
+        limits: Limits,
+    ) -> Result<Result<Program, String>, hymes_eval::EvalError> {
+        let bound = self.bound.unwrap_or(limits.compile_timeout);
+        load_bounded_with(bytes, limits, bound, self.memory_mib)
+            .map_err(|e| hymes_eval::EvalError::Compiler(format!("{e:#}")))
+    }
+}

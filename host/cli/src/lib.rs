@@ -10,7 +10,6 @@ use clap::{Parser, Subcommand};
 
 pub mod arena_cmd;
 pub mod artifact_cmd;
-pub mod bench_table;
 pub mod build;
 pub mod chart;
 pub mod check;

@@ -3,7 +3,7 @@
 //! stage transitions.
 //!
 //! Without `--program` the program that recorded the trace is looked for by the name its run
-//! header gives (next to the trace, as given, then among the bundled programs `hymes run` builds)
+//! header gives (next to the trace, as given, then among the bundled programs embedded in `hymes`)
 //! and accepted only when its sha256 matches.
 //! With `--program` another file may be given: when its digest differs, a warning says so and the
 //! replay starts from that program's own `init`. The replay judges stage events as the run did
@@ -138,19 +138,19 @@ fn locate(trace: &Path, recorded: Option<&Identity>) -> Result<(PathBuf, Vec<u8>
         candidates.push(dir.join(file));
     }
     candidates.push(name.to_path_buf());
-    if let (Ok(plugins), Some(file)) = (crate::run_cmd::plugins_dir(), name.file_name()) {
-        candidates.push(
-            plugins
-                .join("../target/programs/wasm32-wasip2/release")
-                .join(file),
-        );
-    }
     for candidate in candidates {
         if let Ok(bytes) = crate::compile_child::read_component(&candidate)
             && same_digest(&id.digest, &sha256_hex(&bytes))
         {
             return Ok((candidate, bytes));
         }
+    }
+    // A bundled program (embedded in this binary) by its digest.
+    if let Some(bundled) = hymes_eval::bundled()
+        .ok()
+        .and_then(|b| b.by_sha256(&id.digest))
+    {
+        return Ok((PathBuf::from(&bundled.file), bundled.bytes.clone()));
     }
     bail!(
         "{} was recorded by {} (sha256 {}), and no file by that name next to it or among the \

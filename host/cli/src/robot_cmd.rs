@@ -25,7 +25,7 @@ use hymes_robot::{
 use hymes_so101::{Action, HOME_RAD, MAX_STEP_RAD, tcp_position};
 use serde::Serialize;
 
-use crate::run_cmd::{build_bundled, family, load_program, policy_for, policy_identity};
+use crate::run_cmd::{bundled_program, load_program, policy_for, policy_identity};
 
 #[derive(Debug, clap::Args)]
 pub struct RobotArgs {
@@ -143,7 +143,7 @@ struct RunArgs {
     /// The task id (`hymes tasks`; the `real-*` tasks are the paper's real-robot ones).
     #[arg(long)]
     task: String,
-    /// The program component to run; default: the task's bundled program from plugins/.
+    /// The program component to run; default: the bundled program serving the task.
     #[arg(long, conflicts_with = "baseline")]
     program: Option<PathBuf>,
     /// Run the policy unsteered, with no program.
@@ -493,13 +493,7 @@ fn run_robot(args: RunArgs) -> Result<ExitCode> {
     let loaded = match (mode, &args.program) {
         (Mode::Baseline, _) => None,
         (_, Some(path)) => Some(load_program(path, args.trust.as_deref())?),
-        (_, None) => {
-            let built = build_bundled()?;
-            let path = built
-                .get(family(&task))
-                .with_context(|| format!("plugins/ has no `{}` program", family(&task)))?;
-            Some(load_program(path, args.trust.as_deref())?)
-        }
+        (_, None) => Some(bundled_program(&task, args.trust.as_deref())?),
     };
     let keypoints: Arc<dyn KeypointSource> = match &args.keypoints {
         Some(path) => Arc::new(

@@ -1,37 +1,36 @@
 //! `hymes run` and `hymes bench`: the closed HyMeS loop on the built-in arena.
 //!
-//! `run` plays one task's episodes, with a program (the task's bundled one unless `--program`
-//! names another), `--baseline` (the same policy, unsteered) or `--oracle` (the program with the
-//! oracle judge deciding its stage events). `bench` plays every task under each arm (`--arms`:
-//! baseline, HyMeS, oracle) with the same weights and prints the paper's Table 1 with the oracle
-//! arm as the motor ceiling; `--ablation` prints Table 3 and `--generalisation` the
-//! configurations absent from the demonstrations.
+//! `run` plays one task's episodes, with a program (the bundled one serving the task unless
+//! `--program` names another), `--baseline` (the same policy, unsteered) or `--oracle` (the
+//! program with the oracle judge deciding its stage events). `bench` plays every task under each
+//! arm (`--arms`: baseline, HyMeS, oracle) with the same weights and prints the paper's Table 1
+//! with the oracle arm as the motor ceiling; `--ablation` prints Table 3 and `--generalisation`
+//! the configurations absent from the demonstrations. The runs, tables, task sets and bundled
+//! programs are hymes-eval's; this file parses arguments, draws progress bars and prints.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use hymes_arena::{ArenaSimulator, Item, Task, TaskKind, registry};
+use hymes_arena::{ArenaSimulator, Task};
+use hymes_artifact::TrustPolicy;
+use hymes_eval::bench_table::{self, AblationRow, BenchReport, score};
+use hymes_eval::{BenchPrograms, BenchSetup, Candidate, Variant};
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
 use hymes_loop::{Actor, Arm, LoopConfig, PaceConfig, RunSetup, Sources, VlmBackend, jobs};
-use hymes_policy::{AdaptiveSchedule, PolicySource};
-use hymes_runtime::{Limits, Program};
+use hymes_policy::AdaptiveSchedule;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
-use crate::bench_table::{self, BenchReport, score};
-
-/// Where the bundled programs are built.
-const PROGRAMS_TARGET: &str = "target/programs";
+pub use hymes_eval::{Loaded, policy_for, policy_identity};
 
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
     /// The task id (`hymes tasks` lists them).
     #[arg(long)]
     task: String,
-    /// The program component to run; default: the task's bundled program from plugins/.
+    /// The program component to run; default: the bundled program serving the task.
     #[arg(long, conflicts_with = "baseline")]
     program: Option<PathBuf>,
     /// Run the same policy unsteered, with no program.
@@ -176,67 +175,22 @@ pub struct BenchArgs {
     common: Common,
 }
 
-/// The program family that serves a task (a crate in plugins/).
-pub fn family(task: &Task) -> &'static str {
-    match task.kind {
-        TaskKind::Transfer { .. } => "transfer",
-        TaskKind::Pour { .. } | TaskKind::PressCount { .. } => "counting",
-        TaskKind::Microwave { .. } => "microwave",
-        TaskKind::ObservePick => "observe-pick",
-        TaskKind::PutBack => "put-back",
-    }
+/// The trust policy in `dir`, when one is given.
+pub fn trust_policy(dir: Option<&Path>) -> Result<Option<TrustPolicy>> {
+    dir.map(|d| TrustPolicy::from_dir(d).context("cannot load the trust policy"))
+        .transpose()
 }
 
-/// The source tree's plugins/ folder: ./plugins when run from the repository, else the one this
-/// binary was built from.
-pub fn plugins_dir() -> Result<PathBuf> {
-    let here = Path::new("plugins");
-    if here.join("Cargo.toml").is_file() {
-        return Ok(here.to_path_buf());
-    }
-    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../plugins");
-    if built.join("Cargo.toml").is_file() {
-        return Ok(built);
-    }
-    bail!("cannot find the bundled programs (plugins/): run from the repository or pass --program")
-}
-
-/// Builds the plugins workspace (cargo skips what is up to date) and returns each program's
-/// component by family (`transfer`, `counting-draft`, ...).
-pub fn build_bundled() -> Result<BTreeMap<String, PathBuf>> {
-    let dir = plugins_dir()?
-        .canonicalize()
-        .context("cannot resolve plugins/")?;
-    // Absolute: cargo runs inside plugins/.
-    let target = dir.join("..").join(PROGRAMS_TARGET);
-    let built = crate::build::build_components(&dir, Some(&target), Duration::from_secs(900))
-        .context("cannot build the bundled programs")?;
-    let mut out = BTreeMap::new();
-    for path in built {
-        let stem = path
-            .file_stem()
-            .and_then(|s| s.to_str())
-            .unwrap_or_default()
-            .to_string();
-        if let Some(name) = stem.strip_prefix("hymes_plugin_") {
-            out.insert(name.replace('_', "-"), path);
-        }
-    }
-    Ok(out)
-}
-
-/// A loaded program and its identity.
-pub struct Loaded {
-    pub program: Program,
-    pub identity: Identity,
-}
-
-impl std::fmt::Debug for Loaded {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Loaded")
-            .field("identity", &self.identity)
-            .finish_non_exhaustive()
-    }
+/// The bundled program serving `task` (embedded in this binary), admitted under `trust` and
+/// loaded.
+pub fn bundled_program(task: &Task, trust: Option<&Path>) -> Result<Loaded> {
+    let program = hymes_eval::bundled()?.serving(task)?;
+    let trust = trust_policy(trust)?;
+    Ok(hymes_eval::load_trusted(
+        &program.candidate(),
+        trust.as_ref(),
+        &crate::compile_child::ChildCompiler::default(),
+    )?)
 }
 
 /// A trace writer at `record` when one is asked for, headed by `meta`.
@@ -252,69 +206,23 @@ pub fn trace_writer(
         .transpose()
 }
 
-/// Reads, admits (under `trust`) and loads a program component.
+/// Reads, admits (under `trust`) and loads a program component (trust, then load: hymes-eval's
+/// [`hymes_eval::load_trusted`], compiled in a bounded child process).
 pub fn load_program(path: &Path, trust: Option<&Path>) -> Result<Loaded> {
     let bytes = crate::compile_child::read_component(path)?;
-    if let Some(dir) = trust
-        && let Err(e) = crate::artifact_cmd::admit(&bytes, dir)?
-    {
-        bail!("{}: refused by the trust policy: {e}", path.display());
-    }
-    let program = crate::compile_child::load_bounded(&bytes, Limits::default())?
-        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let trust = trust_policy(trust)?;
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    Ok(Loaded {
-        program,
-        identity: Identity {
-            name,
-            digest: hymes_policy::policy::sha256_hex(&bytes),
-        },
-    })
-}
-
-/// The motor policy every task runs by default: the single committed arena policy
-/// (`host/policy/assets/arena-policy`, one checkpoint for the platform as the paper's); `--policy`
-/// overrides it with a folder or a velocity server's `ws://` address.
-pub fn policy_for(chosen: Option<&Path>) -> PolicySource {
-    match chosen {
-        None => PolicySource::Folder(hymes_policy::arena_policy_dir()),
-        Some(p) => match p.to_str() {
-            Some(s) => PolicySource::parse(s),
-            None => PolicySource::Folder(p.to_path_buf()),
-        },
-    }
-}
-
-/// A policy's name and digest: for a folder, the sha256 of its manifest (which pins every
-/// graph's digest; a remote folder's names its server); for a server's address, of the address.
-pub fn policy_identity(source: &PolicySource) -> Result<Identity> {
-    let dir = match source {
-        PolicySource::Url(url) => {
-            return Ok(Identity {
-                name: format!("remote {url}"),
-                digest: hymes_policy::policy::sha256_hex(url.as_bytes()),
-            });
-        }
-        PolicySource::Folder(dir) => dir,
-    };
-    let failed = |e: &dyn std::fmt::Display| {
-        anyhow::anyhow!("cannot load the policy {}: {e}", dir.display())
-    };
-    if let Some(remote) = hymes_policy::motor::RemoteManifest::load(dir).map_err(|e| failed(&e))? {
-        let text = toml::to_string(&remote).unwrap_or_default();
-        return Ok(Identity {
-            name: remote.name.clone(),
-            digest: hymes_policy::policy::sha256_hex(text.as_bytes()),
-        });
-    }
-    let manifest = hymes_policy::Manifest::load(dir).map_err(|e| failed(&e))?;
-    Ok(Identity {
-        name: manifest.name.clone(),
-        digest: hymes_policy::policy::sha256_hex(manifest.to_toml().as_bytes()),
-    })
+    let mut loaded = hymes_eval::load_trusted(
+        &Candidate::new(path.display().to_string(), bytes),
+        trust.as_ref(),
+        &crate::compile_child::ChildCompiler::default(),
+    )?;
+    // Errors name the path as given; reports and traces the file name.
+    loaded.identity.name = name;
+    Ok(loaded)
 }
 
 /// What a remote policy's calls cost in a run of `wall` over `control_steps`: the round trips,
@@ -421,13 +329,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     let loaded = match (mode, &args.program) {
         (Mode::Baseline, _) => None,
         (_, Some(path)) => Some(load_program(path, args.common.trust.as_deref())?),
-        (_, None) => {
-            let built = build_bundled()?;
-            let path = built
-                .get(family(&task))
-                .with_context(|| format!("plugins/ has no `{}` program", family(&task)))?;
-            Some(load_program(path, args.common.trust.as_deref())?)
-        }
+        (_, None) => Some(bundled_program(&task, args.common.trust.as_deref())?),
     };
     let mut config = config(
         &args.common,
@@ -552,228 +454,82 @@ fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
     std::fs::write(path, text + "\n").with_context(|| format!("cannot write {}", path.display()))
 }
 
-/// One run of a comparison: a label, its arm, its program variant and PACE sources.
-#[derive(Debug, Clone)]
-struct ArmRun {
-    label: String,
-    arm: Arm,
-    /// Program suffix: "" for the refined program, "-draft" for P(0).
-    variant: &'static str,
-    sources: Sources,
-}
-
-/// Runs `tasks` under one arm; outcomes in job order.
-fn run_arm(
-    arm: &ArmRun,
-    tasks: &[Task],
-    episodes: Option<u32>,
-    seed: u64,
-    programs: &BTreeMap<String, Loaded>,
-    common: &Common,
-) -> Result<Vec<EpisodeOutcome>> {
-    let mut config = config(common, false, None);
-    config.pace.sources = arm.sources;
-    config.judge = arm.arm.judge();
-    let actor = if common.expert {
-        Actor::Expert
-    } else {
-        Actor::Policy
-    };
-    let simulator = ArenaSimulator::new(tasks.to_vec());
-    let specs: Vec<_> = tasks.iter().map(Task::spec).collect();
-    let all = jobs(&specs, episodes, seed);
-    let bar = progress(all.len(), common.quiet, &arm.label);
-    let mut outcomes = Vec::with_capacity(all.len());
-    // One loop run per (program family, policy): every episode of a run shares one loaded
-    // program and one policy.
-    let mut groups: Vec<(&'static str, PolicySource, Vec<hymes_loop::Job>)> = Vec::new();
-    for job in &all {
-        let task = simulator
-            .task(&job.task.id)
-            .with_context(|| format!("no task {:?}", job.task.id))?;
-        let fam = family(task);
-        let dir = policy_for(common.policy.as_deref());
-        match groups.iter_mut().find(|(f, d, _)| *f == fam && *d == dir) {
-            Some((_, _, g)) => g.push(job.clone()),
-            None => groups.push((fam, dir, vec![job.clone()])),
-        }
-    }
-    for (fam, policy_dir, jobs) in &groups {
-        let program = match arm.arm.mode() {
-            Mode::Baseline => None,
-            Mode::Hymes => {
-                let key = format!("{fam}{}", arm.variant);
-                Some(
-                    &programs
-                        .get(&key)
-                        .with_context(|| format!("plugins/ has no `{key}` program"))?
-                        .program,
-                )
-            }
-        };
-        let setup = RunSetup {
-            simulator: &simulator,
-            policy: policy_dir,
-            program,
-            mode: arm.arm.mode(),
-            actor,
-            config: &config,
-        };
-        outcomes.extend(hymes_loop::run(setup, jobs, |_| bar.inc(1))?);
-    }
-    bar.finish_and_clear();
-    outcomes.sort_by_key(|o| o.index);
-    Ok(outcomes)
-}
-
-/// The tasks of the generalisation table: counts 3 and 4 of every counting task and of the
-/// button, three-object transfers.
-fn generalisation_tasks() -> Vec<Task> {
-    let mut out = Vec::new();
-    for t in registry() {
-        match &t.kind {
-            TaskKind::Pour { .. } | TaskKind::PressCount { .. } => {
-                out.push(t.with_count(3));
-                out.push(t.with_count(4));
-            }
-            TaskKind::Transfer { objects, .. } if objects.len() == 2 => {
-                let third = [
-                    Item::ChocolatePudding,
-                    Item::Butter,
-                    Item::CreamCheese,
-                    Item::Popcorn,
-                ]
-                .into_iter()
-                .find(|i| !objects.contains(i));
-                if let Some(third) = third {
-                    let mut three = objects.clone();
-                    three.push(third);
-                    let mut task = t.with_objects(&three);
-                    task.id = format!("{}-3obj", t.id);
-                    out.push(task);
-                }
-            }
-            _ => {}
-        }
-    }
-    out
-}
-
 pub fn bench(args: BenchArgs) -> Result<ExitCode> {
-    let mut tasks = if args.generalisation {
-        generalisation_tasks()
-    } else {
-        registry()
+    let set = match (args.generalisation, args.ablation) {
+        (false, false) => hymes_eval::TaskSet::Main,
+        (false, true) => hymes_eval::TaskSet::Ablation,
+        (true, false) => hymes_eval::TaskSet::Generalisation,
+        (true, true) => hymes_eval::TaskSet::GeneralisationAblation,
     };
-    if !args.tasks.is_empty() {
-        for id in &args.tasks {
-            if !tasks.iter().any(|t| &t.id == id) {
-                bail!("no task {id:?} in this table: `hymes tasks` lists them");
-            }
-        }
-        tasks.retain(|t| args.tasks.contains(&t.id));
-    }
-    if args.ablation && args.tasks.is_empty() {
-        tasks.retain(|t| ABLATION_TASKS.contains(&t.id.as_str()));
-    }
-    // The policy loads before any program is built (a bad folder fails fast).
-    policy_identity(&policy_for(args.common.policy.as_deref()))?;
+    let tasks = hymes_eval::bench_tasks(set, &args.tasks)?;
+    // The policy loads before any program does (a bad folder fails fast).
+    let policy_source = policy_for(args.common.policy.as_deref());
+    let policy = policy_identity(&policy_source)?;
     let started = Instant::now();
-    let built = build_bundled()?;
-    // Only the families the tasks use (plugins/ also holds programs for other hosts, e.g. lift
-    // for `hymes serve`), each with its variants (`counting-draft`).
-    let families: Vec<&str> = tasks.iter().map(family).collect();
-    let mut programs = BTreeMap::new();
-    for (name, path) in &built {
-        let used = families.iter().any(|f| {
-            name == f
-                || name
-                    .strip_prefix(f)
-                    .is_some_and(|rest| rest.starts_with('-'))
-        });
-        if !used {
-            continue;
-        }
-        programs.insert(
-            name.clone(),
-            load_program(path, args.common.trust.as_deref())?,
-        );
+    let arms = hymes_eval::in_table_order(&args.arms);
+    let runs = if args.ablation {
+        hymes_eval::ablation_runs(&arms)
+    } else {
+        hymes_eval::table_runs(&arms, args.common.pace)
+    };
+    // The refined programs always (the protocol names them), their drafts when a run needs them.
+    let mut variants = vec![Variant::Refined];
+    if runs.iter().any(|r| r.variant == Variant::Draft) {
+        variants.push(Variant::Draft);
     }
-    let run = |arm: &ArmRun| {
-        run_arm(
-            arm,
-            &tasks,
-            args.episodes,
-            args.seed,
-            &programs,
-            &args.common,
-        )
-    };
-    let arms = in_table_order(&args.arms);
-    let of = |label: &str, arm, variant, sources| ArmRun {
-        label: label.into(),
-        arm,
-        variant,
-        sources,
-    };
-    let protocol = bench_protocol(
+    let trust = trust_policy(args.common.trust.as_deref())?;
+    let programs = BenchPrograms::from_bundled(
+        hymes_eval::bundled()?,
         &tasks,
+        &variants,
+        trust.as_ref(),
+        &crate::compile_child::ChildCompiler::default(),
+    )?;
+    let config = config(&args.common, false, None);
+    let setup = BenchSetup {
+        tasks: &tasks,
+        episodes: args.episodes,
+        seed: args.seed,
+        programs: &programs,
+        policy: &policy_source,
+        actor: actor(&args.common),
+        config: &config,
+    };
+    let total = hymes_loop::jobs(
+        &tasks.iter().map(Task::spec).collect::<Vec<_>>(),
         args.episodes,
         args.seed,
-        &programs,
-        "",
-        &args.common,
-    )?
-    .with_arms(&arms);
+    )
+    .len();
+    let run = |arm: &hymes_eval::ArmRun| -> Result<Vec<EpisodeOutcome>> {
+        let bar = progress(total, args.common.quiet, &arm.label);
+        let outcomes = hymes_eval::run_arm(arm, &setup, || bar.inc(1))?;
+        bar.finish_and_clear();
+        Ok(outcomes)
+    };
+    let protocol = hymes_eval::bench_protocol(&setup, &policy).with_arms(&arms);
     if args.ablation {
-        // Table 3's variants are HyMeS arms; the baseline and the oracle (the refined program,
-        // every source, the oracle judging its stages: the ceiling) frame them when asked for.
-        let mut variants = Vec::new();
-        for arm in &arms {
-            match arm {
-                Arm::Baseline => variants.push(of("baseline", Arm::Baseline, "", Sources::ALL)),
-                Arm::Hymes => variants.extend([
-                    of("one-shot P(0)", Arm::Hymes, "-draft", Sources::ALL),
-                    of("vision-only", Arm::Hymes, "", Sources::VISION_ONLY),
-                    of("proprio-only", Arm::Hymes, "", Sources::PROPRIO_ONLY),
-                    of("both", Arm::Hymes, "", Sources::BOTH),
-                    of("full", Arm::Hymes, "", Sources::ALL),
-                ]),
-                Arm::Oracle => variants.push(of("oracle", Arm::Oracle, "", Sources::ALL)),
-            }
-        }
         let mut rows = Vec::new();
-        for variant in &variants {
-            let outcomes = run(variant)?;
+        for r in &runs {
+            let outcomes = run(r)?;
             let s = score(&outcomes);
-            let steered = variant.arm != Arm::Baseline;
+            let steered = r.arm != Arm::Baseline;
             rows.push(AblationRow {
-                variant: variant.label.clone(),
-                arm: variant.arm,
-                program: match (steered, variant.variant.is_empty()) {
+                variant: r.label.clone(),
+                arm: r.arm,
+                program: match (steered, r.variant) {
                     (false, _) => "none",
-                    (true, true) => "refined",
-                    (true, false) => "first draft P(0)",
-                },
-                sources: steered.then(|| variant.sources.to_string()),
+                    (true, Variant::Refined) => "refined",
+                    (true, Variant::Draft) => "first draft P(0)",
+                }
+                .into(),
+                sources: steered.then(|| r.sources.to_string()),
                 episodes: outcomes.len(),
                 csr: s.csr,
                 tsr: s.tsr,
             });
         }
-        println!(
-            "{:<16} {:>4}   {:>5}  {:>5}",
-            "variant", "eps", "CSR", "TSR"
-        );
-        for r in &rows {
-            println!(
-                "{:<16} {:>4}   {:5.1}  {:5.1}",
-                r.variant,
-                r.episodes,
-                100.0 * r.csr,
-                100.0 * r.tsr
-            );
-        }
+        print!("{}", bench_table::render_ablation(&rows));
         println!(
             "tasks: {}; {:.1}s",
             tasks
@@ -792,17 +548,13 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         }
         return Ok(ExitCode::SUCCESS);
     }
-    let mut runs = Vec::with_capacity(arms.len());
-    for &arm in &arms {
-        let sources = match arm {
-            Arm::Baseline => Sources::ALL,
-            Arm::Hymes | Arm::Oracle => args.common.pace,
-        };
-        runs.push((arm, run(&of(arm.as_str(), arm, "", sources))?));
+    let mut results = Vec::with_capacity(runs.len());
+    for r in &runs {
+        results.push((r.arm, run(r)?));
     }
-    let t = bench_table::table(&tasks, &runs);
+    let t = bench_table::table(&tasks, &results);
     print!("{}", bench_table::render(&t));
-    for (arm, outcomes) in &runs {
+    for (arm, outcomes) in &results {
         let failures: Vec<&EpisodeOutcome> =
             outcomes.iter().filter(|o| o.failure.is_some()).collect();
         if failures.is_empty() {
@@ -821,7 +573,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     }
     println!(
         "{} episodes in {:.1}s (seed {})",
-        runs.iter().map(|(_, o)| o.len()).sum::<usize>(),
+        results.iter().map(|(_, o)| o.len()).sum::<usize>(),
         started.elapsed().as_secs_f64(),
         args.seed
     );
@@ -860,98 +612,10 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The arms asked for, each once, in the order tables show them (baseline, hymes, oracle).
-fn in_table_order(arms: &[Arm]) -> Vec<Arm> {
-    let mut out = arms.to_vec();
-    out.sort();
-    out.dedup();
-    out
-}
-
-/// The protocol of a bench or run over `tasks` (rule 6): seeds, episodes, step limits, policy and
-/// program digests per task, and the loop's settings.
-fn bench_protocol(
-    tasks: &[Task],
-    episodes: Option<u32>,
-    seed: u64,
-    programs: &BTreeMap<String, Loaded>,
-    variant: &str,
-    common: &Common,
-) -> Result<hymes_loop::Protocol> {
-    let mut out = Vec::with_capacity(tasks.len());
-    for t in tasks {
-        let n = episodes.unwrap_or(t.episodes);
-        out.push(hymes_loop::TaskProtocol {
-            id: t.id.clone(),
-            category: t.category.as_str().into(),
-            episodes: n,
-            seeds: [seed, seed + u64::from(n.max(1)) - 1],
-            step_limit: t.step_limit,
-            policy: policy_identity(&policy_for(common.policy.as_deref()))?,
-            program: programs
-                .get(&format!("{}{variant}", family(t)))
-                .map(|l| l.identity.clone()),
-        });
-    }
-    let actor = if common.expert {
+fn actor(common: &Common) -> Actor {
+    if common.expert {
         Actor::Expert
     } else {
         Actor::Policy
-    };
-    Ok(hymes_loop::Protocol::new(
-        &config(common, false, None),
-        actor,
-        out,
-    ))
-}
-
-/// Six tasks for the ablation, as the paper's Table 3 uses six: two transfers, two counting, one
-/// sequence, one occlusion.
-const ABLATION_TASKS: [&str; 6] = [
-    "transfer-butter-cheese-plate",
-    "transfer-pudding-cheese-plate",
-    "count-sauce-cookies-drainer",
-    "count-butter-pour-drainer",
-    "sequence-butter-popcorn-basket",
-    "occlusion-butter-chocolate-microwave",
-];
-
-#[derive(Debug, Serialize)]
-struct AblationRow {
-    variant: String,
-    arm: Arm,
-    /// `refined`, `first draft P(0)`, or `none` (the baseline).
-    program: &'static str,
-    /// PACE's sources; none for the baseline.
-    sources: Option<String>,
-    episodes: usize,
-    csr: f64,
-    tsr: f64,
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn arms_run_once_each_in_table_order() {
-        let asked = [Arm::Oracle, Arm::Baseline, Arm::Oracle];
-        assert_eq!(in_table_order(&asked), [Arm::Baseline, Arm::Oracle]);
-        assert_eq!(in_table_order(&Arm::ALL), Arm::ALL);
-    }
-
-    #[test]
-    fn every_task_has_a_family() {
-        for t in registry().iter().chain(&generalisation_tasks()) {
-            assert!(!family(t).is_empty());
-        }
-        let g = generalisation_tasks();
-        assert!(g.iter().any(|t| t.id.ends_with("-x3")));
-        assert!(g.iter().any(|t| t.id.ends_with("-x4")));
-        assert!(
-            g.iter().any(
-                |t| matches!(&t.kind, TaskKind::Transfer { objects, .. } if objects.len() == 3)
-            )
-        );
     }
 }

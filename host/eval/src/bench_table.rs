@@ -1,5 +1,6 @@
 //! The bench's tables: CSR and TSR per task, per category and overall for each arm that ran
-//! (baseline, HyMeS, oracle), the real-robot analogues apart; as text, JSON and chart groups.
+//! (baseline, HyMeS, oracle), the real-robot analogues apart; as text, JSON and chart groups; and
+//! the ablation's rows (Table 3).
 
 use hymes_arena::{Category, Task};
 use hymes_loop::Arm;
@@ -198,6 +199,39 @@ pub fn render(t: &Table) -> String {
         out.push_str("\nreal-robot analogues (not part of the overall row):\n");
         tasks(&mut out, &real.rows);
         line(&mut out, "[real]", "", episodes(&real.rows), &real.overall);
+    }
+    out
+}
+
+/// One row of the ablation (the paper's Table 3): a program variant and PACE sources under an
+/// arm, over the ablation's tasks.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AblationRow {
+    pub variant: String,
+    pub arm: Arm,
+    /// `refined`, `first draft P(0)`, or `none` (the baseline).
+    pub program: String,
+    /// PACE's sources; none for the baseline.
+    pub sources: Option<String>,
+    pub episodes: usize,
+    pub csr: f64,
+    pub tsr: f64,
+}
+
+/// The ablation's rows as text: variant, episodes, CSR and TSR in percent.
+pub fn render_ablation(rows: &[AblationRow]) -> String {
+    let mut out = format!(
+        "{:<16} {:>4}   {:>5}  {:>5}\n",
+        "variant", "eps", "CSR", "TSR"
+    );
+    for r in rows {
+        out.push_str(&format!(
+            "{:<16} {:>4}   {:5.1}  {:5.1}\n",
+            r.variant,
+            r.episodes,
+            100.0 * r.csr,
+            100.0 * r.tsr
+        ));
     }
     out
 }
