@@ -3,9 +3,9 @@
 //! (`build.rs`) and the bounded compile of each candidate in a child process (`compile_child.rs`).
 //!
 //! ```sh
-//! hymes learn --program plugins/drafts/counting --task press-button-n --rounds 5 \
+//! hymes learn --program plugins/drafts/counting --task real-button-count --rounds 5 \
 //!     --agent 'claude -p "$(cat PROMPT.md)" --allowedTools Edit,Write,Read' --agent-env ANTHROPIC_API_KEY
-//! hymes learn --program plugins/drafts/counting --task press-button-n \
+//! hymes learn --program plugins/drafts/counting --task real-button-count \
 //!     --agent openai:http://127.0.0.1:8000/v1 --agent-model Qwen/Qwen3-Coder   # key: HYMES_LEARN_API_KEY
 //! ```
 //!
