@@ -67,18 +67,24 @@ def _utf8_cut(text, limit):
     return data[:limit].decode("utf-8", "ignore")
 
 
+def _escaped_size(text):
+    """Bytes `text` takes once the host has escaped it (a newline or tab is two)."""
+    return len(text.encode("utf-8")) + text.count("\n") + text.count("\t") + text.count("\r")
+
+
 def describe(exc):
     """An exception as the call's error: `Type: message`, then the traceback's innermost part,
-    within `MAX_ERROR_BYTES`."""
+    within `MAX_ERROR_BYTES` as the host counts them (it escapes newlines, and cuts the tail of a
+    longer error: the innermost frames, the ones that matter)."""
     head = "".join(traceback.format_exception_only(type(exc), exc)).strip()
     frames = traceback.format_tb(exc.__traceback__)
     # The wrapper's own frame says nothing about the program.
     frames = [f for f in frames if "hymes_sdk/_glue.py" not in f]
     head = _utf8_cut(head, MAX_ERROR_BYTES // 2)
-    budget = MAX_ERROR_BYTES - len(head.encode("utf-8")) - 40
+    budget = MAX_ERROR_BYTES - _escaped_size(head) - 48
     kept = []
     for frame in reversed(frames):
-        size = len(frame.encode("utf-8"))
+        size = _escaped_size(frame)
         if size > budget:
             break
         kept.append(frame)
