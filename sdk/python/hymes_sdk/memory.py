@@ -18,6 +18,7 @@ Patterns on top of the accessors, as in the Rust SDK:
 
 from ._wire import Vec3, wire
 from .plan import as_stage
+from .skills import Pick, PickAgain, Skill
 
 SEEN_PREFIX = "seen "
 FIXTURE_PREFIX = "at "
@@ -362,15 +363,11 @@ class Memory:
 
     def skill(self):
         """The active stage's `Skill`, or None once the plan is complete."""
-        from .skills import Skill
-
         name = self.stage_name()
         return None if name is None else Skill.parse(name)
 
     def repick(self, obj):
         """Go back to the previous stage when it picks `obj`; return whether it did."""
-        from .skills import Pick, PickAgain, Skill
-
         if self.active == 0 or self.active - 1 >= len(self._plan):
             return False
         previous = Skill.parse(self._plan[self.active - 1].name)
@@ -390,8 +387,6 @@ class Memory:
 
     def declare_rules(self, rule_for):
         """`declare` the rule `rule_for(memory, skill)` gives each stage (None: keep its rule)."""
-        from .skills import Skill
-
         for skill in [Skill.parse(s.name) for s in self._plan]:
             rule = rule_for(self, skill)
             if rule is not None:

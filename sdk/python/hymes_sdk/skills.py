@@ -26,6 +26,9 @@ REST_STAGE = "return to rest"
 BESIDE_M = 0.10
 
 _NUMBER = re.compile(r"\+?[0-9]+")
+#: Stage names read so far, and the most kept.
+_parsed = {}
+_PARSED_MAX = 1024
 
 
 def _times(n):
@@ -39,7 +42,18 @@ class Skill:
 
     @staticmethod
     def parse(name):
-        """Read a stage name; names outside the grammar are `Other`."""
+        """Read a stage name; names outside the grammar are `Other`. Skills are immutable, so a
+        name read once is answered from a table after (a program reads its plan's names at
+        every call)."""
+        skill = _parsed.get(name)
+        if skill is None:
+            if len(_parsed) >= _PARSED_MAX:
+                _parsed.clear()
+            skill = _parsed[name] = Skill._parse(name)
+        return skill
+
+    @staticmethod
+    def _parse(name):
         name = name.strip()
         if name.startswith("pick "):
             rest = name[5:]
