@@ -1,5 +1,7 @@
-//! `hymes build <crate dir> -o <out.wasm>`: cargo for wasm32-wasip2, bounded in time, so nobody
-//! types target triples. The crate must be a `cdylib` depending on `hymes-sdk`.
+//! `hymes build <dir> -o <out.wasm>`: cargo for wasm32-wasip2, bounded in time, so nobody
+//! types target triples. The crate must be a `cdylib` depending on `hymes-sdk`. A folder with an
+//! `app.py` or a `pyproject.toml` (and no Cargo.toml) is a Python program, built with
+//! componentize-py ([`crate::build_python`]).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode, Stdio};
@@ -12,7 +14,8 @@ pub const TARGET: &str = "wasm32-wasip2";
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The program crate (a folder with a Cargo.toml).
+    /// The program: a crate (a folder with a Cargo.toml) or a Python program (a folder with an
+    /// app.py or a pyproject.toml).
     crate_dir: PathBuf,
     /// Where to write the component.
     #[arg(short, long)]
@@ -23,7 +26,14 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
-    let built = build_component(&args.crate_dir, None, Duration::from_secs(args.timeout_s))?;
+    let timeout = Duration::from_secs(args.timeout_s);
+    if crate::build_python::is_python_program(&args.crate_dir) {
+        crate::build_python::build(&args.crate_dir, &args.out, timeout)?;
+        let size = std::fs::metadata(&args.out).map(|m| m.len()).unwrap_or(0);
+        println!("built {} ({} KiB)", args.out.display(), size.div_ceil(1024));
+        return Ok(ExitCode::SUCCESS);
+    }
+    let built = build_component(&args.crate_dir, None, timeout)?;
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent)
             .with_context(|| format!("cannot create {}", parent.display()))?;
@@ -61,7 +71,8 @@ pub fn build_components(
     let manifest = crate_dir.join("Cargo.toml");
     if !manifest.is_file() {
         bail!(
-            "{} has no Cargo.toml: pass the folder of a program crate",
+            "{} has no Cargo.toml: pass the folder of a program crate (or of a Python program, \
+             with an app.py or a pyproject.toml)",
             crate_dir.display()
         );
     }

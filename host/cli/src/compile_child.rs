@@ -130,7 +130,15 @@ pub fn child(path: &Path, memory_mib: Option<u64>, cache_dir: Option<&Path>) -> 
         read_component(path)
     };
     let outcome = read.map_err(|e| format!("{e:#}")).and_then(|bytes| {
-        let sandbox = Sandbox::new(Limits::default()).map_err(|e| e.to_string())?;
+        // The parent bounds this process's wall time (it kills it past its bound, which may be
+        // more than the default 30 s: `validate --compile-timeout`, `hymes build`'s compile of a
+        // Python component on a loaded machine), so the sandbox's own bound must not cut it
+        // shorter.
+        let limits = Limits {
+            compile_timeout: CHILD_COMPILE_BOUND,
+            ..Limits::default()
+        };
+        let sandbox = Sandbox::new(limits).map_err(|e| e.to_string())?;
         match cache_dir {
             Some(dir) => {
                 let cache =
@@ -149,6 +157,10 @@ pub fn child(path: &Path, memory_mib: Option<u64>, cache_dir: Option<&Path>) -> 
         }
     }
 }
+
+/// The compiling child's own bound on compiling: far past any parent's (the parent's is the one
+/// that holds).
+const CHILD_COMPILE_BOUND: Duration = Duration::from_secs(24 * 3600);
 
 /// A component on stdin, within the size limit.
 fn read_stdin() -> Result<Vec<u8>> {

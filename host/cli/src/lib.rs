@@ -12,6 +12,7 @@ pub mod arena_cmd;
 pub mod artifact_cmd;
 pub mod bench_table;
 pub mod build;
+pub mod build_python;
 pub mod chart;
 pub mod check;
 pub mod compile_child;
@@ -41,7 +42,7 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Compile a program crate to a WebAssembly component.
+    /// Compile a program (a Rust crate or a Python program) to a WebAssembly component.
     Build(build::Args),
     /// Load a program in the sandbox, smoke-call it and summarise it.
     Check(check::Args),

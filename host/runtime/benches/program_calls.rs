@@ -1,6 +1,12 @@
 //! One control step's program calls (select + verify + update) on the example counting program,
 //! with a realistic memory (8 stages, 16 bindings, 16 counters, 16 latches) and observation
 //! (16 keypoints). Run: `cargo bench -p hymes-runtime --bench program_calls`.
+//!
+//! `HYMES_BENCH_PROGRAM=<component>` benches another program at the same sizes: the Python port
+//! of the counting program (`hymes build plugins-py/counting -o target/counting-py.wasm`), say.
+//! Its code comes through the compiled-code cache (`$HYMES_CACHE_DIR`, else the user's), so only
+//! the first run compiles it. Beside the calls: an instance's start (a fresh instance's `init`,
+//! which instantiates it) and a cold start (load from a warm cache, instantiate, `init`, `select`).
 
 use std::hint::black_box;
 
@@ -9,7 +15,7 @@ use hymes_runtime::types::{
     Binding, Constraint, Counter, Evidence, Keypoint, Latch, Memory, Observation, Proprio,
     ProprioCheck, Stage, Steps, Target, Term, TermKind, Value, Vec3, Verification, Via,
 };
-use hymes_runtime::{Limits, Sandbox};
+use hymes_runtime::{CodeCache, Limits, Sandbox};
 
 fn v(x: f64, y: f64, z: f64) -> Vec3 {
     Vec3 { x, y, z }
@@ -119,7 +125,19 @@ fn evidence() -> Evidence {
 }
 
 fn bench(c: &mut Criterion) {
-    let bytes = std::fs::read(hymes_tests::fixtures().path("counting")).expect("counting fixture");
+    let path = std::env::var_os("HYMES_BENCH_PROGRAM")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| hymes_tests::fixtures().path("counting"));
+    let bytes = std::fs::read(&path).expect("the benched component");
+    eprintln!(
+        "program {} ({} KiB)",
+        path.display(),
+        bytes.len().div_ceil(1024)
+    );
+    let cache = match CodeCache::from_env() {
+        Ok(Some(cache)) => cache,
+        _ => CodeCache::temporary().expect("a temporary code cache"),
+    };
     // Per-call costs, measured over millions of calls on one instance: no episode budget applies,
     // and a generous deadline (a shared machine can hold a call off its core past 200 ms).
     let limits = Limits {
@@ -129,7 +147,7 @@ fn bench(c: &mut Criterion) {
         ..Limits::default()
     };
     let sandbox = Sandbox::new(limits.clone()).expect("sandbox");
-    let mut program = sandbox.load(&bytes).expect("load");
+    let mut program = sandbox.load_cached(&bytes, &cache).expect("load");
     let (memory, obs, evidence) = (memory(), observation(), evidence());
     let instruction = "press the button eight times";
     eprintln!(
@@ -180,6 +198,23 @@ fn bench(c: &mut Criterion) {
             program.update(false, &obs).expect("update");
         })
     });
+    let obs0 = observation();
+    group.bench_function("instantiate + init", |b| {
+        b.iter(|| {
+            let mut fresh = program.instance();
+            fresh.init(instruction, black_box(&obs0)).expect("init");
+        })
+    });
+    group.bench_function(
+        "cold start (load from a warm cache, instantiate, init, select)",
+        |b| {
+            b.iter(|| {
+                let mut cold = sandbox.load_cached(&bytes, &cache).expect("load");
+                cold.init(instruction, black_box(&obs0)).expect("init");
+                cold.select(&obs0, instruction).expect("select");
+            })
+        },
+    );
     group.bench_function(
         "select, memory sent again (after set_memory or a trap)",
         |b| {
@@ -197,7 +232,7 @@ fn bench(c: &mut Criterion) {
     };
     let mut isolated = Sandbox::new(fresh)
         .expect("sandbox")
-        .load(&bytes)
+        .load_cached(&bytes, &cache)
         .expect("load");
     isolated.set_memory(memory.clone()).expect("memory");
     group.bench_function("select, fresh store per call", |b| {

@@ -25,6 +25,8 @@ class Hostile(Program):
             descend(0)
         if instruction == "flood":
             return Memory([stage("flood", "").steer([reach(vec3(0.2, 0.0, 0.1))] * 10_000_000)])
+        if instruction == "spill":
+            return Memory([stage("spill", "").steer([reach(vec3(0.2, 0.0, 0.1))] * 5000)])
         if instruction == "boom":
             return Memory([stage(str(1 / 0), "")])
         if instruction == "socket":

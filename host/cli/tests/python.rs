@@ -1,0 +1,489 @@
+//! Python memory programs: `hymes build` of a folder with an `app.py` (componentize-py
+//! `--stub-wasi`), the same sandbox guarantees as a Rust program (each hostile fixture of
+//! tests/fixtures-py a typed error, the host serving the next call), determinism across instances,
+//! and the Python port of the counting program giving the Rust one's episodes.
+//!
+//! componentize-py comes from `$HYMES_COMPONENTIZE_PY` (scripts/test may hand it over) or from
+//! scripts/setup-componentize-py, run here (a pinned venv, once per machine); when it cannot be
+//! installed these tests print why and pass without running. Each program is built once per test
+//! binary (11-15 s each) and its compiled code (12-19 s to compile) cached in the tests' code
+//! cache. The bench-row test needs ONNX Runtime (scripts/setup-onnxruntime), as the other `run`
+//! tests do.
+
+#![allow(clippy::unwrap_used)]
+
+mod support;
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::Command;
+use std::sync::OnceLock;
+
+use hymes_runtime::{CodeCache, Limits, Program, ProgramError, Sandbox, smoke};
+use hymes_tests::{fixtures, workspace_root};
+use serde_json::Value;
+use support::{code_cache, hymes, hymes_env};
+
+/// The Python programs these tests build, by name, with their folders.
+const PROGRAMS: &[(&str, &str)] = &[
+    ("hostile", "tests/fixtures-py/hostile"),
+    ("determinism", "tests/fixtures-py/determinism"),
+    ("counting", "plugins-py/counting"),
+    ("press", "sdk/python/examples/press"),
+];
+
+/// componentize-py, or why there is none.
+fn componentize_py() -> Result<PathBuf, String> {
+    if let Some(path) = std::env::var_os("HYMES_COMPONENTIZE_PY").filter(|p| !p.is_empty()) {
+        return Ok(PathBuf::from(path));
+    }
+    let script = workspace_root().join("scripts/setup-componentize-py");
+    let out = Command::new(&script)
+        .output()
+        .map_err(|e| format!("cannot run {}: {e}", script.display()))?;
+    if !out.status.success() {
+        return Err(format!(
+            "scripts/setup-componentize-py failed ({}): {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let path = stdout.lines().last().unwrap_or_default().trim();
+    if path.is_empty() {
+        return Err("scripts/setup-componentize-py printed no path".into());
+    }
+    Ok(PathBuf::from(path))
+}
+
+/// Every Python program built (once per test binary), or why they cannot be.
+fn built() -> Result<&'static BTreeMap<&'static str, PathBuf>, &'static str> {
+    static BUILT: OnceLock<Result<BTreeMap<&'static str, PathBuf>, String>> = OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let tool = componentize_py()?;
+            let out = workspace_root().join("target/fixtures/python");
+            std::fs::create_dir_all(&out).unwrap();
+            let mut built = BTreeMap::new();
+            for (name, dir) in PROGRAMS {
+                let wasm = out.join(format!("{name}.wasm"));
+                let run = hymes_env(
+                    &[
+                        "build".as_ref(),
+                        workspace_root().join(dir).as_os_str(),
+                        "-o".as_ref(),
+                        wasm.as_os_str(),
+                    ],
+                    &[("HYMES_COMPONENTIZE_PY", tool.to_str().unwrap())],
+                );
+                assert_eq!(
+                    run.code, 0,
+                    "hymes build {dir}: {}{}",
+                    run.stdout, run.stderr
+                );
+                built.insert(*name, wasm);
+            }
+            Ok(built)
+        })
+        .as_ref()
+        .map_err(String::as_str)
+}
+
+/// The built program `name`, or `None` (having said why) when componentize-py is unavailable.
+fn program_path(name: &str) -> Option<PathBuf> {
+    match built() {
+        Ok(built) => Some(built[name].clone()),
+        Err(why) => {
+            eprintln!("skipping: no componentize-py ({why})");
+            None
+        }
+    }
+}
+
+/// Load the built program `name` with `limits`, its code through the tests' cache.
+fn load(name: &str, limits: Limits) -> Option<Result<Program, ProgramError>> {
+    let path = program_path(name)?;
+    let cache = CodeCache::open(code_cache()).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    Some(Sandbox::new(limits).unwrap().load_cached(&bytes, &cache))
+}
+
+/// A deadline no loaded test machine misses, for tests about the other bounds.
+fn relaxed() -> Limits {
+    Limits {
+        deadline: std::time::Duration::from_secs(60),
+        ..Limits::default()
+    }
+}
+
+fn init(
+    program: &mut Program,
+    instruction: &str,
+) -> Result<hymes_runtime::types::Memory, ProgramError> {
+    program.init(instruction, &smoke::observation(0)).cloned()
+}
+
+/// After a hostile call: the same program serves a benign call.
+fn then_serves(program: &mut Program) {
+    let memory = init(program, "behave").expect("the program works after its failed call");
+    assert_eq!(memory.plan.len(), 1);
+    program
+        .select(&smoke::observation(1), "behave")
+        .expect("select after the failed call");
+}
+
+fn refused(e: &ProgramError) -> &str {
+    match e {
+        ProgramError::Refused { message, .. } => message,
+        other => panic!("expected the call's error, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_python_program_builds_and_checks() {
+    let Some(path) = program_path("press") else {
+        return;
+    };
+    let bytes = std::fs::read(&path).unwrap();
+    // The component imports nothing but hymes:program (componentize-py's --stub-wasi).
+    let run = hymes(&["check".as_ref(), path.as_os_str()]);
+    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+    assert!(run.stdout.contains("hymes:program@0.3.0"), "{}", run.stdout);
+    assert!(bytes.len() > 1 << 20, "a Python component carries CPython");
+}
+
+#[test]
+fn the_press_example_counts_presses() {
+    let Some(p) = load("press", relaxed()) else {
+        return;
+    };
+    let mut p = p.unwrap();
+    let memory = init(&mut p, "press the button three times").unwrap();
+    assert_eq!(memory.plan.len(), 3);
+    assert_eq!(memory.counters[0].name, "target");
+    assert_eq!(memory.counters[0].value, 3);
+    let obs = smoke::observation(1);
+    let c = p.select(&obs, "press the button three times").unwrap();
+    assert_eq!(c.terms.len(), 1);
+    let next = p.update(true, &obs).cloned().unwrap();
+    assert_eq!(next.active, 1);
+    assert!(
+        next.counters
+            .iter()
+            .any(|c| c.name == "presses" && c.value == 1)
+    );
+    // No count: the program's own error, as it raised it.
+    let e = init(&mut p, "press the button").unwrap_err();
+    assert_eq!(refused(&e), "no count in the instruction");
+}
+
+#[test]
+fn an_infinite_loop_runs_out_of_fuel() {
+    let limits = Limits {
+        fuel: 20_000_000,
+        ..relaxed()
+    };
+    let Some(p) = load("hostile", limits) else {
+        return;
+    };
+    let mut p = p.unwrap();
+    let e = init(&mut p, "spin").unwrap_err();
+    assert_eq!(
+        e,
+        ProgramError::OutOfFuel {
+            function: "init",
+            budget: 20_000_000
+        }
+    );
+    then_serves(&mut p);
+}
+
+#[test]
+fn an_allocation_bomb_hits_the_memory_limit() {
+    let limits = Limits {
+        memory_bytes: 48 << 20,
+        fuel: 2_000_000_000,
+        ..relaxed()
+    };
+    let Some(p) = load("hostile", limits) else {
+        return;
+    };
+    let mut p = p.unwrap();
+    match init(&mut p, "hoard").unwrap_err() {
+        ProgramError::MemoryLimit {
+            function: "init",
+            limit_bytes,
+        } => assert_eq!(limit_bytes, 48 << 20),
+        // CPython may see the failed allocation first: a MemoryError, as the call's error.
+        ProgramError::Refused { message, .. } => {
+            assert!(message.starts_with("MemoryError"), "{message}")
+        }
+        other => panic!("expected the memory limit, got {other:?}"),
+    }
+    then_serves(&mut p);
+}
+
+#[test]
+fn unbounded_recursion_is_a_recursion_error_with_its_traceback() {
+    let limits = Limits {
+        fuel: 2_000_000_000,
+        ..relaxed()
+    };
+    let Some(p) = load("hostile", limits) else {
+        return;
+    };
+    let mut p = p.unwrap();
+    match init(&mut p, "descend").unwrap_err() {
+        ProgramError::Refused { message, .. } => {
+            assert!(message.starts_with("RecursionError"), "{message}");
+            assert!(message.contains("in descend"), "{message}");
+        }
+        ProgramError::StackOverflow {
+            function: "init", ..
+        } => {}
+        other => panic!("expected a recursion error, got {other:?}"),
+    }
+    then_serves(&mut p);
+}
+
+#[test]
+fn a_huge_return_value_is_refused() {
+    let Some(p) = load("hostile", relaxed()) else {
+        return;
+    };
+    let mut p = p.unwrap();
+    // 10 million terms: 80 MB of list cannot even be built in 64 MiB...
+    match init(&mut p, "flood").unwrap_err() {
+        ProgramError::MemoryLimit {
+            function: "init", ..
+        } => {}
+        ProgramError::Refused { message, .. } if message.starts_with("MemoryError") => {}
+        other => panic!("expected the memory limit, got {other:?}"),
+    }
+    then_serves(&mut p);
+    // ...and 5,000 are refused by the list cap, naming the field.
+    let e = init(&mut p, "spill").unwrap_err();
+    assert_eq!(
+        e,
+        ProgramError::InvalidOutput {
+            function: "init",
+            field: "memory.plan[0].constraint.terms".into(),
+            reason: "5000 entries, more than the cap of 4096".into(),
+        }
+    );
+    then_serves(&mut p);
+}
+
+#[test]
+fn an_exception_is_the_calls_error_with_its_traceback() {
+    let Some(p) = load("hostile", relaxed()) else {
+        return;
+    };
+    let mut p = p.unwrap();
+    let e = init(&mut p, "boom").unwrap_err();
+    let message = refused(&e);
+    assert!(
+        message.starts_with("ZeroDivisionError: division by zero"),
+        "{message}"
+    );
+    // The frame and its source line: linecache serves what it read at build time.
+    assert!(message.contains("app.py\", line"), "{message}");
+    assert!(message.contains("in init"), "{message}");
+    assert!(message.contains("1 / 0"), "{message}");
+    then_serves(&mut p);
+}
+
+#[test]
+fn sockets_files_and_clocks_are_errors_that_say_so() {
+    let Some(p) = load("hostile", relaxed()) else {
+        return;
+    };
+    let mut p = p.unwrap();
+    let e = init(&mut p, "socket").unwrap_err();
+    let m = refused(&e);
+    assert!(
+        m.starts_with("ImportError: module 'socket' is not available to hymes programs"),
+        "{m}"
+    );
+    then_serves(&mut p);
+    let e = init(&mut p, "open").unwrap_err();
+    let m = refused(&e);
+    assert!(
+        m.starts_with("hymes_sdk.sandbox.SandboxError: hymes programs have no files"),
+        "{m}"
+    );
+    then_serves(&mut p);
+    let e = init(&mut p, "clock").unwrap_err();
+    let m = refused(&e);
+    assert!(
+        m.starts_with("hymes_sdk.sandbox.SandboxError: hymes programs have no clock"),
+        "{m}"
+    );
+    then_serves(&mut p);
+}
+
+#[test]
+fn print_and_logging_reach_the_hosts_log() {
+    let Some(p) = load("hostile", relaxed()) else {
+        return;
+    };
+    let mut p = p.unwrap();
+    init(&mut p, "print").unwrap();
+    let logs: Vec<String> = p
+        .last_call()
+        .logs
+        .iter()
+        .map(|l| format!("{:?} {}", l.level, l.message))
+        .collect();
+    assert!(
+        logs.iter()
+            .any(|l| l.ends_with("hello from a Python program")),
+        "{logs:?}"
+    );
+    assert!(
+        logs.iter()
+            .any(|l| l.ends_with("a warning through logging") && l.contains("Warn")),
+        "{logs:?}"
+    );
+}
+
+#[test]
+fn nan_and_inf_in_a_constraint_are_refused() {
+    let Some(p) = load("hostile", relaxed()) else {
+        return;
+    };
+    let mut p = p.unwrap();
+    init(&mut p, "behave").unwrap();
+    let obs = smoke::observation(1);
+    let e = p.select(&obs, "nan").unwrap_err();
+    assert_eq!(
+        e,
+        ProgramError::InvalidOutput {
+            function: "select",
+            field: "constraint.terms[0].kind.y".into(),
+            reason: "NaN is not a finite number".into(),
+        }
+    );
+    let e = p.select(&obs, "inf").unwrap_err();
+    assert_eq!(
+        e,
+        ProgramError::InvalidOutput {
+            function: "select",
+            field: "constraint.terms[0].weight".into(),
+            reason: "inf is not a finite number".into(),
+        }
+    );
+    p.select(&obs, "behave").expect("a sound constraint passes");
+}
+
+#[test]
+fn random_and_hashing_are_the_same_in_every_instance() {
+    let Some(a) = load("determinism", relaxed()) else {
+        return;
+    };
+    let mut a = a.unwrap();
+    let mut b = load("determinism", relaxed()).unwrap().unwrap();
+    let obs = smoke::observation(1);
+    let first = init(&mut a, "go").unwrap();
+    assert_eq!(first, init(&mut b, "go").unwrap());
+    let next_a = a.update(false, &obs).cloned().unwrap();
+    let next_b = b.update(false, &obs).cloned().unwrap();
+    assert_eq!(next_a, next_b);
+    // random.random() moved on within the instance: the state is real, not a constant.
+    assert_ne!(first.bindings[0], next_a.bindings[0]);
+}
+
+/// A run report without what names the program (its file and digest) or measures its cost
+/// (fuel and memory): what is left is the row (CSR, TSR) and each episode as it went, with its
+/// digest (the events and the active stage after each update).
+fn rows(report: &Value) -> Value {
+    match report {
+        Value::Object(map) => Value::Object(
+            map.iter()
+                .filter(|(k, _)| {
+                    !matches!(
+                        k.as_str(),
+                        "program" | "fuel_peak" | "memory_peak" | "episode_fuel"
+                    )
+                })
+                .map(|(k, v)| (k.clone(), rows(v)))
+                .collect(),
+        ),
+        Value::Array(items) => Value::Array(items.iter().map(rows).collect()),
+        other => other.clone(),
+    }
+}
+
+#[test]
+fn the_counting_port_gives_the_rust_programs_episodes() {
+    let Some(py) = program_path("counting") else {
+        return;
+    };
+    let dir = support::scratch("python", "counting");
+    let rust = fixtures().path("counting");
+    // Every task of the counting family: the pours (with and without a first object) and the
+    // button whose count is on a card. Development seeds (EVALUATION.md rule 4).
+    for task in [
+        "count-sauce-cookies-drainer",
+        "count-butter-pour-drainer",
+        "real-button-count",
+    ] {
+        let mut reports = Vec::new();
+        for (name, program) in [("rust", &rust), ("python", &py)] {
+            let report = dir.join(format!("{task}-{name}.json"));
+            let run = hymes(&[
+                "run".as_ref(),
+                "--task".as_ref(),
+                task.as_ref(),
+                "--program".as_ref(),
+                program.as_os_str(),
+                "--episodes".as_ref(),
+                "3".as_ref(),
+                "--seed".as_ref(),
+                "20100".as_ref(),
+                "--quiet".as_ref(),
+                "--report".as_ref(),
+                report.as_os_str(),
+            ]);
+            assert_eq!(run.code, 0, "{task} {name}: {}{}", run.stdout, run.stderr);
+            reports.push(
+                serde_json::from_str::<Value>(&std::fs::read_to_string(&report).unwrap()).unwrap(),
+            );
+        }
+        let (rust, python) = (rows(&reports[0]), rows(&reports[1]));
+        assert_eq!(rust["outcomes"].as_array().map(Vec::len), Some(3), "{rust}");
+        assert_eq!(rust, python, "{task}");
+    }
+}
+
+#[test]
+fn validate_passes_a_python_program_deterministic_and_within_its_limits() {
+    let Some(py) = program_path("counting") else {
+        return;
+    };
+    let dir = support::scratch("python", "validate");
+    let report = dir.join("validate.json");
+    let run = hymes(&[
+        "validate".as_ref(),
+        py.as_os_str(),
+        "--tasks".as_ref(),
+        "real-button-count".as_ref(),
+        "--episodes".as_ref(),
+        "2".as_ref(),
+        "--seed".as_ref(),
+        "7".as_ref(),
+        "--report".as_ref(),
+        report.as_os_str(),
+    ]);
+    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+    let report: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    for name in ["load", "limits", "determinism"] {
+        let check = report["checks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["name"] == name)
+            .unwrap_or_else(|| panic!("no check {name} in {report}"));
+        assert_eq!(check["status"], "pass", "{check}");
+    }
+}
