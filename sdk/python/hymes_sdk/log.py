@@ -81,10 +81,29 @@ stdout = HostStream(Level.INFO)
 stderr = HostStream(Level.WARN)
 
 
+class _NoClock:
+    """What `logging` reads the time from: a program has no clock, so a record's `created` is 0
+    (the host stamps its log lines itself)."""
+
+    @staticmethod
+    def time():
+        return 0.0
+
+    @staticmethod
+    def time_ns():
+        return 0
+
+
 def route():
-    """Send `print`, `sys.stderr` and `logging` to the host's log (done on import)."""
+    """Send `print`, `sys.stderr` and `logging` to the host's log (at an instance's first call)."""
     sys.stdout = stdout
     sys.stderr = stderr
+    # A log record asks for the time, the process and the thread: a sandboxed program has
+    # none of them (each is a trapping WASI call).
+    logging.time = _NoClock
+    logging.logThreads = False
+    logging.logProcesses = False
+    logging.logMultiprocessing = False
     root = logging.getLogger()
     root.handlers[:] = [HostHandler()]
     root.setLevel(logging.INFO)

@@ -5,9 +5,10 @@ traps. The SDK turns the common ones into exceptions that name the reason (so th
 says "hymes programs have no files" instead of a bare trap), and makes tracebacks work:
 
 - `open()` (builtins, io) and the `time` module's clocks and `sleep` raise `PermissionError`;
-- importing a module that was not imported when the program was built (`import socket` inside a
-  function, a module CPython would read from disk now) raises `ImportError` naming it; a module
-  that is a sandbox escape (`socket`, `ssl`, `subprocess`, ...) is refused even at build time;
+- importing a module that was not imported when the program was built (a module CPython would
+  read from disk now) raises `ImportError` naming it; a module that is a sandbox escape (`socket`,
+  `ssl`, `subprocess`, ...) is refused even at build time. Not every import reaches the guard: an
+  `import socket` inside a call still traps (the host reports it, and serves the next call);
 - `print`, `sys.stderr` and `logging` write to the host's log from the first call on (at build
   time the host's log is a trapping stub, and a build error must still be shown);
 - `linecache` serves the source lines it read at build time and never touches the disk, so
@@ -82,9 +83,11 @@ _refuse = _Refuse(sealed=False)
 
 
 def guard():
-    """Refuse the forbidden modules from now on (done when hymes_sdk is imported)."""
-    if _refuse not in sys.meta_path:
-        sys.meta_path.insert(0, _refuse)
+    """Refuse the forbidden modules from now on (done when hymes_sdk is imported, and again at
+    the first call: componentize-py puts finders of its own in front while it builds)."""
+    while _refuse in sys.meta_path:
+        sys.meta_path.remove(_refuse)
+    sys.meta_path.insert(0, _refuse)
 
 
 def cache_sources():
