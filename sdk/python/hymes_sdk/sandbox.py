@@ -1,4 +1,6 @@
-"""What a Python program cannot do in the sandbox, said as Python errors instead of traps.
+"""What a Python program cannot do in the sandbox, meant to be said as Python errors instead of
+traps. NOT YET EFFECTIVE for `open()`, the clocks and `import socket` inside a call: in a built
+component those still trap (host/cli/tests/python.rs records it); the linecache part works.
 
 A program built with `--stub-wasi` has no files, sockets, clocks or environment: each WASI call
 traps. The SDK turns the common ones into exceptions that name the reason (so the call's error
