@@ -305,7 +305,13 @@ fn a_huge_return_value_is_refused() {
         other => panic!("expected the fuel or memory bound, got {other:?}"),
     }
     then_serves(&mut p);
-    // ...and 5,000 are refused by the list cap, naming the field.
+    // ...and 5,000, given the fuel to build and hand them over (a call's 50 M is not enough),
+    // are refused by the list cap, naming the field.
+    let limits = Limits {
+        fuel: 2_000_000_000,
+        ..relaxed()
+    };
+    let mut p = load("hostile", limits).unwrap().unwrap();
     let e = init(&mut p, "spill").unwrap_err();
     assert_eq!(
         e,
