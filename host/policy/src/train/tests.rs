@@ -164,9 +164,17 @@ fn held_loss(demos: &Demos, t: &Trained, mlp: &Mlp) -> f32 {
     let config = &t.config;
     let examples = demos.examples(config.horizon);
     let mut rng = Rng::new(1234);
-    let (b, n, o) = (512, config.horizon * demos.action_dim, demos.observation_dim);
-    let (mut x, mut target, mut ctx, mut tau) =
-        (vec![0f32; b * n], vec![0f32; b * n], vec![0f32; b * o], vec![0f32; b]);
+    let (b, n, o) = (
+        512,
+        config.horizon * demos.action_dim,
+        demos.observation_dim,
+    );
+    let (mut x, mut target, mut ctx, mut tau) = (
+        vec![0f32; b * n],
+        vec![0f32; b * n],
+        vec![0f32; b * o],
+        vec![0f32; b],
+    );
     for i in 0..b {
         let e = &examples[rng.below(examples.len())];
         let chunk = t.actions.normalize(&e.chunk);
