@@ -4,12 +4,12 @@
 //! appended, as `--vlm openai:<url>` does. One request a round: the
 //! workspace's prompt (`PROMPT.md`: the task, the failure digest, the SDK's docs) followed by
 //! every source file of the program, temperature 0. The reply must hold either a unified diff
-//! (a ```diff block, or bare `---`/`+++`/`@@` lines) against `src/`, or a whole `src/lib.rs` in a
-//! ```rust block; it is applied to the workspace. Anything else, a diff that does not apply, or
-//! one that writes outside `src/` (a `build.rs` would run on this machine at build time) ends
-//! the turn with the reason. The model comes from `--agent-model` (or `HYMES_LEARN_MODEL`), the
-//! bearer key from `HYMES_LEARN_API_KEY`; the key is sent only as the `authorization` header and
-//! never written to a log, the report or the state file.
+//! (a fenced `diff` block, or bare `---`/`+++`/`@@` lines) against `src/`, or a whole `src/lib.rs`
+//! in a fenced `rust` block; it is applied to the workspace. Anything else, a diff that does not
+//! apply, or one that writes outside `src/` (a `build.rs` would run on this machine at build
+//! time) ends the turn with the reason. The model comes from `--agent-model` (or
+//! `HYMES_LEARN_MODEL`), the bearer key from `HYMES_LEARN_API_KEY`; the key is sent only as the
+//! `authorization` header and never written to a log, the report or the state file.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
