@@ -5,7 +5,7 @@
 #
 # Assumed: an image with `hymes` on PATH and ONNX Runtime (ORT_DYLIB_PATH set, or the library
 # where scripts/setup-onnxruntime puts it), and a ReadWriteMany volume that holds the candidate
-# at /work/cand.wasm (copy it in first) and gets the reports.
+# at /data/cand.wasm (copy it in first) and gets the reports.
 #
 #   kubectl apply -f docs/kubernetes-validate.yaml -l hymes.dev/step=validate
 #   kubectl wait --for=condition=complete --timeout=2h job/hymes-validate
@@ -48,13 +48,13 @@ spec:
           # merged report decides. Exit 2 (could not run) fails the pod, which is retried.
           args:
             - |
-              mkdir -p /work/shards
+              mkdir -p /data/shards
               i=$((JOB_COMPLETION_INDEX + 1))
-              hymes validate /work/cand.wasm --tasks all --shard "$i/$SHARDS" --report "/work/shards/$i.json"
+              hymes validate /data/cand.wasm --tasks all --shard "$i/$SHARDS" --report "/data/shards/$i.json"
               code=$?
               [ "$code" -le 1 ]
           resources: { requests: { cpu: "2", memory: 2Gi } }
-          volumeMounts: [{ name: work, mountPath: /work }]
+          volumeMounts: [{ name: work, mountPath: /data }]
       volumes:
         - name: work
           persistentVolumeClaim: { claimName: hymes-validate }
@@ -74,8 +74,8 @@ spec:
           image: ghcr.io/your-lab/hymes:latest
           # Exit 0 all checks passed, 1 a check failed, 2 a shard is missing, duplicated or
           # foreign (named on stderr).
-          command: [bash, -c, "hymes merge /work/shards/*.json --report /work/report.json --junit /work/report.xml"]
-          volumeMounts: [{ name: work, mountPath: /work }]
+          command: [bash, -c, "hymes merge /data/shards/*.json --report /data/report.json --junit /data/report.xml"]
+          volumeMounts: [{ name: work, mountPath: /data }]
       volumes:
         - name: work
           persistentVolumeClaim: { claimName: hymes-validate }
