@@ -7,29 +7,18 @@
 mod support;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use hymes_tests::{fixtures, workspace_root};
-use support::{Run, keygen};
+use support::{Run, keygen, service_from_script};
 
 /// The registry's address, or `None` (reason printed) when it cannot be installed.
 fn registry(dir: &Path) -> Option<String> {
-    let out = Command::new(workspace_root().join("scripts/setup-registry"))
-        .arg(dir)
-        .arg(std::process::id().to_string())
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    match out.status.code() {
-        Some(0) => {}
-        Some(3) => {
-            println!("registry tests skipped: {}", stderr.trim());
-            return None;
-        }
-        _ => panic!("scripts/setup-registry failed ({}): {stderr}", out.status),
-    }
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    Some(stdout.lines().last().unwrap().trim().to_string())
+    let pid = std::process::id().to_string();
+    service_from_script(
+        "setup-registry",
+        &[dir.as_os_str(), pid.as_ref()],
+        "registry tests",
+    )
 }
 
 fn hymes(args: &[&str], cache: &Path) -> Run {

@@ -23,7 +23,7 @@ use std::time::{Duration, Instant};
 
 use hymes_tests::{fixtures, workspace_root};
 use serde_json::Value;
-use support::{code_cache, hymes};
+use support::{code_cache, hymes, service_from_script};
 
 /// The README's job script ("Validating candidates in CI"), `{validate}` standing for its
 /// `cand.wasm --tasks all`.
@@ -80,26 +80,15 @@ impl Cluster {
         // Short: munge's socket lives in it, and a socket path holds at most 107 bytes.
         let dir = std::env::temp_dir().join(format!("hymes-slurm-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let out = Command::new(workspace_root().join("scripts/slurm-local"))
-            .args(["start", "--dir", &s(&dir), "--parent"])
-            .arg(std::process::id().to_string())
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        match out.status.code() {
-            Some(0) => {}
-            Some(3) => {
-                println!("slurm test skipped: {}", stderr.trim());
-                return None;
-            }
-            _ => panic!("scripts/slurm-local failed ({}):\n{stderr}", out.status),
-        }
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        let conf = stdout
-            .lines()
-            .last()
-            .and_then(|l| l.strip_prefix("SLURM_CONF="))
-            .unwrap_or_else(|| panic!("scripts/slurm-local printed no SLURM_CONF line: {stdout}"))
+        let pid = std::process::id().to_string();
+        let last = service_from_script(
+            "slurm-local",
+            &["start", "--dir", &s(&dir), "--parent", &pid],
+            "slurm test",
+        )?;
+        let conf = last
+            .strip_prefix("SLURM_CONF=")
+            .unwrap_or_else(|| panic!("scripts/slurm-local printed no SLURM_CONF line: {last}"))
             .to_string();
         Some(Cluster { dir, conf })
     }

@@ -71,3 +71,37 @@ pub fn keygen(dir: &Path) -> (PathBuf, PathBuf) {
     };
     (find("key"), find("pub"))
 }
+
+/// Runs one of the project's setup scripts (`scripts/<script> <args>`) that start a service for a
+/// test and print its address last: that line, or `None` when the script exits 3 (it cannot
+/// install or run the service here; the reason is printed, the test skips). Any other failure
+/// panics with the script's stderr.
+pub fn service_from_script<S: AsRef<OsStr>>(
+    script: &str,
+    args: &[S],
+    what: &str,
+) -> Option<String> {
+    let out =
+        std::process::Command::new(hymes_tests::workspace_root().join("scripts").join(script))
+            .args(args)
+            .output()
+            .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    match out.status.code() {
+        Some(0) => {}
+        Some(3) => {
+            println!("{what} skipped: {}", stderr.trim());
+            return None;
+        }
+        _ => panic!("scripts/{script} failed ({}):\n{stderr}", out.status),
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    Some(
+        stdout
+            .lines()
+            .last()
+            .unwrap_or_else(|| panic!("scripts/{script} printed nothing"))
+            .trim()
+            .to_string(),
+    )
+}
