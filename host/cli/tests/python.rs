@@ -349,24 +349,14 @@ fn sockets_files_and_clocks_are_typed_errors_and_the_next_call_is_served() {
         return;
     };
     let mut p = p.unwrap();
-    // `import socket` inside a call: a typed error. (The SDK's import guard is meant to make it
-    // an ImportError; in a built component it traps today. The host serves the next call from a
-    // fresh instance either way.)
-    match init(&mut p, "socket").unwrap_err() {
-        ProgramError::Refused { message, .. } => assert!(
-            message.starts_with("ImportError: module 'socket' is not available to hymes programs"),
-            "{message}"
-        ),
-        ProgramError::Panic {
-            function: "init", ..
-        } => {}
-        other => panic!("expected an error or a trap, got {other:?}"),
-    }
-    then_serves(&mut p);
-    // open() and time.time(): the SDK's SandboxError saying why, or a trap (what a built
-    // component does today: the SDK's patches do not take effect yet); a typed error and the
-    // next call served either way.
+    // Each one the SDK's error with its traceback (CPython 3.14 places `^^^` markers by parsing
+    // source fragments, and a fragment that does not parse made CPython open a file: a trap. The
+    // SDK turns the markers off.)
     for (instruction, said) in [
+        (
+            "socket",
+            "ImportError: module 'socket' is not available to hymes programs",
+        ),
         (
             "open",
             "hymes_sdk.sandbox.SandboxError: hymes programs have no files",
@@ -378,15 +368,23 @@ fn sockets_files_and_clocks_are_typed_errors_and_the_next_call_is_served() {
     ] {
         match init(&mut p, instruction).unwrap_err() {
             ProgramError::Refused { message, .. } => {
-                assert!(message.starts_with(said), "{instruction}: {message}")
+                assert!(message.starts_with(said), "{instruction}: {message}");
+                assert!(message.contains("Traceback"), "{instruction}: {message}");
+                assert!(message.contains("app.py\", line"), "{instruction}: {message}");
             }
-            ProgramError::Panic {
-                function: "init", ..
-            } => {}
-            other => panic!("{instruction}: expected an error or a trap, got {other:?}"),
+            other => panic!("{instruction}: expected the SDK's error, got {other:?}"),
         }
         then_serves(&mut p);
     }
+    // What the SDK cannot cover: compiling text that is not Python makes CPython open a file to
+    // quote the bad line. A trap, reported as the program's, and the next call is served.
+    match init(&mut p, "syntax").unwrap_err() {
+        ProgramError::Panic {
+            function: "init", ..
+        } => {}
+        other => panic!("syntax: expected a trap, got {other:?}"),
+    }
+    then_serves(&mut p);
 }
 
 #[test]

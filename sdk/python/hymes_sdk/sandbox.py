@@ -1,6 +1,4 @@
-"""What a Python program cannot do in the sandbox, meant to be said as Python errors instead of
-traps. NOT YET EFFECTIVE for `open()`, the clocks and `import socket` inside a call: in a built
-component those still trap (host/cli/tests/python.rs records it); the linecache part works.
+"""What a Python program cannot do in the sandbox, said as Python errors instead of traps.
 
 A program built with `--stub-wasi` has no files, sockets, clocks or environment: each WASI call
 traps. The SDK turns the common ones into exceptions that name the reason (so the call's error
@@ -9,12 +7,16 @@ says "hymes programs have no files" instead of a bare trap), and makes traceback
 - `open()` (builtins, io) and the `time` module's clocks and `sleep` raise `PermissionError`;
 - importing a module that was not imported when the program was built (a module CPython would
   read from disk now) raises `ImportError` naming it; a module that is a sandbox escape (`socket`,
-  `ssl`, `subprocess`, ...) is refused even at build time. Not every import reaches the guard: an
-  `import socket` inside a call still traps (the host reports it, and serves the next call);
+  `ssl`, `subprocess`, ...) is refused even at build time;
 - `print`, `sys.stderr` and `logging` write to the host's log from the first call on (at build
   time the host's log is a trapping stub, and a build error must still be shown);
 - `linecache` serves the source lines it read at build time and never touches the disk, so
-  `traceback.format_exc()` shows each frame's line.
+  `traceback.format_exc()` shows each frame's line, and tracebacks carry no `^^^` markers (placing
+  them compiles source fragments, and a fragment that does not parse traps: `plain_tracebacks`).
+
+What still traps (the host reports it and serves the next call from a fresh instance): a
+`compile()`, `exec()` or `eval()` of text that is not valid Python (CPython opens a file to quote
+the bad line, and the sandbox has no files), and any other call into WASI the SDK does not cover.
 
 `cache_sources()` runs at build time, after the program's module was imported (componentize-py
 pre-initialises the interpreter then, with the program's files readable); `seal()` at an
@@ -125,8 +127,32 @@ def _no_check(filename=None):
     return None
 
 
+def _no_carets(*args, **kwargs):
+    return False
+
+
+def _no_anchors(segment):
+    return None
+
+
+def plain_tracebacks():
+    """Tracebacks without the `^^^` markers under the failing expression. CPython decides where
+    they go by parsing the frame's source lines with `ast.parse`; a part of a statement does not
+    parse, and a `SyntaxError` raised while compiling makes CPython open the source file to quote
+    it: in the sandbox that reaches WASI's stubbed preopens and traps, so an exception raised from
+    a multi-line statement (the SDK's own `SandboxError`s among them) became a trap instead of its
+    traceback. Each frame still shows its source line."""
+    import traceback
+
+    if hasattr(traceback, "_extract_caret_anchors_from_line_segment"):
+        traceback._extract_caret_anchors_from_line_segment = _no_anchors
+    if hasattr(traceback.StackSummary, "_should_show_carets"):
+        traceback.StackSummary._should_show_carets = _no_carets
+
+
 def seal():
     """Close the sandbox's doors (at an instance's first call)."""
+    plain_tracebacks()
     linecache.getlines = _getlines
     linecache.getline = _getline
     linecache.updatecache = _no_update

@@ -37,6 +37,8 @@ class Hostile(Program):
             import time
 
             return Memory([stage(str(time.time()), "")])
+        if instruction == "syntax":
+            compile("def (", "<agent>", "exec")
         if instruction == "print":
             print("hello from a Python program")
             logging.warning("a warning through logging")
