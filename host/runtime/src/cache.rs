@@ -7,15 +7,20 @@
 //!                                    wasmtime's precompile compatibility hash of the engine |
 //!                                    sha256 of the component's bytes)
 //!
-//! entry = MAGIC (8) | key (32) | sha256(key | code) (32) | code length, u64 LE (8) | code
+//! entry = code | MAGIC (8) | key (32) | sha256(key | code) (32) | code length, u64 LE (8)
 //! ```
+//!
+//! The code comes first so that wasmtime maps the entry file as it is (`deserialize_file`: no
+//! copy of a Python program's 40 MiB of code, and its memory image mapped from the file instead
+//! of copied); the trailer after it is bytes the code's ELF image does not refer to.
 //!
 //! Deserializing compiled code is `unsafe` in wasmtime (it is machine code run as is), so this
 //! cache deserializes only what it wrote itself, and checks that first:
 //! - the directory is the user's alone: created 0700, and refused (the caller compiles without
 //!   it) when it is group- or world-writable or owned by someone else;
 //! - an entry is written to a temporary file in the directory and renamed into place, so a reader
-//!   sees a whole entry or none;
+//!   sees a whole entry or none, and an entry is never written in place (a process that mapped
+//!   it keeps the file it mapped);
 //! - an entry names its own key and carries a digest of its key and code: a truncated, corrupted
 //!   or misplaced entry is detected before anything is deserialized, removed and compiled anew,
 //!   and so is one that wasmtime itself refuses (another build's code).
@@ -43,10 +48,11 @@ pub const CACHE_DIR_ENV: &str = "HYMES_CACHE_DIR";
 /// The environment variable that turns the cache off (any value but empty or `0`).
 pub const NO_CACHE_ENV: &str = "HYMES_NO_CACHE";
 
-/// The first bytes of every entry (the last one is the entry format's version).
-const MAGIC: &[u8; 8] = b"hymesc\0\x01";
+/// The first bytes of every entry's trailer (the last one is the entry format's version: 1 put
+/// the header first).
+const MAGIC: &[u8; 8] = b"hymesc\0\x02";
 /// Magic, key, digest and length.
-const HEADER_BYTES: usize = 8 + 32 + 32 + 8;
+const TRAILER_BYTES: usize = 8 + 32 + 32 + 8;
 /// Largest entry read back, bytes: far above the code of the largest component accepted.
 const MAX_ENTRY_BYTES: u64 = 4 << 30;
 /// The most the cache directory holds, bytes: the least recently used entries go first beyond
@@ -207,14 +213,14 @@ impl CodeCache {
         self.dir.join(format!("{key}.cwasm"))
     }
 
-    /// The code of `key`'s entry if there is one and it is whole (its digest holds); a damaged
+    /// The file of `key`'s entry if there is one and it is whole (its digest holds); a damaged
     /// entry is removed. Counts a miss when there is none; the caller counts the hit
     /// ([`CodeCache::hit`]) once wasmtime accepted the code.
-    pub(crate) fn get(&self, key: &CacheKey) -> Option<Vec<u8>> {
+    pub(crate) fn get(&self, key: &CacheKey) -> Option<PathBuf> {
         let path = self.entry_path(key);
-        match read_entry(&path, key) {
-            Ok(Some(code)) => return Some(code),
-            Ok(None) => {}
+        match check_entry(&path, key) {
+            Ok(true) => return Some(path),
+            Ok(false) => {}
             Err(why) => self.discard(key, &why),
         }
         self.miss(key);
@@ -265,11 +271,11 @@ impl CodeCache {
             .tempfile_in(&self.dir)
             .map_err(|e| io("create an entry", e))?;
         let length = u64::try_from(code.len()).unwrap_or(u64::MAX);
-        file.write_all(MAGIC)
+        file.write_all(code)
+            .and_then(|()| file.write_all(MAGIC))
             .and_then(|()| file.write_all(&key.0))
             .and_then(|()| file.write_all(&digest(key, code)))
             .and_then(|()| file.write_all(&length.to_le_bytes()))
-            .and_then(|()| file.write_all(code))
             .and_then(|()| file.flush())
             .map_err(|e| io("write an entry", e))?;
         file.persist(self.entry_path(key))
@@ -354,22 +360,33 @@ fn digest(key: &CacheKey, code: &[u8]) -> [u8; 32] {
     h.finalize().into()
 }
 
-/// An entry's code: `Ok(None)` when there is none, `Err(why)` when it is not whole.
-fn read_entry(path: &Path, key: &CacheKey) -> Result<Option<Vec<u8>>, String> {
-    let size = match std::fs::metadata(path) {
-        Ok(m) if !m.is_file() => return Err("not a file".into()),
-        Ok(m) => m.len(),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => return Err(format!("cannot read it: {e}")),
+/// Whether `path` is a whole entry of `key`: `Ok(false)` when there is none, `Err(why)` when it
+/// is not whole. The code is hashed as it streams past (a Python program's is some 40 MiB: no copy
+/// of it is kept; wasmtime maps the file).
+fn check_entry(path: &Path, key: &CacheKey) -> Result<bool, String> {
+    use std::io::{Read, Seek, SeekFrom};
+    let cannot = |e: std::io::Error| format!("cannot read it: {e}");
+    let mut file = match std::fs::File::open(path) {
+        Ok(file) => file,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(false),
+        Err(e) => return Err(cannot(e)),
     };
+    let meta = file.metadata().map_err(cannot)?;
+    if !meta.is_file() {
+        return Err("not a file".into());
+    }
+    let size = meta.len();
     if size > MAX_ENTRY_BYTES {
         return Err(format!("{size} bytes, more than any entry"));
     }
-    let bytes = std::fs::read(path).map_err(|e| format!("cannot read it: {e}"))?;
-    let Some((header, code)) = bytes.split_at_checked(HEADER_BYTES) else {
-        return Err(format!("{} bytes, shorter than its header", bytes.len()));
+    let Some(code_len) = size.checked_sub(TRAILER_BYTES as u64) else {
+        return Err(format!("{size} bytes, shorter than its trailer"));
     };
-    let (magic, rest) = header.split_at(8);
+    let mut trailer = [0u8; TRAILER_BYTES];
+    file.seek(SeekFrom::Start(code_len))
+        .and_then(|_| file.read_exact(&mut trailer))
+        .map_err(cannot)?;
+    let (magic, rest) = trailer.split_at(8);
     let (stored_key, rest) = rest.split_at(32);
     let (stored_digest, length) = rest.split_at(32);
     if magic != MAGIC {
@@ -380,17 +397,33 @@ fn read_entry(path: &Path, key: &CacheKey) -> Result<Option<Vec<u8>>, String> {
     }
     let mut le = [0; 8];
     le.copy_from_slice(length);
-    if u64::from_le_bytes(le) != code.len() as u64 {
+    if u64::from_le_bytes(le) != code_len {
         return Err(format!(
-            "{} bytes of code where it says {} (truncated?)",
-            code.len(),
+            "{code_len} bytes of code where it says {} (truncated?)",
             u64::from_le_bytes(le)
         ));
     }
-    if stored_digest != digest(key, code) {
+    let mut hash = Sha256::new();
+    hash.update(key.0);
+    file.seek(SeekFrom::Start(0)).map_err(cannot)?;
+    let mut code = file.take(code_len);
+    let mut buffer = vec![0u8; 1 << 20];
+    let mut read = 0u64;
+    loop {
+        let n = code.read(&mut buffer).map_err(cannot)?;
+        if n == 0 {
+            break;
+        }
+        hash.update(&buffer[..n]);
+        read += n as u64;
+    }
+    if read != code_len {
+        return Err(format!("{read} bytes of code where it says {code_len} (truncated?)"));
+    }
+    if stored_digest != hash.finalize().as_slice() {
         return Err("its digest does not match its contents".into());
     }
-    Ok(Some(code.to_vec()))
+    Ok(true)
 }
 
 /// Create `dir` (and missing parents) readable and writable by its owner only.
@@ -457,12 +490,18 @@ mod tests {
         CacheKey([byte; 32])
     }
 
+    /// The code of `key`'s entry, if the cache serves it.
+    fn code(cache: &CodeCache, key: &CacheKey) -> Option<Vec<u8>> {
+        let bytes = std::fs::read(cache.get(key)?).unwrap();
+        Some(bytes[..bytes.len() - TRAILER_BYTES].to_vec())
+    }
+
     #[test]
     fn an_entry_reads_back_as_written() {
         let cache = CodeCache::open(scratch("roundtrip")).unwrap();
-        assert_eq!(cache.get(&key(1)), None);
+        assert_eq!(code(&cache, &key(1)), None);
         cache.put(&key(1), b"some code").unwrap();
-        assert_eq!(cache.get(&key(1)).as_deref(), Some(&b"some code"[..]));
+        assert_eq!(code(&cache, &key(1)).as_deref(), Some(&b"some code"[..]));
         assert_eq!(
             cache.stats(),
             CacheStats {
@@ -481,10 +520,10 @@ mod tests {
 
     #[test]
     fn the_least_recently_used_entries_go_when_the_cache_is_full() {
-        // Room for two 100-byte entries and their headers.
+        // Room for two 100-byte entries and their trailers.
         let cache = CodeCache::open(scratch("trim"))
             .unwrap()
-            .with_max_bytes(2 * (100 + HEADER_BYTES as u64));
+            .with_max_bytes(2 * (100 + TRAILER_BYTES as u64));
         let code = [7u8; 100];
         let old = std::time::SystemTime::now() - std::time::Duration::from_secs(60);
         for k in 1..=2 {
@@ -530,12 +569,19 @@ mod tests {
         let path = cache.entry_path(&key(2));
         let code = vec![7u8; 1000];
         type Spoil = fn(&mut Vec<u8>);
-        let damage: [(&str, Spoil); 5] = [
-            ("a flipped code byte", |b| b[HEADER_BYTES + 10] ^= 1),
+        let damage: [(&str, Spoil); 6] = [
+            ("a flipped code byte", |b| b[10] ^= 1),
             ("truncated", |b| b.truncate(b.len() - 1)),
-            ("cut inside the header", |b| b.truncate(20)),
-            ("a longer length", |b| b[72] += 1),
-            ("another magic", |b| b[0] = b'X'),
+            ("cut inside the trailer", |b| b.truncate(20)),
+            ("a longer length", |b| {
+                let at = b.len() - 8;
+                b[at] += 1
+            }),
+            ("another magic", |b| {
+                let at = b.len() - TRAILER_BYTES;
+                b[at] = b'X'
+            }),
+            ("a byte appended", |b| b.push(0)),
         ];
         for (i, (what, spoil)) in damage.iter().enumerate() {
             cache.put(&key(2), &code).unwrap();

@@ -124,16 +124,18 @@ impl Sandbox {
 
     /// `key`'s program from `cache`, if it has a usable entry.
     fn cached(&self, key: &CacheKey, cache: &CodeCache) -> Result<Option<Program>, ProgramError> {
-        let Some(code) = cache.get(key) else {
+        let Some(entry) = cache.get(key) else {
             return Ok(None);
         };
-        // SAFETY: `code` is an entry this cache wrote (in a directory only this user can write,
+        // SAFETY: `entry` is a file this cache wrote (in a directory only this user can write,
         // `cache` refuses any other) from `Component::serialize` of these very bytes under an
         // engine of the same configuration (both are in the key), and its digest was checked
-        // just now, so it is whole. wasmtime checks its own version and the engine's settings
-        // again before using it.
+        // just now, so it is whole. Entries are replaced by renaming a new file into place and
+        // never written in place, so the file wasmtime maps stays as it was read (a
+        // replacement between the check and the map is another whole entry of the same key).
+        // wasmtime checks its own version and the engine's settings again before using it.
         #[allow(unsafe_code)]
-        let component = unsafe { Component::deserialize(&self.engine, &code) };
+        let component = unsafe { Component::deserialize_file(&self.engine, &entry) };
         match component {
             Ok(component) => {
                 cache.hit(key);
