@@ -1,4 +1,4 @@
-# hymes: interface 0.3.0
+# hymes: interface 0.4.0
 """Counting: pour, or press a button, N times (the Python port of plugins/counting).
 
 The memory program for the arena's counting tasks and the button task:
@@ -385,11 +385,7 @@ class Counting(Program):
             return judged(rule, evidence, f"button pressed (press {skill.n})")
         if isinstance(skill, Rest):
             rest = memory.point("rest")
-            rule = (
-                rest is not None
-                and bool(evidence.proprio)
-                and all(p.ee_position.distance(rest) <= REST_RADIUS_M for p in evidence.proprio)
-            )
+            rule = rest is not None and evidence.proprio.all_within(rest, REST_RADIUS_M)
             return judged(rule, evidence, "the arm back at rest")
         return judged(False, evidence, "a stage this program does not know")
 
@@ -493,20 +489,24 @@ def declare(memory):
             return None if rest is None else [ee_near(rest, REST_RADIUS_M)]
         return None
 
-    memory.declare_rules(rule_for)
+    memory.declare_rules(rule_for, (Pick, PlaceIn, Rest))
 
 
 def observe(memory, obs):
     """Fold this observation into what the memory knows: the fixtures' averaged positions and
     where the objects to pick rest."""
-    fixtures = [memory.text(role) for role in ("over", "finally", "first into")]
+    # The roles' names are read from the bindings at once (`memory.text` each, as the Rust
+    # program does, is a Python call apiece: this runs at every control step). Tracking binds
+    # only `at ...` and `seen ...` names, never a role, so reading first changes nothing.
+    bound = memory.bindings
+    fixtures = [bound.get(role) for role in ("over", "finally", "first into")]
     for f in fixtures:
-        if f is not None:
+        if isinstance(f, str):
             memory.track_fixture(obs, f)
-    button = memory.text("button")
-    if button is not None:
+    button = bound.get("button")
+    if isinstance(button, str):
         memory.track_fixture(obs, button, BUTTON_SIGHTINGS)
-    objects = [memory.text(role) for role in ("first", "bottle")]
+    objects = [bound.get(role) for role in ("first", "bottle")]
     for o in objects:
-        if o is not None:
+        if isinstance(o, str):
             memory.track_resting(obs, o, GRASP_RADIUS_M, MOVED_M)

@@ -1,4 +1,4 @@
-# hymes: interface 0.3.0
+# hymes: interface 0.4.0
 """A first draft P(0) in Python, for an agent (`hymes learn`) or a person to start from.
 
 It reads the instruction as a list of the arena's primitive stages (the `Skill` grammar: "pick X",

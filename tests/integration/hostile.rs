@@ -254,12 +254,12 @@ fn component_for_another_interface_version_is_refused_naming_both() {
         e,
         ProgramError::InterfaceMismatch {
             found: "hymes:program@9.0.0".into(),
-            supported: "hymes:program@0.1.x, hymes:program@0.2.x, hymes:program@0.3.x".into(),
+            supported: "hymes:program@0.1.x, hymes:program@0.2.x, hymes:program@0.3.x, hymes:program@0.4.x".into(),
         }
     );
     assert_eq!(
         e.to_string(),
-        "interface mismatch: the program implements hymes:program@9.0.0, this host supports hymes:program@0.1.x, hymes:program@0.2.x, hymes:program@0.3.x"
+        "interface mismatch: the program implements hymes:program@9.0.0, this host supports hymes:program@0.1.x, hymes:program@0.2.x, hymes:program@0.3.x, hymes:program@0.4.x"
     );
 }
 

@@ -1,5 +1,5 @@
 //! Interface versions side by side: programs written for `hymes:program@0.1.0` and `0.2.0` still
-//! run; a program for the newest (0.3.0, what the SDK builds), which keeps a copy of the memory and
+//! run; a program for 0.3.0 (what the Rust SDK builds), which keeps a copy of the memory and
 //! gets only what changed, behaves exactly as when it is sent everything at every call, and sees
 //! when a VLM question was asked.
 

@@ -3,9 +3,9 @@
 //! nothing but `hymes:program`, bounded in time.
 //!
 //! ```text
-//! <dir>/app.py             # hymes: interface 0.3.0     (optional; default the newest)
+//! <dir>/app.py             # hymes: interface 0.4.0     (optional; default the newest)
 //!                          # hymes: world memory-program (optional; default with-reward)
-//! <dir>/pyproject.toml     [tool.hymes] app = "app", interface = "0.3.0", world = "..."
+//! <dir>/pyproject.toml     [tool.hymes] app = "app", interface = "0.4.0", world = "..."
 //! ```
 //!
 //! The build stages a folder with the interface's WIT (embedded in this binary), the Python SDK
@@ -42,6 +42,7 @@ const INTERFACES: &[(&str, &str)] = &[
     ("0.1.0", include_str!("../../../wit/v0.1.0/program.wit")),
     ("0.2.0", include_str!("../../../wit/v0.2.0/program.wit")),
     ("0.3.0", include_str!("../../../wit/v0.3.0/program.wit")),
+    ("0.4.0", include_str!("../../../wit/v0.4.0/program.wit")),
 ];
 
 /// The worlds a program can target.
@@ -568,7 +569,7 @@ mod tests {
         let dir = program_dir("bad-version", &[("app.py", "# hymes: interface 0.9.0\n")]);
         let e = PythonProgram::read(&dir).unwrap_err().to_string();
         assert!(
-            e.contains("asks for interface 0.9.0") && e.contains("0.1.0, 0.2.0, 0.3.0"),
+            e.contains("asks for interface 0.9.0") && e.contains("0.1.0, 0.2.0, 0.3.0, 0.4.0"),
             "{e}"
         );
         let dir = program_dir("bad-world", &[("app.py", "# hymes: world robot\n")]);

@@ -73,7 +73,7 @@ fn sources_digest(dir: &Path) -> String {
         here.sort();
         files.extend(here);
     }
-    files.push(root.join("wit/v0.3.0/program.wit"));
+    files.push(root.join("wit/v0.4.0/program.wit"));
     files.push(root.join("sdk/python/build-requirements.txt"));
     files.push(root.join("host/cli/src/build_python.rs"));
     let mut hash = Sha256::new();
@@ -189,7 +189,7 @@ fn a_python_program_builds_and_checks() {
     // The component imports nothing but hymes:program (componentize-py's --stub-wasi).
     let run = hymes(&["check".as_ref(), path.as_os_str()]);
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
-    assert!(run.stdout.contains("hymes:program@0.3.0"), "{}", run.stdout);
+    assert!(run.stdout.contains("hymes:program@0.4.0"), "{}", run.stdout);
     assert!(bytes.len() > 1 << 20, "a Python component carries CPython");
 }
 

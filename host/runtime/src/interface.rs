@@ -59,6 +59,11 @@ pub const SUPPORTED: &[Version] = &[
         minor: 3,
         patch: 0,
     },
+    Version {
+        major: 0,
+        minor: 4,
+        patch: 0,
+    },
 ];
 
 /// Whether a component implementing `version` runs on a host supporting `supported`: its

@@ -24,7 +24,7 @@ use crate::cache::{CacheKey, CodeCache};
 use crate::guest_state::GuestState;
 use crate::interface::inspect;
 use crate::limits::{LOG_FUEL_PER_BYTE, RANDOM_FUEL_PER_BYTE};
-use crate::versions::{v0_1_0, v0_2_0, v0_3_0};
+use crate::versions::{v0_1_0, v0_2_0, v0_3_0, v0_4_0};
 use crate::{Limits, Program, ProgramError};
 
 /// Epoch tick: the resolution of the wall-clock deadline.
@@ -307,7 +307,12 @@ fn add_host(linker: &mut Linker<GuestState>) -> wasmtime::Result<()> {
             )?;
         )*};
     }
-    host!(v0_1_0 => "0.1.0", v0_2_0 => "0.2.0", v0_3_0 => "0.3.0");
+    host!(
+        v0_1_0 => "0.1.0",
+        v0_2_0 => "0.2.0",
+        v0_3_0 => "0.3.0",
+        v0_4_0 => "0.4.0"
+    );
     Ok(())
 }
 

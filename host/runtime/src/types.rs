@@ -1,18 +1,19 @@
 //! The interface types as the host uses them: the loop, traces, reports and the checks speak
 //! these, whatever interface version a program implements.
 //!
-//! They are the newest version's (`hymes:program@0.3.0`, `wit/v0.3.0`) wherever its wire type
+//! They are the newest version's (`hymes:program@0.4.0`, `wit/v0.4.0`) wherever its wire type
 //! serves the host as it is: memories, stages, constraints, judgments, rewards, patches. Four are
 //! the host's own, because the host keeps together what the newer wire splits or because traces
 //! written before a field existed must still read:
 //! - [`Keypoint`], [`Observation`] and [`Evidence`] carry each keypoint with its name (0.2.0 and
-//!   newer send names once, in `sync`, and keypoints as unnamed `sighting`s in the names' order);
+//!   newer send names once, in `sync`, and keypoints unnamed in the names' order: 0.4.0 as the
+//!   columns of one `sightings`, and the evidence's proprioception as a `proprio-window`);
 //! - [`VlmVerdict`] has `asked_at`, which traces older than format 3 lack (read as 0).
 //!
 //! Older versions' values are converted to and from these at the program boundary
 //! (`crate::versions`); traces serialise these with serde.
 
-pub use crate::versions::v0_3_0::hymes::program::types::{
+pub use crate::versions::v0_4_0::hymes::program::types::{
     Binding, Chunk, Constraint, Counter, GripperState, Judgment, Latch, Memory, MemoryPatch,
     ProgramReward, Proprio, ProprioCheck, RewardValue, Sphere, Stage, StepRange, Steps, Target,
     Term, TermKind, Trajectory, Value, Vec3, Verification, Via,

@@ -1,8 +1,8 @@
 """What turns a `hymes_sdk.Program` into the component's exports.
 
-The interface (`hymes:program@0.3.0`, as 0.2.0) asks a program to keep a copy of the host's
-memory, keypoint names and instruction, and sends only what changed (`sync`); `update` answers
-with a `memory-patch` of the parts it wrote. `Held` is that copy.
+The interface (`hymes:program@0.4.0`, as 0.2.0 and 0.3.0) asks a program to keep a copy of the
+host's memory, keypoint names and instruction, and sends only what changed (`sync`); `update`
+answers with a `memory-patch` of the parts it wrote. `Held` is that copy.
 
 Every export is wrapped: an exception becomes the call's `Err` with its type, message and
 traceback (the host reports it as the program's error), never a trap; `print`/`logging` output
@@ -13,6 +13,8 @@ import traceback
 
 from ._wire import Err, wire
 from . import log, sandbox
+
+_stdout, _stderr = log.stdout, log.stderr
 from .memory import Memory
 from .scene import Evidence, Observation
 
@@ -37,6 +39,7 @@ class Held:
         self.index = {n: i for i, n in enumerate(names)}
 
     def take(self, sync):
+        """Keep what `sync` sends (each call: most send nothing)."""
         if sync.memory is not None:
             self.memory = Memory.from_wire(sync.memory)
         if sync.names is not None:
@@ -44,15 +47,32 @@ class Held:
         if sync.instruction is not None:
             self.instruction = sync.instruction
 
+    def _keypoints(self, sightings):
+        """The call's keypoints, checked against the names (0.4.0's columns, or 0.2.0 and 0.3.0's
+        list of records)."""
+        n = len(self.names)
+        if isinstance(sightings, list):
+            if len(sightings) != n:
+                raise Err(f"{len(sightings)} keypoints for {n} keypoint names")
+        elif (
+            len(sightings.visible) != n
+            or len(sightings.confidence) != 4 * n
+            or len(sightings.positions) != 24 * n
+        ):
+            raise Err(
+                f"sightings of {len(sightings.positions)} position bytes, "
+                f"{len(sightings.visible)} visibilities and {len(sightings.confidence)} "
+                f"confidence bytes for {n} keypoint names"
+            )
+        return sightings
+
     def observation(self, o):
-        if len(o.keypoints) != len(self.names):
-            raise Err(f"{len(o.keypoints)} keypoints for {len(self.names)} keypoint names")
-        return Observation(o.step, o.time_s, o.proprio, o.keypoints, self.names, self.index, o.cue)
+        k = self._keypoints(o.keypoints)
+        return Observation(o.step, o.time_s, o.proprio, k, self.names, self.index, o.cue)
 
     def evidence(self, e):
-        if len(e.keypoints) != len(self.names):
-            raise Err(f"{len(e.keypoints)} keypoints for {len(self.names)} keypoint names")
-        return Evidence(e.step, e.proprio, e.chunks, e.keypoints, self.names, self.index, e.vlm)
+        k = self._keypoints(e.keypoints)
+        return Evidence(e.step, e.proprio, e.chunks, k, self.names, self.index, e.vlm)
 
     def the_memory(self):
         if self.memory is None:
@@ -126,12 +146,14 @@ class Exports:
         except BaseException as e:  # noqa: BLE001 (every failure is the call's error)
             raise _failed(e) from None
         finally:
-            log.flush()
+            if _stdout.pending or _stderr.pending:
+                log.flush()
 
     def select(self, sync, observation):
         try:
             held = self.held
-            held.take(sync)
+            if sync.memory is not None or sync.names is not None or sync.instruction is not None:
+                held.take(sync)
             obs = held.observation(observation)
             c = self.program.select(held.the_memory(), obs, held.instruction)
             if c is None:
@@ -144,12 +166,14 @@ class Exports:
         except BaseException as e:  # noqa: BLE001
             raise _failed(e) from None
         finally:
-            log.flush()
+            if _stdout.pending or _stderr.pending:
+                log.flush()
 
     def verify(self, sync, evidence):
         try:
             held = self.held
-            held.take(sync)
+            if sync.memory is not None or sync.names is not None or sync.instruction is not None:
+                held.take(sync)
             ev = held.evidence(evidence)
             j = self.program.verify(held.the_memory(), ev)
             if not isinstance(j, wire.Judgment):
@@ -158,12 +182,14 @@ class Exports:
         except BaseException as e:  # noqa: BLE001
             raise _failed(e) from None
         finally:
-            log.flush()
+            if _stdout.pending or _stderr.pending:
+                log.flush()
 
     def update(self, sync, event, observation):
         try:
             held = self.held
-            held.take(sync)
+            if sync.memory is not None or sync.names is not None or sync.instruction is not None:
+                held.take(sync)
             obs = held.observation(observation)
             memory = held.the_memory()
             memory._written = 0
@@ -173,7 +199,8 @@ class Exports:
         except BaseException as e:  # noqa: BLE001
             raise _failed(e) from None
         finally:
-            log.flush()
+            if _stdout.pending or _stderr.pending:
+                log.flush()
 
     def reward(self, key, params, trajectory):
         try:
@@ -181,7 +208,8 @@ class Exports:
         except BaseException as e:  # noqa: BLE001
             raise _failed(e) from None
         finally:
-            log.flush()
+            if _stdout.pending or _stderr.pending:
+                log.flush()
 
 
 _registered = []
@@ -227,7 +255,13 @@ def first_call():
 def _serving():
     if not _live:
         first_call()
-    return exports()
+    ex = exports()
+    # From now on componentize-py's calls reach the program's `Exports` directly (a Python call
+    # costs some 3,000 instructions in the sandbox, and every control step makes three).
+    for name in ("init", "select", "verify", "update"):
+        setattr(ProgramExport, name, staticmethod(getattr(ex, name)))
+    RewardExport.reward = staticmethod(ex.reward)
+    return ex
 
 
 def wrap_raw(cls):

@@ -2,7 +2,8 @@
 methods the SDK adds to them: `Vec3.raised`, `Vec3.distance`, `Proprio.wrist_roll`, ...
 
 `hymes build` generates the bindings (the `wit_world` package) for the interface version the
-program asks for; 0.2.0 and 0.3.0 have the same records apart from `vlm-verdict.asked-at`.
+program asks for; 0.2.0 and 0.3.0 have the same records apart from `vlm-verdict.asked-at`, and
+0.4.0 sends keypoints and the verification window as columns (`scene` reads both forms).
 """
 
 import math

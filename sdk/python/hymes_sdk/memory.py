@@ -53,10 +53,21 @@ def _mean_into(mean, n, sample):
 class Memory:
     """The memory a program reads and, in `update`, writes."""
 
-    __slots__ = ("_plan", "active", "_bindings", "_counters", "_latches", "_written")
+    __slots__ = (
+        "_plan",
+        "active",
+        "_bindings",
+        "_counters",
+        "_latches",
+        "_written",
+        "_skills",
+        "_kinds",
+    )
 
     def __init__(self, plan=()):
         self._plan = [as_stage(s) for s in plan]
+        self._skills = None
+        self._kinds = None
         self.active = 0
         self._bindings = {}
         self._counters = {}
@@ -70,6 +81,8 @@ class Memory:
     def from_wire(cls, m):
         memory = cls.__new__(cls)
         memory._plan = list(m.plan)
+        memory._skills = None
+        memory._kinds = None
         memory.active = m.active
         memory._bindings = {b.name: b.value.value for b in m.bindings}
         memory._counters = {c.name: c.value for c in m.counters}
@@ -131,11 +144,15 @@ class Memory:
     def plan_mut(self):
         """The plan, to change it (the host gets it back whole)."""
         self._written |= Memory._PLAN
+        self._skills = None
+        self._kinds = None
         return self._plan
 
     def set_plan(self, stages):
         """Replace the plan."""
         self._plan = [as_stage(s) for s in stages]
+        self._skills = None
+        self._kinds = None
         self._written |= Memory._PLAN
 
     def set_active(self, index):
@@ -385,9 +402,22 @@ class Memory:
                 if s.name == stage_name:
                     s.verify.rule = list(rule)
 
-    def declare_rules(self, rule_for):
-        """`declare` the rule `rule_for(memory, skill)` gives each stage (None: keep its rule)."""
-        for skill in [Skill.parse(s.name) for s in self._plan]:
+    def declare_rules(self, rule_for, kinds=None):
+        """`declare` the rule `rule_for(memory, skill)` gives each stage (None: keep its rule).
+        `kinds`, a class or a tuple of `Skill` classes, names the skills `rule_for` answers for:
+        the other stages keep their rules without a call (a Python call costs some 3,000
+        instructions in the sandbox, and a program declares at every `update`)."""
+        # The plan's skills (and those of `kinds`) are kept until the plan is written
+        # (`plan_mut`, `set_plan`).
+        skills = self._skills
+        if skills is None:
+            self._skills = skills = [Skill.parse(s.name) for s in self._plan]
+        if kinds is not None:
+            kept = self._kinds
+            if kept is None or kept[0] != kinds:
+                kept = self._kinds = (kinds, [k for k in skills if isinstance(k, kinds)])
+            skills = kept[1]
+        for skill in skills:
             rule = rule_for(self, skill)
             if rule is not None:
                 self.declare(skill.name(), rule)

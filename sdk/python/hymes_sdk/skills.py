@@ -9,11 +9,14 @@ numbers.
 """
 
 from dataclasses import dataclass
+import math
 import re
 
 from .constraint import reach
 from .plan import stage
 from .verify import ee_above, ee_near, gripper_above, gripper_below
+
+_sqrt = math.sqrt
 
 #: Gripper opening at or below which the jaw counts as shut (the SO-101's jaw is about 10 cm wide
 #: open: 0.3 is closed onto anything the tabletop tasks handle).
@@ -335,21 +338,34 @@ def pressed(evidence, top, depth_m, radius_m):
     """Some sample of the window has the end effector more than `depth_m` below `top` within
     `radius_m` of it in the table plane."""
     floor = top.z - depth_m
-    return any(
-        p.ee_position.distance_xy(top) <= radius_m and p.ee_position.z < floor
-        for p in evidence.proprio
-    )
+    e = evidence.proprio.ee_positions
+    tx, ty = top.x, top.y
+    for j in range(0, len(e), 3):
+        dx = e[j] - tx
+        dy = e[j + 1] - ty
+        if _sqrt(dx * dx + dy * dy) <= radius_m and e[j + 2] < floor:
+            return True
+    return False
 
 
 def tipped(evidence, roll_at_grasp, min_tilt_rad, over, radius_m):
     """Every sample of the (non-empty) window has the wrist rolled past `min_tilt_rad` over
     `over`."""
-    return bool(evidence.proprio) and all(
-        abs(p.wrist_roll() - roll_at_grasp) > min_tilt_rad
-        and p.ee_position.distance_xy(over) <= radius_m
-        and p.ee_position.z > over.z
-        for p in evidence.proprio
-    )
+    w = evidence.proprio
+    if not w:
+        return False
+    e = w.ee_positions
+    ox, oy, oz = over.x, over.y, over.z
+    for j in range(len(w)):
+        if not abs(w.wrist_roll(j) - roll_at_grasp) > min_tilt_rad:
+            return False
+        dx = e[3 * j] - ox
+        dy = e[3 * j + 1] - oy
+        if not _sqrt(dx * dx + dy * dy) <= radius_m:
+            return False
+        if not e[3 * j + 2] > oz:
+            return False
+    return True
 
 
 def let_go_elsewhere(observation, obj, place, radius_m, held_radius_m):

@@ -1,4 +1,4 @@
-# hymes: interface 0.3.0
+# hymes: interface 0.4.0
 """Determinism: a program that reads Python's sources of run-to-run variation (`random`, string
 hashing, set order) and keeps what it read in memory. Under `--stub-wasi` the seeds are fixed
 when the component is built, so every instance and every run of one component reads the same."""

@@ -1,4 +1,4 @@
-# hymes: interface 0.3.0
+# hymes: interface 0.4.0
 """Hostile Python program: misbehaves as its instruction says (see ../README.md)."""
 
 import logging

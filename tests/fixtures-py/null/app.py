@@ -1,4 +1,4 @@
-# hymes: interface 0.3.0
+# hymes: interface 0.4.0
 # hymes: world memory-program
 """The null program, on the bindings alone (no SDK): each call returns at once. What it costs is
 what any Python program pays before its own code runs: componentize-py turning the call's

@@ -117,9 +117,6 @@ macro_rules! shared {
             TermKind { Reach(x), ViaPoint(x), KeepAbove(x), Avoid(x), Gripper(x) }
             ProprioCheck { GripperBelow(x), GripperAbove(x), EeNear(x), EeBelow(x), EeAbove(x) }
         }
-        crate::versions::conv::down! { $old <- $new:
-            VlmVerdict { question, done, confidence }
-        }
     };
 }
 pub(crate) use shared;

@@ -9,6 +9,7 @@
 //! | [`v0_1_0`]  | `hymes:program@0.1.0`   | the whole memory, instruction and named keypoints, every call; `update` returns the whole memory |
 //! | [`v0_2_0`]  | `hymes:program@0.2.0`   | what changed (`sync`), unnamed keypoints; `update` returns a patch |
 //! | [`v0_3_0`]  | `hymes:program@0.3.0`   | as 0.2.0; a VLM answer says the step it was asked at   |
+//! | [`v0_4_0`]  | `hymes:program@0.4.0`   | as 0.3.0; keypoints and the window's proprioception as columns |
 //!
 //! A new version is a new module here, a row in [`crate::SUPPORTED`] and an arm in [`link`]; the
 //! host's types move to it, and the previous newest gets conversions like the others'.
@@ -24,10 +25,11 @@ mod conv;
 pub(crate) mod v0_1_0;
 pub(crate) mod v0_2_0;
 pub(crate) mod v0_3_0;
+pub(crate) mod v0_4_0;
 
 pub(crate) use conv::Conv;
 /// The newest version's `sync`: what an instance lacks of the host's state.
-pub(crate) use v0_3_0::hymes::program::types::Sync;
+pub(crate) use v0_4_0::hymes::program::types::Sync;
 
 /// What a call hands the guest, in the host's types; each version takes the part it speaks: 0.1.0
 /// the whole memory and the instruction, 0.2.0 and newer the `sync`.
@@ -112,6 +114,7 @@ pub(crate) fn link(
         (0, 1) => arc(v0_1_0::Linked::new(pre)),
         (0, 2) => arc(v0_2_0::Linked::new(pre)),
         (0, 3) => arc(v0_3_0::Linked::new(pre)),
+        (0, 4) => arc(v0_4_0::Linked::new(pre)),
         _ => return None,
     })
 }
@@ -162,8 +165,9 @@ macro_rules! linked {
 }
 pub(crate) use linked;
 
-/// Keypoints without their names, observations and evidence as 0.2.0 and newer carry them; the
-/// module supplies `verdict`, the VLM answer in its own form.
+/// Keypoints without their names, observations and evidence as 0.2.0 and 0.3.0 carry them (one
+/// `sighting` record each; 0.4.0 sends columns); the module supplies `verdict`, the VLM answer in
+/// its own form.
 macro_rules! sightings {
     () => {
         /// A keypoint without its name (0.2.0 and newer send names once, in `sync`).
@@ -203,7 +207,7 @@ pub(crate) use sightings;
 #[cfg(test)]
 mod tests {
     use crate::types as host;
-    use crate::versions::{Conv, v0_1_0, v0_2_0};
+    use crate::versions::{Conv, v0_1_0, v0_2_0, v0_3_0};
 
     #[test]
     fn a_memory_survives_the_round_trip_through_every_older_version() {
@@ -260,6 +264,9 @@ mod tests {
         assert_eq!(back, memory);
         let v2: v0_2_0::hymes::program::types::Memory = memory.clone().conv();
         let back: host::Memory = v2.conv();
+        assert_eq!(back, memory);
+        let v3: v0_3_0::hymes::program::types::Memory = memory.clone().conv();
+        let back: host::Memory = v3.conv();
         assert_eq!(back, memory);
     }
 }

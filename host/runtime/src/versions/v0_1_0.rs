@@ -17,6 +17,8 @@ use hymes::program::types as wire;
 
 super::linked!();
 super::conv::shared!(wire <-> host);
+// 0.3.0 added `asked-at`.
+super::conv::down! { wire <- host: VlmVerdict { question, done, confidence } }
 super::conv::down! { wire <- host:
     Keypoint { name, position, visible, confidence }
     Observation { step, time_s, proprio, keypoints, cue }

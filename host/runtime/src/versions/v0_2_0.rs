@@ -19,6 +19,8 @@ use hymes::program::types as wire;
 super::linked!();
 super::sightings!();
 super::conv::shared!(wire <-> host);
+// 0.3.0 added `asked-at`.
+super::conv::down! { wire <- host: VlmVerdict { question, done, confidence } }
 
 /// A VLM answer without the step it was asked at (0.3.0 added it).
 fn verdict(v: &host::VlmVerdict) -> wire::VlmVerdict {

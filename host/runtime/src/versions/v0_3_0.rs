@@ -1,24 +1,24 @@
-//! `hymes:program@0.3.0`, world `memory-program`, the newest: [`crate::types`] are its types, so
-//! nothing converts but the four the host keeps in its own form (named keypoints in observations
-//! and evidence; a VLM answer that reads older traces).
+//! `hymes:program@0.3.0`, world `memory-program`: as 0.2.0 (what changed travels in `sync`,
+//! keypoints as unnamed `sighting` records, `update` returns a patch), and a VLM answer says the
+//! step it was asked at.
 
 use wasmtime::Store;
 
-use super::{Answer, Guest, Held, Next};
+use super::{Answer, Conv, Guest, Held, Next};
 use crate::guest_state::GuestState;
 use crate::types::{self as host, Constraint, Evidence, Judgment, Memory, Observation};
-use crate::versions::Conv;
 
 wasmtime::component::bindgen!({
     path: "../../wit/v0.3.0",
     world: "memory-program",
-    additional_derives: [PartialEq, serde::Serialize, serde::Deserialize],
+    additional_derives: [PartialEq],
 });
 
 use hymes::program::types as wire;
 
 super::linked!();
 super::sightings!();
+super::conv::shared!(wire <-> host);
 
 /// A VLM answer as 0.3.0 carries it: with the step it was asked at.
 fn verdict(v: &host::VlmVerdict) -> wire::VlmVerdict {
@@ -30,6 +30,26 @@ fn verdict(v: &host::VlmVerdict) -> wire::VlmVerdict {
     }
 }
 
+fn sync(s: &super::Sync) -> wire::Sync {
+    wire::Sync {
+        memory: s.memory.clone().conv(),
+        names: s.names.clone(),
+        instruction: s.instruction.clone(),
+    }
+}
+
+impl Conv<host::MemoryPatch> for wire::MemoryPatch {
+    fn conv(self) -> host::MemoryPatch {
+        host::MemoryPatch {
+            active: self.active,
+            plan: self.plan.conv(),
+            bindings: self.bindings.conv(),
+            counters: self.counters.conv(),
+            latches: self.latches.conv(),
+        }
+    }
+}
+
 impl Guest for MemoryProgram {
     fn init(
         &self,
@@ -38,12 +58,10 @@ impl Guest for MemoryProgram {
         names: &[String],
         observation: &Observation,
     ) -> Answer<Memory> {
-        self.hymes_program_program().call_init(
-            store,
-            instruction,
-            names,
-            &wire_observation(observation),
-        )
+        Ok(self
+            .hymes_program_program()
+            .call_init(store, instruction, names, &wire_observation(observation))?
+            .map(Conv::conv))
     }
 
     fn select(
@@ -52,8 +70,10 @@ impl Guest for MemoryProgram {
         held: &Held<'_>,
         observation: &Observation,
     ) -> Answer<Constraint> {
-        self.hymes_program_program()
-            .call_select(store, held.sync, &wire_observation(observation))
+        Ok(self
+            .hymes_program_program()
+            .call_select(store, &sync(held.sync), &wire_observation(observation))?
+            .map(Conv::conv))
     }
 
     fn verify(
@@ -62,8 +82,10 @@ impl Guest for MemoryProgram {
         held: &Held<'_>,
         evidence: &Evidence,
     ) -> Answer<Judgment> {
-        self.hymes_program_program()
-            .call_verify(store, held.sync, &wire_evidence(evidence))
+        Ok(self
+            .hymes_program_program()
+            .call_verify(store, &sync(held.sync), &wire_evidence(evidence))?
+            .map(Conv::conv))
     }
 
     fn update(
@@ -75,7 +97,12 @@ impl Guest for MemoryProgram {
     ) -> Answer<Next> {
         Ok(self
             .hymes_program_program()
-            .call_update(store, held.sync, event, &wire_observation(observation))?
-            .map(Next::Patch))
+            .call_update(
+                store,
+                &sync(held.sync),
+                event,
+                &wire_observation(observation),
+            )?
+            .map(|p| Next::Patch(p.conv())))
     }
 }

@@ -1,4 +1,4 @@
-# hymes: interface 0.3.0
+# hymes: interface 0.4.0
 """Press a button as many times as the instruction says, counting presses in memory.
 
     hymes build sdk/python/examples/press -o target/press.wasm
