@@ -213,14 +213,29 @@ pub fn assemble(mut p: ReportInputs) -> Report {
         (Some(r), Some(z)) => {
             let theirs = overall.reference_tsr.unwrap_or(0.0);
             let drop = theirs - overall.tsr;
-            let ok = drop <= z + 1e-12;
+            let gain = s.min_gain;
+            let ok = drop <= z + 1e-12 && (gain == 0.0 || -drop + 1e-12 >= gain);
+            let reason = if gain == 0.0 {
+                format!(
+                    "TSR {:.3} vs {:.3} for the reference {}: regression {:.3} (max {:.3})",
+                    overall.tsr, theirs, r.name, drop, z
+                )
+            } else if ok {
+                format!(
+                    "TSR {:.3} vs {:.3} for the reference {}: gain {:.3} (min {gain:.3})",
+                    overall.tsr, theirs, r.name, -drop
+                )
+            } else {
+                format!(
+                    "TSR {:.3} is not at least the reference's {:.3} + min gain {gain:.3} \
+                     (the reference: {})",
+                    overall.tsr, theirs, r.name
+                )
+            };
             Check {
                 name: "reference".into(),
                 status: if ok { Status::Pass } else { Status::Fail },
-                reason: format!(
-                    "TSR {:.3} vs {:.3} for the reference {}: regression {:.3} (max {:.3})",
-                    overall.tsr, theirs, r.name, drop, z
-                ),
+                reason,
                 details: scores
                     .iter()
                     .map(|t| {

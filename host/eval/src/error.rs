@@ -46,6 +46,12 @@ pub enum EvalError {
     /// The loop returned fewer outcomes than jobs: the checks would pass on fewer episodes.
     #[error("the loop returned no outcome for {task} seed {seed} (episode {index})")]
     MissingOutcome { task: String, seed: u64, index: u32 },
+    /// The candidate's trace could not be written.
+    #[error("cannot record the trace {}: {message}", .path.display())]
+    Trace {
+        path: std::path::PathBuf,
+        message: String,
+    },
     /// No program serves a task (or more than one does).
     #[error("{0}")]
     Serving(String),

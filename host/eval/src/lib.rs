@@ -7,7 +7,7 @@
 //! | module | what |
 //! |---|---|
 //! | [`load`](Candidate) | trust, then load: a [`Candidate`]'s signatures checked under a [`TrustPolicy`](hymes_artifact::TrustPolicy) before a [`Compiler`] ever sees it |
-//! | validate | [`validate`] a [`ValidateSpec`] into a [`Report`]: checks `load`, `trust`, `limits`, `determinism`, `scores`, `reference` |
+//! | validate | [`validate`] a [`ValidateSpec`] into a [`Report`]: checks `load`, `trust`, `limits`, `determinism`, `scores`, `reference` (a regression bound, or a gain to beat); optionally the candidate's episodes recorded as an MCAP trace |
 //! | shard | [`Shard`] `I/N` and [`shard_jobs`]: whole lockstep blocks of [`hymes_loop::blocks`] per shard |
 //! | merge | [`merge`] shard reports into the one-machine report (checks recomputed) |
 //! | junit | [`junit_xml`]: a report's checks as JUnit XML |
@@ -36,6 +36,11 @@
 //! std::fs::write("report.xml", junit_xml(&report))?;
 //! # Ok(()) }
 //! ```
+//!
+//! `hymes learn` validates each candidate this way against the program it would replace, with
+//! `spec.min_gain` (its margin: the `reference` check fails unless the candidate's TSR beats the
+//! reference's by it) and `spec.record` (the candidate's trace, which the next round's failure
+//! digest reads with the report's outcomes).
 //!
 //! [`ValidateSpec::new`] compiles in this process ([`InProcess`]); a caller validating untrusted
 //! candidates should pass a bounded [`Compiler`] (the command line's compiles in a child process

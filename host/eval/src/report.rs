@@ -68,8 +68,15 @@ pub struct Settings {
     pub min_tsr: f64,
     pub min_csr: f64,
     pub max_regression: Option<f64>,
+    /// Smallest TSR gain over the reference's (0: none asked; not written then).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub min_gain: f64,
     /// How the scores were made (seeds, step limits, perception, VLM, PACE, digests).
     pub protocol: hymes_loop::Protocol,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// One determinism re-run: the episode's digest in the run and on its own.

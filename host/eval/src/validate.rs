@@ -5,13 +5,14 @@
 //! never instantiated), the reference must pass the same trust policy, and every job of the
 //! shard must come back with an outcome, or the checks would pass on fewer episodes.
 
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
 use hymes_arena::{ArenaSimulator, Task};
 use hymes_artifact::TrustPolicy;
-use hymes_loop::record::{EpisodeOutcome, Mode};
-use hymes_loop::{Actor, Job, LoopConfig, RunSetup, VlmBackend, jobs};
+use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
+use hymes_loop::{Actor, Job, LoopConfig, RunSetup, TraceWriter, VlmBackend, jobs};
 use hymes_policy::PolicySource;
 use hymes_runtime::Program;
 
@@ -43,6 +44,9 @@ pub struct ValidateSpec {
     pub min_csr: f64,
     /// Largest acceptable TSR drop below the reference's, 0..1 (only with a reference).
     pub max_regression: f64,
+    /// Smallest TSR gain over the reference's the candidate must show, 0..1 (only with a
+    /// reference; `hymes learn` keeps a candidate only when it beats the current program by it).
+    pub min_gain: f64,
     /// Which part of the jobs to run ([`Shard::WHOLE`]: all).
     pub shard: Shard,
     /// The motor policy every task runs.
@@ -56,6 +60,10 @@ pub struct ValidateSpec {
     pub vlm: VlmBackend,
     /// Compiles the candidate and the reference (the command line's is a bounded child process).
     pub compiler: Arc<dyn Compiler>,
+    /// Record the candidate's episodes of this shard, every control step, as an MCAP trace here
+    /// (what `hymes replay` and `hymes learn`'s failure digest read). The determinism re-runs
+    /// and the reference are not recorded; the scores do not depend on it.
+    pub record: Option<PathBuf>,
 }
 
 impl std::fmt::Debug for ValidateSpec {
@@ -72,6 +80,7 @@ impl std::fmt::Debug for ValidateSpec {
             .field("shard", &self.shard)
             .field("policy", &self.policy)
             .field("actor", &self.actor)
+            .field("record", &self.record)
             .finish_non_exhaustive()
     }
 }
@@ -79,7 +88,7 @@ impl std::fmt::Debug for ValidateSpec {
 impl ValidateSpec {
     /// `candidate` on `tasks` with the defaults: each task's protocol count of episodes from seed
     /// 0, no trust policy, no thresholds, no reference, one machine, the committed arena policy,
-    /// the policy moving the arm, the simulated VLM, compiled in this process.
+    /// the policy moving the arm, the simulated VLM, compiled in this process, no trace.
     pub fn new(candidate: Candidate, tasks: Vec<Task>) -> ValidateSpec {
         ValidateSpec {
             candidate,
@@ -91,12 +100,14 @@ impl ValidateSpec {
             min_tsr: 0.0,
             min_csr: 0.0,
             max_regression: 0.0,
+            min_gain: 0.0,
             shard: Shard::WHOLE,
             policy: crate::policy_for(None),
             actor: Actor::Policy,
             workers: 0,
             vlm: LoopConfig::default().vlm,
             compiler: Arc::new(InProcess),
+            record: None,
         }
     }
 }
@@ -110,6 +121,7 @@ pub fn validate(spec: &ValidateSpec) -> Result<Report, EvalError> {
         ("min-tsr", spec.min_tsr),
         ("min-csr", spec.min_csr),
         ("max-regression", spec.max_regression),
+        ("min-gain", spec.min_gain),
     ] {
         if !(0.0..=1.0).contains(&value) {
             return Err(EvalError::Rate { name, value });
@@ -143,19 +155,49 @@ pub fn validate(spec: &ValidateSpec) -> Result<Report, EvalError> {
     let specs: Vec<_> = spec.tasks.iter().map(Task::spec).collect();
     let all = jobs(&specs, spec.episodes, spec.seed);
     let mine = shard_jobs(&all, base.batch, spec.shard);
-    let run = |program: &Program, jobs: &[Job]| -> Result<Vec<EpisodeOutcome>, EvalError> {
+    let run = |program: &Program,
+               jobs: &[Job],
+               record: Option<&Path>|
+     -> Result<Vec<EpisodeOutcome>, EvalError> {
         if jobs.is_empty() {
             return Ok(Vec::new());
         }
+        let recording = LoopConfig {
+            record_steps: true,
+            ..base.clone()
+        };
+        let mut writer = match record {
+            Some(path) => Some(trace_writer(path, &recording, &policy, &program_identity)?),
+            None => None,
+        };
         let setup = RunSetup {
             simulator: &simulator,
             policy: &spec.policy,
             program: Some(program),
             mode: Mode::Hymes,
             actor: spec.actor,
-            config: &base,
+            config: if writer.is_some() { &recording } else { &base },
         };
-        let mut outcomes = hymes_loop::run(setup, jobs, |_| {})?;
+        let mut write_error = None;
+        let mut outcomes = hymes_loop::run(setup, jobs, |finished| {
+            if let Some(w) = writer.as_mut().filter(|_| write_error.is_none())
+                && let Err(e) = w.episode(finished)
+            {
+                write_error = Some(e);
+            }
+        })?;
+        if let (Some(path), Some(e)) = (record, write_error) {
+            return Err(EvalError::Trace {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            });
+        }
+        if let (Some(path), Some(w)) = (record, writer) {
+            w.finish().map_err(|e| EvalError::Trace {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
+        }
         outcomes.sort_by_key(|o| o.index);
         // Every job must have its outcome, or the checks would pass on fewer episodes.
         if let Some(j) = jobs
@@ -173,7 +215,7 @@ pub fn validate(spec: &ValidateSpec) -> Result<Report, EvalError> {
     let mut outcomes = Vec::new();
     let mut determinism = Vec::new();
     if let Some(p) = &program {
-        outcomes = run(p, &mine)?;
+        outcomes = run(p, &mine, spec.record.as_deref())?;
         let subset = determinism_jobs(&all);
         let again: Vec<Job> = mine
             .iter()
@@ -182,7 +224,7 @@ pub fn validate(spec: &ValidateSpec) -> Result<Report, EvalError> {
             .collect();
         // Each on its own: a different batch from the first run, the same episode.
         for job in &again {
-            let rerun = run(p, std::slice::from_ref(job))?;
+            let rerun = run(p, std::slice::from_ref(job), None)?;
             if let (Some(first), Some(second)) = (
                 outcomes.iter().find(|o| o.index == job.index),
                 rerun.first(),
@@ -198,7 +240,7 @@ pub fn validate(spec: &ValidateSpec) -> Result<Report, EvalError> {
         }
     }
     let reference_outcomes = match &reference {
-        Some(r) if program.is_some() => run(&r.program, &mine)?,
+        Some(r) if program.is_some() => run(&r.program, &mine, None)?,
         _ => Vec::new(),
     };
     let mut per_task = Vec::with_capacity(spec.tasks.len());
@@ -228,6 +270,11 @@ pub fn validate(spec: &ValidateSpec) -> Result<Report, EvalError> {
         min_tsr: spec.min_tsr,
         min_csr: spec.min_csr,
         max_regression: spec.reference.as_ref().map(|_| spec.max_regression),
+        min_gain: if spec.reference.is_some() {
+            spec.min_gain
+        } else {
+            0.0
+        },
         protocol: hymes_loop::Protocol::new(&base, spec.actor, per_task),
     };
     Ok(assemble(ReportInputs {
@@ -246,4 +293,29 @@ pub fn validate(spec: &ValidateSpec) -> Result<Report, EvalError> {
             seconds: started.elapsed().as_secs_f64(),
         },
     }))
+}
+
+/// A trace at `path` (its folder made) for the candidate's run under `config`.
+fn trace_writer(
+    path: &Path,
+    config: &LoopConfig,
+    policy: &Identity,
+    program: &Identity,
+) -> Result<TraceWriter, EvalError> {
+    let error = |message: String| EvalError::Trace {
+        path: path.to_path_buf(),
+        message,
+    };
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| error(e.to_string()))?;
+    }
+    let meta = RunMeta {
+        hymes_version: env!("CARGO_PKG_VERSION").into(),
+        mode: Mode::Hymes,
+        judge: config.judge,
+        policy: policy.clone(),
+        program: Some(program.clone()),
+        settings: config.settings(),
+    };
+    TraceWriter::create(path, &meta).map_err(|e| error(e.to_string()))
 }

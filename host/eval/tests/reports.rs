@@ -104,6 +104,7 @@ fn inputs() -> ReportInputs {
             min_tsr: 0.5,
             min_csr: 0.0,
             max_regression: Some(0.1),
+            min_gain: 0.0,
             protocol: Protocol::new(&LoopConfig::default(), Actor::Policy, per_task),
         },
         load: Check::new(

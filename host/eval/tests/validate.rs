@@ -43,6 +43,48 @@ fn a_bundled_program_validates_against_itself() {
     assert_eq!(report.overall().unwrap().tsr, 1.0);
 }
 
+/// `hymes learn`'s use: the candidate's episodes recorded for the failure digest, and kept
+/// only when it beats the reference by a margin (against itself: a gain of 0, refused).
+#[test]
+fn a_recorded_validation_writes_the_trace_and_a_min_gain_asks_for_a_better_tsr() {
+    let candidate = counting();
+    let tasks = tasks_for(&["real-button-count".into()], None, &candidate.name).unwrap();
+    let trace = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join("eval-record")
+        .join("rollouts.mcap");
+    let _ = std::fs::remove_file(&trace);
+    let mut spec = ValidateSpec::new(candidate.clone(), tasks);
+    spec.episodes = Some(1);
+    spec.seed = 20000;
+    spec.actor = Actor::Expert;
+    spec.reference = Some(candidate);
+    spec.min_gain = 0.05;
+    spec.record = Some(trace.clone());
+    let report = validate(&spec).unwrap();
+    let reference = report.check("reference").unwrap();
+    assert_eq!(reference.status, Status::Fail, "{}", report.to_json());
+    assert!(
+        reference
+            .reason
+            .contains("TSR 1.000 is not at least the reference's 1.000 + min gain 0.050"),
+        "{}",
+        reference.reason
+    );
+    assert!(!report.passed);
+    assert_eq!(report.settings.min_gain, 0.05);
+    // The determinism check still compares the recorded run with an unrecorded re-run.
+    assert_eq!(report.check("determinism").unwrap().status, Status::Pass);
+    let read = hymes_loop::TraceReader::open(&trace).unwrap();
+    assert_eq!(read.episodes.len(), 1);
+    let episode = &read.episodes[0];
+    assert_eq!(episode.meta.index, report.outcomes[0].index);
+    assert!(!episode.steps.is_empty(), "every control step is recorded");
+    assert_eq!(
+        read.run.program.as_ref().map(|p| &p.digest),
+        Some(&report.program.digest)
+    );
+}
+
 #[test]
 fn a_bad_rate_stops_the_validation_naming_it() {
     let mut spec = ValidateSpec::new(counting(), vec![]);
