@@ -8,6 +8,7 @@
 #   fix      REST_RADIUS_M 0.20 m -> 0.02 m: "at rest" only once the arm is back (TSR improves)
 #   worse    REST_RADIUS_M -> 0.30 m: the plan ends with the arm by the button (TSR falls)
 #   hostile  select loops forever (the sandbox's fuel bound ends every episode)
+#   break    REST_RADIUS_M = an undefined name: the candidate does not compile
 #   hang     never returns (learn kills it at its time bound)
 #   nothing  changes nothing
 # Each edit must change the file: an action whose pattern is not there fails (exit 3), so a
@@ -34,6 +35,7 @@ fix) edit '^const REST_RADIUS_M: f64 = 0.20;' 'const REST_RADIUS_M: f64 = 0.02;'
 worse) edit '^const REST_RADIUS_M: f64 = 0.02;' 'const REST_RADIUS_M: f64 = 0.30;' ;;
 hostile) edit '^        let ee = &obs.proprio.ee_position;' \
     '        loop { std::hint::black_box(()); }\n        #[allow(unreachable_code)]\n        let ee = \&obs.proprio.ee_position;' ;;
+break) edit '^const REST_RADIUS_M: f64 = 0.20;' 'const REST_RADIUS_M: f64 = not_a_radius_m;' ;;
 hang) sleep 600 ;;
 nothing) ;;
 *) echo "agent.sh: unknown action '$action' for round $round" >&2; exit 2 ;;

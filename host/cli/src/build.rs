@@ -64,7 +64,9 @@ pub fn build_component(
 
 /// As [`build_component`], but cargo (and so every build script and proc macro of the crate)
 /// sees only the variables named in `env` of this process's environment: for building code an
-/// agent wrote (`hymes learn`), which must not read the secrets of whoever runs it.
+/// agent wrote (`hymes learn`), which must not read the secrets of whoever runs it. Cargo's
+/// output is still shown, and a failed build's error ends with its last [`ERROR_TAIL_LINES`]
+/// lines (the compiler's errors), so the agent can be told why.
 pub fn build_component_in_env(
     crate_dir: &Path,
     target_dir: Option<&Path>,
@@ -84,6 +86,9 @@ pub fn build_components(
 ) -> Result<Vec<PathBuf>> {
     build_with(crate_dir, target_dir, timeout, None)
 }
+
+/// Lines of cargo's output a failed [`build_component_in_env`] error carries.
+pub const ERROR_TAIL_LINES: usize = 60;
 
 fn build_with(
     crate_dir: &Path,
@@ -129,12 +134,33 @@ fn build_with(
         .env("CARGO_PROFILE_RELEASE_STRIP", "debuginfo")
         .envs(target_dir.map(|d| ("CARGO_TARGET_DIR", d.as_os_str())))
         .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
+        // Only the agent's builds are captured: cargo draws no colours or progress on a pipe.
+        .stderr(if env.is_some() {
+            Stdio::piped()
+        } else {
+            Stdio::inherit()
+        })
         .spawn()
         .context("cannot run cargo")?;
     let stdout = child.stdout.take().context("cargo has no stdout")?;
     // Read cargo's messages on a thread so a full pipe never stalls the build.
     let reader = std::thread::spawn(move || std::io::read_to_string(stdout));
+    // Its diagnostics (rendered on stderr): passed on as they come, the last lines kept.
+    let errors = child.stderr.take().map(|stderr| {
+        std::thread::spawn(move || {
+            use std::io::BufRead as _;
+            let mut tail = std::collections::VecDeque::new();
+            for line in std::io::BufReader::new(stderr).lines() {
+                let Ok(line) = line else { break };
+                eprintln!("{line}");
+                if tail.len() == ERROR_TAIL_LINES {
+                    tail.pop_front();
+                }
+                tail.push_back(line);
+            }
+            Vec::from(tail).join("\n")
+        })
+    });
     let started = Instant::now();
     let status = loop {
         if let Some(status) = child.try_wait().context("cannot wait for cargo")? {
@@ -155,8 +181,15 @@ fn build_with(
     let messages = reader
         .join()
         .map_err(|_| anyhow::anyhow!("cargo reader panicked"))??;
+    let errors = errors.map(|t| t.join().unwrap_or_default());
     if !status.success() {
-        bail!("cargo could not build {} ({status})", crate_dir.display());
+        match errors.filter(|e| !e.trim().is_empty()) {
+            Some(tail) => bail!(
+                "cargo could not build {} ({status})\n{tail}",
+                crate_dir.display()
+            ),
+            None => bail!("cargo could not build {} ({status})", crate_dir.display()),
+        }
     }
     Ok(find_components(&messages))
 }

@@ -1,6 +1,7 @@
-//! `hymes learn`: a coding agent revises a program crate round by round (hymes-learn). This file
-//! parses the flags and supplies what only the CLI has: the bounded wasm32-wasip2 build
-//! (`build.rs`) and the bounded compile of each candidate in a child process (`compile_child.rs`).
+//! `hymes learn`: a coding agent revises a program crate round by round (hymes-learn); every
+//! program is validated by hymes-eval, as `hymes validate` does. This file parses the flags and
+//! supplies what only the CLI has: the bounded wasm32-wasip2 build (`build.rs`) and the bounded
+//! compile of each candidate in a child process (`compile_child.rs`).
 //!
 //! ```sh
 //! hymes learn --program plugins/drafts/counting --task real-button-count --rounds 5 \
@@ -13,15 +14,17 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use hymes_arena::Task;
-use hymes_learn::{Agent, Builder, ChatConfig, Learner, LoopEvaluator, Settings};
-use hymes_loop::{Actor, LoopConfig, VlmBackend};
-use hymes_runtime::Limits;
+use hymes_eval::TaskScore;
+use hymes_learn::{Agent, Builder, ChatConfig, Learner, Settings, Validator};
+use hymes_loop::{Actor, VlmBackend};
 
-use crate::run_cmd::{policy_for, policy_identity};
+use crate::compile_child::{COMPILE_MEMORY_MIB, ChildCompiler};
+use crate::run_cmd::policy_for;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -86,8 +89,9 @@ pub struct Args {
     /// Where VLM verdicts come from: simulated, none, or openai:<url>.
     #[arg(long, default_value = "simulated")]
     vlm: VlmBackend,
-    /// Cargo's target folder for the builds (default: target/ in --out); several runs may
-    /// share one.
+    /// Cargo's target folder for the builds (default: target/ in --out); runs one after another
+    /// may share one, runs at the same time may not (cargo would take one run's candidate for
+    /// another's, built).
     #[arg(long)]
     target_dir: Option<PathBuf>,
     /// Bound on compiling each candidate in a child process, seconds.
@@ -97,7 +101,8 @@ pub struct Args {
 
 /// `hymes build`'s bounded cargo build, seeing only the agent's allow-list of variables: a
 /// candidate's build script runs on this machine and must not read this process's secrets (an
-/// API key in `HYMES_LEARN_API_KEY`, say).
+/// API key in `HYMES_LEARN_API_KEY`, say). A failed build's error ends with the end of cargo's
+/// output (the compiler's errors), which the next round's digest shows the agent.
 #[derive(Debug)]
 struct CargoBuilder;
 
@@ -142,21 +147,17 @@ pub fn run(args: Args) -> Result<ExitCode> {
     } else {
         Actor::Policy
     };
-    let bound = Duration::from_secs(args.compile_timeout.max(1));
-    let evaluator = LoopEvaluator {
+    // Fails early, naming the policy, rather than in round 0's validation.
+    hymes_eval::policy_identity(&policy)?;
+    let validator = Validator {
         tasks,
-        config: LoopConfig {
-            workers: args.workers,
-            vlm: args.vlm.clone(),
-            ..LoopConfig::default()
-        },
-        actor,
-        policy_identity: policy_identity(&policy)?,
         policy,
-        loader: Box::new(move |bytes: &[u8]| {
-            crate::compile_child::load_bounded_with(bytes, Limits::default(), bound, 1024)
-                .map_err(|e| format!("{e:#}"))
-                .and_then(|r| r)
+        actor,
+        workers: args.workers,
+        vlm: args.vlm.clone(),
+        compiler: Arc::new(ChildCompiler {
+            bound: Some(Duration::from_secs(args.compile_timeout.max(1))),
+            memory_mib: COMPILE_MEMORY_MIB,
         }),
     };
     let settings = Settings {
@@ -184,7 +185,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         settings,
         agent: &agent,
         builder: &CargoBuilder,
-        evaluator: &evaluator,
+        validator: &validator,
         progress: &progress,
     };
     let report = learner.run()?;
@@ -206,8 +207,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         );
     }
     if let Some(h) = &report.heldout {
-        let all =
-            |s: &[hymes_learn::Score]| s.iter().find(|s| s.task == "*").map_or(0.0, |s| s.tsr);
+        let all = |s: &[TaskScore]| s.iter().find(|s| s.task == "*").map_or(0.0, |s| s.tsr);
         println!(
             "held-out (evaluation seeds {}..={}): TSR {:.3} -> {:.3}",
             h.seeds[0],

@@ -7,11 +7,16 @@
 //!   select loop forever, then hangs: learn keeps the fix, with lineage, and rejects the others,
 //!   each with its reason; a rerun on the same folder goes on after the last finished round, a
 //!   round a crash cut short is done again, and other settings on that folder are refused;
+//! - an edit that does not compile is rejected, and the next round's DIGEST.md shows the agent
+//!   the compiler's error;
 //! - the built-in chat agent against a stub OpenAI-compatible server (a std TcpListener thread)
 //!   that answers with the fix as a unified diff: kept, and the API key is sent but never
 //!   written anywhere.
 //!
-//! Both runs share one cargo target folder, so the SDK compiles for wasm32-wasip2 once.
+//! The runs share one cargo target folder, so the SDK compiles for wasm32-wasip2 once, and take
+//! turns with it ([`TARGET`]): cargo fingerprints a standalone crate by its path relative to its
+//! own workspace, so two learn workspaces of the same draft are one crate to it, and a build of
+//! one while another's edit is older than the last build would be taken as fresh.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpListener;
@@ -35,6 +40,16 @@ fn scratch(name: &str) -> PathBuf {
 
 fn target_dir() -> PathBuf {
     Path::new(env!("CARGO_TARGET_TMPDIR")).join("learn-target")
+}
+
+/// Held by each test for its runs of `hymes learn` on [`target_dir`].
+static TARGET: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn take_the_target() -> std::sync::MutexGuard<'static, ()> {
+    // A test that failed while holding it leaves it poisoned; the folder is still usable.
+    TARGET
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 fn learn(out: &Path, agent: &str, rounds: u32, env: &[(&str, &str)]) -> Output {
@@ -94,6 +109,7 @@ fn inspect(artifact: &Path) -> Value {
 
 #[test]
 fn learn_keeps_the_fix_and_rejects_worse_hostile_and_hanging_candidates() {
+    let _target = take_the_target();
     let out = scratch("learn-scripted");
     let agent = format!(
         "sh {} fix,worse,hostile,hang",
@@ -125,9 +141,12 @@ fn learn_keeps_the_fix_and_rejects_worse_hostile_and_hanging_candidates() {
     assert!(fixed >= initial + 0.05, "the fix: {initial} -> {fixed}");
     assert_eq!(rounds[0]["kept"], true, "{}", reason(0));
     assert!(reason(0).contains("every check passes"), "{}", reason(0));
+    // hymes-eval's `reference` check, the current program the reference, the margin its gain.
     assert_eq!(rounds[1]["kept"], false);
     assert!(
-        reason(1).contains("is not at least the current"),
+        reason(1).contains("reference: TSR")
+            && reason(1).contains("is not at least the reference's")
+            && reason(1).contains("+ min gain 0.050"),
         "{}",
         reason(1)
     );
@@ -221,6 +240,44 @@ fn learn_keeps_the_fix_and_rejects_worse_hostile_and_hanging_candidates() {
     );
 }
 
+#[test]
+fn a_candidate_that_does_not_build_is_rejected_and_the_next_digest_shows_the_compiler_error() {
+    let _target = take_the_target();
+    let out = scratch("learn-broken");
+    let agent = format!(
+        "sh {} break,nothing",
+        repo().join("tests/learn/agent.sh").display()
+    );
+    learn(&out, &agent, 2, &[]);
+    let report = json(&out.join("report.json"));
+    let round = &report["rounds"][0];
+    assert_eq!(round["kept"], false, "{report:#}");
+    let reason = round["reason"].as_str().unwrap_or_default();
+    assert!(
+        reason.starts_with("the candidate does not build: cargo could not build"),
+        "{reason}"
+    );
+    assert!(round["candidate"].is_null());
+    // The agent of round 2 reads why: rustc's error, naming the undefined value.
+    let digest =
+        std::fs::read_to_string(out.join("round-002/workspace/DIGEST.md")).expect("digest");
+    assert!(
+        digest.contains("the last candidate was rejected: the candidate does not build"),
+        "{digest}"
+    );
+    assert!(
+        digest.contains("## The last candidate's build errors")
+            && digest.contains("error[E0425]: cannot find value `not_a_radius_m` in this scope"),
+        "{digest}"
+    );
+    let log = state_after(&out)["rounds"][0]["build_log"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string();
+    assert!(log.lines().count() <= 60 && log.len() <= 4096, "{log}");
+    assert_eq!(report["rounds"][1]["reason"], "the agent changed nothing");
+}
+
 /// A stub chat server: answers every request with `reply` as the message content and hands each
 /// request (head and body) back.
 fn stub_server(reply: String) -> (String, std::sync::mpsc::Receiver<String>) {
@@ -274,6 +331,7 @@ fn files_under(dir: &Path, out: &mut Vec<PathBuf>) {
 
 #[test]
 fn the_chat_agent_applies_a_servers_diff_and_never_writes_the_key() {
+    let _target = take_the_target();
     let out = scratch("learn-chat");
     // The model miscounts the line (130, not 132): the hunk applies where it matches.
     let reply = "The arm is judged at rest too far away.\n\n```diff\n--- a/src/lib.rs\n+++ b/src/lib.rs\n@@ -130,1 +130,1 @@\n-const REST_RADIUS_M: f64 = 0.20;\n+const REST_RADIUS_M: f64 = 0.02;\n```\n";

@@ -6,8 +6,10 @@
 //! transitions, the PACE decisions of the stage it ended in (judgment, its reason, the vote), the
 //! memory at the end, and the last control steps (end effector, gripper, constraint value,
 //! events). Then the verdicts: the current program's checks and why the last candidate was
-//! rejected. Everything comes from the trace the loop recorded ([`hymes_loop::TraceReader`]) and
-//! the outcomes; nothing of the simulator's internals beyond what a report shows.
+//! rejected, with the end of its build's output when it did not build. Everything comes from
+//! hymes-eval's report (its checks and per-episode outcomes) and the trace its validation
+//! recorded ([`hymes_loop::TraceReader`]); nothing of the simulator's internals beyond what a
+//! report shows.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -16,7 +18,7 @@ use hymes_loop::record::{EpisodeOutcome, StepRecord};
 use hymes_loop::{RecordedEpisode, TraceReader};
 use hymes_runtime::types::{Memory, Value};
 
-use crate::evaluate::{Evaluation, Status};
+use crate::validation::Evaluation;
 
 /// Failed episodes described in full; the rest are listed in a line each.
 pub const MAX_EPISODES: usize = 4;
@@ -186,10 +188,11 @@ fn episode_section(out: &mut String, o: &EpisodeOutcome, e: Option<&RecordedEpis
 }
 
 /// The digest of `evaluation` (its trace read back), with `verdict`: why the last candidate
-/// was rejected, if one was.
-pub fn digest(evaluation: &Evaluation, verdict: Option<&str>) -> String {
+/// was rejected, if one was, and `build_log`: the end of its build's output, if it did not build.
+pub fn digest(evaluation: &Evaluation, verdict: Option<&str>, build_log: Option<&str>) -> String {
     let mut out = String::from("# Failure digest\n\n");
-    let s = &evaluation.protocol;
+    let report = &evaluation.report;
+    let s = &report.settings.protocol;
     let seeds: Vec<String> = s
         .tasks
         .iter()
@@ -198,13 +201,13 @@ pub fn digest(evaluation: &Evaluation, verdict: Option<&str>) -> String {
     let _ = writeln!(
         out,
         "The current program ({}) on development seeds ({}), actor {}:\n",
-        evaluation.program.digest.get(..12).unwrap_or_default(),
+        report.program.digest.get(..12).unwrap_or_default(),
         seeds.join(", "),
         s.actor
     );
     let _ = writeln!(out, "| task | episodes | TSR | CSR | program failures |");
     let _ = writeln!(out, "|---|---|---|---|---|");
-    for sc in &evaluation.scores {
+    for sc in &report.scores {
         let _ = writeln!(
             out,
             "| {} | {} | {:.3} | {:.3} | {} |",
@@ -226,12 +229,12 @@ pub fn digest(evaluation: &Evaluation, verdict: Option<&str>) -> String {
     if let Some((p, Err(e))) = &trace {
         let _ = writeln!(out, "\n(The trace {} could not be read: {e})", show(p));
     }
-    let failed: Vec<&EpisodeOutcome> = evaluation.outcomes.iter().filter(|o| o.tsr < 1.0).collect();
+    let failed: Vec<&EpisodeOutcome> = report.outcomes.iter().filter(|o| o.tsr < 1.0).collect();
     let _ = writeln!(
         out,
         "\n## Failed episodes: {} of {}\n",
         failed.len(),
-        evaluation.outcomes.len()
+        report.outcomes.len()
     );
     for o in failed.iter().take(MAX_EPISODES) {
         let e = episodes.iter().find(|e| e.meta.index == o.index);
@@ -253,16 +256,18 @@ pub fn digest(evaluation: &Evaluation, verdict: Option<&str>) -> String {
         }
     }
     let _ = writeln!(out, "\n## Verdicts\n");
-    for c in &evaluation.checks {
-        let tag = match c.status {
-            Status::Pass => "PASS",
-            Status::Fail => "FAIL",
-            Status::Skip => "SKIP",
-        };
-        let _ = writeln!(out, "- {tag} {}: {}", c.name, c.reason);
+    for c in &report.checks {
+        let _ = writeln!(out, "- {} {}: {}", c.status.tag(), c.name, c.reason);
     }
     if let Some(v) = verdict {
         let _ = writeln!(out, "- the last candidate was rejected: {v}");
+    }
+    if let Some(log) = build_log {
+        let _ = writeln!(
+            out,
+            "\n## The last candidate's build errors\n\nThe end of its build's output:\n\n```text\n{}\n```",
+            log.trim_end().replace("```", "'''")
+        );
     }
     if let Some(p) = &evaluation.trace {
         let _ = writeln!(
@@ -282,11 +287,11 @@ fn show(p: &Path) -> String {
 
 #[cfg(test)]
 mod tests {
+    use hymes_eval::{Check, Execution, ReportInputs, Settings, Status, assemble};
     use hymes_loop::record::{Failure, Identity, Mode};
     use hymes_loop::{Actor, LoopConfig, Protocol, TaskProtocol};
 
     use super::*;
-    use crate::evaluate::{Check, score};
 
     fn outcome(index: u32, tsr: f64, ended: &str, failure: Option<Failure>) -> EpisodeOutcome {
         EpisodeOutcome {
@@ -344,22 +349,47 @@ mod tests {
             policy: id.clone(),
             program: Some(id.clone()),
         };
-        let evaluation = Evaluation {
-            program: id,
-            interface: Some("0.3.0".into()),
-            checks: vec![Check {
-                name: "limits".into(),
-                status: Status::Fail,
-                reason: "1 of 3 episodes ended by a program failure".into(),
-            }],
-            scores: vec![score("*", &outcomes.iter().collect::<Vec<_>>())],
+        let report = assemble(ReportInputs {
+            program: id.clone(),
+            reference: None,
+            policy: id,
+            settings: Settings {
+                tasks: vec!["real-button-count".into()],
+                episodes: Some(3),
+                seed: 10_000,
+                jobs: 3,
+                batch: 8,
+                actor: "expert".into(),
+                trust_policy: false,
+                min_tsr: 0.0,
+                min_csr: 0.0,
+                max_regression: None,
+                min_gain: 0.0,
+                protocol: Protocol::new(&LoopConfig::default(), Actor::Expert, vec![task]),
+            },
+            load: Check::new(
+                "load",
+                Status::Pass,
+                "loads; implements hymes:program@0.3.0",
+            ),
+            trust: Check::new("trust", Status::Skip, "no --trust"),
             outcomes,
-            protocol: Protocol::new(&LoopConfig::default(), Actor::Expert, vec![task]),
+            reference_outcomes: vec![],
+            determinism: vec![],
+            execution: Execution {
+                shards: vec![1],
+                of: 1,
+                seconds: 0.0,
+            },
+        });
+        let evaluation = Evaluation {
+            report,
             trace: None,
         };
         let d = digest(
             &evaluation,
-            Some("TSR 0.000 is not at least the current 0.333"),
+            Some("the candidate does not build: cargo could not build it"),
+            Some("error[E0425]: cannot find value `not_a_radius` in this scope\n```"),
         );
         for expected in [
             "real-button-count seeds 10000..=10002",
@@ -371,7 +401,9 @@ mod tests {
             "step 9 left \"press 1\"",
             "program failure: out-of-fuel at control step 0",
             "FAIL limits: 1 of 3 episodes",
-            "the last candidate was rejected: TSR 0.000",
+            "the last candidate was rejected: the candidate does not build",
+            "## The last candidate's build errors",
+            "```text\nerror[E0425]: cannot find value `not_a_radius` in this scope\n'''\n```",
         ] {
             assert!(d.contains(expected), "no {expected:?} in\n{d}");
         }

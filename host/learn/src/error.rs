@@ -19,6 +19,8 @@ pub enum LearnError {
     State { path: PathBuf, reason: String },
     #[error("evaluation failed: {0}")]
     Evaluation(String),
+    #[error("validation failed: {0}")]
+    Validate(#[from] hymes_eval::EvalError),
     #[error("cannot pack the artifact: {0}")]
     Artifact(#[from] hymes_artifact::ArtifactError),
     #[error("cannot draw {}: {reason}", .path.display())]

@@ -4,10 +4,15 @@
 //! round 0   copy the crate -> build -> pack (no parent) -> run on development seeds, traced
 //! round r   workspace (copy of the current crate, PROMPT.md, DIGEST.md, SDK.md)
 //!           -> agent (time-bounded, no inherited secrets) -> build (time-bounded)
-//!           -> validate on the same development seeds (load, limits, determinism, scores)
-//!           -> keep if every check passes and TSR >= current TSR + margin: pack with lineage
+//!           -> hymes-eval's validation on the same development seeds, the current program as
+//!              the reference (load, limits, determinism, scores, reference with the margin as
+//!              its minimum gain)
+//!           -> keep if the report passes: pack with lineage
 //! end       held-out run of the first and the last kept program on evaluation seeds
 //! ```
+//!
+//! A candidate that does not build is rejected, and the end of its build's output (the
+//! compiler's errors, bounded) goes into the next round's digest, so the agent sees why.
 //!
 //! The current program's rollouts the agent reads are the run that validated it (its trace is
 //! kept in its round's folder): the loop is deterministic (the determinism check holds every
@@ -17,13 +22,13 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use hymes_artifact::{BuildInfo, Digest, Edit, Manifest};
-use hymes_runtime::Version;
+use hymes_runtime::{Limits, Sandbox};
 
 use crate::LearnError;
 use crate::agent::Agent;
-use crate::evaluate::{Evaluation, Evaluator, Plan};
 use crate::report::Report;
 use crate::state::{Fingerprint, Heldout, Kept, Round, STATE_FORMAT, State};
+use crate::validation::{Evaluation, Plan, Validator};
 use crate::workspace;
 
 /// First development seed (EVALUATION.md rule 4); evaluation seeds are below it.
@@ -143,7 +148,6 @@ fn package(dir: &Path) -> Result<(String, semver::Version), LearnError> {
 fn pack(
     component: &Path,
     source: &Path,
-    evaluation: &Evaluation,
     tasks: Vec<String>,
     round: u32,
     parent: Option<(&str, &[Edit])>,
@@ -152,11 +156,14 @@ fn pack(
     let lineage = parent.map_or(&[][..], |(_, l)| l);
     let (name, mut version) = package(source)?;
     version.patch += u64::from(round);
-    let interface = evaluation
-        .interface
-        .as_deref()
-        .and_then(Version::parse)
-        .ok_or_else(|| LearnError::Evaluation("a kept program must have loaded".into()))?;
+    let bytes = std::fs::read(component).map_err(|e| LearnError::io(component, "read", e))?;
+    // The interface the manifest names is the one the component exports. It passed the
+    // validation's bounded compile, so compiling it here is safe.
+    let interface = Sandbox::new(Limits::default())
+        .and_then(|s| s.load(&bytes))
+        .map_err(|e| LearnError::Evaluation(format!("a kept program must load: {e}")))?
+        .info()
+        .interface;
     let parent = parent
         .map(|(p, _)| {
             p.parse::<Digest>()
@@ -176,7 +183,6 @@ fn pack(
         parent,
         lineage: lineage.to_vec(),
     };
-    let bytes = std::fs::read(component).map_err(|e| LearnError::io(component, "read", e))?;
     let (artifact, _) = hymes_artifact::pack(&bytes, &manifest)?;
     crate::error::write(to, &artifact)?;
     Ok(Digest::of_artifact(&artifact)?.to_string())
@@ -187,7 +193,8 @@ pub struct Learner<'a> {
     pub settings: Settings,
     pub agent: &'a Agent,
     pub builder: &'a dyn Builder,
-    pub evaluator: &'a dyn Evaluator,
+    /// Validates every program (hymes-eval).
+    pub validator: &'a Validator,
     /// Called with a line at each step of long work.
     pub progress: &'a dyn Fn(&str),
 }
@@ -210,7 +217,7 @@ impl Learner<'_> {
             .map_err(|e| LearnError::io(&self.settings.program, "resolve", e))?;
         Ok(Fingerprint {
             program: program.to_string_lossy().into_owned(),
-            tasks: self.evaluator.tasks(),
+            tasks: self.validator.tasks(),
             seed: self.settings.seed,
             episodes: self.settings.episodes,
             actor: self.settings.actor.clone(),
@@ -319,10 +326,12 @@ impl Learner<'_> {
             fingerprint.tasks.len(),
             self.settings.seed
         ));
-        let evaluation = self
-            .evaluator
-            .evaluate(&component, &self.plan(Some(dir.join("rollouts.mcap"))))?;
-        if evaluation.interface.is_none() {
+        let evaluation = self.validator.validate(
+            (&component, &rel(out, &component)),
+            &self.plan(Some(dir.join("rollouts.mcap"))),
+            None,
+        )?;
+        if !evaluation.loaded() {
             return Err(LearnError::Evaluation(format!(
                 "the starting program does not load: {}",
                 evaluation.failed_checks().join("; ")
@@ -332,8 +341,7 @@ impl Learner<'_> {
         let digest = pack(
             &component,
             &source,
-            &evaluation,
-            self.evaluator.tasks(),
+            self.validator.tasks(),
             0,
             None,
             &artifact,
@@ -410,12 +418,12 @@ impl Learner<'_> {
         let current = &state.current;
         let ws = dir.join("workspace");
         workspace::copy_crate(&out.join(&current.source), &ws)?;
-        let last_verdict = state
-            .rounds
-            .last()
-            .filter(|r| !r.kept)
-            .map(|r| r.reason.clone());
-        let digest = crate::digest::digest(&current.evaluation, last_verdict.as_deref());
+        let rejected = state.rounds.last().filter(|r| !r.kept);
+        let digest = crate::digest::digest(
+            &current.evaluation,
+            rejected.map(|r| r.reason.as_str()),
+            rejected.and_then(|r| r.build_log.as_deref()),
+        );
         crate::error::write(&ws.join(workspace::DIGEST_FILE), &digest)?;
         crate::error::write(&ws.join(workspace::SDK_FILE), workspace::sdk_docs(&ws)?)?;
         let prompt = crate::prompt::prompt(&self.settings, current, round, &digest);
@@ -429,6 +437,7 @@ impl Learner<'_> {
             kept: false,
             reason: String::new(),
             artifact: None,
+            build_log: None,
             seconds: 0.0,
         };
         let finish = |mut r: Round, reason: String| {
@@ -464,7 +473,17 @@ impl Learner<'_> {
             .build(&ws, &self.target(), self.settings.build_timeout)
         {
             Ok(p) => p,
-            Err(e) => return finish(record, format!("the candidate does not build: {e}")),
+            Err(e) => {
+                // The first line, and the compiler's first error when the output has one.
+                let mut lines = e.lines().filter(|l| !l.trim().is_empty());
+                let first = lines.next().unwrap_or_default();
+                let reason = match lines.find(|l| l.starts_with("error")) {
+                    Some(error) => format!("the candidate does not build: {first}: {error}"),
+                    None => format!("the candidate does not build: {first}"),
+                };
+                record.build_log = Some(build_log(&e));
+                return finish(record, reason);
+            }
         };
         let component = dir.join("candidate.wasm");
         std::fs::copy(&built, &component).map_err(|e| LearnError::io(&built, "copy", e))?;
@@ -472,24 +491,20 @@ impl Learner<'_> {
             "round {round}/{}: validating the candidate on the development seeds",
             self.settings.rounds
         ));
-        let candidate = self
-            .evaluator
-            .evaluate(&component, &self.plan(Some(dir.join("rollouts.mcap"))))?;
+        // The current program is the reference, on the same seeds: hymes-eval's `reference`
+        // check asks the candidate's TSR to beat its by the margin.
+        let parent = out.join(&current.artifact);
+        let candidate = self.validator.validate(
+            (&component, &rel(out, &component)),
+            &self.plan(Some(dir.join("rollouts.mcap"))),
+            Some(((&parent, &current.artifact), self.settings.margin)),
+        )?;
         let (now, was) = (candidate.overall(), current.evaluation.overall());
+        let passed = candidate.report.passed;
         let failed = candidate.failed_checks();
-        let reason = if !failed.is_empty() {
-            Some(format!("it fails a check: {}", failed.join("; ")))
-        } else if now.tsr + 1e-9 < was.tsr + self.settings.margin {
-            Some(format!(
-                "TSR {:.3} is not at least the current {:.3} + margin {:.3} (CSR {:.3} vs {:.3})",
-                now.tsr, was.tsr, self.settings.margin, now.csr, was.csr
-            ))
-        } else {
-            None
-        };
         record.candidate = Some(candidate.clone());
-        if let Some(reason) = reason {
-            return finish(record, reason);
+        if !passed {
+            return finish(record, format!("it fails a check: {}", failed.join("; ")));
         }
         let artifact = dir.join("artifact.wasm");
         let mut lineage = current.lineage.clone();
@@ -497,8 +512,7 @@ impl Learner<'_> {
         let digest = pack(
             &component,
             &ws,
-            &candidate,
-            self.evaluator.tasks(),
+            self.validator.tasks(),
             round,
             Some((&current.digest, &lineage)),
             &artifact,
@@ -530,20 +544,20 @@ impl Learner<'_> {
             episodes: self.settings.eval_episodes,
             record: Some(out.join("heldout").join(name)),
         };
-        let component = |k: &Kept| out.join(&k.artifact);
+        let run = |k: &Kept, name: &str| {
+            self.validator
+                .validate((&out.join(&k.artifact), &k.artifact), &plan(name), None)
+        };
         (self.progress)(&format!(
             "held-out: the first and the last kept program on evaluation seeds {}..{}",
             self.settings.eval_seed,
             self.settings.eval_seed + u64::from(self.settings.eval_episodes)
         ));
-        let initial = self
-            .evaluator
-            .evaluate(&component(&state.initial), &plan("initial.mcap"))?;
+        let initial = run(&state.initial, "initial.mcap")?;
         let last = if state.current.round == 0 {
             initial.clone()
         } else {
-            self.evaluator
-                .evaluate(&component(&state.current), &plan("last.mcap"))?
+            run(&state.current, "last.mcap")?
         };
         Ok(Heldout {
             program: state.current.digest.clone(),
@@ -552,5 +566,51 @@ impl Learner<'_> {
             initial,
             last,
         })
+    }
+}
+
+/// Lines and bytes of a failed build's output the next digest shows (its end: where cargo
+/// prints the errors and the summary).
+pub const BUILD_LOG_LINES: usize = 60;
+pub const BUILD_LOG_BYTES: usize = 4096;
+
+/// The end of `text`: at most [`BUILD_LOG_LINES`] lines and [`BUILD_LOG_BYTES`] bytes, cut at a
+/// line (or a character) boundary.
+fn build_log(text: &str) -> String {
+    let lines: Vec<&str> = text.trim_end().lines().collect();
+    let mut kept = lines[lines.len().saturating_sub(BUILD_LOG_LINES)..].join("\n");
+    if kept.len() > BUILD_LOG_BYTES {
+        let mut cut = kept.len() - BUILD_LOG_BYTES;
+        while !kept.is_char_boundary(cut) {
+            cut += 1;
+        }
+        let tail = &kept[cut..];
+        let tail = tail.find('\n').map_or(tail, |i| &tail[i + 1..]);
+        kept = tail.to_string();
+    }
+    kept
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_build_log_keeps_the_end_within_its_bounds() {
+        let long: Vec<String> = (0..200).map(|i| format!("line {i}")).collect();
+        let log = build_log(&long.join("\n"));
+        assert_eq!(log.lines().count(), BUILD_LOG_LINES);
+        assert!(
+            log.ends_with("line 199") && log.starts_with("line 140"),
+            "{log}"
+        );
+        let wide = format!(
+            "error: start\n{}\nerror[E0425]: the end ü",
+            "é".repeat(5000)
+        );
+        let log = build_log(&wide);
+        assert!(log.len() <= BUILD_LOG_BYTES, "{}", log.len());
+        assert_eq!(log, "error[E0425]: the end ü");
+        assert_eq!(build_log("one line\n"), "one line");
     }
 }

@@ -15,36 +15,35 @@
 //! - [`Agent`] (`agent`, `chat`, `patch`): who edits, how it is bounded, how a chat model's
 //!   diff or file is applied.
 //! - `workspace`: the agent's folder; `digest`: what it reads of the failures; `prompt`.
-//! - [`Evaluator`] (`evaluate`): how a program is scored and checked; [`LoopEvaluator`] runs
-//!   hymes-loop on the built-in arena.
+//! - [`Validator`] (`validation`): how a program is scored and checked: hymes-eval's
+//!   [`validate`](hymes_eval::validate), the candidate against the current program as its
+//!   reference, the margin as the minimum gain, the episodes recorded for the digest.
 //! - [`State`] (`state`) and [`Report`] (`report`).
 //!
 //! `hymes learn` (the CLI) supplies the bounded build ([`Builder`]) and the bounded compile of
-//! candidates ([`Loader`]).
+//! candidates (a [`hymes_eval::Compiler`]).
 
 mod agent;
 mod chat;
 mod digest;
 mod error;
-mod evaluate;
 mod learner;
 mod patch;
 mod prompt;
 mod report;
 mod state;
+mod validation;
 mod workspace;
 
 pub use agent::{ALLOWED_ENV, Agent, AgentOutcome, AgentRun};
 pub use chat::{API_KEY_VAR, ChatConfig, MODEL_VAR, apply_reply, reply_text, request_body};
 pub use digest::digest;
 pub use error::LearnError;
-pub use evaluate::{
-    Check, Evaluation, Evaluator, Loader, LoopEvaluator, Plan, Score, Status, score,
-};
 pub use learner::{Builder, FIRST_DEVELOPMENT_SEED, Learner, Settings};
 pub use patch::apply as apply_diff;
 pub use report::{HeldoutLine, Report, RoundLine};
 pub use state::{Fingerprint, Heldout, Kept, Round, STATE_FILE, State};
+pub use validation::{Evaluation, Plan, Validator};
 pub use workspace::{
     DIGEST_FILE, PROMPT_FILE, SDK_FILE, copy_crate, sdk_docs, standalone_manifest,
 };

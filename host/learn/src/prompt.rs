@@ -28,7 +28,8 @@ pub fn prompt(settings: &Settings, current: &Kept, round: u32, digest: &str) -> 
         out,
         "## How the edit is judged\n\n\
          - It is built with `cargo build --release --target wasm32-wasip2` within {:.0} s.\n\
-         - It is run on the same development seeds and kept only if it loads, hits no trap or \
+         - It is validated (hymes-eval, as `hymes validate` does) on the same development \
+           seeds against the current program, and kept only if it loads, hits no trap or \
            limit (fuel, memory, time) in any episode, gives the same result when an episode is \
            run again (determinism), and its TSR is at least the current {:.3} + {:.3}.\n\
          - You have {:.0} s. Change only the program's sources (src/); keep Cargo.toml's \

@@ -4,11 +4,11 @@
 
 use std::path::Path;
 
+use hymes_eval::TaskScore;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
-use crate::evaluate::Score;
 use crate::learner::Settings;
 use crate::state::State;
 
@@ -19,9 +19,9 @@ pub struct RoundLine {
     pub kept: bool,
     pub reason: String,
     /// The candidate's scores over all tasks (none when it did not build or load).
-    pub candidate: Option<Score>,
+    pub candidate: Option<TaskScore>,
     /// The current program's after this round.
-    pub current: Score,
+    pub current: TaskScore,
     pub parent: String,
     pub artifact: Option<String>,
     pub agent: Option<crate::agent::AgentOutcome>,
@@ -35,8 +35,8 @@ pub struct HeldoutLine {
     pub seeds: [u64; 2],
     /// How the held-out runs were made (EVALUATION.md rule 6).
     pub protocol: hymes_loop::Protocol,
-    pub initial: Vec<Score>,
-    pub last: Vec<Score>,
+    pub initial: Vec<TaskScore>,
+    pub last: Vec<TaskScore>,
     pub last_program: String,
 }
 
@@ -51,8 +51,8 @@ pub struct Report {
     pub margin: f64,
     /// How the development runs were made (seeds, step limits, perception, VLM, PACE, digests).
     pub protocol: hymes_loop::Protocol,
-    pub initial: Score,
-    pub last: Score,
+    pub initial: TaskScore,
+    pub last: TaskScore,
     pub last_artifact: String,
     pub rounds: Vec<RoundLine>,
     pub heldout: Option<HeldoutLine>,
@@ -94,7 +94,7 @@ impl Report {
             tasks: f.tasks.clone(),
             development_seeds: [f.seed, f.seed + u64::from(f.episodes.max(1)) - 1],
             margin: f.margin,
-            protocol: state.initial.evaluation.protocol.clone(),
+            protocol: state.initial.evaluation.report.settings.protocol.clone(),
             initial: state.initial.evaluation.overall(),
             last: state.current.evaluation.overall(),
             last_artifact: state.current.artifact.clone(),
@@ -104,9 +104,9 @@ impl Report {
                     settings.eval_seed,
                     settings.eval_seed + u64::from(settings.eval_episodes.max(1)) - 1,
                 ],
-                protocol: h.last.protocol.clone(),
-                initial: h.initial.scores.clone(),
-                last: h.last.scores.clone(),
+                protocol: h.last.report.settings.protocol.clone(),
+                initial: h.initial.report.scores.clone(),
+                last: h.last.report.scores.clone(),
                 last_program: h.program.clone(),
             }),
         }

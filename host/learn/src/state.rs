@@ -11,10 +11,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
 use crate::agent::AgentRun;
-use crate::evaluate::Evaluation;
+use crate::validation::Evaluation;
 
-/// Format of this file.
-pub const STATE_FORMAT: u32 = 1;
+/// Format of this file (2: evaluations are hymes-eval's reports; rounds keep build errors).
+pub const STATE_FORMAT: u32 = 2;
 /// Its name in the output folder.
 pub const STATE_FILE: &str = "state.json";
 
@@ -76,13 +76,18 @@ pub struct Round {
     pub agent: Option<AgentRun>,
     /// Files the agent changed.
     pub changed: Vec<String>,
-    /// The candidate's validation, when it built.
+    /// The candidate's validation (hymes-eval's report against the current program), when it
+    /// built.
     pub candidate: Option<Evaluation>,
     pub kept: bool,
     /// Why it was kept or rejected, in a sentence.
     pub reason: String,
     /// Its artifact, when kept.
     pub artifact: Option<String>,
+    /// When the candidate did not build: the end of the build's output (the compiler's errors),
+    /// bounded, for the next round's digest.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub build_log: Option<String>,
     pub seconds: f64,
 }
 
@@ -164,7 +169,7 @@ mod tests {
         for (text, expected) in [
             ("{", "not JSON"),
             ("{\"format\": 9}", "format Some(9)"),
-            ("{\"format\": 1}", "not a hymes learn state"),
+            ("{\"format\": 2}", "not a hymes learn state"),
         ] {
             std::fs::write(dir.join(STATE_FILE), text).unwrap();
             let e = State::load(&dir).unwrap_err().to_string();
