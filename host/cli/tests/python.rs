@@ -370,7 +370,10 @@ fn sockets_files_and_clocks_are_typed_errors_and_the_next_call_is_served() {
             ProgramError::Refused { message, .. } => {
                 assert!(message.starts_with(said), "{instruction}: {message}");
                 assert!(message.contains("Traceback"), "{instruction}: {message}");
-                assert!(message.contains("app.py\", line"), "{instruction}: {message}");
+                assert!(
+                    message.contains("app.py\", line"),
+                    "{instruction}: {message}"
+                );
             }
             other => panic!("{instruction}: expected the SDK's error, got {other:?}"),
         }
