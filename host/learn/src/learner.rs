@@ -28,7 +28,7 @@ use crate::LearnError;
 use crate::agent::Agent;
 use crate::report::Report;
 use crate::state::{Fingerprint, Heldout, Kept, Round, STATE_FORMAT, State};
-use crate::validation::{Evaluation, Plan, Validator};
+use crate::validation::{Evaluation, Plan, Reference, Validator};
 use crate::workspace;
 
 /// First development seed (EVALUATION.md rule 4); evaluation seeds are below it.
@@ -327,7 +327,8 @@ impl Learner<'_> {
             self.settings.seed
         ));
         let evaluation = self.validator.validate(
-            (&component, &rel(out, &component)),
+            &component,
+            &rel(out, &component),
             &self.plan(Some(dir.join("rollouts.mcap"))),
             None,
         )?;
@@ -493,11 +494,15 @@ impl Learner<'_> {
         ));
         // The current program is the reference, on the same seeds: hymes-eval's `reference`
         // check asks the candidate's TSR to beat its by the margin.
-        let parent = out.join(&current.artifact);
         let candidate = self.validator.validate(
-            (&component, &rel(out, &component)),
+            &component,
+            &rel(out, &component),
             &self.plan(Some(dir.join("rollouts.mcap"))),
-            Some(((&parent, &current.artifact), self.settings.margin)),
+            Some(Reference {
+                path: &out.join(&current.artifact),
+                name: &current.artifact,
+                margin: self.settings.margin,
+            }),
         )?;
         let (now, was) = (candidate.overall(), current.evaluation.overall());
         let passed = candidate.report.passed;
@@ -546,7 +551,7 @@ impl Learner<'_> {
         };
         let run = |k: &Kept, name: &str| {
             self.validator
-                .validate((&out.join(&k.artifact), &k.artifact), &plan(name), None)
+                .validate(&out.join(&k.artifact), &k.artifact, &plan(name), None)
         };
         (self.progress)(&format!(
             "held-out: the first and the last kept program on evaluation seeds {}..{}",

@@ -43,7 +43,7 @@ pub use learner::{Builder, FIRST_DEVELOPMENT_SEED, Learner, Settings};
 pub use patch::apply as apply_diff;
 pub use report::{HeldoutLine, Report, RoundLine};
 pub use state::{Fingerprint, Heldout, Kept, Round, STATE_FILE, State};
-pub use validation::{Evaluation, Plan, Validator};
+pub use validation::{Evaluation, Plan, Reference, Validator};
 pub use workspace::{
     DIGEST_FILE, PROMPT_FILE, SDK_FILE, copy_crate, sdk_docs, standalone_manifest,
 };

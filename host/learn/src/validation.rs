@@ -69,6 +69,17 @@ impl Evaluation {
     }
 }
 
+/// The program a candidate is validated against: the current one, and the TSR gain asked of
+/// the candidate over it.
+#[derive(Debug, Clone, Copy)]
+pub struct Reference<'a> {
+    pub path: &'a Path,
+    /// Its name in the report.
+    pub name: &'a str,
+    /// `--margin`: hymes-eval's `min_gain`.
+    pub margin: f64,
+}
+
 /// What every validation of a learn run shares: the tasks, the policy, who moves the arm, the
 /// VLM, the workers, and the (bounded) compiler of candidates.
 pub struct Validator {
@@ -105,14 +116,15 @@ impl Validator {
     }
 
     /// Validate the program at `path` (named `name` in the report) on `plan`'s episodes; with a
-    /// `reference` (its path and name), against it on the same episodes, asking for a TSR gain
-    /// of `margin`. An error is "could not validate" (the policy would not open, the reference
-    /// does not load); a program that does not load or fails is a report that says so.
+    /// `reference`, against it on the same episodes. An error is "could not validate" (the
+    /// policy would not open, the reference does not load); a program that does not load or
+    /// fails a check is a report that says so.
     pub fn validate(
         &self,
-        (path, name): (&Path, &str),
+        path: &Path,
+        name: &str,
         plan: &Plan,
-        reference: Option<((&Path, &str), f64)>,
+        reference: Option<Reference<'_>>,
     ) -> Result<Evaluation, LearnError> {
         let mut spec = ValidateSpec::new(candidate(path, name)?, self.tasks.clone());
         spec.episodes = Some(plan.episodes);
@@ -123,11 +135,11 @@ impl Validator {
         spec.vlm = self.vlm.clone();
         spec.compiler = self.compiler.clone();
         spec.record = plan.record.clone();
-        if let Some(((path, name), margin)) = reference {
-            spec.reference = Some(candidate(path, name)?);
+        if let Some(r) = reference {
+            spec.reference = Some(candidate(r.path, r.name)?);
             // A candidate may not fall below the current program; it must beat it by the margin.
             spec.max_regression = 0.0;
-            spec.min_gain = margin;
+            spec.min_gain = r.margin;
         }
         let report = hymes_eval::validate(&spec)?;
         // A program that did not load ran no episode: there is no trace to point at.
