@@ -49,6 +49,13 @@ pub struct ValidateArgs {
     /// Largest acceptable TSR drop below the reference's, 0..1.
     #[arg(long, requires = "reference", default_value_t = 0.0)]
     max_regression: f64,
+    /// Smallest TSR gain over the reference's the candidate must show, 0..1 (what `hymes learn`
+    /// asks of a candidate: its --margin).
+    #[arg(long, requires = "reference", default_value_t = 0.0)]
+    min_gain: f64,
+    /// Record the candidate's episodes (this shard's) as an MCAP trace here, for `hymes replay`.
+    #[arg(long)]
+    trace: Option<PathBuf>,
     /// Run only shard I of N (1-based: 1/N .. N/N); `hymes merge` combines the shards' reports.
     #[arg(long)]
     shard: Option<Shard>,
@@ -150,6 +157,8 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
     spec.min_tsr = args.min_tsr;
     spec.min_csr = args.min_csr;
     spec.max_regression = args.max_regression;
+    spec.min_gain = args.min_gain;
+    spec.record = args.trace.clone();
     spec.shard = args.shard.unwrap_or_default();
     spec.policy = hymes_eval::policy_for(args.policy.as_deref());
     spec.actor = if args.expert {

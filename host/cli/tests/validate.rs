@@ -285,6 +285,71 @@ fn scores_and_the_reference_are_checked_against_their_thresholds() {
     );
 }
 
+/// `--min-gain` (what `hymes learn` asks of a candidate): a gain over the reference, not only no
+/// regression; `--trace` records the candidate's episodes for `hymes replay`.
+#[test]
+fn a_min_gain_asks_the_candidate_to_beat_the_reference_and_trace_records_it() {
+    let dir = scratch("gain");
+    let (counting, midway) = (fixtures().path("counting"), fixtures().path("midway"));
+    let validate = |program: &Path, reference: &Path, name: &str| {
+        let report = dir.join(format!("{name}.json"));
+        let trace = dir.join(format!("{name}.mcap"));
+        let run = hymes(&[
+            "validate".into(),
+            s(program),
+            "--tasks".into(),
+            "real-button-count".into(),
+            "--episodes".into(),
+            "2".into(),
+            "--seed".into(),
+            "3".into(),
+            "--expert".into(),
+            "--reference".into(),
+            s(reference),
+            "--min-gain".into(),
+            "0.25".into(),
+            "--trace".into(),
+            s(&trace),
+            "--report".into(),
+            s(&report),
+        ]);
+        (run, json(&report), trace)
+    };
+    // Counting (TSR 1) against midway (TSR 0 at seeds 3 and 4): a gain of 1.
+    let (run, r, trace) = validate(&counting, &midway, "better");
+    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+    let reference = check(&r, "reference");
+    assert!(
+        reference["reason"]
+            .as_str()
+            .unwrap()
+            .contains("gain 1.000 (min 0.250)"),
+        "{reference}"
+    );
+    assert_eq!(r["settings"]["min_gain"], 0.25);
+    let replay = hymes(&["replay".into(), s(&trace), "--program".into(), s(&counting)]);
+    assert_eq!(replay.code, 0, "{}{}", replay.stdout, replay.stderr);
+    assert!(
+        replay
+            .stdout
+            .contains("2 of 2 episodes replay the same transitions"),
+        "{}",
+        replay.stdout
+    );
+    // Against itself: no regression, but no gain either.
+    let (run, r, _) = validate(&counting, &counting, "same");
+    assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
+    let reference = check(&r, "reference");
+    assert_eq!(reference["status"], "fail");
+    assert!(
+        reference["reason"]
+            .as_str()
+            .unwrap()
+            .contains("TSR 1.000 is not at least the reference's 1.000 + min gain 0.250"),
+        "{reference}"
+    );
+}
+
 #[test]
 fn bad_arguments_exit_2() {
     let dir = scratch("args");
