@@ -62,7 +62,8 @@ pub struct ValidateSpec {
     pub compiler: Arc<dyn Compiler>,
     /// Record the candidate's episodes of this shard, every control step, as an MCAP trace here
     /// (what `hymes replay` and `hymes learn`'s failure digest read). The determinism re-runs
-    /// and the reference are not recorded; the scores do not depend on it.
+    /// and the reference are not recorded; the scores do not depend on it. A file already there
+    /// is removed first, so none is left when nothing was recorded.
     pub record: Option<PathBuf>,
 }
 
@@ -140,6 +141,17 @@ pub fn validate(spec: &ValidateSpec) -> Result<Report, EvalError> {
         None => None,
     };
     let program_identity = spec.candidate.identity();
+    // A trace left at the path by an earlier run is not this candidate's (it may not load, or
+    // this shard may have no job, and then nothing is recorded).
+    if let Some(path) = &spec.record
+        && let Err(e) = std::fs::remove_file(path)
+        && e.kind() != std::io::ErrorKind::NotFound
+    {
+        return Err(EvalError::Trace {
+            path: path.clone(),
+            message: e.to_string(),
+        });
+    }
 
     // trust, then load: a refused artifact is never instantiated.
     let bytes = &spec.candidate.bytes;
