@@ -254,7 +254,9 @@ fn component_for_another_interface_version_is_refused_naming_both() {
         e,
         ProgramError::InterfaceMismatch {
             found: "hymes:program@9.0.0".into(),
-            supported: "hymes:program@0.1.x, hymes:program@0.2.x, hymes:program@0.3.x, hymes:program@0.4.x".into(),
+            supported:
+                "hymes:program@0.1.x, hymes:program@0.2.x, hymes:program@0.3.x, hymes:program@0.4.x"
+                    .into(),
         }
     );
     assert_eq!(

@@ -171,6 +171,12 @@ pub struct BenchArgs {
     /// runs its five variants for hymes and one row each for baseline and oracle.
     #[arg(long, value_delimiter = ',', default_value = "baseline,hymes,oracle")]
     arms: Vec<Arm>,
+    /// Bench this program (a component, or a packed artifact) in place of the bundled ones, on
+    /// `--tasks` or, for an artifact, the tasks its manifest names (a Python program, say, beside
+    /// the Rust one it ports). Not with `--ablation`, which compares bundled programs with their
+    /// drafts.
+    #[arg(long)]
+    program: Option<PathBuf>,
     #[command(flatten)]
     common: Common,
 }
@@ -461,7 +467,37 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         (true, false) => hymes_eval::TaskSet::Generalisation,
         (true, true) => hymes_eval::TaskSet::GeneralisationAblation,
     };
-    let tasks = hymes_eval::bench_tasks(set, &args.tasks)?;
+    if args.program.is_some() && args.ablation {
+        anyhow::bail!(
+            "--program benches one program; the ablation compares each bundled program with its \
+             draft: run it without --program"
+        );
+    }
+    let mut tasks = hymes_eval::bench_tasks(set, &args.tasks)?;
+    let outside = match &args.program {
+        Some(path) if args.tasks.is_empty() => {
+            let candidate = Candidate::new(
+                path.display().to_string(),
+                crate::compile_child::read_component(path)?,
+            );
+            let manifest = candidate.manifest();
+            let served = hymes_eval::tasks_for(
+                &[],
+                manifest.as_ref().map(|m| &m.tasks[..]),
+                &path.display().to_string(),
+            )
+            .map_err(|e| anyhow::anyhow!("{e} (name the tasks to bench it on with --tasks)"))?;
+            tasks.retain(|t| served.contains(t));
+            if tasks.is_empty() {
+                anyhow::bail!(
+                    "{} serves no task of this table (name tasks with --tasks)",
+                    path.display()
+                );
+            }
+            Some(path)
+        }
+        other => other.as_ref(),
+    };
     // The policy loads before any program does (a bad folder fails fast).
     let policy_source = policy_for(args.common.policy.as_deref());
     let policy = policy_identity(&policy_source)?;
@@ -478,13 +514,18 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         variants.push(Variant::Draft);
     }
     let trust = trust_policy(args.common.trust.as_deref())?;
-    let programs = BenchPrograms::from_bundled(
-        hymes_eval::bundled()?,
-        &tasks,
-        &variants,
-        trust.as_ref(),
-        &crate::compile_child::ChildCompiler::default(),
-    )?;
+    let programs = match outside {
+        Some(path) => {
+            BenchPrograms::single(load_program(path, args.common.trust.as_deref())?, &tasks)
+        }
+        None => BenchPrograms::from_bundled(
+            hymes_eval::bundled()?,
+            &tasks,
+            &variants,
+            trust.as_ref(),
+            &crate::compile_child::ChildCompiler::default(),
+        )?,
+    };
     let config = config(&args.common, false, None);
     let setup = BenchSetup {
         tasks: &tasks,

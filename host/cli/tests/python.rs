@@ -525,6 +525,66 @@ fn the_counting_port_gives_the_rust_programs_episodes() {
 }
 
 #[test]
+fn the_counting_port_benches_as_the_rust_program_does() {
+    let Some(py) = program_path("counting") else {
+        return;
+    };
+    let dir = support::scratch("python", "bench");
+    let rust = fixtures().path("counting");
+    // `hymes bench --program`: the same table (the bench's protocol, rows, categories and the
+    // real-robot table) from the Python port as from the Rust program, but for the program's
+    // name and digest. Development seeds, both arms that run a program.
+    let mut reports = Vec::new();
+    for (name, program) in [("rust", &rust), ("python", &py)] {
+        let report = dir.join(format!("bench-{name}.json"));
+        let run = hymes(&[
+            "bench".as_ref(),
+            "--program".as_ref(),
+            program.as_os_str(),
+            "--tasks".as_ref(),
+            "count-butter-pour-drainer,real-button-count".as_ref(),
+            "--episodes".as_ref(),
+            "2".as_ref(),
+            "--seed".as_ref(),
+            "20200".as_ref(),
+            "--arms".as_ref(),
+            "hymes,oracle".as_ref(),
+            "--quiet".as_ref(),
+            "--report".as_ref(),
+            report.as_os_str(),
+        ]);
+        assert_eq!(run.code, 0, "bench {name}: {}{}", run.stdout, run.stderr);
+        reports.push(
+            serde_json::from_str::<Value>(&std::fs::read_to_string(&report).unwrap()).unwrap(),
+        );
+    }
+    let names: Vec<_> = reports[1]["protocol"]["tasks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["program"]["name"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(
+        names,
+        ["counting.wasm", "counting.wasm"],
+        "the Python program ran"
+    );
+    assert_eq!(rows(&reports[0]), rows(&reports[1]));
+    // A bare component names no tasks of its own, and the ablation needs drafts.
+    let run = hymes(&["bench".as_ref(), "--program".as_ref(), py.as_os_str()]);
+    assert_ne!(run.code, 0);
+    assert!(run.stderr.contains("--tasks"), "{}", run.stderr);
+    let run = hymes(&[
+        "bench".as_ref(),
+        "--ablation".as_ref(),
+        "--program".as_ref(),
+        py.as_os_str(),
+    ]);
+    assert_ne!(run.code, 0);
+    assert!(run.stderr.contains("without --program"), "{}", run.stderr);
+}
+
+#[test]
 fn validate_passes_a_python_program_deterministic_and_within_its_limits() {
     let Some(py) = program_path("counting") else {
         return;

@@ -149,6 +149,18 @@ impl BenchPrograms {
         Ok(out)
     }
 
+    /// `program` serving every one of `tasks` as their refined program (a bench of a program
+    /// from outside the bundled set: `hymes bench --program`; it has no draft).
+    pub fn single(program: Loaded, tasks: &[Task]) -> BenchPrograms {
+        BenchPrograms {
+            loaded: vec![program],
+            chosen: tasks
+                .iter()
+                .map(|t| (t.id.clone(), Variant::Refined, 0))
+                .collect(),
+        }
+    }
+
     /// The program `task` runs in `variant`, if one was loaded for it.
     pub fn program(&self, task: &str, variant: Variant) -> Option<&Loaded> {
         self.index(task, variant).map(|i| &self.loaded[i])

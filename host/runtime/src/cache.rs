@@ -418,7 +418,9 @@ fn check_entry(path: &Path, key: &CacheKey) -> Result<bool, String> {
         read += n as u64;
     }
     if read != code_len {
-        return Err(format!("{read} bytes of code where it says {code_len} (truncated?)"));
+        return Err(format!(
+            "{read} bytes of code where it says {code_len} (truncated?)"
+        ));
     }
     if stored_digest != hash.finalize().as_slice() {
         return Err("its digest does not match its contents".into());

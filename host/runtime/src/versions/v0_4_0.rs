@@ -49,10 +49,14 @@ fn sightings(keypoints: &[host::Keypoint]) -> wire::Sightings {
 /// an entry had fewer, its missing joints would read 0 (and extra ones are cut), so that entry j
 /// is always at `j * joints`.
 fn window(proprio: &[host::Proprio]) -> wire::ProprioWindow {
-    let joints = proprio.iter().map(|p| p.joints_rad.len()).max().unwrap_or(0);
-    let joints_rad = proprio.iter().flat_map(|p| {
-        (0..joints).map(|i| p.joints_rad.get(i).copied().unwrap_or(0.0))
-    });
+    let joints = proprio
+        .iter()
+        .map(|p| p.joints_rad.len())
+        .max()
+        .unwrap_or(0);
+    let joints_rad = proprio
+        .iter()
+        .flat_map(|p| (0..joints).map(|i| p.joints_rad.get(i).copied().unwrap_or(0.0)));
     let ee = proprio
         .iter()
         .flat_map(|p| [p.ee_position.x, p.ee_position.y, p.ee_position.z]);
@@ -171,7 +175,10 @@ mod tests {
         let s = sightings(&[keypoint("a", 1.0, true), keypoint("b", 2.0, false)]);
         assert_eq!(numbers(&s.positions), [1.0, -1.0, 0.5, 2.0, -2.0, 0.5]);
         assert_eq!(s.visible, [1, 0]);
-        assert_eq!(s.confidence, [0.25f32.to_le_bytes(), 0.25f32.to_le_bytes()].concat());
+        assert_eq!(
+            s.confidence,
+            [0.25f32.to_le_bytes(), 0.25f32.to_le_bytes()].concat()
+        );
         let w = window(&[proprio(&[1.0, 2.0], 0.3), proprio(&[3.0, 4.0], 0.4)]);
         assert_eq!(w.joints, 2);
         assert_eq!(numbers(&w.joints_rad), [1.0, 2.0, 3.0, 4.0]);
