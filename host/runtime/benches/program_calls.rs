@@ -198,6 +198,24 @@ fn bench(c: &mut Criterion) {
             program.update(false, &obs).expect("update");
         })
     });
+    // The same calls on the memory the program builds itself (`init` on the instruction, not
+    // `set_memory`): what an episode's steps cost, its own bookkeeping included (the counting
+    // program tracks the button's position at every update, so each patch carries bindings and
+    // counters).
+    let mut own = program.instance();
+    own.init(instruction, &obs).expect("init");
+    for _ in 0..3 {
+        own.select(&obs, instruction).expect("select");
+        own.verify(&evidence).expect("verify");
+        own.update(false, &obs).expect("update");
+    }
+    group.bench_function("step, the program's own memory", |b| {
+        b.iter(|| {
+            own.select(&obs, instruction).expect("select");
+            own.verify(&evidence).expect("verify");
+            own.update(false, &obs).expect("update");
+        })
+    });
     let obs0 = observation();
     group.bench_function("instantiate + init", |b| {
         b.iter(|| {
