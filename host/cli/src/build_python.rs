@@ -544,7 +544,7 @@ mod tests {
         let p = PythonProgram::read(&dir).unwrap();
         assert_eq!(
             (p.interface.as_str(), p.world.as_str()),
-            ("0.3.0", "memory-program-with-reward")
+            ("0.4.0", "memory-program-with-reward")
         );
 
         let dir = program_dir(

@@ -89,9 +89,9 @@ pub struct Args {
     /// Where VLM verdicts come from: simulated, none, or openai:<url>.
     #[arg(long, default_value = "simulated")]
     vlm: VlmBackend,
-    /// Cargo's target folder for the builds (default: target/ in --out); runs one after another
-    /// may share one, runs at the same time may not (cargo would take one run's candidate for
-    /// another's, built).
+    /// Cargo's target folder for the builds (default: target/ in --out). Runs may share one (the
+    /// dependencies are built once): a run holds a lock on it while it builds and copies out a
+    /// candidate, so runs at the same time take turns.
     #[arg(long)]
     target_dir: Option<PathBuf>,
     /// Bound on compiling each candidate in a child process, seconds.

@@ -107,6 +107,37 @@ pub trait Builder {
     ) -> Result<PathBuf, String>;
 }
 
+/// Build the program crate `crate_dir` in `target` and copy its component to `component`:
+/// `Ok(Err(why))` when it does not build. Holds an exclusive lock on the target folder from the
+/// build until the copy is made: every workspace's program crate has the same name, so cargo
+/// writes each run's component to the same path there, and two runs sharing the folder would
+/// otherwise copy each other's candidates.
+fn build_locked(
+    builder: &dyn Builder,
+    crate_dir: &Path,
+    target: &Path,
+    timeout: Duration,
+    component: &Path,
+) -> Result<Result<(), String>, LearnError> {
+    std::fs::create_dir_all(target).map_err(|e| LearnError::io(target, "create", e))?;
+    let lock_path = target.join(".hymes-learn.lock");
+    let lock = std::fs::File::options()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&lock_path)
+        .map_err(|e| LearnError::io(&lock_path, "open", e))?;
+    lock.lock()
+        .map_err(|e| LearnError::io(&lock_path, "lock", e))?;
+    let built = match builder.build(crate_dir, target, timeout) {
+        Ok(built) => built,
+        Err(why) => return Ok(Err(why)),
+    };
+    std::fs::copy(&built, component).map_err(|e| LearnError::io(&built, "copy", e))?;
+    drop(lock);
+    Ok(Ok(()))
+}
+
 /// A path under `out`, as the state file records it.
 fn rel(out: &Path, p: &Path) -> String {
     p.strip_prefix(out)
@@ -244,6 +275,21 @@ impl Learner<'_> {
         std::path::absolute(&dir).unwrap_or(dir)
     }
 
+    /// Build `crate_dir` and copy its component to `component` ([`build_locked`]).
+    fn build_into(
+        &self,
+        crate_dir: &Path,
+        component: &Path,
+    ) -> Result<Result<(), String>, LearnError> {
+        build_locked(
+            self.builder,
+            crate_dir,
+            &self.target(),
+            self.settings.build_timeout,
+            component,
+        )
+    }
+
     /// Run the loop; resumes from the state in the output folder when there is one.
     pub fn run(&self) -> Result<Report, LearnError> {
         self.settings.check()?;
@@ -312,14 +358,10 @@ impl Learner<'_> {
             "round 0: building {}",
             self.settings.program.display()
         ));
-        let built = self
-            .builder
-            .build(&source, &self.target(), self.settings.build_timeout)
-            .map_err(|e| {
-                LearnError::Evaluation(format!("the starting program does not build: {e}"))
-            })?;
         let component = dir.join("program.wasm");
-        std::fs::copy(&built, &component).map_err(|e| LearnError::io(&built, "copy", e))?;
+        self.build_into(&source, &component)?.map_err(|e| {
+            LearnError::Evaluation(format!("the starting program does not build: {e}"))
+        })?;
         (self.progress)(&format!(
             "round 0: running it on {} episode(s) of {} task(s), development seeds {}..",
             self.settings.episodes,
@@ -469,11 +511,9 @@ impl Learner<'_> {
             self.settings.rounds,
             record.changed.join(", ")
         ));
-        let built = match self
-            .builder
-            .build(&ws, &self.target(), self.settings.build_timeout)
-        {
-            Ok(p) => p,
+        let component = dir.join("candidate.wasm");
+        match self.build_into(&ws, &component)? {
+            Ok(()) => {}
             Err(e) => {
                 // The first line, and the compiler's first error when the output has one.
                 let mut lines = e.lines().filter(|l| !l.trim().is_empty());
@@ -485,9 +525,7 @@ impl Learner<'_> {
                 record.build_log = Some(build_log(&e));
                 return finish(record, reason);
             }
-        };
-        let component = dir.join("candidate.wasm");
-        std::fs::copy(&built, &component).map_err(|e| LearnError::io(&built, "copy", e))?;
+        }
         (self.progress)(&format!(
             "round {round}/{}: validating the candidate on the development seeds",
             self.settings.rounds
@@ -617,5 +655,66 @@ mod tests {
         assert!(log.len() <= BUILD_LOG_BYTES, "{}", log.len());
         assert_eq!(log, "error[E0425]: the end ü");
         assert_eq!(build_log("one line\n"), "one line");
+    }
+
+    /// Writes its crate's name where cargo would put every workspace's component (one path for
+    /// all: the crates share a name), then takes a while.
+    struct SlowBuilder;
+
+    impl Builder for SlowBuilder {
+        fn build(&self, crate_dir: &Path, target: &Path, _: Duration) -> Result<PathBuf, String> {
+            let out = target.join("program.wasm");
+            let name = crate_dir
+                .file_name()
+                .unwrap()
+                .to_string_lossy()
+                .into_owned();
+            std::fs::write(&out, &name).unwrap();
+            std::thread::sleep(Duration::from_millis(100));
+            if name == "broken" {
+                return Err("error: it does not build".into());
+            }
+            Ok(out)
+        }
+    }
+
+    #[test]
+    fn runs_sharing_a_target_folder_each_get_their_own_candidate() {
+        let dir = std::env::temp_dir().join(format!("hymes-learn-lock-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let target = dir.join("target");
+        let builds: Vec<_> = ["a", "b", "c", "broken"]
+            .into_iter()
+            .map(|name| {
+                let (target, dir) = (target.clone(), dir.clone());
+                std::thread::spawn(move || {
+                    let component = dir.join(format!("{name}.wasm"));
+                    let built = build_locked(
+                        &SlowBuilder,
+                        &dir.join(name),
+                        &target,
+                        Duration::from_secs(5),
+                        &component,
+                    )
+                    .unwrap();
+                    (name, built, std::fs::read_to_string(&component).ok())
+                })
+            })
+            .collect();
+        for b in builds {
+            let (name, built, copied) = b.join().unwrap();
+            if name == "broken" {
+                assert_eq!(built, Err("error: it does not build".into()));
+                assert_eq!(copied, None);
+            } else {
+                assert_eq!(built, Ok(()));
+                assert_eq!(
+                    copied.as_deref(),
+                    Some(name),
+                    "{name} got another run's component"
+                );
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
