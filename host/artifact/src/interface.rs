@@ -108,12 +108,13 @@ mod tests {
     }
 
     #[test]
-    fn todays_host_runs_0_1_0_2_and_0_3() {
+    fn todays_host_runs_0_1_to_0_4() {
         let host = hymes_runtime::SUPPORTED;
         assert_eq!(check_interface(v(0, 1, 3), host), Ok(()));
         assert_eq!(check_interface(v(0, 2, 0), host), Ok(()));
         assert_eq!(check_interface(v(0, 3, 1), host), Ok(()));
-        assert!(check_interface(v(0, 4, 0), host).is_err());
+        assert_eq!(check_interface(v(0, 4, 0), host), Ok(()));
+        assert!(check_interface(v(0, 5, 0), host).is_err());
         assert!(check_interface(v(1, 0, 0), host).is_err());
     }
 }

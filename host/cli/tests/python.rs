@@ -30,7 +30,32 @@ const PROGRAMS: &[(&str, &str)] = &[
     ("determinism", "tests/fixtures-py/determinism"),
     ("counting", "plugins-py/counting"),
     ("press", "sdk/python/examples/press"),
+    // plugins-py/counting asking for interface 0.3.0 (keypoints as records, not columns), written
+    // by `counting_on_0_3_0`: the SDK serves both.
+    (
+        "counting-0.3.0",
+        "target/fixtures/python-src/counting-0.3.0",
+    ),
 ];
+
+/// plugins-py/counting, the same module but for its interface line, as a program for 0.3.0.
+fn counting_on_0_3_0() -> Option<PathBuf> {
+    let root = workspace_root();
+    let source = std::fs::read_to_string(root.join("plugins-py/counting/app.py")).unwrap();
+    let app = source.replacen("# hymes: interface 0.4.0", "# hymes: interface 0.3.0", 1);
+    assert_ne!(
+        app, source,
+        "plugins-py/counting names its interface on its first line"
+    );
+    let dir = root.join("target/fixtures/python-src/counting-0.3.0");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("app.py");
+    // Rewritten only when it changed: the build is skipped while the sources' digest holds.
+    if std::fs::read_to_string(&path).ok().as_deref() != Some(app.as_str()) {
+        std::fs::write(&path, app).unwrap();
+    }
+    program_path("counting-0.3.0")
+}
 
 /// componentize-py, or why there is none.
 fn componentize_py() -> Result<PathBuf, String> {
@@ -487,17 +512,21 @@ fn the_counting_port_gives_the_rust_programs_episodes() {
     let Some(py) = program_path("counting") else {
         return;
     };
+    let Some(py_0_3) = counting_on_0_3_0() else {
+        return;
+    };
     let dir = support::scratch("python", "counting");
     let rust = fixtures().path("counting");
     // Every task of the counting family: the pours (with and without a first object) and the
-    // button whose count is on a card. Development seeds (EVALUATION.md rule 4).
+    // button whose count is on a card. Development seeds (EVALUATION.md rule 4). The Python
+    // program on interface 0.4.0 (columns) and on 0.3.0 (records), the Rust one on 0.3.0.
     for task in [
         "count-sauce-cookies-drainer",
         "count-butter-pour-drainer",
         "real-button-count",
     ] {
         let mut reports = Vec::new();
-        for (name, program) in [("rust", &rust), ("python", &py)] {
+        for (name, program) in [("rust", &rust), ("python", &py), ("python-0.3.0", &py_0_3)] {
             let report = dir.join(format!("{task}-{name}.json"));
             let run = hymes(&[
                 "run".as_ref(),
@@ -521,6 +550,11 @@ fn the_counting_port_gives_the_rust_programs_episodes() {
         let (rust, python) = (rows(&reports[0]), rows(&reports[1]));
         assert_eq!(rust["outcomes"].as_array().map(Vec::len), Some(3), "{rust}");
         assert_eq!(rust, python, "{task}");
+        assert_eq!(
+            rust,
+            rows(&reports[2]),
+            "{task}, the Python program on 0.3.0"
+        );
     }
 }
 

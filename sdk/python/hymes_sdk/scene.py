@@ -166,6 +166,19 @@ class Observation(_Named):
         return self._visible[i] != 0 and self._point(i).distance(p.ee_position) <= radius_m
 
 
+def _column(slot, field, doc):
+    """A `Window` column: 0.4.0's bytes decoded at the first read, kept in `slot`."""
+
+    def read(self):
+        c = getattr(self, slot)
+        if c is None:
+            c = f64s(getattr(self._raw, field))
+            setattr(self, slot, c)
+        return c
+
+    return property(read, doc=doc)
+
+
 class Window:
     """The verification window's proprioception, oldest first: a sequence of `Proprio` (built
     when read: `window[-1]`, `for p in window`), over the interface's columns, decoded to tuples
@@ -205,26 +218,9 @@ class Window:
             ee += (e.x, e.y, e.z)
         return cls(joints, joints_rad, ee, [p.gripper for p in proprio])
 
-    @property
-    def joints_rad(self):
-        c = self._joints_rad
-        if c is None:
-            self._joints_rad = c = f64s(self._raw.joints_rad)
-        return c
-
-    @property
-    def ee_positions(self):
-        c = self._ee
-        if c is None:
-            self._ee = c = f64s(self._raw.ee_positions)
-        return c
-
-    @property
-    def gripper(self):
-        c = self._gripper
-        if c is None:
-            self._gripper = c = f64s(self._raw.gripper)
-        return c
+    joints_rad = _column("_joints_rad", "joints_rad", "Joint positions of each instant in turn.")
+    ee_positions = _column("_ee", "ee_positions", "End effector x, y, z of each instant in turn.")
+    gripper = _column("_gripper", "gripper", "Gripper opening of each instant.")
 
     def __len__(self):
         return self._n

@@ -204,6 +204,33 @@ macro_rules! sightings {
 }
 pub(crate) use sightings;
 
+/// What 0.2.0 and 0.3.0 exchange in an older version's own types: the `sync` a call sends and
+/// the patch `update` returns (0.4.0's are the host's types).
+macro_rules! patched {
+    () => {
+        fn sync(s: &super::Sync) -> wire::Sync {
+            wire::Sync {
+                memory: s.memory.clone().conv(),
+                names: s.names.clone(),
+                instruction: s.instruction.clone(),
+            }
+        }
+
+        impl Conv<host::MemoryPatch> for wire::MemoryPatch {
+            fn conv(self) -> host::MemoryPatch {
+                host::MemoryPatch {
+                    active: self.active,
+                    plan: self.plan.conv(),
+                    bindings: self.bindings.conv(),
+                    counters: self.counters.conv(),
+                    latches: self.latches.conv(),
+                }
+            }
+        }
+    };
+}
+pub(crate) use patched;
+
 #[cfg(test)]
 mod tests {
     use crate::types as host;

@@ -18,6 +18,7 @@ use hymes::program::types as wire;
 
 super::linked!();
 super::sightings!();
+super::patched!();
 super::conv::shared!(wire <-> host);
 // 0.3.0 added `asked-at`.
 super::conv::down! { wire <- host: VlmVerdict { question, done, confidence } }
@@ -25,26 +26,6 @@ super::conv::down! { wire <- host: VlmVerdict { question, done, confidence } }
 /// A VLM answer without the step it was asked at (0.3.0 added it).
 fn verdict(v: &host::VlmVerdict) -> wire::VlmVerdict {
     v.clone().conv()
-}
-
-fn sync(s: &super::Sync) -> wire::Sync {
-    wire::Sync {
-        memory: s.memory.clone().conv(),
-        names: s.names.clone(),
-        instruction: s.instruction.clone(),
-    }
-}
-
-impl Conv<host::MemoryPatch> for wire::MemoryPatch {
-    fn conv(self) -> host::MemoryPatch {
-        host::MemoryPatch {
-            active: self.active,
-            plan: self.plan.conv(),
-            bindings: self.bindings.conv(),
-            counters: self.counters.conv(),
-            latches: self.latches.conv(),
-        }
-    }
 }
 
 impl Guest for MemoryProgram {

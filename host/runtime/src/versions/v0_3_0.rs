@@ -18,6 +18,7 @@ use hymes::program::types as wire;
 
 super::linked!();
 super::sightings!();
+super::patched!();
 super::conv::shared!(wire <-> host);
 
 /// A VLM answer as 0.3.0 carries it: with the step it was asked at.
@@ -27,26 +28,6 @@ fn verdict(v: &host::VlmVerdict) -> wire::VlmVerdict {
         asked_at: v.asked_at,
         done: v.done,
         confidence: v.confidence,
-    }
-}
-
-fn sync(s: &super::Sync) -> wire::Sync {
-    wire::Sync {
-        memory: s.memory.clone().conv(),
-        names: s.names.clone(),
-        instruction: s.instruction.clone(),
-    }
-}
-
-impl Conv<host::MemoryPatch> for wire::MemoryPatch {
-    fn conv(self) -> host::MemoryPatch {
-        host::MemoryPatch {
-            active: self.active,
-            plan: self.plan.conv(),
-            bindings: self.bindings.conv(),
-            counters: self.counters.conv(),
-            latches: self.latches.conv(),
-        }
     }
 }
 
