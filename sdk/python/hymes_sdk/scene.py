@@ -66,7 +66,7 @@ class _Named:
     confidence columns are decoded at their first read (`visible` is read as it came: bytes, 1
     seen, 0 not); 0.2.0 and 0.3.0's records are turned into the same columns."""
 
-    __slots__ = ()
+    __slots__ = ("_raw", "_positions", "_visible", "_confidence", "_names", "_index")
 
     def _columns(self, sightings):
         if isinstance(sightings, list):
@@ -132,18 +132,7 @@ class Observation(_Named):
     """What the program sees at a control step (o_t): `step`, `time_s`, `proprio`, `cue`, and the
     keypoints by name (`keypoint`, `position`, `sees`, `keypoints`)."""
 
-    __slots__ = (
-        "step",
-        "time_s",
-        "proprio",
-        "cue",
-        "_raw",
-        "_positions",
-        "_visible",
-        "_confidence",
-        "_names",
-        "_index",
-    )
+    __slots__ = ("step", "time_s", "proprio", "cue")
 
     def __init__(self, step, time_s, proprio, sightings, names, index, cue=None):
         self.step = step
@@ -281,18 +270,7 @@ class Evidence(_Named):
     """What `verify` judges from (the verification window W_t): `step`, `proprio` (a `Window`,
     oldest first), `chunks`, `vlm` and the latest keypoints by name."""
 
-    __slots__ = (
-        "step",
-        "proprio",
-        "chunks",
-        "vlm",
-        "_raw",
-        "_positions",
-        "_visible",
-        "_confidence",
-        "_names",
-        "_index",
-    )
+    __slots__ = ("step", "proprio", "chunks", "vlm")
 
     def __init__(self, step, proprio, chunks, sightings, names, index, vlm=None):
         self.step = step

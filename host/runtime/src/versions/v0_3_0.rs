@@ -21,14 +21,11 @@ super::sightings!();
 super::patched!();
 super::conv::shared!(wire <-> host);
 
+super::conv::down! { wire <- host: VlmVerdict { question, asked_at, done, confidence } }
+
 /// A VLM answer as 0.3.0 carries it: with the step it was asked at.
 fn verdict(v: &host::VlmVerdict) -> wire::VlmVerdict {
-    wire::VlmVerdict {
-        question: v.question.clone(),
-        asked_at: v.asked_at,
-        done: v.done,
-        confidence: v.confidence,
-    }
+    v.clone().conv()
 }
 
 impl Guest for MemoryProgram {

@@ -6,7 +6,7 @@
 
 use wasmtime::Store;
 
-use super::{Answer, Guest, Held, Next};
+use super::{Answer, Conv, Guest, Held, Next};
 use crate::guest_state::GuestState;
 use crate::types::{self as host, Constraint, Evidence, Judgment, Memory, Observation};
 
@@ -19,6 +19,8 @@ wasmtime::component::bindgen!({
 use hymes::program::types as wire;
 
 super::linked!();
+// The host keeps its own VLM answer (older traces lack `asked_at`); 0.4.0's has the same fields.
+super::conv::down! { wire <- host: VlmVerdict { question, asked_at, done, confidence } }
 
 /// Little-endian f64s as bytes (0.4.0's numeric columns).
 fn f64_bytes(values: impl IntoIterator<Item = f64>, capacity: usize) -> Vec<u8> {
@@ -86,12 +88,7 @@ pub(crate) fn wire_evidence(e: &Evidence) -> wire::Evidence {
         proprio: window(&e.proprio),
         chunks: e.chunks.clone(),
         keypoints: sightings(&e.keypoints),
-        vlm: e.vlm.as_ref().map(|v| wire::VlmVerdict {
-            question: v.question.clone(),
-            asked_at: v.asked_at,
-            done: v.done,
-            confidence: v.confidence,
-        }),
+        vlm: e.vlm.clone().conv(),
     }
 }
 
