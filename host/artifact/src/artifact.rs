@@ -65,7 +65,7 @@ pub fn pack(
         .collect();
     let mut bytes = Layout::without(component, &cut);
     let info = Sandbox::new(Limits::default())?
-        .load(&bytes)?
+        .load_through_user_cache(&bytes)?
         .info()
         .clone();
     if info.interface != manifest.interface {

@@ -366,6 +366,13 @@ fn stage(program: &PythonProgram) -> Result<Staging> {
 
 /// Build the Python program in `dir` into the component `out`, within `timeout`.
 pub fn build(dir: &Path, out: &Path, timeout: Duration) -> Result<()> {
+    build_in_env(dir, out, timeout, None)
+}
+
+/// As [`build`], componentize-py seeing only the variables `env` names (when given) of this
+/// process's environment: `hymes learn` builds an agent's candidate so (the program's module runs
+/// at build time, and must not read this process's secrets).
+pub fn build_in_env(dir: &Path, out: &Path, timeout: Duration, env: Option<&[&str]>) -> Result<()> {
     let program = PythonProgram::read(dir)?;
     let tool = componentize_py()?;
     let staging = stage(&program)?;
@@ -378,7 +385,16 @@ pub fn build(dir: &Path, out: &Path, timeout: Duration) -> Result<()> {
         std::fs::create_dir_all(parent)
             .with_context(|| format!("cannot create {}", parent.display()))?;
     }
-    let mut child = Command::new(&tool)
+    let mut command = Command::new(&tool);
+    if let Some(allowed) = env {
+        command.env_clear();
+        for key in allowed {
+            if let Some(value) = std::env::var_os(key) {
+                command.env(key, value);
+            }
+        }
+    }
+    let mut child = command
         .current_dir(&staging.0)
         .arg("-d")
         .arg(staging.0.join("wit"))

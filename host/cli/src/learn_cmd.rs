@@ -28,8 +28,9 @@ use crate::run_cmd::policy_for;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The program crate to start from (a folder with a Cargo.toml; a workspace member is made
-    /// standalone in the agent's copy).
+    /// The program to start from: a program crate (a folder with a Cargo.toml; a workspace
+    /// member is made standalone in the agent's copy) or a Python program (a folder with an
+    /// app.py or a pyproject.toml, built as `hymes build` does; a command agent edits it).
     #[arg(long)]
     program: PathBuf,
     /// The tasks it is learned on, by id (repeat the flag or separate with commas).
@@ -108,6 +109,19 @@ struct CargoBuilder;
 
 impl Builder for CargoBuilder {
     fn build(&self, dir: &Path, target: &Path, timeout: Duration) -> Result<PathBuf, String> {
+        if crate::build_python::is_python_program(dir) {
+            // A Python program: componentize-py, as `hymes build` runs it, into the target
+            // folder (learn holds its lock until the component is copied out).
+            let out = target.join("python").join("program.wasm");
+            return crate::build_python::build_in_env(
+                dir,
+                &out,
+                timeout,
+                Some(hymes_learn::ALLOWED_ENV),
+            )
+            .map(|()| out)
+            .map_err(|e| format!("{e:#}"));
+        }
         crate::build::build_component_in_env(dir, Some(target), timeout, hymes_learn::ALLOWED_ENV)
             .map_err(|e| format!("{e:#}"))
     }
@@ -123,12 +137,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
             tasks.push(task);
         }
     }
-    if !args.program.join("Cargo.toml").is_file() {
-        bail!(
-            "--program {}: not a program crate (no Cargo.toml)",
-            args.program.display()
-        );
-    }
+    let language = hymes_learn::language(&args.program)
+        .map_err(|e| anyhow::anyhow!("--program {}: {e}", args.program.display()))?;
     let chat = ChatConfig {
         model: args
             .agent_model
@@ -141,6 +151,14 @@ pub fn run(args: Args) -> Result<ExitCode> {
         ..ChatConfig::default()
     };
     let agent = Agent::parse(&args.agent, chat, args.agent_env.clone())?;
+    if matches!(agent, Agent::Chat(_)) && language == hymes_learn::Language::Python {
+        bail!(
+            "--agent openai:...: the built-in chat agent edits Rust program crates (diffs \
+             against src/, a whole src/lib.rs); give the Python program {} a command agent \
+             (--agent '<command>')",
+            args.program.display()
+        );
+    }
     let policy = policy_for(args.policy.as_deref());
     let actor = if args.expert {
         Actor::Expert

@@ -114,18 +114,23 @@ fn sources_digest(dir: &Path) -> String {
     hash.finalize().iter().map(|b| format!("{b:02x}")).collect()
 }
 
+/// componentize-py (set up once per test binary), or `None`, having said why not.
+fn tool() -> Option<&'static PathBuf> {
+    static TOOL: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    match TOOL.get_or_init(componentize_py) {
+        Ok(tool) => Some(tool),
+        Err(why) => {
+            eprintln!("skipping: no componentize-py ({why})");
+            None
+        }
+    }
+}
+
 /// The Python program `name` built (once per test binary, and only when its sources changed
 /// since the last build), or `None`, having said why, when componentize-py is unavailable.
 fn program_path(name: &str) -> Option<PathBuf> {
-    static TOOL: OnceLock<Result<PathBuf, String>> = OnceLock::new();
     static BUILT: Mutex<BTreeMap<String, PathBuf>> = Mutex::new(BTreeMap::new());
-    let tool = match TOOL.get_or_init(componentize_py) {
-        Ok(tool) => tool,
-        Err(why) => {
-            eprintln!("skipping: no componentize-py ({why})");
-            return None;
-        }
-    };
+    let tool = tool()?;
     // One build at a time: each takes both cores for a while.
     let mut built = BUILT.lock().unwrap_or_else(|e| e.into_inner());
     if let Some(path) = built.get(name) {
@@ -648,4 +653,96 @@ fn validate_passes_a_python_program_deterministic_and_within_its_limits() {
             .unwrap_or_else(|| panic!("no check {name} in {report}"));
         assert_eq!(check["status"], "pass", "{check}");
     }
+}
+
+#[test]
+fn learn_keeps_a_fix_to_a_python_draft_with_its_lineage() {
+    let Some(tool) = tool() else {
+        return;
+    };
+    // The counting port with the Rust learn test's seeded bug: the rest radius at 0.20 m, so the
+    // button task's plan ends with the arm still by the button.
+    let root = workspace_root();
+    let source = std::fs::read_to_string(root.join("plugins-py/counting/app.py")).unwrap();
+    let draft_app = source.replacen("\nREST_RADIUS_M = 0.02\n", "\nREST_RADIUS_M = 0.20\n", 1);
+    assert_ne!(
+        draft_app, source,
+        "plugins-py/counting sets REST_RADIUS_M = 0.02"
+    );
+    let base = support::scratch("python", "learn");
+    let draft = base.join("learn-draft");
+    std::fs::create_dir_all(&draft).unwrap();
+    std::fs::write(draft.join("app.py"), draft_app).unwrap();
+    let out = base.join("out");
+    let fix = "test -s SDK.md && grep -q hymes_sdk SDK.md && grep -q 'a Python program' PROMPT.md \
+               && sed -i 's/^REST_RADIUS_M = 0.20$/REST_RADIUS_M = 0.02/' app.py \
+               && grep -q '^REST_RADIUS_M = 0.02$' app.py";
+    let learn = |agent: &str| {
+        hymes_env(
+            &[
+                "learn".as_ref(),
+                "--program".as_ref(),
+                draft.as_os_str(),
+                "--task".as_ref(),
+                "real-button-count".as_ref(),
+                "--expert".as_ref(),
+                "--episodes".as_ref(),
+                "3".as_ref(),
+                "--seed".as_ref(),
+                "10000".as_ref(),
+                "--eval-episodes".as_ref(),
+                "1".as_ref(),
+                "--agent".as_ref(),
+                agent.as_ref(),
+                "--rounds".as_ref(),
+                "1".as_ref(),
+                "--agent-timeout".as_ref(),
+                "20".as_ref(),
+                "--workers".as_ref(),
+                "1".as_ref(),
+                "--out".as_ref(),
+                out.as_os_str(),
+            ],
+            &[("HYMES_COMPONENTIZE_PY", tool.to_str().unwrap())],
+        )
+    };
+    // The built-in chat agent edits Rust crates only: refused before anything runs.
+    let run = learn("openai:http://127.0.0.1:9/v1");
+    assert_ne!(run.code, 0);
+    assert!(run.stderr.contains("command agent"), "{}", run.stderr);
+    let run = learn(fix);
+    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let tsr = |v: &Value| v["tsr"].as_f64().expect("a TSR");
+    let round = &report["rounds"][0];
+    let (initial, fixed) = (tsr(&report["initial"]), tsr(&round["candidate"]));
+    assert!(
+        initial < 0.5,
+        "the seeded bug should fail most episodes: {initial}"
+    );
+    assert!(fixed >= initial + 0.05, "the fix: {initial} -> {fixed}");
+    assert_eq!(round["kept"], true, "{report:#}");
+    assert_eq!(
+        round["changed"],
+        serde_json::json!(["app.py"]),
+        "{report:#}"
+    );
+    // The kept artifact: a Python program on 0.4.0, named after its folder, its parent round 0's.
+    let run = hymes(&[
+        "inspect".as_ref(),
+        "--json".as_ref(),
+        out.join("round-001/artifact.wasm").as_os_str(),
+    ]);
+    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+    let kept: Value = serde_json::from_str(&run.stdout).unwrap();
+    let manifest = &kept["manifest"];
+    assert_eq!(manifest["name"], "learn-draft", "{kept:#}");
+    assert_eq!(manifest["interface"], "0.4.0", "{kept:#}");
+    let state: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("state.json")).unwrap()).unwrap();
+    assert_eq!(manifest["parent"], state["initial"]["digest"], "{kept:#}");
+    let lineage = manifest["lineage"].as_array().expect("lineage");
+    assert_eq!(lineage.len(), 1, "{kept:#}");
+    assert_eq!(lineage[0]["scores"]["round"], 1.0, "{kept:#}");
 }

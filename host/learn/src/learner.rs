@@ -150,8 +150,36 @@ fn round_dir(out: &Path, round: u32) -> PathBuf {
     out.join(format!("round-{round:03}"))
 }
 
-/// The crate's `[package]` name and version, from its (standalone) manifest.
-fn package(dir: &Path) -> Result<(String, semver::Version), LearnError> {
+/// The program's name and version: a crate's `[package]` name and version, from its (standalone)
+/// manifest; a Python program's `[project]` in its pyproject.toml, else `fallback` and 0.1.0.
+fn package(dir: &Path, fallback: &str) -> Result<(String, semver::Version), LearnError> {
+    if workspace::language(dir)? == workspace::Language::Python {
+        let path = dir.join("pyproject.toml");
+        let project = match std::fs::read_to_string(&path) {
+            Ok(text) => text
+                .parse::<toml::Table>()
+                .map_err(|e| LearnError::Manifest {
+                    path: path.clone(),
+                    reason: e.message().to_string(),
+                })?
+                .get("project")
+                .cloned(),
+            Err(_) => None,
+        };
+        let name = project
+            .as_ref()
+            .and_then(|p| p.get("name"))
+            .and_then(|v| v.as_str())
+            .unwrap_or(fallback)
+            .to_string();
+        let version = project
+            .as_ref()
+            .and_then(|p| p.get("version"))
+            .and_then(|v| v.as_str())
+            .and_then(|v| semver::Version::parse(v).ok())
+            .unwrap_or(semver::Version::new(0, 1, 0));
+        return Ok((name, version));
+    }
     let path = dir.join("Cargo.toml");
     let t: toml::Table =
         crate::error::read_to_string(&path)?
@@ -175,23 +203,27 @@ fn package(dir: &Path) -> Result<(String, semver::Version), LearnError> {
     }
 }
 
-/// Pack `component` with `lineage` and `parent`, write it to `to`; its digest.
+/// Pack `component` with `lineage` and `parent`, write it to `to`; its digest. `name`: the
+/// program's name when its sources do not say one (a Python program without a pyproject.toml).
+#[allow(clippy::too_many_arguments)]
 fn pack(
     component: &Path,
     source: &Path,
+    name: &str,
     tasks: Vec<String>,
     round: u32,
     parent: Option<(&str, &[Edit])>,
     to: &Path,
 ) -> Result<String, LearnError> {
     let lineage = parent.map_or(&[][..], |(_, l)| l);
-    let (name, mut version) = package(source)?;
+    let (name, mut version) = package(source, name)?;
     version.patch += u64::from(round);
     let bytes = std::fs::read(component).map_err(|e| LearnError::io(component, "read", e))?;
     // The interface the manifest names is the one the component exports. It passed the
-    // validation's bounded compile, so compiling it here is safe.
+    // validation's bounded compile (its code is in the user's cache, when that is on), so
+    // loading it here is safe.
     let interface = Sandbox::new(Limits::default())
-        .and_then(|s| s.load(&bytes))
+        .and_then(|s| s.load_through_user_cache(&bytes))
         .map_err(|e| LearnError::Evaluation(format!("a kept program must load: {e}")))?
         .info()
         .interface;
@@ -275,6 +307,14 @@ impl Learner<'_> {
         std::path::absolute(&dir).unwrap_or(dir)
     }
 
+    /// The starting program's folder name (a Python program's name when nothing says another).
+    fn program_name(&self) -> String {
+        std::path::absolute(&self.settings.program)
+            .ok()
+            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .unwrap_or_else(|| "program".into())
+    }
+
     /// Build `crate_dir` and copy its component to `component` ([`build_locked`]).
     fn build_into(
         &self,
@@ -353,7 +393,7 @@ impl Learner<'_> {
         let dir = round_dir(out, 0);
         let _ = std::fs::remove_dir_all(&dir);
         let source = dir.join("workspace");
-        workspace::copy_crate(&self.settings.program, &source)?;
+        workspace::copy_program(&self.settings.program, &source)?;
         (self.progress)(&format!(
             "round 0: building {}",
             self.settings.program.display()
@@ -384,6 +424,7 @@ impl Learner<'_> {
         let digest = pack(
             &component,
             &source,
+            &self.program_name(),
             self.validator.tasks(),
             0,
             None,
@@ -460,7 +501,7 @@ impl Learner<'_> {
         }
         let current = &state.current;
         let ws = dir.join("workspace");
-        workspace::copy_crate(&out.join(&current.source), &ws)?;
+        workspace::copy_program(&out.join(&current.source), &ws)?;
         let rejected = state.rounds.last().filter(|r| !r.kept);
         let digest = crate::digest::digest(
             &current.evaluation,
@@ -469,7 +510,8 @@ impl Learner<'_> {
         );
         crate::error::write(&ws.join(workspace::DIGEST_FILE), &digest)?;
         crate::error::write(&ws.join(workspace::SDK_FILE), workspace::sdk_docs(&ws)?)?;
-        let prompt = crate::prompt::prompt(&self.settings, current, round, &digest);
+        let language = workspace::language(&ws)?;
+        let prompt = crate::prompt::prompt(&self.settings, language, current, round, &digest);
         crate::error::write(&ws.join(workspace::PROMPT_FILE), prompt)?;
         let mut record = Round {
             round,
@@ -555,6 +597,7 @@ impl Learner<'_> {
         let digest = pack(
             &component,
             &ws,
+            &self.program_name(),
             self.validator.tasks(),
             round,
             Some((&current.digest, &lineage)),

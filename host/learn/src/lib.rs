@@ -45,5 +45,6 @@ pub use report::{HeldoutLine, Report, RoundLine};
 pub use state::{Fingerprint, Heldout, Kept, Round, STATE_FILE, State};
 pub use validation::{Evaluation, Plan, Reference, Validator};
 pub use workspace::{
-    DIGEST_FILE, PROMPT_FILE, SDK_FILE, copy_crate, sdk_docs, standalone_manifest,
+    DIGEST_FILE, Language, PROMPT_FILE, SDK_FILE, copy_crate, copy_program, language, sdk_docs,
+    standalone_manifest,
 };

@@ -5,8 +5,11 @@
 //! |---|---|
 //! | `PROMPT.md` | the request: what to do, how the edit is judged, the scores, the digest (also on stdin) |
 //! | `DIGEST.md` | the failure digest alone ([`crate::digest`]) |
-//! | `SDK.md` | the hymes-sdk's module docs, from the SDK the crate builds against |
-//! | `Cargo.toml` | the crate's manifest with workspace inheritance resolved and path dependencies absolute, in a `[workspace]` of its own |
+//! | `SDK.md` | the hymes-sdk's module docs, from the SDK the crate builds against (a Python program: the Python SDK's README) |
+//! | `Cargo.toml` | the crate's manifest with workspace inheritance resolved and path dependencies absolute, in a `[workspace]` of its own (a Rust crate) |
+//!
+//! A Python program (a folder with an `app.py` or a `pyproject.toml`, built by `hymes build`) is
+//! copied as it is.
 //!
 //! A crate of a workspace (`plugins/drafts/counting`) inherits its package fields, dependencies,
 //! lints and release profile from the workspace's root; the copy spells them out, so it builds
@@ -215,8 +218,45 @@ fn lock_file(crate_dir: &Path) -> Result<Option<PathBuf>, LearnError> {
 }
 
 fn skipped(name: &str) -> bool {
-    name == "target" || name.starts_with('.') || OURS.contains(&name)
+    name == "target" || name == "__pycache__" || name.starts_with('.') || OURS.contains(&name)
 }
+
+/// The language a program folder is written in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Language {
+    /// A program crate (a Cargo.toml), built by cargo for wasm32-wasip2.
+    Rust,
+    /// A Python program (an `app.py` or a `pyproject.toml`, no Cargo.toml), built with
+    /// componentize-py.
+    Python,
+}
+
+/// What `dir` holds, or why it is no program.
+pub fn language(dir: &Path) -> Result<Language, LearnError> {
+    if dir.join("Cargo.toml").is_file() {
+        Ok(Language::Rust)
+    } else if dir.join("app.py").is_file() || dir.join("pyproject.toml").is_file() {
+        Ok(Language::Python)
+    } else {
+        Err(bad(
+            dir,
+            "has no Cargo.toml, app.py or pyproject.toml: pass the folder of a program crate or \
+             of a Python program",
+        ))
+    }
+}
+
+/// Copy the program at `from` to `to` (which must not exist): a crate made standalone
+/// ([`copy_crate`]), a Python program as it is.
+pub fn copy_program(from: &Path, to: &Path) -> Result<(), LearnError> {
+    match language(from)? {
+        Language::Rust => copy_crate(from, to),
+        Language::Python => copy_tree(from, to),
+    }
+}
+
+/// The Python SDK's README, for a Python program's agent.
+const PYTHON_SDK_DOCS: &str = include_str!("../../../sdk/python/README.md");
 
 fn copy_tree(from: &Path, to: &Path) -> Result<(), LearnError> {
     std::fs::create_dir_all(to).map_err(|e| LearnError::io(to, "create", e))?;
@@ -302,8 +342,12 @@ pub fn changed_files(a: &Path, b: &Path) -> Result<Vec<String>, LearnError> {
         .collect())
 }
 
-/// The module docs (`//!` lines) of the hymes-sdk the crate at `dir` depends on, as Markdown.
+/// The module docs (`//!` lines) of the hymes-sdk the crate at `dir` depends on, as Markdown;
+/// for a Python program, the Python SDK's README.
 pub fn sdk_docs(dir: &Path) -> Result<String, LearnError> {
+    if language(dir)? == Language::Python {
+        return Ok(PYTHON_SDK_DOCS.to_string());
+    }
     let manifest = parse_toml(&dir.join("Cargo.toml"))?;
     let sdk = manifest
         .get("dependencies")

@@ -110,6 +110,17 @@ impl Sandbox {
         Ok(program)
     }
 
+    /// [`Sandbox::load_cached`] through the user's cache ([`CodeCache::from_env`]) when it is on
+    /// and usable, else [`Sandbox::load`]: for a caller that only reads a program's interface of
+    /// a component it trusts to compile (one a bounded compile already took), which a Python
+    /// program's 40 MiB of code would otherwise cost seconds of compiling again.
+    pub fn load_through_user_cache(&self, bytes: &[u8]) -> Result<Program, ProgramError> {
+        match CodeCache::from_env() {
+            Ok(Some(cache)) => self.load_cached(bytes, &cache),
+            _ => self.load(bytes),
+        }
+    }
+
     /// The program from `cache` alone: `Ok(None)` on a miss (nothing compiled). The bytes get the
     /// same checks as [`Sandbox::load`]'s before the cache is looked at, and the program the same
     /// inspection and linking after.
