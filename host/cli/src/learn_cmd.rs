@@ -17,7 +17,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use hymes_arena::Task;
 use hymes_eval::TaskScore;
 use hymes_learn::{Agent, Builder, ChatConfig, Learner, Settings, Validator};
@@ -30,7 +30,7 @@ use crate::run_cmd::policy_for;
 pub struct Args {
     /// The program to start from: a program crate (a folder with a Cargo.toml; a workspace
     /// member is made standalone in the agent's copy) or a Python program (a folder with an
-    /// app.py or a pyproject.toml, built as `hymes build` does; a command agent edits it).
+    /// app.py or a pyproject.toml, built as `hymes build` does).
     #[arg(long)]
     program: PathBuf,
     /// The tasks it is learned on, by id (repeat the flag or separate with commas).
@@ -137,7 +137,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             tasks.push(task);
         }
     }
-    let language = hymes_learn::language(&args.program)
+    hymes_learn::language(&args.program)
         .map_err(|e| anyhow::anyhow!("--program {}: {e}", args.program.display()))?;
     let chat = ChatConfig {
         model: args
@@ -151,14 +151,6 @@ pub fn run(args: Args) -> Result<ExitCode> {
         ..ChatConfig::default()
     };
     let agent = Agent::parse(&args.agent, chat, args.agent_env.clone())?;
-    if matches!(agent, Agent::Chat(_)) && language == hymes_learn::Language::Python {
-        bail!(
-            "--agent openai:...: the built-in chat agent edits Rust program crates (diffs \
-             against src/, a whole src/lib.rs); give the Python program {} a command agent \
-             (--agent '<command>')",
-            args.program.display()
-        );
-    }
     let policy = policy_for(args.policy.as_deref());
     let actor = if args.expert {
         Actor::Expert

@@ -706,10 +706,6 @@ fn learn_keeps_a_fix_to_a_python_draft_with_its_lineage() {
             &[("HYMES_COMPONENTIZE_PY", tool.to_str().unwrap())],
         )
     };
-    // The built-in chat agent edits Rust crates only: refused before anything runs.
-    let run = learn("openai:http://127.0.0.1:9/v1");
-    assert_ne!(run.code, 0);
-    assert!(run.stderr.contains("command agent"), "{}", run.stderr);
     let run = learn(fix);
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
     let report: Value =

@@ -7,7 +7,8 @@
 //! (a fenced `diff` block, or bare `---`/`+++`/`@@` lines) against `src/`, or a whole `src/lib.rs`
 //! in a fenced `rust` block; it is applied to the workspace. Anything else, a diff that does not
 //! apply, or one that writes outside `src/` (a `build.rs` would run on this machine at build
-//! time) ends the turn with the reason. The model comes from `--agent-model` (or
+//! time) ends the turn with the reason. A Python program's reply is a diff against its `.py`
+//! files or a whole `app.py` in a fenced `python` block (its `pyproject.toml` is not written). The model comes from `--agent-model` (or
 //! `HYMES_LEARN_MODEL`), the bearer key from `HYMES_LEARN_API_KEY`; the key is sent only as the
 //! `authorization` header and never written to a log, the report or the state file.
 
@@ -18,6 +19,7 @@ use serde_json::{Value, json};
 
 use crate::LearnError;
 use crate::agent::{AgentOutcome, AgentRun, tail};
+use crate::workspace::Language;
 
 /// The model's name when none is given.
 pub const MODEL_VAR: &str = "HYMES_LEARN_MODEL";
@@ -62,33 +64,61 @@ a unified diff against the crate's files under src/ (in a ```diff block, paths l
 src/lib.rs), or the whole new src/lib.rs in a ```rust block. Change only what the failures call \
 for.";
 
-/// The request body: the system message, then the prompt and every source file.
-pub fn request_body(config: &ChatConfig, prompt: &str, sources: &[(String, String)]) -> Value {
+const SYSTEM_PYTHON: &str = "You revise a hymes memory program: a Python program (app.py and the \
+modules beside it) built with componentize-py against the Python hymes_sdk (pure Python, no \
+native extensions). Read the task, the failure digest and the source. Answer with ONE edit: \
+either a unified diff against the program's .py files (in a ```diff block, paths like app.py), \
+or the whole new app.py in a ```python block. Change only what the failures call for.";
+
+/// Whether the workspace holds a Python program (else a Rust crate).
+fn is_python(workspace: &Path) -> bool {
+    crate::workspace::language(workspace).is_ok_and(|l| l == Language::Python)
+}
+
+/// The request body: the system message, then the prompt and every source file of a program
+/// in `language`.
+pub fn request_body(
+    config: &ChatConfig,
+    language: Language,
+    prompt: &str,
+    sources: &[(String, String)],
+) -> Value {
+    let (system, fence) = match language {
+        Language::Rust => (SYSTEM, "rust"),
+        Language::Python => (SYSTEM_PYTHON, "python"),
+    };
     let mut user = prompt.to_string();
     for (path, text) in sources {
-        user.push_str(&format!("\n\n## {path}\n\n```rust\n{text}```\n"));
+        user.push_str(&format!("\n\n## {path}\n\n```{fence}\n{text}```\n"));
     }
     json!({
         "model": config.model,
         "temperature": 0,
         "messages": [
-            {"role": "system", "content": SYSTEM},
+            {"role": "system", "content": system},
             {"role": "user", "content": user},
         ],
     })
 }
 
-/// The crate's `src/**.rs`, sorted, as (relative path, text).
-fn sources(workspace: &Path) -> Result<Vec<(String, String)>, LearnError> {
+/// The program's sources, sorted, as (relative path, text): a crate's `src/**.rs`, a Python
+/// program's `**.py` (not `__pycache__`).
+fn sources(workspace: &Path, language: Language) -> Result<Vec<(String, String)>, LearnError> {
+    let (root, extension) = match language {
+        Language::Rust => (workspace.join("src"), "rs"),
+        Language::Python => (workspace.to_path_buf(), "py"),
+    };
     let mut out = Vec::new();
-    let mut stack = vec![workspace.join("src")];
+    let mut stack = vec![root];
     while let Some(dir) = stack.pop() {
         let entries = std::fs::read_dir(&dir).map_err(|e| LearnError::io(&dir, "list", e))?;
         for entry in entries {
             let path = entry.map_err(|e| LearnError::io(&dir, "list", e))?.path();
             if path.is_dir() {
-                stack.push(path);
-            } else if path.extension().is_some_and(|e| e == "rs") {
+                if path.file_name().is_some_and(|n| n != "__pycache__") {
+                    stack.push(path);
+                }
+            } else if path.extension().is_some_and(|e| e == extension) {
                 let rel = path
                     .strip_prefix(workspace)
                     .unwrap_or(&path)
@@ -136,9 +166,17 @@ fn fenced<'a>(text: &'a str, langs: &[&str]) -> Vec<&'a str> {
 }
 
 /// Apply a model's reply to the workspace: a unified diff against `src/`, or a whole
-/// `src/lib.rs`. Returns a line saying what it did.
+/// `src/lib.rs` (a Python program: a diff against its `.py` files, or a whole `app.py`). Returns
+/// a line saying what it did.
 pub fn apply_reply(workspace: &Path, reply: &str) -> Result<String, String> {
-    let src_only = |p: &str| p.starts_with("src/") && p.ends_with(".rs");
+    let python = is_python(workspace);
+    let src_only = |p: &str| {
+        if python {
+            p.ends_with(".py")
+        } else {
+            p.starts_with("src/") && p.ends_with(".rs")
+        }
+    };
     let diffs = fenced(reply, &["diff", "patch"]);
     let bare = reply.contains("\n+++ ") || reply.starts_with("--- ");
     let diff = match (diffs.first(), bare) {
@@ -156,6 +194,19 @@ pub fn apply_reply(workspace: &Path, reply: &str) -> Result<String, String> {
                 .collect::<Vec<_>>()
                 .join(", ")
         ));
+    }
+    if python {
+        if let Some(file) = fenced(reply, &["python", "py"]).first() {
+            if !file.contains("export") {
+                return Err(
+                    "the ```python block is not a whole program (no @export or exports)".into(),
+                );
+            }
+            let path = workspace.join("app.py");
+            std::fs::write(&path, file).map_err(|e| format!("cannot write app.py: {e}"))?;
+            return Ok("replaced app.py".into());
+        }
+        return Err("the reply holds neither a unified diff nor a whole app.py".into());
     }
     if let Some(file) = fenced(reply, &["rust", "rs"]).first() {
         if !file.contains("export_program!") {
@@ -178,7 +229,12 @@ pub(crate) fn edit(
     let started = Instant::now();
     let log = log_dir.join("agent.log");
     let prompt = crate::error::read_to_string(&workspace.join(crate::workspace::PROMPT_FILE))?;
-    let body = request_body(config, &prompt, &sources(workspace)?);
+    let language = if is_python(workspace) {
+        Language::Python
+    } else {
+        Language::Rust
+    };
+    let body = request_body(config, language, &prompt, &sources(workspace, language)?);
     let url = format!("{}/chat/completions", config.base_url.trim_end_matches('/'));
     let agent = ureq::Agent::config_builder()
         .timeout_global(Some(timeout))
@@ -250,7 +306,11 @@ mod tests {
             ..ChatConfig::default()
         };
         assert!(!format!("{c:?}").contains("sk-secret"));
-        assert!(!request_body(&c, "p", &[]).to_string().contains("sk-secret"));
+        assert!(
+            !request_body(&c, Language::Rust, "p", &[])
+                .to_string()
+                .contains("sk-secret")
+        );
     }
 
     #[test]
@@ -289,5 +349,60 @@ mod tests {
         assert!(!dir.join("build.rs").exists());
         assert!(reply_text("{}").unwrap_err().contains("choices"));
         assert!(reply_text("nope").unwrap_err().contains("not JSON"));
+    }
+
+    #[test]
+    fn a_python_programs_replies_edit_its_python_files() {
+        let dir = std::env::temp_dir().join(format!("hymes-learn-chat-py-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("__pycache__")).unwrap();
+        std::fs::write(
+            dir.join("app.py"),
+            "A = 1\n@export\nclass P(Program):\n    pass\n",
+        )
+        .unwrap();
+        std::fs::write(dir.join("helpers.py"), "B = 2\n").unwrap();
+        std::fs::write(dir.join("__pycache__/app.cpython.pyc"), "x").unwrap();
+        let sent = sources(&dir, Language::Python).unwrap();
+        let names: Vec<&str> = sent.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["app.py", "helpers.py"]);
+        let body = request_body(&ChatConfig::default(), Language::Python, "p", &sent).to_string();
+        assert!(
+            body.contains("```python") && body.contains("Python program"),
+            "{body}"
+        );
+        let diff =
+            "```diff\n--- a/helpers.py\n+++ b/helpers.py\n@@ -1 +1 @@\n-B = 2\n+B = 3\n```\n";
+        assert_eq!(
+            apply_reply(&dir, diff).unwrap(),
+            "applied a diff to helpers.py"
+        );
+        assert_eq!(
+            std::fs::read_to_string(dir.join("helpers.py")).unwrap(),
+            "B = 3\n"
+        );
+        let whole = "```python\nA = 2\n@export\nclass P(Program):\n    pass\n```";
+        assert_eq!(apply_reply(&dir, whole).unwrap(), "replaced app.py");
+        assert!(
+            std::fs::read_to_string(dir.join("app.py"))
+                .unwrap()
+                .starts_with("A = 2")
+        );
+        for (reply, why) in [
+            ("```python\nA = 3\n```", "not a whole program"),
+            (
+                "```rust\nfn main() {}\n```",
+                "neither a unified diff nor a whole app.py",
+            ),
+            (
+                "```diff\n--- /dev/null\n+++ b/pyproject.toml\n@@ -0,0 +1 @@\n+[x]\n```",
+                "may not write",
+            ),
+        ] {
+            let e = apply_reply(&dir, reply).unwrap_err();
+            assert!(e.contains(why), "{reply:?}: {e}");
+        }
+        assert!(!dir.join("pyproject.toml").exists());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
