@@ -204,10 +204,68 @@ macro_rules! sightings {
 }
 pub(crate) use sightings;
 
-/// What 0.2.0 and 0.3.0 exchange in an older version's own types: the `sync` a call sends and
-/// the patch `update` returns (0.4.0's are the host's types).
+/// What 0.2.0 and 0.3.0 exchange in an older version's own types, and their calls: the `sync` a
+/// call sends, the patch `update` returns (0.4.0's are the host's types), each answer converted
+/// up. The module supplies `wire_observation` and `wire_evidence` ([`sightings!`]).
 macro_rules! patched {
     () => {
+        impl Guest for MemoryProgram {
+            fn init(
+                &self,
+                store: &mut Store<GuestState>,
+                instruction: &str,
+                names: &[String],
+                observation: &Observation,
+            ) -> Answer<Memory> {
+                Ok(self
+                    .hymes_program_program()
+                    .call_init(store, instruction, names, &wire_observation(observation))?
+                    .map(Conv::conv))
+            }
+
+            fn select(
+                &self,
+                store: &mut Store<GuestState>,
+                held: &Held<'_>,
+                observation: &Observation,
+            ) -> Answer<Constraint> {
+                Ok(self
+                    .hymes_program_program()
+                    .call_select(store, &sync(held.sync), &wire_observation(observation))?
+                    .map(Conv::conv))
+            }
+
+            fn verify(
+                &self,
+                store: &mut Store<GuestState>,
+                held: &Held<'_>,
+                evidence: &Evidence,
+            ) -> Answer<Judgment> {
+                Ok(self
+                    .hymes_program_program()
+                    .call_verify(store, &sync(held.sync), &wire_evidence(evidence))?
+                    .map(Conv::conv))
+            }
+
+            fn update(
+                &self,
+                store: &mut Store<GuestState>,
+                held: &Held<'_>,
+                event: bool,
+                observation: &Observation,
+            ) -> Answer<Next> {
+                Ok(self
+                    .hymes_program_program()
+                    .call_update(
+                        store,
+                        &sync(held.sync),
+                        event,
+                        &wire_observation(observation),
+                    )?
+                    .map(|p| Next::Patch(p.conv())))
+            }
+        }
+
         fn sync(s: &super::Sync) -> wire::Sync {
             wire::Sync {
                 memory: s.memory.clone().conv(),
