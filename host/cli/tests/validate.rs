@@ -214,6 +214,26 @@ fn a_candidate_that_refuses_or_panics_at_init_fails_limits() {
     }
 }
 
+/// `hymes validate` of `program` on the button task, 2 episodes from seed 3, the scripted expert
+/// moving the arm, its report to `report`, with `extra` arguments.
+fn on_the_button(program: &Path, extra: &[&str], report: &Path) -> support::Run {
+    let mut args: Vec<String> = vec![
+        "validate".into(),
+        s(program),
+        "--tasks".into(),
+        "real-button-count".into(),
+        "--episodes".into(),
+        "2".into(),
+        "--seed".into(),
+        "3".into(),
+        "--expert".into(),
+        "--report".into(),
+        s(report),
+    ];
+    args.extend(extra.iter().map(|a| a.to_string()));
+    hymes(&args)
+}
+
 #[test]
 fn scores_and_the_reference_are_checked_against_their_thresholds() {
     let dir = scratch("scores");
@@ -221,26 +241,9 @@ fn scores_and_the_reference_are_checked_against_their_thresholds() {
     // The scripted expert moves the arm: the counting program then presses the count (TSR 1);
     // midway panics mid-episode at seeds 3 and 4 (its doomed seeds under perception noise), so
     // the arm holds short of the goal (TSR 0).
-    let validate = |program: &Path, extra: &[&str], report: &Path| {
-        let mut args: Vec<String> = vec![
-            "validate".into(),
-            s(program),
-            "--tasks".into(),
-            "real-button-count".into(),
-            "--episodes".into(),
-            "2".into(),
-            "--seed".into(),
-            "3".into(),
-            "--expert".into(),
-            "--report".into(),
-            s(report),
-        ];
-        args.extend(extra.iter().map(|a| a.to_string()));
-        hymes(&args)
-    };
     let report = dir.join("good.json");
     let c = s(&counting);
-    let run = validate(
+    let run = on_the_button(
         &counting,
         &["--min-tsr", "1", "--min-csr", "1", "--reference", &c],
         &report,
@@ -251,7 +254,7 @@ fn scores_and_the_reference_are_checked_against_their_thresholds() {
     assert_eq!(check(&r, "reference")["status"], "pass");
 
     let report = dir.join("worse.json");
-    let run = validate(
+    let run = on_the_button(
         &midway,
         &[
             "--min-tsr",
@@ -294,25 +297,19 @@ fn a_min_gain_asks_the_candidate_to_beat_the_reference_and_trace_records_it() {
     let validate = |program: &Path, reference: &Path, name: &str| {
         let report = dir.join(format!("{name}.json"));
         let trace = dir.join(format!("{name}.mcap"));
-        let run = hymes(&[
-            "validate".into(),
-            s(program),
-            "--tasks".into(),
-            "real-button-count".into(),
-            "--episodes".into(),
-            "2".into(),
-            "--seed".into(),
-            "3".into(),
-            "--expert".into(),
-            "--reference".into(),
-            s(reference),
-            "--min-gain".into(),
-            "0.25".into(),
-            "--trace".into(),
-            s(&trace),
-            "--report".into(),
-            s(&report),
-        ]);
+        let (reference, trace_arg) = (s(reference), s(&trace));
+        let run = on_the_button(
+            program,
+            &[
+                "--reference",
+                &reference,
+                "--min-gain",
+                "0.25",
+                "--trace",
+                &trace_arg,
+            ],
+            &report,
+        );
         (run, json(&report), trace)
     };
     // Counting (TSR 1) against midway (TSR 0 at seeds 3 and 4): a gain of 1.
