@@ -2,7 +2,7 @@
 //! that the sandbox accepts; signing replaces the signature section with one that holds one more
 //! entry. Both leave every other byte where it was, so any wasm tool still reads the file.
 
-use hymes_runtime::{Limits, ProgramInfo, Sandbox};
+use hymes_runtime::{Limits, ProgramInfo, Sandbox, Version};
 
 use crate::sections::{Layout, MANIFEST_SECTION, SIGNATURES_SECTION, append_custom};
 use crate::signature::{list_json, parse_list};
@@ -57,17 +57,7 @@ pub fn pack(
     manifest: &Manifest,
 ) -> Result<(Vec<u8>, ProgramInfo), ArtifactError> {
     manifest.check()?;
-    let layout = Layout::read(component)?;
-    let cut: Vec<_> = [&layout.manifest, &layout.signatures]
-        .into_iter()
-        .flatten()
-        .map(|(_, range)| range)
-        .collect();
-    let mut bytes = Layout::without(component, &cut);
-    let info = Sandbox::new(Limits::default())?
-        .load_through_user_cache(&bytes)?
-        .info()
-        .clone();
+    let (mut bytes, info) = unpacked_and_loaded(component)?;
     if info.interface != manifest.interface {
         return Err(ArtifactError::InterfaceMismatch {
             manifest: manifest.interface.to_string(),
@@ -75,6 +65,36 @@ pub fn pack(
         });
     }
     append_custom(&mut bytes, MANIFEST_SECTION, &manifest.to_json());
+    Ok((bytes, info))
+}
+
+/// [`pack`] with the manifest `manifest` makes for the interface the component exports (a
+/// program packed by a tool that did not write its sources: `hymes learn`), loading it once.
+pub fn pack_as_exported(
+    component: &[u8],
+    manifest: impl FnOnce(Version) -> Manifest,
+) -> Result<(Vec<u8>, Manifest), ArtifactError> {
+    let (mut bytes, info) = unpacked_and_loaded(component)?;
+    let manifest = manifest(info.interface);
+    manifest.check()?;
+    append_custom(&mut bytes, MANIFEST_SECTION, &manifest.to_json());
+    Ok((bytes, manifest))
+}
+
+/// `component` without a manifest or signatures, and what the sandbox read from it (it must
+/// load).
+fn unpacked_and_loaded(component: &[u8]) -> Result<(Vec<u8>, ProgramInfo), ArtifactError> {
+    let layout = Layout::read(component)?;
+    let cut: Vec<_> = [&layout.manifest, &layout.signatures]
+        .into_iter()
+        .flatten()
+        .map(|(_, range)| range)
+        .collect();
+    let bytes = Layout::without(component, &cut);
+    let info = Sandbox::new(Limits::default())?
+        .load_through_user_cache(&bytes)?
+        .info()
+        .clone();
     Ok((bytes, info))
 }
 

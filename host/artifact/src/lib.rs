@@ -48,7 +48,7 @@ mod sections;
 mod signature;
 mod trust;
 
-pub use artifact::{Artifact, pack, sign};
+pub use artifact::{Artifact, pack, pack_as_exported, sign};
 pub use digest::Digest;
 pub use error::{ArtifactError, KeyError, TrustError};
 pub use interface::{InterfaceError, check_interface};

@@ -4,7 +4,8 @@
 #![allow(clippy::unwrap_used)]
 
 use hymes_artifact::{
-    Artifact, ArtifactError, Manifest, SecretKey, TrustError, TrustPolicy, pack, sign,
+    Artifact, ArtifactError, Manifest, SecretKey, TrustError, TrustPolicy, pack, pack_as_exported,
+    sign,
 };
 use hymes_runtime::{Limits, Sandbox, Version};
 use hymes_tests::fixtures;
@@ -159,6 +160,34 @@ fn pack_refuses_a_manifest_with_another_interface_naming_both() {
     );
     assert!(e.to_string().contains("hymes:program@0.3.1"), "{e}");
     assert!(e.to_string().contains("hymes:program@0.3.0"), "{e}");
+}
+
+#[test]
+fn pack_as_exported_names_the_interface_the_component_exports() {
+    let text = MANIFEST.replace("interface = \"0.3.0\"", "interface = \"0.1.0\"");
+    let written = Manifest::from_toml(&text).unwrap();
+    let mut asked = None;
+    let (bytes, manifest) = pack_as_exported(&fixtures().bytes("counting"), |interface| {
+        asked = Some(interface);
+        Manifest {
+            interface,
+            ..written.clone()
+        }
+    })
+    .unwrap();
+    assert_eq!(asked, Some(Version::parse("0.3.0").unwrap()));
+    assert_eq!(manifest.interface, Version::parse("0.3.0").unwrap());
+    let artifact = Artifact::read(&bytes).unwrap();
+    assert_eq!(artifact.manifest.as_ref(), Some(&manifest));
+    assert_eq!(manifest.tasks, written.tasks);
+    // What it makes is checked as pack checks a manifest.
+    let e = pack_as_exported(&fixtures().bytes("counting"), |interface| Manifest {
+        interface,
+        name: " ".into(),
+        ..written.clone()
+    })
+    .unwrap_err();
+    assert!(e.to_string().contains("name"), "{e}");
 }
 
 #[test]

@@ -215,15 +215,30 @@ pub fn trace_writer(
 /// Reads, admits (under `trust`) and loads a program component (trust, then load: hymes-eval's
 /// [`hymes_eval::load_trusted`], compiled in a bounded child process).
 pub fn load_program(path: &Path, trust: Option<&Path>) -> Result<Loaded> {
-    let bytes = crate::compile_child::read_component(path)?;
-    let trust = trust_policy(trust)?;
+    load_candidate(path, &read_candidate(path)?, trust_policy(trust)?.as_ref())
+}
+
+/// The component at `path`, read (bounded) and named by the path as given.
+fn read_candidate(path: &Path) -> Result<Candidate> {
+    Ok(Candidate::new(
+        path.display().to_string(),
+        crate::compile_child::read_component(path)?,
+    ))
+}
+
+/// [`load_program`] of a component already read from `path`, under a trust policy already read.
+fn load_candidate(
+    path: &Path,
+    candidate: &Candidate,
+    trust: Option<&TrustPolicy>,
+) -> Result<Loaded> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let mut loaded = hymes_eval::load_trusted(
-        &Candidate::new(path.display().to_string(), bytes),
-        trust.as_ref(),
+        candidate,
+        trust,
         &crate::compile_child::ChildCompiler::default(),
     )?;
     // Errors name the path as given; reports and traces the file name.
@@ -474,30 +489,29 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         );
     }
     let mut tasks = hymes_eval::bench_tasks(set, &args.tasks)?;
-    let outside = match &args.program {
-        Some(path) if args.tasks.is_empty() => {
-            let candidate = Candidate::new(
-                path.display().to_string(),
-                crate::compile_child::read_component(path)?,
+    // An outside program is read once: its manifest names its tasks, then it loads.
+    let outside = args
+        .program
+        .as_ref()
+        .map(|path| Ok::<_, anyhow::Error>((path, read_candidate(path)?)))
+        .transpose()?;
+    if let Some((path, candidate)) = &outside
+        && args.tasks.is_empty()
+    {
+        let manifest = candidate.manifest();
+        let served = hymes_eval::tasks_for(
+            &[],
+            manifest.as_ref().map(|m| &m.tasks[..]),
+            &path.display().to_string(),
+        )?;
+        tasks.retain(|t| served.contains(t));
+        if tasks.is_empty() {
+            anyhow::bail!(
+                "{} serves no task of this table (name tasks with --tasks)",
+                path.display()
             );
-            let manifest = candidate.manifest();
-            let served = hymes_eval::tasks_for(
-                &[],
-                manifest.as_ref().map(|m| &m.tasks[..]),
-                &path.display().to_string(),
-            )
-            .map_err(|e| anyhow::anyhow!("{e} (name the tasks to bench it on with --tasks)"))?;
-            tasks.retain(|t| served.contains(t));
-            if tasks.is_empty() {
-                anyhow::bail!(
-                    "{} serves no task of this table (name tasks with --tasks)",
-                    path.display()
-                );
-            }
-            Some(path)
         }
-        other => other.as_ref(),
-    };
+    }
     // The policy loads before any program does (a bad folder fails fast).
     let policy_source = policy_for(args.common.policy.as_deref());
     let policy = policy_identity(&policy_source)?;
@@ -514,9 +528,9 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         variants.push(Variant::Draft);
     }
     let trust = trust_policy(args.common.trust.as_deref())?;
-    let programs = match outside {
-        Some(path) => {
-            BenchPrograms::single(load_program(path, args.common.trust.as_deref())?, &tasks)
+    let programs = match &outside {
+        Some((path, candidate)) => {
+            BenchPrograms::single(load_candidate(path, candidate, trust.as_ref())?, &tasks)
         }
         None => BenchPrograms::from_bundled(
             hymes_eval::bundled()?,

@@ -195,6 +195,86 @@ fn pack_refuses_a_manifest_naming_another_interface() {
 }
 
 #[test]
+fn bench_program_runs_an_artifact_on_the_tasks_its_manifest_names() {
+    let dir = scratch("bench-manifest");
+    let example =
+        std::fs::read_to_string(workspace_root().join("host/artifact/m.example.toml")).unwrap();
+    let packed = |name: &str, tasks: &str| {
+        let manifest = dir.join(format!("{name}.toml"));
+        std::fs::write(
+            &manifest,
+            example.replace(r#"tasks = ["press-button-n", "pour-n"]"#, tasks),
+        )
+        .unwrap();
+        let out = dir.join(format!("{name}.wasm"));
+        let run = hymes(&[
+            "pack".as_ref(),
+            &fixtures().path("counting"),
+            "--manifest".as_ref(),
+            &manifest,
+            "-o".as_ref(),
+            &out,
+        ]);
+        assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+        out
+    };
+    // No --tasks: the manifest's two tasks (one of the main table, one real-robot analogue), in
+    // the table's order, each with the artifact as its program. Development seeds.
+    let artifact = packed(
+        "two",
+        r#"tasks = ["real-button-count", "count-butter-pour-drainer"]"#,
+    );
+    let report = dir.join("bench.json");
+    let run = hymes(&[
+        "bench".as_ref(),
+        "--program".as_ref(),
+        &artifact,
+        "--episodes".as_ref(),
+        "1".as_ref(),
+        "--seed".as_ref(),
+        "20300".as_ref(),
+        "--arms".as_ref(),
+        "hymes".as_ref(),
+        "--quiet".as_ref(),
+        "--report".as_ref(),
+        &report,
+    ]);
+    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let tasks: Vec<(String, String)> = report["protocol"]["tasks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| {
+            (
+                t["id"].as_str().unwrap().to_string(),
+                t["program"]["name"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        tasks,
+        [
+            (
+                "count-butter-pour-drainer".to_string(),
+                "two.wasm".to_string()
+            ),
+            ("real-button-count".to_string(), "two.wasm".to_string()),
+        ]
+    );
+    // A manifest naming no arena task: refused, saying so and how to name tasks instead.
+    let artifact = packed("none", r#"tasks = ["juggle-n"]"#);
+    let run = hymes(&["bench".as_ref(), "--program".as_ref(), &artifact]);
+    assert_eq!(run.code, 2, "{}{}", run.stdout, run.stderr);
+    assert!(
+        run.stderr.contains("[juggle-n] name no arena task") && run.stderr.contains("--tasks"),
+        "{}",
+        run.stderr
+    );
+}
+
+#[test]
 fn inspect_output_matches_the_golden_file() {
     let dir = scratch("golden");
     let key = dir.join("test.key");

@@ -22,7 +22,6 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use hymes_artifact::{BuildInfo, Digest, Edit, Manifest};
-use hymes_runtime::{Limits, Sandbox};
 
 use crate::LearnError;
 use crate::agent::Agent;
@@ -219,21 +218,16 @@ fn pack(
     let (name, mut version) = package(source, name)?;
     version.patch += u64::from(round);
     let bytes = std::fs::read(component).map_err(|e| LearnError::io(component, "read", e))?;
-    // The interface the manifest names is the one the component exports. It passed the
-    // validation's bounded compile (its code is in the user's cache, when that is on), so
-    // loading it here is safe.
-    let interface = Sandbox::new(Limits::default())
-        .and_then(|s| s.load_through_user_cache(&bytes))
-        .map_err(|e| LearnError::Evaluation(format!("a kept program must load: {e}")))?
-        .info()
-        .interface;
     let parent = parent
         .map(|(p, _)| {
             p.parse::<Digest>()
                 .map_err(|e| LearnError::Evaluation(format!("parent digest {p}: {e}")))
         })
         .transpose()?;
-    let manifest = Manifest {
+    // The manifest names the interface the component exports (read as pack loads it). It passed
+    // the validation's bounded compile (its code is in the user's cache, when that is on), so
+    // loading it here is safe.
+    let manifest = |interface| Manifest {
         name,
         version,
         interface,
@@ -246,7 +240,7 @@ fn pack(
         parent,
         lineage: lineage.to_vec(),
     };
-    let (artifact, _) = hymes_artifact::pack(&bytes, &manifest)?;
+    let (artifact, _) = hymes_artifact::pack_as_exported(&bytes, manifest)?;
     crate::error::write(to, &artifact)?;
     Ok(Digest::of_artifact(&artifact)?.to_string())
 }
