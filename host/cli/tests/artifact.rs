@@ -37,18 +37,22 @@ fn hymes(args: &[&Path]) -> Run {
 
 /// Pack the example program with the documented example manifest.
 fn pack(dir: &Path) -> PathBuf {
-    let manifest = workspace_root().join("host/artifact/m.example.toml");
     let out = dir.join("a.wasm");
+    pack_with(&workspace_root().join("host/artifact/m.example.toml"), &out);
+    out
+}
+
+/// Pack the example program with `manifest` to `out`.
+fn pack_with(manifest: &Path, out: &Path) {
     let run = hymes(&[
         "pack".as_ref(),
         &fixtures().path("counting"),
         "--manifest".as_ref(),
-        &manifest,
+        manifest,
         "-o".as_ref(),
-        &out,
+        out,
     ]);
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
-    out
 }
 
 fn sign(artifact: &Path, key: &Path, out: &Path) {
@@ -207,15 +211,7 @@ fn bench_program_runs_an_artifact_on_the_tasks_its_manifest_names() {
         )
         .unwrap();
         let out = dir.join(format!("{name}.wasm"));
-        let run = hymes(&[
-            "pack".as_ref(),
-            &fixtures().path("counting"),
-            "--manifest".as_ref(),
-            &manifest,
-            "-o".as_ref(),
-            &out,
-        ]);
-        assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+        pack_with(&manifest, &out);
         out
     };
     // No --tasks: the manifest's two tasks (one of the main table, one real-robot analogue), in
