@@ -270,6 +270,55 @@ fn bench_program_runs_an_artifact_on_the_tasks_its_manifest_names() {
     );
 }
 
+#[cfg(unix)]
+#[test]
+fn pack_loads_the_program_through_the_users_code_cache() {
+    use std::os::unix::fs::MetadataExt;
+
+    let dir = scratch("pack-cache");
+    let cache = dir.join("cache");
+    // Each entry with its inode: a hit touches an entry (the cache evicts the least recently
+    // used), a write renames a new file into place.
+    let entries = || -> Vec<(PathBuf, u64)> {
+        let mut found = Vec::new();
+        let mut todo = vec![cache.clone()];
+        while let Some(folder) = todo.pop() {
+            for entry in std::fs::read_dir(&folder).into_iter().flatten() {
+                let entry = entry.unwrap();
+                let meta = entry.metadata().unwrap();
+                if meta.is_dir() {
+                    todo.push(entry.path());
+                } else {
+                    found.push((entry.path(), meta.ino()));
+                }
+            }
+        }
+        found
+    };
+    let manifest = workspace_root().join("host/artifact/m.example.toml");
+    let pack_once = |out: &str| {
+        let run = support::hymes_env(
+            &[
+                "pack".as_ref(),
+                fixtures().path("counting").as_os_str(),
+                "--manifest".as_ref(),
+                manifest.as_os_str(),
+                "-o".as_ref(),
+                dir.join(out).as_os_str(),
+            ],
+            &[("HYMES_CACHE_DIR", cache.to_str().unwrap())],
+        );
+        assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+    };
+    // The first pack compiles the component into the cache, the second finds it there (the
+    // same file, not written again).
+    pack_once("a.wasm");
+    let first = entries();
+    assert_eq!(first.len(), 1, "{first:?}");
+    pack_once("b.wasm");
+    assert_eq!(entries(), first);
+}
+
 #[test]
 fn inspect_output_matches_the_golden_file() {
     let dir = scratch("golden");
