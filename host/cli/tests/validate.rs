@@ -35,6 +35,15 @@ fn check<'a>(report: &'a Value, name: &str) -> &'a Value {
         .unwrap_or_else(|| panic!("no check {name} in {report}"))
 }
 
+/// The reason `report`'s check `name` gives, which must have failed.
+fn failed<'a>(report: &'a Value, name: &str) -> &'a str {
+    let c = check(report, name);
+    assert_eq!(c["status"], "fail", "{c}");
+    c["reason"]
+        .as_str()
+        .unwrap_or_else(|| panic!("no reason in {c}"))
+}
+
 /// Seeds 7 and 8 fall in two lockstep blocks (batch 8), so two shards get one episode each.
 fn counting_args(report: &Path) -> Vec<String> {
     vec![
@@ -156,9 +165,7 @@ fn a_candidate_that_traps_in_one_episode_fails_naming_it() {
     assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
     let r = json(&report);
     assert_eq!(r["passed"], false);
-    let limits = check(&r, "limits");
-    assert_eq!(limits["status"], "fail");
-    let reason = limits["reason"].as_str().unwrap();
+    let reason = failed(&r, "limits");
     assert!(
         reason.contains("1 of 2 episodes")
             && reason.contains("count-sauce-cookies-drainer seed 4 (episode 0): panic")
@@ -207,9 +214,7 @@ fn a_candidate_that_refuses_or_panics_at_init_fails_limits() {
         assert_eq!(run.code, 1, "{name}: {}{}", run.stdout, run.stderr);
         let r = json(&report);
         assert_eq!(r["outcomes"].as_array().unwrap().len(), 1, "{name}");
-        let limits = check(&r, "limits");
-        assert_eq!(limits["status"], "fail", "{name}");
-        let reason = limits["reason"].as_str().unwrap();
+        let reason = failed(&r, "limits");
         assert!(reason.contains(expected), "{name}: {reason}");
     }
 }
@@ -268,22 +273,11 @@ fn scores_and_the_reference_are_checked_against_their_thresholds() {
     );
     assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
     let r = json(&report);
-    let scores = check(&r, "scores");
-    assert_eq!(scores["status"], "fail");
+    let scores = failed(&r, "scores");
+    assert!(scores.contains("TSR 0.000 (min 0.500)"), "{scores}");
+    let reference = failed(&r, "reference");
     assert!(
-        scores["reason"]
-            .as_str()
-            .unwrap()
-            .contains("TSR 0.000 (min 0.500)"),
-        "{scores}"
-    );
-    let reference = check(&r, "reference");
-    assert_eq!(reference["status"], "fail");
-    assert!(
-        reference["reason"]
-            .as_str()
-            .unwrap()
-            .contains("regression 1.000 (max 0.500)"),
+        reference.contains("regression 1.000 (max 0.500)"),
         "{reference}"
     );
 }
@@ -336,13 +330,9 @@ fn a_min_gain_asks_the_candidate_to_beat_the_reference_and_trace_records_it() {
     // Against itself: no regression, but no gain either.
     let (run, r, _) = validate(&counting, &counting, "same");
     assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
-    let reference = check(&r, "reference");
-    assert_eq!(reference["status"], "fail");
+    let reference = failed(&r, "reference");
     assert!(
-        reference["reason"]
-            .as_str()
-            .unwrap()
-            .contains("TSR 1.000 is not at least the reference's 1.000 + min gain 0.250"),
+        reference.contains("TSR 1.000 is not at least the reference's 1.000 + min gain 0.250"),
         "{reference}"
     );
 }
@@ -498,12 +488,8 @@ fn trust_admits_a_signed_artifact_and_refuses_an_untrusted_one() {
     let run = validate(&signed, &untrusted, &report);
     assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
     let r = json(&report);
-    let trust = check(&r, "trust");
-    assert_eq!(trust["status"], "fail");
-    assert!(
-        trust["reason"].as_str().unwrap().contains("untrusted"),
-        "{trust}"
-    );
+    let trust = failed(&r, "trust");
+    assert!(trust.contains("untrusted"), "{trust}");
     // Refused before it is instantiated: nothing ran.
     assert_eq!(check(&r, "load")["status"], "skip");
     assert!(r["outcomes"].as_array().unwrap().is_empty());
@@ -625,10 +611,9 @@ fn load_fails(name: &str, candidate: &Path, flags: &[&str]) -> String {
     let run = hymes_env(&args, &[("HYMES_NO_CACHE", "1")]);
     assert_eq!(run.code, 1, "{}{}", run.stdout, run.stderr);
     let r = json(&report);
-    let load = check(&r, "load");
-    assert_eq!(load["status"], "fail");
+    let reason = failed(&r, "load").to_string();
     assert!(r["outcomes"].as_array().unwrap().is_empty());
-    load["reason"].as_str().unwrap().to_string()
+    reason
 }
 
 /// `hymes validate` refuses `flag value` before doing anything, saying `why`.
