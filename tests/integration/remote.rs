@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use hymes_arena::{ArenaSimulator, Task};
 use hymes_loop::record::{EpisodeOutcome, Mode};
-use hymes_loop::{Actor, LoopConfig, LoopError, RunSetup, jobs, run};
+use hymes_loop::{Actor, Arm, LoopConfig, LoopError, RunSetup, jobs, run};
 use hymes_policy::PolicySource;
 use hymes_remote::toy::{Fault, FaultKind, ToyConfig, ToyServer};
 
@@ -26,14 +26,31 @@ fn run_with(
     batch: usize,
     hymes: bool,
 ) -> Result<Vec<EpisodeOutcome>, LoopError> {
+    run_arm(
+        policy,
+        episodes,
+        batch,
+        if hymes { Arm::Hymes } else { Arm::Baseline },
+    )
+}
+
+/// [`run_with`] under `arm` (its prompt, judge and stage choice).
+fn run_arm(
+    policy: &PolicySource,
+    episodes: u32,
+    batch: usize,
+    arm: Arm,
+) -> Result<Vec<EpisodeOutcome>, LoopError> {
+    let hymes = arm != Arm::Baseline;
     let task = task();
     let simulator = ArenaSimulator::new(vec![task.clone()]);
-    let config = LoopConfig {
+    let mut config = LoopConfig {
         workers: 1,
         batch,
         record_steps: true,
         ..LoopConfig::default()
     };
+    arm.configure(&mut config);
     let program = hymes.then(|| crate::programs::load("transfer", false));
     let setup = RunSetup {
         simulator: &simulator,
@@ -81,12 +98,53 @@ fn a_remote_policy_runs_arena_episodes_with_the_program_steering() {
     assert!(stats.prefixes > 0);
     assert_eq!(stats.velocities, 10 * stats.prefixes);
     assert_eq!(stats.samples, 0);
-    // The stage's sub-instruction reached the server (the program's first stage).
+    // The paper's protocol: the policy is told the task instruction at every step, whatever
+    // stage the program is in; the program acts through guidance alone.
+    let instruction = task().instruction;
     assert!(
-        stats.prompts.iter().any(|p| p == "pick butter"),
+        stats.prompts.iter().all(|p| *p == instruction),
         "{:?}",
-        &stats.prompts[..stats.prompts.len().min(4)]
+        stats
+            .prompts
+            .iter()
+            .filter(|p| **p != instruction)
+            .take(4)
+            .collect::<Vec<_>>()
     );
+}
+
+#[test]
+fn the_prompted_arms_tell_the_policy_the_stages_words_and_the_others_the_task_instruction() {
+    let instruction = task().instruction;
+    for arm in Arm::ALL {
+        let server = ToyServer::start(ToyConfig::default()).unwrap();
+        let outcomes = run_arm(&PolicySource::Url(server.url.clone()), 1, 1, arm).unwrap();
+        assert!(
+            outcomes[0].failure.is_none(),
+            "{arm}: {:?}",
+            outcomes[0].failure
+        );
+        let prompts = server.stats().prompts;
+        assert!(!prompts.is_empty(), "{arm}");
+        let stage_words = prompts.iter().filter(|p| **p == "pick butter").count();
+        let task_words = prompts.iter().filter(|p| **p == instruction).count();
+        match arm {
+            Arm::HymesPrompted | Arm::Hierarchical => {
+                assert!(
+                    stage_words > 0,
+                    "{arm}: {:?}",
+                    &prompts[..prompts.len().min(4)]
+                );
+            }
+            Arm::Baseline | Arm::Hymes | Arm::Oracle => {
+                assert_eq!(
+                    task_words,
+                    prompts.len(),
+                    "{arm}: every step the task's words"
+                );
+            }
+        }
+    }
 }
 
 #[test]

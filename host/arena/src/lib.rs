@@ -17,6 +17,8 @@
 //! - [`ArenaSimulator`], [`ArenaEnvironment`], [`ArenaScorer`]: the arena behind hymes-env's
 //!   `Simulator`, `Environment` and `Scorer` (what the loop drives);
 //! - [`Expert`]: scripted privileged experts;
+//! - [`first_memory_stage`]: where each task's first memory-dependent decision lies (reports
+//!   tell a motor failure from a memory failure by it);
 //! - [`demo`]: the on-disk demonstration format (JSON lines), its writer and reader.
 //!
 //! Units: metres, radians, seconds, in the robot base frame (x forward, y left, z up). Actions are
@@ -57,6 +59,7 @@ mod setup;
 mod sim;
 mod stage;
 pub mod tasks;
+mod witness;
 mod world;
 
 pub use arena::{Arena, CONTROL_HZ};
@@ -71,3 +74,4 @@ pub use setup::{CUE_STEPS, Cue};
 pub use sim::{ArenaEnvironment, ArenaScorer, ArenaSimulator};
 pub use stage::{Check, Stage};
 pub use tasks::{Category, Task, TaskKind, registry, vocabulary_texts};
+pub use witness::first_memory_stage;

@@ -223,6 +223,11 @@ impl Scorer for ArenaScorer {
         self.arena.borrow().vlm_truth(stage)
     }
 
+    fn memory_stage(&self) -> Option<usize> {
+        let a = self.arena.borrow();
+        crate::first_memory_stage(a.task(), a.stages())
+    }
+
     /// The expert is planned on the first call, from the episode as it is then. Each call runs it
     /// on a copy of the episode; when the episode has since followed some of those rows (same
     /// step, same joints), the expert carries on from there, otherwise from where it was.

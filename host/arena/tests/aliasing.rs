@@ -158,6 +158,23 @@ fn every_task_with_hidden_memory_state_has_an_aliasing_witness_on_expert_traject
 }
 
 #[test]
+fn the_tasks_without_a_memory_stage_are_exactly_the_ones_without_a_witness() {
+    // Reports flag a task `no_witness` when `first_memory_stage` names no stage: that must be
+    // the list this file proves on expert trajectories, no more and no fewer.
+    for task in registry() {
+        let arena = Arena::new(&task, 0);
+        let stage = hymes_arena::first_memory_stage(&task, arena.stages());
+        let exempt = NO_WITNESS.iter().any(|(id, _)| *id == task.id);
+        assert_eq!(
+            stage.is_none(),
+            exempt,
+            "{}: memory stage {stage:?}",
+            task.id
+        );
+    }
+}
+
+#[test]
 fn larger_configurations_stay_aliased() {
     let pours = Task::by_id("count-sauce-cookies-drainer").map(|t| t.with_count(4));
     let presses = Task::by_id("real-button-count").map(|t| t.with_count(4));

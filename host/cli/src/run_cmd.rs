@@ -1,10 +1,11 @@
 //! `hymes run` and `hymes bench`: the closed HyMeS loop on the built-in arena.
 //!
 //! `run` plays one task's episodes, with a program (the bundled one serving the task unless
-//! `--program` names another), `--baseline` (the same policy, unsteered) or `--oracle` (the
-//! program with the oracle judge deciding its stage events). `bench` plays every task under each
-//! arm (`--arms`: baseline, HyMeS, oracle) with the same weights and prints the paper's Table 1
-//! with the oracle arm as the motor ceiling; `--ablation` prints Table 3 and `--generalisation`
+//! `--program` names another), `--baseline` (the same policy, unsteered), `--oracle` (the
+//! program with the oracle judge deciding its stage events) or `--arm NAME` (any arm). `bench`
+//! plays every task under each arm (`--arms`: baseline, hymes, hymes-prompted, hierarchical,
+//! oracle) with the same weights and prints the paper's Table 1 with the prompted extension, its
+//! memoryless baseline and the oracle arm as the motor ceiling; `--ablation` prints Table 3 and `--generalisation`
 //! the configurations absent from the demonstrations. The runs, tables, task sets and bundled
 //! programs are hymes-eval's; this file parses arguments, draws progress bars and prints.
 
@@ -41,6 +42,12 @@ pub struct RunArgs {
     /// program's judgments (the motor ceiling).
     #[arg(long, conflicts_with = "baseline")]
     oracle: bool,
+    /// The arm to run: baseline, hymes (the default: the task instruction throughout, the
+    /// program steering through guidance), hymes-prompted (the stage's words as the prompt),
+    /// hierarchical (the stage's words, the stage chosen afresh every step without memory) or
+    /// oracle.
+    #[arg(long, conflicts_with_all = ["baseline", "oracle"])]
+    arm: Option<Arm>,
     /// Episodes (default: the task's protocol count).
     #[arg(long)]
     episodes: Option<u32>,
@@ -153,8 +160,9 @@ pub struct BenchArgs {
     /// First seed of every task.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Episodes per task (default: the paper's protocol per task).
-    #[arg(long)]
+    /// Episodes per task (default: the paper's protocol per task; three times it gives
+    /// intervals about 40 % narrower).
+    #[arg(long, visible_alias = "episodes-per-task", value_parser = clap::value_parser!(u32).range(1..))]
     episodes: Option<u32>,
     /// Only these tasks (comma-separated ids).
     #[arg(long, value_delimiter = ',')]
@@ -165,11 +173,19 @@ pub struct BenchArgs {
     /// Configurations absent from the demonstrations: counts 3 and 4, three-object transfers.
     #[arg(long)]
     generalisation: bool,
-    /// The arms to run (comma-separated): baseline (the policy alone), hymes (the program, PACE
-    /// judging its stages), oracle (the program, the arena's truth judging the stages it knows:
-    /// the motor ceiling). Tables show them in that order whatever the order given; the ablation
-    /// runs its five variants for hymes and one row each for baseline and oracle.
-    #[arg(long, value_delimiter = ',', default_value = "baseline,hymes,oracle")]
+    /// The arms to run (comma-separated): baseline (the policy alone, the task instruction),
+    /// hymes (the paper's method: the task instruction throughout, the program steering through
+    /// guidance, PACE judging its stages), hymes-prompted (the same, the active stage's
+    /// sub-instruction as the prompt), hierarchical (hymes-prompted without memory: the stage
+    /// chosen afresh every step from the observation), oracle (the program, the arena's truth
+    /// judging the stages it knows: the motor ceiling). Tables show them in that order whatever
+    /// the order given; the ablation runs its five variants for hymes and one row for each other
+    /// arm.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "baseline,hymes,hymes-prompted,hierarchical,oracle"
+    )]
     arms: Vec<Arm>,
     /// Bench this program (a component, or a packed artifact) in place of the bundled ones, on
     /// `--tasks` or, for an artifact, the tasks its manifest names (a Python program, say, beside
@@ -328,6 +344,8 @@ struct RunReport<'a> {
     episodes: usize,
     csr: f64,
     tsr: f64,
+    /// TSR's 95 % Wilson interval.
+    tsr_95: [f64; 2],
     failures: usize,
     outcomes: &'a [EpisodeOutcome],
 }
@@ -341,11 +359,18 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     }
     let policy_dir = policy_for(args.common.policy.as_deref());
     let policy = policy_identity(&policy_dir)?;
-    let arm = match (args.baseline, args.oracle) {
-        (true, _) => Arm::Baseline,
-        (_, true) => Arm::Oracle,
+    let arm = match (args.arm, args.baseline, args.oracle) {
+        (Some(arm), _, _) => arm,
+        (None, true, _) => Arm::Baseline,
+        (None, _, true) => Arm::Oracle,
         _ => Arm::Hymes,
     };
+    if arm == Arm::Hierarchical && args.record.is_some() {
+        bail!(
+            "the hierarchical arm cannot be recorded: a trace is replayed through the stage \
+             switch (verify, vote, update), which its memoryless stage choice does not use"
+        );
+    }
     let mode = arm.mode();
     let loaded = match (mode, &args.program) {
         (Mode::Baseline, _) => None,
@@ -357,7 +382,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         args.record.is_some(),
         args.record.as_ref().map(|_| args.frame_every),
     );
-    config.judge = arm.judge();
+    arm.configure(&mut config);
     let meta = RunMeta {
         hymes_version: env!("CARGO_PKG_VERSION").into(),
         mode,
@@ -404,13 +429,15 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     let s = score(&outcomes);
     let failures = outcomes.iter().filter(|o| o.failure.is_some()).count();
     println!(
-        "{} {} episodes of {} in {:.1}s: CSR {:.1}  TSR {:.1}{}",
+        "{} {} episodes of {} in {:.1}s: CSR {:.1}  TSR {:.1} (95 % {:.1}-{:.1}){}",
         arm.as_str(),
         outcomes.len(),
         task.id,
         started.elapsed().as_secs_f64(),
         100.0 * s.csr,
         100.0 * s.tsr,
+        100.0 * s.tsr_95[0],
+        100.0 * s.tsr_95[1],
         if failures > 0 {
             format!("  ({failures} ended by a failure)")
         } else {
@@ -455,6 +482,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
             episodes: outcomes.len(),
             csr: s.csr,
             tsr: s.tsr,
+            tsr_95: s.tsr_95,
             failures,
             outcomes: &outcomes,
         };
@@ -582,6 +610,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
                 episodes: outcomes.len(),
                 csr: s.csr,
                 tsr: s.tsr,
+                tsr_95: s.tsr_95,
             });
         }
         print!("{}", bench_table::render_ablation(&rows));
@@ -609,6 +638,7 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
     }
     let t = bench_table::table(&tasks, &results);
     print!("{}", bench_table::render(&t));
+    print!("{}", bench_table::render_stalls(&t));
     for (arm, outcomes) in &results {
         let failures: Vec<&EpisodeOutcome> =
             outcomes.iter().filter(|o| o.failure.is_some()).collect();
@@ -651,12 +681,16 @@ pub fn bench(args: BenchArgs) -> Result<ExitCode> {
         .map(|arm| crate::chart::Series {
             label: match arm {
                 Arm::Baseline => "baseline (same policy, unsteered)",
-                Arm::Hymes => "HyMeS",
+                Arm::Hymes => "HyMeS (task instruction, guidance)",
+                Arm::HymesPrompted => "HyMeS + stage prompts (extension)",
+                Arm::Hierarchical => "memoryless hierarchical (stage prompts)",
                 Arm::Oracle => "oracle memory (motor ceiling)",
             },
             rgb: match arm {
                 Arm::Baseline => (150, 150, 150),
                 Arm::Hymes => (31, 119, 180),
+                Arm::HymesPrompted => (44, 160, 44),
+                Arm::Hierarchical => (188, 189, 34),
                 Arm::Oracle => (255, 127, 14),
             },
         })

@@ -43,6 +43,10 @@ pub struct Args {
     /// Rows of each chunk sent back (openpi's LIBERO client executes 5 and needs at least 5).
     #[arg(long, default_value_t = 5)]
     rows: usize,
+    /// What the policy is told: task (the client's prompt at every step: the paper's protocol)
+    /// or stage (the active stage's sub-instruction where the program gives one).
+    #[arg(long, default_value_t = hymes_loop::Prompt::Task)]
+    prompt: hymes_loop::Prompt,
     /// Require `Authorization: Api-Key <key>`, the key read from this environment variable
     /// (off by default).
     #[arg(long)]
@@ -99,6 +103,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     config.idle_timeout = Duration::from_secs_f64(args.idle_timeout_s);
     config.episode_requests = args.episode_requests;
     config.served.rows = args.rows.max(1);
+    config.served.prompt = args.prompt;
     config.api_key = api_key;
     config.record = args.record.clone();
     config.seed = args.seed;

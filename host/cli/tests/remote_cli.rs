@@ -54,8 +54,12 @@ fn hymes_run_steers_a_remote_policy_and_reports_its_cost() {
     assert!(stdout.contains("% of the model's time"), "{stdout}");
     let stats = server.stats();
     assert_eq!((stats.prefixes, stats.velocities), (10, 100));
+    // `hymes run` is the paper's arm: the task instruction at every step.
+    let instruction = hymes_arena::Task::by_id("transfer-butter-cheese-plate")
+        .expect("registered")
+        .instruction;
     assert!(
-        stats.prompts.iter().any(|p| p == "pick butter"),
+        stats.prompts.iter().all(|p| *p == instruction),
         "{:?}",
         stats.prompts
     );

@@ -207,6 +207,7 @@ fn outcome(meta: &EpisodeMeta, steps: &[StepRecord]) -> EpisodeOutcome {
         csr: 1.0,
         tsr: 1.0,
         stages: Vec::new(),
+        memory_stage: None,
         control_steps: steps.len() as u32,
         arena_steps: steps.len() as u32 * 4,
         ended: "plan done".into(),

@@ -28,6 +28,14 @@ pub trait Scorer {
     fn csr(&self) -> f64;
     /// The task's goal predicate (a finished task) holds now. TSR is this at the episode's end.
     fn goal_reached(&self) -> bool;
+    /// The index of the first stage whose decision needs memory (EVALUATION.md rule 3): a failed
+    /// episode that stalls before it failed at a motion. The number of stages when that decision
+    /// comes after the last one (stopping after a single pour); `None` when the task keeps its
+    /// state in view (no aliasing witness) or the scorer does not know (a real robot). Reports
+    /// only.
+    fn memory_stage(&self) -> Option<usize> {
+        None
+    }
     /// What a judge looking at the cameras now could tell about the stage named `stage`.
     fn vlm_truth(&self, stage: &str) -> VlmTruth;
     /// A scripted privileged expert's next `rows` action rows from the state now (the world is

@@ -41,7 +41,8 @@ impl ArmRun {
     }
 }
 
-/// The arms asked for, each once, in the order tables show them (baseline, hymes, oracle).
+/// The arms asked for, each once, in the order tables show them (baseline, hymes,
+/// hymes-prompted, hierarchical, oracle).
 pub fn in_table_order(arms: &[Arm]) -> Vec<Arm> {
     let mut out = arms.to_vec();
     out.sort();
@@ -56,7 +57,7 @@ pub fn table_runs(arms: &[Arm], pace: Sources) -> Vec<ArmRun> {
         .map(|arm| {
             let sources = match arm {
                 Arm::Baseline => Sources::ALL,
-                Arm::Hymes | Arm::Oracle => pace,
+                _ => pace,
             };
             ArmRun::new(arm.as_str(), arm, Variant::Refined, sources)
         })
@@ -93,9 +94,9 @@ pub fn ablation_runs(arms: &[Arm]) -> Vec<ArmRun> {
                 ArmRun::new("both", Arm::Hymes, Variant::Refined, Sources::BOTH),
                 ArmRun::new("full", Arm::Hymes, Variant::Refined, Sources::ALL),
             ]),
-            Arm::Oracle => out.push(ArmRun::new(
-                "oracle",
-                Arm::Oracle,
+            other => out.push(ArmRun::new(
+                other.as_str(),
+                other,
                 Variant::Refined,
                 Sources::ALL,
             )),
@@ -198,7 +199,7 @@ pub fn run_arm(
 ) -> Result<Vec<EpisodeOutcome>, EvalError> {
     let mut config = setup.config.clone();
     config.pace.sources = arm.sources;
-    config.judge = arm.arm.judge();
+    arm.arm.configure(&mut config);
     let simulator = ArenaSimulator::new(setup.tasks.to_vec());
     let specs: Vec<_> = setup.tasks.iter().map(Task::spec).collect();
     let all = jobs(&specs, setup.episodes, setup.seed);
@@ -297,6 +298,8 @@ mod tests {
                 "proprio-only",
                 "both",
                 "full",
+                "hymes-prompted",
+                "hierarchical",
                 "oracle"
             ]
         );

@@ -34,6 +34,7 @@ fn outcome(index: u32, task: &Task, seed: u64, tsr: f64, failure: bool) -> Episo
         csr: if tsr > 0.0 { 1.0 } else { 0.5 },
         tsr,
         stages: vec![("reach".into(), true), ("press".into(), tsr > 0.0)],
+        memory_stage: None,
         control_steps: 40 + index,
         arena_steps: 160 + 4 * index,
         ended: if failure { "failure" } else { "goal" }.into(),
@@ -237,6 +238,7 @@ fn the_bench_table_layout_is_as_blessed() {
             episodes: 12,
             csr: tsr,
             tsr,
+            tsr_95: bench_table::wilson_95(12.0 * tsr, 12),
         })
         .collect();
     golden("ablation.txt", &bench_table::render_ablation(&rows));

@@ -306,6 +306,7 @@ mod tests {
                 ("press 1".into(), true),
                 ("return to rest".into(), tsr > 0.0),
             ],
+            memory_stage: Some(1),
             control_steps: 18,
             arena_steps: 72,
             ended: ended.into(),

@@ -18,6 +18,71 @@ pub enum Actor {
     Expert,
 }
 
+/// The words the policy is given at each control step (EVALUATION.md rule 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Prompt {
+    /// The task instruction at every step, in every arm: the paper's v(a | o_t, l) with l fixed.
+    /// The program steers through guidance alone.
+    #[default]
+    Task,
+    /// The active stage's sub-instruction where the program gives a non-empty one, else the
+    /// task instruction: a program that commands the policy at subtask granularity (the
+    /// `hymes-prompted` and `hierarchical` arms), another method than the paper's.
+    Stage,
+}
+
+impl Prompt {
+    /// What runs recorded before the prompt was a setting did: the stage's words.
+    pub fn before_it_was_recorded() -> Prompt {
+        Prompt::Stage
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Prompt::Task => "task",
+            Prompt::Stage => "stage",
+        }
+    }
+}
+
+impl std::fmt::Display for Prompt {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Prompt {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Prompt, String> {
+        match text.trim() {
+            "task" => Ok(Prompt::Task),
+            "stage" => Ok(Prompt::Stage),
+            other => Err(format!(
+                "unknown prompt {other:?}: expected task (the task instruction throughout) or \
+                 stage (the active stage's sub-instruction)"
+            )),
+        }
+    }
+}
+
+/// Where the active stage comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StageChoice {
+    /// The program's memory s_t, advanced by the stage switch (verify -> vote -> update).
+    #[default]
+    Memory,
+    /// No memory (the `hierarchical` arm): at every control step the program starts from `init`
+    /// on that step's observation and advances through its plan while the scene shows progress:
+    /// past a stage whose own check holds on that step's evidence (proprioception and
+    /// perception; no VLM, no vote) and past one whose next stage's check holds (a pick whose
+    /// place is done), so it picks the first stage not visibly done now. Nothing of the
+    /// program's history, counters or latches survives a step.
+    Memoryless,
+}
+
 /// Where VLM verdicts come from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum VlmBackend {
@@ -41,6 +106,10 @@ pub struct LoopConfig {
     /// Who decides the program's stage events: PACE (the HyMeS arm) or the scorer's truth (the
     /// oracle-memory arm, [`crate::oracle`]).
     pub judge: StageJudge,
+    /// The policy's prompt: the task instruction (the paper's protocol) or the stage's words.
+    pub prompt: Prompt,
+    /// Where the active stage comes from: the program's memory, or chosen afresh every step.
+    pub stage_choice: StageChoice,
     /// A VLM question every this many control steps while the stage has one.
     pub vlm_every: u32,
     pub vlm: VlmBackend,
@@ -72,6 +141,8 @@ impl Default for LoopConfig {
             options: GuidanceOptions::default(),
             pace: PaceConfig::default(),
             judge: StageJudge::Pace,
+            prompt: Prompt::Task,
+            stage_choice: StageChoice::Memory,
             vlm_every: 2,
             vlm: VlmBackend::Simulated(VlmErrorModel::default()),
             perception: PerceptionConfig::default(),

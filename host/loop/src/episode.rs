@@ -28,7 +28,7 @@ use hymes_runtime::types::{self as wit, Constraint, Evidence, Memory, Observatio
 use hymes_runtime::{Program, ProgramError};
 use sha2::{Digest, Sha256};
 
-use crate::config::{Actor, VlmBackend};
+use crate::config::{Actor, Prompt, StageChoice, VlmBackend};
 use crate::oracle::StageJudge;
 use crate::record::{EpisodeMeta, EpisodeOutcome, Failure, Mode, QueryRecord, StepRecord};
 use crate::run::{Finished, Job, LoopError, RunSetup};
@@ -144,6 +144,9 @@ pub(crate) struct Slot {
     proprio: Vec<wit::Proprio>,
     executed_chunk: Option<wit::Chunk>,
     control_step: u32,
+    /// What the policy is told, and where the active stage comes from (the run's settings).
+    prompt: Prompt,
+    stage_choice: StageChoice,
     ledger: Ledger,
 }
 
@@ -172,9 +175,11 @@ impl Slot {
             scorer: parts.scorer,
         };
         let observation = world.observe();
-        let vlm: Option<Box<dyn Vlm>> = match setup.mode {
-            Mode::Baseline => None,
-            Mode::Hymes => config.vlm.start(stream_seed(job, "vlm")),
+        // The memoryless chooser asks no VLM: an answer arrives steps after its question, about
+        // one stage, and the chooser keeps nothing from one step to the next.
+        let vlm: Option<Box<dyn Vlm>> = match (setup.mode, config.stage_choice) {
+            (Mode::Baseline, _) | (_, StageChoice::Memoryless) => None,
+            (Mode::Hymes, StageChoice::Memory) => config.vlm.start(stream_seed(job, "vlm")),
         };
         let meta = EpisodeMeta {
             index: job.index,
@@ -217,6 +222,8 @@ impl Slot {
             proprio: Vec::new(),
             executed_chunk: None,
             control_step: 0,
+            prompt: config.prompt,
+            stage_choice: config.stage_choice,
             ledger: Ledger {
                 meta,
                 steps: Vec::new(),
@@ -243,7 +250,55 @@ impl Slot {
             }
             slot.note_cost();
         }
+        if slot.stage_choice == StageChoice::Memoryless && slot.memory.is_some() {
+            let rows = vec![crate::convert::proprio(&slot.world.env.proprio())];
+            let observation = slot.observation.clone();
+            slot.choose_memoryless(&observation, rows, setup);
+        }
         Ok(slot)
+    }
+
+    /// The hierarchical arm's stage choice on `observation` (with `rows`, the proprioception of
+    /// the rows just executed): the program from `init` on this observation, advanced through
+    /// its plan while each stage's own check holds on this step's evidence, under the run's
+    /// PACE sources (no VLM, no vote). Returns whether the active stage changed; a program
+    /// error ends the episode.
+    fn choose_memoryless(
+        &mut self,
+        observation: &Observation,
+        rows: Vec<wit::Proprio>,
+        setup: RunSetup<'_>,
+    ) -> bool {
+        let Some(program) = self.program.as_mut() else {
+            return false;
+        };
+        let before = self.memory.as_ref().map(|m| m.active);
+        let evidence = Evidence {
+            step: self.world.env.step_index(),
+            proprio: rows,
+            chunks: self.executed_chunk.clone().into_iter().collect(),
+            keypoints: observation.keypoints.clone(),
+            vlm: None,
+        };
+        let chosen = crate::stage_switch::memoryless_stage(
+            program,
+            &self.job.task.instruction,
+            observation,
+            &evidence,
+            setup.config.pace.sources,
+        );
+        self.note_cost();
+        match chosen {
+            Ok(memory) => {
+                let changed = before != Some(memory.active);
+                self.memory = Some(crate::record::share(self.memory.as_ref(), &memory));
+                changed
+            }
+            Err(e) => {
+                self.fail(&e);
+                false
+            }
+        }
     }
 
     pub(crate) fn live(&self) -> bool {
@@ -259,10 +314,14 @@ impl Slot {
         self.world.env.policy_input()
     }
 
-    /// The instruction the policy is given now: the active stage's sub-instruction when the
-    /// program gives a non-empty one (HyMeS arm), else the task instruction (the baseline, a
-    /// failed init, a finished plan).
+    /// The instruction the policy is given now: the task instruction under [`Prompt::Task`]
+    /// (the paper's protocol, every arm but the prompted ones); under [`Prompt::Stage`] the
+    /// active stage's sub-instruction when the program gives a non-empty one, else the task
+    /// instruction (a failed init, a finished plan, a stage without words).
     pub(crate) fn policy_instruction(&self) -> &str {
+        if self.prompt == Prompt::Task {
+            return &self.job.task.instruction;
+        }
         self.memory()
             .and_then(|m| m.plan.get(m.active as usize))
             .map(|stage| stage.instruction.trim())
@@ -594,6 +653,18 @@ impl Slot {
             return;
         };
         let active = current.active;
+        if self.stage_choice == StageChoice::Memoryless {
+            // No memory to switch: the next step's stage is chosen afresh from what this step
+            // left in view.
+            let rows = std::mem::take(&mut self.proprio);
+            if self.choose_memoryless(&record.observation, rows, setup) {
+                self.ledger.transitions.push((step, stage.name.clone()));
+            }
+            self.executed_chunk = None;
+            record.memory_after = self.memory.clone();
+            self.push(record);
+            return;
+        }
         let (answers, verdict, asked) = self.vlm_traffic(active, stage, setup);
         let evidence = self.judge.pace.due(step).then(|| {
             evidence_for(
@@ -727,6 +798,7 @@ impl Slot {
             csr: scorer.csr(),
             tsr: if scorer.goal_reached() { 1.0 } else { 0.0 },
             stages: scorer.stages(),
+            memory_stage: scorer.memory_stage().map(|k| k as u32),
             control_steps: self.control_step,
             arena_steps: self.world.env.step_index(),
             ended: ended.into(),

@@ -50,7 +50,7 @@ mod worker;
 
 pub use arm::{Arm, ArmError};
 pub use choice::{VLM_API_KEY_VAR, VLM_MODEL_VAR, VlmChoiceError, VlmEnv};
-pub use config::{Actor, LoopConfig, VlmBackend};
+pub use config::{Actor, LoopConfig, Prompt, StageChoice, VlmBackend};
 pub use ground::{GroundError, ground};
 pub use hymes_env::{
     ActionSpace, CameraView, EnvError, Environment, Keypoint, Percept, Perception,

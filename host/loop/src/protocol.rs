@@ -9,7 +9,7 @@ use hymes_env::PerceptionConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::arm::Arm;
-use crate::config::{Actor, LoopConfig, VlmBackend};
+use crate::config::{Actor, LoopConfig, Prompt, StageChoice, VlmBackend};
 use crate::oracle::StageJudge;
 use crate::record::Identity;
 use crate::{PaceConfig, VlmErrorModel};
@@ -73,6 +73,15 @@ pub struct LoopSettings {
     /// The simulated detector: keypoint noise, confidences.
     pub perception: PerceptionConfig,
     pub vlm: VlmProtocol,
+    /// The policy's prompt: `task` (the task instruction throughout, the paper's protocol) or
+    /// `stage` (the active stage's sub-instruction). Runs recorded before it was a setting gave
+    /// the stage's words.
+    #[serde(default = "Prompt::before_it_was_recorded")]
+    pub prompt: Prompt,
+    /// Where the active stage came from: `memory` (the program's) or `memoryless` (the
+    /// hierarchical arm's chooser).
+    #[serde(default)]
+    pub stage_choice: StageChoice,
     /// A VLM question every this many control steps while a stage has one.
     pub vlm_every: u32,
     /// PACE's query period and evidence sources.
@@ -92,6 +101,8 @@ impl LoopSettings {
         LoopSettings {
             perception: config.perception,
             vlm: VlmProtocol::of(&config.vlm),
+            prompt: config.prompt,
+            stage_choice: config.stage_choice,
             vlm_every: config.vlm_every,
             pace: config.pace.clone(),
             vote: VOTE.into(),
@@ -112,6 +123,12 @@ pub struct ArmProtocol {
     pub arm: Arm,
     /// Who decided the program's stage events; None when no program ran.
     pub stage_events: Option<StageJudge>,
+    /// What the policy was told (reports written before this was recorded: the stage's words).
+    #[serde(default = "Prompt::before_it_was_recorded")]
+    pub prompt: Prompt,
+    /// Where the active stage came from; None when no program ran.
+    #[serde(default)]
+    pub stage_choice: Option<StageChoice>,
     pub description: String,
 }
 
@@ -120,6 +137,8 @@ impl ArmProtocol {
         ArmProtocol {
             arm,
             stage_events: (arm != Arm::Baseline).then(|| arm.judge()),
+            prompt: arm.prompt(),
+            stage_choice: (arm != Arm::Baseline).then(|| arm.stage_choice()),
             description: arm.description().into(),
         }
     }
@@ -154,9 +173,9 @@ impl Protocol {
                 Actor::Expert => "expert",
             }
             .into(),
-            arms: vec![ArmProtocol::of(Arm::of(
+            arms: vec![ArmProtocol::of(Arm::of_config(
                 crate::record::Mode::Hymes,
-                config.judge,
+                config,
             ))],
             episodes: tasks.iter().map(|t| t.episodes).sum(),
             tasks,

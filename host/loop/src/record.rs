@@ -165,6 +165,12 @@ pub struct EpisodeOutcome {
     /// 1 when the goal holds at the end, else 0.
     pub tsr: f64,
     pub stages: Vec<(String, bool)>,
+    /// The index of the task's first memory-dependent stage in `stages` (the scorer's
+    /// [`Scorer::memory_stage`](hymes_env::Scorer::memory_stage)): an episode that failed with
+    /// fewer stages completed stalled at a motion. `None`: the task has no aliasing witness, or
+    /// it was not recorded (older reports and traces).
+    #[serde(default)]
+    pub memory_stage: Option<u32>,
     pub control_steps: u32,
     pub arena_steps: u32,
     /// Why it stopped: `goal`, `plan done`, `step limit`, `failure`.

@@ -39,6 +39,9 @@ pub struct ServedConfig {
     /// Rows of each sampled chunk sent to the client (clamped to 1..=horizon): what the client
     /// is taken to execute before its next request.
     pub rows: usize,
+    /// What the policy is told: the client's prompt (the task instruction: the paper's
+    /// protocol, the default) or the active stage's sub-instruction.
+    pub prompt: crate::Prompt,
 }
 
 impl Default for ServedConfig {
@@ -49,6 +52,7 @@ impl Default for ServedConfig {
             schedule: loop_config.schedule,
             options: loop_config.options,
             rows: loop_config.execute_steps,
+            prompt: loop_config.prompt,
         }
     }
 }
@@ -173,6 +177,21 @@ impl ServedEpisode {
 
     pub fn instruction(&self) -> &str {
         &self.instruction
+    }
+
+    /// The instruction the policy gets now: the client's prompt, or under
+    /// [`Prompt::Stage`](crate::Prompt::Stage) the active stage's sub-instruction when the
+    /// program gives one.
+    pub fn policy_instruction(&self) -> &str {
+        if self.config.prompt == crate::Prompt::Task {
+            return &self.instruction;
+        }
+        let m = &self.memory;
+        m.plan
+            .get(m.active as usize)
+            .map(|s| s.instruction.trim())
+            .filter(|t| !t.is_empty())
+            .unwrap_or(&self.instruction)
     }
 
     /// The memory now.

@@ -9,7 +9,7 @@ use hymes_runtime::types::{Evidence, Judgment, Memory, Observation, Stage};
 use hymes_runtime::{Program, ProgramError};
 
 use crate::oracle::{OracleDecision, oracle_decision};
-use crate::pace::{Evidence as PaceEvidence, Pace, PaceDecision, RuleEvidence};
+use crate::pace::{Evidence as PaceEvidence, Pace, PaceDecision, RuleEvidence, Sources};
 
 /// The scorer's truth at one step, for the oracle judge: its ordered stages with their
 /// completion, and whether each check holds now.
@@ -134,4 +134,52 @@ pub(crate) fn stage_switch(
             oracle,
         }),
     }
+}
+
+/// The memoryless stage choice (the hierarchical arm, [`crate::StageChoice::Memoryless`]):
+/// `init` on `observation`, then through the plan while the scene shows progress: past a stage
+/// whose check holds on `evidence`, and past a stage whose next one's check holds (a pick whose
+/// place is done: the object lies where it was to go, no longer held). It stops at the first
+/// stage that is neither visibly done nor followed by a visibly done one. A check is the program's
+/// judgment under `sources`, as PACE would count it, on this one step's evidence (no vote).
+/// Returns the memory it ends with; nothing from an earlier step enters it.
+pub(crate) fn memoryless_stage(
+    program: &mut Program,
+    instruction: &str,
+    observation: &Observation,
+    evidence: &Evidence,
+    sources: Sources,
+) -> Result<Memory, ProgramError> {
+    let holds = |program: &mut Program, memory: &Memory| -> Result<bool, ProgramError> {
+        let Some(stage) = memory.plan.get(memory.active as usize) else {
+            return Ok(false);
+        };
+        let evidence = evidence_for(stage, evidence.clone());
+        let judgment = program.verify(&evidence)?;
+        Ok(crate::pace::judgment_under(
+            sources,
+            &PaceEvidence::of_query(&stage.verify, judgment.done, &evidence),
+        ))
+    };
+    let mut memory = program.init(instruction, observation)?.clone();
+    // A plan of n stages advances at most n times; a program that claims more is cut there.
+    let stages = memory.plan.len();
+    for _ in 0..stages {
+        if memory.active as usize >= memory.plan.len() {
+            break;
+        }
+        if holds(program, &memory)? {
+            memory = program.update(true, observation)?.clone();
+            continue;
+        }
+        // Not visibly done: is the next stage? Look one ahead, and back off when it is not.
+        let ahead = program.update(true, observation)?.clone();
+        if ahead.active != memory.active && holds(program, &ahead)? {
+            memory = program.update(true, observation)?.clone();
+            continue;
+        }
+        program.set_memory(memory.clone())?;
+        break;
+    }
+    Ok(memory)
 }

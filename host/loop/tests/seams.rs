@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use hymes_loop::record::Mode;
 use hymes_loop::{
-    ActionSpace, Actor, CameraView, EnvError, Environment, Finished, LoopConfig, PaceConfig,
+    ActionSpace, Actor, Arm, CameraView, EnvError, Environment, Finished, LoopConfig, PaceConfig,
     RunSetup, Scorer, Simulator, SimulatorEpisode, StageJudge, TaskSpec, TraceReader, TraceWriter,
     VlmBackend, VlmErrorModel, VlmTruth, finished_bound, jobs, run,
 };
@@ -44,7 +44,16 @@ struct Toy {
     gate: Option<(Arc<AtomicUsize>, usize)>,
     /// The `toy-fault` task: the environment faults (a real arm's bus) from this step on.
     fault_at: Option<u32>,
+    /// The `toy-glimpse` task: the cup is in view only from `GLIMPSE_FROM` to before
+    /// `GLIMPSE_TO`.
+    glimpse: bool,
 }
+
+/// `toy-glimpse`: the cup in view over these steps only.
+const GLIMPSE_FROM: u32 = 8;
+const GLIMPSE_TO: u32 = 24;
+/// `toy-glimpse`'s goal: well after the cup has gone.
+const GLIMPSE_GOAL_AT: u32 = 60;
 
 /// `toy-vlm`: the VLM sees "done" from this step on; the goal holds from `VLM_GOAL_AT`.
 const VLM_DONE_AT: u32 = 30;
@@ -87,9 +96,17 @@ impl Environment for ToyEnv {
         vec![0.0; 128]
     }
     fn camera(&self) -> CameraView {
-        let step = self.0.borrow().step;
+        let (step, glimpse) = {
+            let t = self.0.borrow();
+            (t.step, t.glimpse)
+        };
+        let in_view = if glimpse {
+            (GLIMPSE_FROM..GLIMPSE_TO).contains(&step)
+        } else {
+            step >= CUP_AT
+        };
         CameraView {
-            in_view: (step >= CUP_AT)
+            in_view: in_view
                 .then(|| hymes_env::Sighting {
                     name: "cup".into(),
                     position_m: [0.25, 0.05, 0.03],
@@ -140,9 +157,10 @@ impl Scorer for ToyScorer {
     }
     fn goal_reached(&self) -> bool {
         let t = self.0.borrow();
-        let at = match (t.stages, t.vlm) {
-            (true, _) => STAGES_GOAL_AT,
-            (_, true) => VLM_GOAL_AT,
+        let at = match (t.stages, t.vlm, t.glimpse) {
+            (true, ..) => STAGES_GOAL_AT,
+            (_, true, _) => VLM_GOAL_AT,
+            (.., true) => GLIMPSE_GOAL_AT,
             _ => GOAL_AT,
         };
         t.step >= at
@@ -167,13 +185,15 @@ struct ToySimulator;
 
 impl Simulator for ToySimulator {
     fn episode(&self, task: &TaskSpec, _seed: u64) -> Result<SimulatorEpisode, EnvError> {
-        if !["toy", "toy-stages", "toy-vlm", "toy-fault"].contains(&task.id.as_str()) {
+        if !["toy", "toy-stages", "toy-vlm", "toy-fault", "toy-glimpse"].contains(&task.id.as_str())
+        {
             return Err(EnvError::UnknownTask(task.id.clone()));
         }
         let toy = Rc::new(RefCell::new(Toy {
             stages: task.id == "toy-stages",
             vlm: task.id == "toy-vlm",
             fault_at: (task.id == "toy-fault").then_some(8),
+            glimpse: task.id == "toy-glimpse",
             ..Toy::default()
         }));
         Ok(SimulatorEpisode {
@@ -619,4 +639,53 @@ fn a_memory_that_changes_every_step_is_held_and_written_once_per_change() {
     assert!(steps >= 5, "{steps} steps");
     // s_1, then one new memory per update.
     assert_eq!(memories_held_and_written(&f), (steps + 1, steps + 1));
+}
+
+/// Whether the cup is in view in a step's observation (what perception reported after it).
+fn cup_in_view(step: &hymes_loop::record::StepRecord) -> bool {
+    step.observation
+        .keypoints
+        .iter()
+        .any(|k| k.name == "cup" && k.visible)
+}
+
+#[test]
+fn the_hierarchical_arm_chooses_each_stage_from_that_steps_observation_alone() {
+    let mut memory = LoopConfig {
+        record_steps: true,
+        ..LoopConfig::default()
+    };
+    let mut memoryless = memory.clone();
+    Arm::Hymes.configure(&mut memory);
+    Arm::Hierarchical.configure(&mut memoryless);
+    // With its memory the program moves on once it saw the cup and stays there.
+    let kept = &fixture_on_toy("glimpse", "toy-glimpse", &memory)[0];
+    let active = active_after(kept);
+    let first = active.iter().position(|a| *a == 1).expect("it saw the cup");
+    assert!(active[first..].iter().all(|a| *a == 1), "{active:?}");
+    assert!(
+        kept.steps.iter().skip(first + 2).any(|s| !cup_in_view(s)),
+        "the cup goes out of view while the memory keeps the stage"
+    );
+    // Chosen afresh every step, the stage is `wait` exactly at the steps whose own observation
+    // shows the cup, and back at `see the cup` once it is gone: nothing of an earlier step counts.
+    let chosen = &fixture_on_toy("glimpse", "toy-glimpse", &memoryless)[0];
+    let in_view: Vec<bool> = chosen.steps.iter().map(cup_in_view).collect();
+    assert!(in_view.contains(&true) && in_view.contains(&false));
+    let active = active_after(chosen);
+    for (k, (a, seen)) in active.iter().zip(&in_view).enumerate() {
+        assert_eq!(
+            *a == 1,
+            *seen,
+            "control step {k}: active {a}, cup in view {seen}"
+        );
+    }
+    let back = in_view.iter().rposition(|v| *v).expect("seen") + 1;
+    assert!(back < active.len() && active[back] == 0, "{active:?}");
+    // It leaves `wait` as well as entering it, each a transition.
+    assert!(
+        chosen.outcome.transitions.len() >= 2,
+        "{:?}",
+        chosen.outcome.transitions
+    );
 }

@@ -122,7 +122,7 @@ impl Session {
         let Some(episode) = self.episode.as_mut() else {
             return Outcome::Fatal("hymes: internal error: no episode".into());
         };
-        let instruction = policy_instruction(episode).to_string();
+        let instruction = episode.policy_instruction().to_string();
         let shown = PolicyObservation {
             vector: &request.vector,
             state: &request.state,
@@ -245,6 +245,7 @@ impl Session {
             csr: 0.0,
             tsr: 0.0,
             stages: Vec::new(),
+            memory_stage: None,
             control_steps: t.steps,
             arena_steps: self.rows,
             ended: why.into(),
@@ -339,17 +340,6 @@ impl Session {
             let _ = tx.send(event);
         }
     }
-}
-
-/// The instruction the policy gets: the active stage's sub-instruction when the program gives
-/// one, else the prompt.
-fn policy_instruction(episode: &ServedEpisode) -> &str {
-    let m = episode.memory();
-    m.plan
-        .get(m.active as usize)
-        .map(|s| s.instruction.trim())
-        .filter(|t| !t.is_empty())
-        .unwrap_or(episode.instruction())
 }
 
 /// The noise seed of a session's episode.

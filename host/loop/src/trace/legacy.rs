@@ -65,6 +65,8 @@ pub(super) fn run_meta(json: &str) -> Result<RunMeta, serde_json::Error> {
                 ..PerceptionConfig::default()
             },
             vlm,
+            prompt: crate::Prompt::before_it_was_recorded(),
+            stage_choice: crate::StageChoice::Memory,
             vlm_every: s.vlm_every,
             pace: s.pace,
             vote: VOTE.into(),

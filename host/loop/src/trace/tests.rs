@@ -46,6 +46,8 @@ pub(crate) fn run_meta() -> RunMeta {
             guidance: [1.0, 10.0, 0.5],
             pace: PaceConfig::default(),
             vlm_every: 3,
+            prompt: crate::Prompt::Task,
+            stage_choice: crate::StageChoice::Memory,
             vlm: VlmProtocol::Simulated {
                 model: VlmErrorModel::default(),
             },
@@ -228,6 +230,7 @@ pub(crate) fn outcome(index: u32, steps: &[StepRecord]) -> EpisodeOutcome {
         csr: 0.5,
         tsr: 0.0,
         stages: vec![("press 1".into(), true), ("press 2".into(), false)],
+        memory_stage: None,
         control_steps: steps.len() as u32,
         arena_steps: steps.len() as u32 * 5,
         ended: "step limit".into(),
