@@ -173,9 +173,20 @@ struct RunArgs {
     /// it nothing is ever in view.
     #[arg(long)]
     keypoints: Option<PathBuf>,
-    /// Extra noise added to the detector's keypoints, metres (a real detector has its own).
+    /// Extra error added to the detector's keypoints, metres: a per-object bias and a
+    /// time-correlated noise of this standard deviation per axis (a real detector has its own).
     #[arg(long, default_value_t = 0.0)]
     keypoint_noise: f64,
+    /// Extra missed detections: share of in-view keypoints a step dropped (0..1; default 0, a
+    /// real detector misses on its own).
+    #[arg(long, default_value_t = 0.0, value_parser = crate::run_cmd::parse_rate,
+          allow_hyphen_values = true)]
+    detection_miss_rate: f64,
+    /// Extra false sightings: share of steps a tracked keypoint out of view is reported visible at
+    /// a wrong position (0..1; default 0).
+    #[arg(long, default_value_t = 0.0, value_parser = crate::run_cmd::parse_rate,
+          allow_hyphen_values = true)]
+    false_sighting_rate: f64,
     /// Rows a second.
     #[arg(long, default_value_t = 30.0)]
     control_hz: f64,
@@ -523,8 +534,9 @@ fn run_robot(args: RunArgs) -> Result<ExitCode> {
             ..PaceConfig::default()
         },
         perception: hymes_loop::PerceptionConfig {
-            noise_m: args.keypoint_noise,
-            ..hymes_loop::PerceptionConfig::default()
+            miss_rate: args.detection_miss_rate,
+            false_sighting_rate: args.false_sighting_rate,
+            ..hymes_loop::PerceptionConfig::with_noise(args.keypoint_noise)
         },
         vlm: args.vlm.clone(),
         // One arm: one episode at a time.

@@ -85,11 +85,21 @@ pub struct Common {
     /// HYMES_VLM_API_KEY).
     #[arg(long, default_value = "simulated")]
     vlm: VlmBackend,
-    /// Keypoint noise of the simulated detector, metres (standard deviation per axis; 0 turns it
-    /// off).
+    /// Keypoint error scale of the simulated detector, metres: the standard deviation per axis of
+    /// its per-object bias and of its time-correlated noise (0: exact positions; the missed and
+    /// false detection rates still apply).
     #[arg(long, default_value_t = hymes_loop::PerceptionConfig::default().noise_m,
           value_parser = parse_noise_m, allow_hyphen_values = true)]
     keypoint_noise: f64,
+    /// Share of the simulated detector's in-view sightings a step that it misses (0..1).
+    #[arg(long, default_value_t = hymes_loop::PerceptionConfig::default().miss_rate,
+          value_parser = parse_rate, allow_hyphen_values = true)]
+    detection_miss_rate: f64,
+    /// Share of steps at which the simulated detector reports an item out of view (or missed) as
+    /// visible at a wrong position, per item (0..1).
+    #[arg(long, default_value_t = hymes_loop::PerceptionConfig::default().false_sighting_rate,
+          value_parser = parse_rate, allow_hyphen_values = true)]
+    false_sighting_rate: f64,
     /// Eq. 9's guidance schedule as `lambda0,beta,p_mid` (default: the loop's, 700,15,0.7, chosen
     /// on development seeds; see BENCHMARKS.md). For tuning on development seeds.
     #[arg(long, value_parser = parse_guidance, allow_hyphen_values = true)]
@@ -112,6 +122,14 @@ fn parse_noise_m(text: &str) -> Result<f64, String> {
         _ => Err(format!(
             "{text:?} is not a noise level in metres (a number from 0 up to, not including, 1)"
         )),
+    }
+}
+
+/// A rate: finite, from 0 to 1.
+pub(crate) fn parse_rate(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(x) if x.is_finite() && (0.0..=1.0).contains(&x) => Ok(x),
+        _ => Err(format!("{text:?} is not a rate (a number from 0 to 1)")),
     }
 }
 
@@ -287,8 +305,9 @@ fn config(common: &Common, record: bool, frame_every: Option<u32>) -> LoopConfig
             ..PaceConfig::default()
         },
         perception: hymes_loop::PerceptionConfig {
-            noise_m: common.keypoint_noise,
-            ..hymes_loop::PerceptionConfig::default()
+            miss_rate: common.detection_miss_rate,
+            false_sighting_rate: common.false_sighting_rate,
+            ..hymes_loop::PerceptionConfig::with_noise(common.keypoint_noise)
         },
         vlm: common.vlm.clone(),
         workers: common.workers,

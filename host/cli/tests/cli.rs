@@ -245,6 +245,30 @@ fn a_bad_keypoint_noise_is_refused_naming_it() {
 }
 
 #[test]
+fn a_bad_detection_rate_is_refused_naming_it() {
+    for flag in ["--detection-miss-rate", "--false-sighting-rate"] {
+        for bad in ["-0.01", "NaN", "inf", "1.5", "often"] {
+            for command in ["run", "bench"] {
+                let mut args = vec![command];
+                if command == "run" {
+                    args.extend(["--task", "real-button-count", "--baseline"]);
+                }
+                args.extend([flag, bad]);
+                let out = hymes(&args);
+                assert_eq!(out.status.code(), Some(2), "{command} {flag} {bad}");
+                let stderr = String::from_utf8_lossy(&out.stderr);
+                assert!(
+                    stderr.contains(flag)
+                        && stderr.contains(bad)
+                        && stderr.contains("not a rate (a number from 0 to 1)"),
+                    "{command} {flag} {bad}: {stderr}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
 fn a_bad_guidance_schedule_is_refused_naming_it() {
     for bad in [
         "700,15",

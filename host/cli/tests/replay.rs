@@ -80,10 +80,7 @@ fn run_meta(program: &Path) -> RunMeta {
         settings: LoopSettings::of(&LoopConfig {
             execute_steps: 4,
             vlm_every: 1,
-            perception: PerceptionConfig {
-                noise_m: 0.0,
-                ..PerceptionConfig::default()
-            },
+            perception: PerceptionConfig::exact(),
             ..LoopConfig::default()
         }),
     }

@@ -17,7 +17,11 @@ fn a_format_1_trace_reads_with_its_settings_carried_over() {
     assert_eq!(run.judge, StageJudge::Pace, "format 1 knew only PACE");
     // `--vlm none`: format 1 wrote NaN numbers (`null`), not which backend ran
     assert_eq!(run.settings.vlm, VlmProtocol::NotRecorded);
-    assert_eq!(run.settings.perception.noise_m, 0.005);
+    // the detector then: a fresh independent draw a step, no bias, no missed or false detections
+    assert_eq!(
+        run.settings.perception,
+        hymes_loop::PerceptionConfig::independent_noise(0.005)
+    );
     assert_eq!(run.settings.pace.sources.to_string(), "all");
     assert_eq!(run.settings.guidance, [700.0, 15.0, 0.4]);
     assert_eq!(

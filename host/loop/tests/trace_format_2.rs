@@ -19,6 +19,12 @@ fn a_format_2_trace_reads_with_its_memories_inline() {
     assert_eq!(run.mode, Mode::Hymes);
     assert_eq!(run.judge, StageJudge::Pace);
     assert_eq!(run.settings.vlm, VlmProtocol::None);
+    // written before the detector's bias, correlation and missed or false detections: they read
+    // as 0, what it ran
+    assert_eq!(
+        run.settings.perception,
+        hymes_loop::PerceptionConfig::independent_noise(0.005)
+    );
     assert_eq!(trace.episodes.len(), 1);
     let episode = &trace.episodes[0];
     assert_eq!(episode.meta.task, "real-observe-pick");

@@ -5,7 +5,8 @@
 //! as `null`, for a VLM that was not the simulated one) and the keypoint noise alone, without the
 //! VLM's backend, the rest of the perception config or the judge. Its steps lack `truth_now` and
 //! `oracle` (read as empty and none). What it did not record is read as what that version ran:
-//! the detector's other settings at their defaults, the vote as the program declared it, PACE as
+//! the detector's confidences at their defaults and its noise a fresh independent draw a step
+//! without bias, missed or false detections, the vote as the program declared it, PACE as
 //! the judge; a VLM whose model was not recorded is [`VlmProtocol::NotRecorded`].
 
 use hymes_env::PerceptionConfig;
@@ -60,10 +61,7 @@ pub(super) fn run_meta(json: &str) -> Result<RunMeta, serde_json::Error> {
         policy: old.policy,
         program: old.program,
         settings: LoopSettings {
-            perception: PerceptionConfig {
-                noise_m: s.keypoint_noise_m,
-                ..PerceptionConfig::default()
-            },
+            perception: PerceptionConfig::independent_noise(s.keypoint_noise_m),
             vlm,
             vlm_every: s.vlm_every,
             pace: s.pace,

@@ -49,10 +49,7 @@ pub(crate) fn run_meta() -> RunMeta {
             vlm: VlmProtocol::Simulated {
                 model: VlmErrorModel::default(),
             },
-            perception: PerceptionConfig {
-                noise_m: 0.0,
-                ..PerceptionConfig::default()
-            },
+            perception: PerceptionConfig::exact(),
             vote: crate::protocol::VOTE.into(),
             safety_envelope: crate::protocol::SAFETY_ENVELOPE.into(),
         },
