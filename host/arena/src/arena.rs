@@ -258,18 +258,24 @@ impl Arena {
         self.progress.goal_reached(&self.world)
     }
 
-    /// What a judge looking at the cameras now could tell about the stage named `stage`:
-    /// `Occluded` while the item its check is about is out of view, else `Visible` with whether
-    /// the stage is completed (in order); `Unknown` for a name that is not one of this episode's
-    /// stages.
+    /// What a judge looking at the camera now could tell about the stage named `stage`, from the
+    /// scene now (EVALUATION.md rule 5): `Unseen` for a check on history (pour or press counts:
+    /// no frame shows how many so far), `Occluded` while the item a state check is about is out of
+    /// view, else `Visible` with whether the check holds now (not the latched, ordered progress:
+    /// a block picked and dropped again is not held); `Unknown` for a name that is not one of this
+    /// episode's stages.
     pub fn vlm_truth(&self, stage: &str) -> VlmTruth {
-        let Some(k) = self.progress.stages.iter().position(|s| s.name == stage) else {
+        let Some(stage) = self.progress.stages.iter().find(|s| s.name == stage) else {
             return VlmTruth::Unknown;
         };
-        match self.progress.stages[k].check.subject() {
+        let check = &stage.check;
+        if check.is_history() {
+            return VlmTruth::Unseen;
+        }
+        match check.subject() {
             Some(item) if !self.world.visible(item) => VlmTruth::Occluded,
             _ => VlmTruth::Visible {
-                done: k < self.progress.completed(),
+                done: check.holds(&self.world),
             },
         }
     }

@@ -10,7 +10,7 @@
 //! | `Environment::execute` | one SO-101 joint-position row, velocity-limited |
 //! | `Scorer::stages`, `csr`, `goal_reached` | the ordered stages, CSR, the goal predicate (TSR at the end) |
 //! | `Scorer::stages_now` | each stage's check on the world now (the oracle-memory judge's truth) |
-//! | `Scorer::vlm_truth` | [`Arena::vlm_truth`]: `Occluded` while the stage's item is out of view |
+//! | `Scorer::vlm_truth` | [`Arena::vlm_truth`]: the stage's check on the scene now; `Occluded` while its item is out of view, `Unseen` for a count of pours or presses |
 //! | `Scorer::expert` | the scripted [`Expert`]'s next rows, run on a copy of the episode |
 
 use std::{cell::RefCell, rc::Rc};

@@ -81,6 +81,18 @@ impl Check {
         }
     }
 
+    /// Whether the check is about history (how many pours or presses so far) rather than a state
+    /// of the scene a frame shows.
+    pub fn is_history(&self) -> bool {
+        matches!(
+            self,
+            Check::PoursAtLeast(..)
+                | Check::PoursExactly(..)
+                | Check::PressesAtLeast(_)
+                | Check::PressesExactly(_)
+        )
+    }
+
     /// The item whose state the check is about (what a judge must see to tell): `None` for the
     /// arm's own pose.
     pub fn subject(&self) -> Option<Item> {
@@ -258,6 +270,7 @@ mod tests {
 
     #[test]
     fn at_rest_is_near_home_and_off_the_button() {
+        let b = Item::Button;
         let mut w = World::new(0.0);
         let rest = Check::AtRest { within_m: 0.03 };
         assert!(rest.holds(&w), "the arm starts at home");
@@ -265,5 +278,7 @@ mod tests {
         assert!(!rest.holds(&w));
         assert_eq!(rest.subject(), None);
         assert_eq!(Check::PressesExactly(2).subject(), Some(Item::Button));
+        assert!(Check::PressesExactly(2).is_history() && Check::PoursAtLeast(b, 1).is_history());
+        assert!(!rest.is_history() && !Check::Holding(b).is_history());
     }
 }

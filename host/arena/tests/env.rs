@@ -228,7 +228,7 @@ fn the_button_goal_is_exactly_n_presses_then_rest() {
 }
 
 #[test]
-fn vlm_truth_answers_only_what_a_camera_shows() {
+fn vlm_truth_answers_only_what_a_camera_shows_now() {
     // an object inside a cabinet, seen from the scene camera (the arm at home)
     let task = Task::by_id("transfer-pudding-butter-cabinet").expect("registered");
     let (_env, scorer) = start(&task, 0);
@@ -255,6 +255,12 @@ fn vlm_truth_answers_only_what_a_camera_shows() {
         scorer.vlm_truth("place butter in plate 2"),
         VlmTruth::Visible { done: true }
     );
+    // the scene now, not the latched progress: the butter was picked, and is no longer held
+    assert!(scorer.stages()[0].1, "pick butter is complete");
+    assert_eq!(
+        scorer.vlm_truth("pick butter"),
+        VlmTruth::Visible { done: false }
+    );
 
     // inside the microwave: in view while its door is open, occluded once it is shut
     let task = Task::by_id("occlusion-cookies-chocolate-microwave").expect("registered");
@@ -279,6 +285,55 @@ fn vlm_truth_answers_only_what_a_camera_shows() {
         scorer.vlm_truth("close microwave"),
         VlmTruth::Visible { done: true }
     );
+}
+
+#[test]
+fn vlm_truth_of_a_count_is_unseen_and_of_a_state_is_the_scene_now() {
+    // Pour counts are history no frame shows: unseen before, during and after the pours. The
+    // bottle's pick is a state of the scene: done exactly while it is held.
+    let task = Task::by_id("count-sauce-cookies-drainer").expect("registered");
+    let (mut env, mut scorer) = start(&task, 0);
+    let names: Vec<String> = scorer.stages().into_iter().map(|(n, _)| n).collect();
+    let pick = names
+        .iter()
+        .position(|n| n == "pick tomato sauce")
+        .expect("a pick stage");
+    assert!(names.iter().any(|n| n == "pour 2"), "{names:?}");
+    let (mut held, mut not_held, mut after_two) = (0, 0, 0);
+    // on to a few chunks past the goal: the bottle put down, its pick complete and not held
+    let mut settle = 4;
+    while !env.step_limit_reached() && settle > 0 {
+        settle -= usize::from(scorer.goal_reached());
+        for pour in ["pour 1", "pour 2"] {
+            assert_eq!(scorer.vlm_truth(pour), VlmTruth::Unseen, "{pour}");
+        }
+        let holding = scorer.ground_truth().held.as_deref() == Some("tomato sauce");
+        assert_eq!(
+            scorer.vlm_truth("pick tomato sauce"),
+            VlmTruth::Visible { done: holding }
+        );
+        assert_eq!(scorer.stages_now()[pick], holding);
+        held += usize::from(holding);
+        not_held += usize::from(!holding && scorer.stages()[pick].1);
+        after_two += usize::from(scorer.ground_truth().pours["cookies"] >= 2);
+        let rows = scorer.expert(5).expect("the arena has an expert");
+        execute(&mut env, &rows);
+    }
+    assert!(scorer.goal_reached());
+    assert!(
+        held > 0 && not_held > 0 && after_two > 0,
+        "{held} {not_held} {after_two}"
+    );
+    assert_eq!(
+        scorer.vlm_truth("pour 2"),
+        VlmTruth::Unseen,
+        "two pours done"
+    );
+
+    // a press count likewise
+    let task = Task::by_id("real-button-count").expect("registered");
+    let (_env, scorer) = start(&task, 0);
+    assert_eq!(scorer.vlm_truth("press 1"), VlmTruth::Unseen);
 }
 
 #[test]

@@ -9,6 +9,9 @@ pub enum VlmTruth {
     /// The thing the stage concerns is hidden (inside a closed container, out of view): a judge
     /// looking at the frames cannot tell.
     Occluded,
+    /// The stage asks about history the frames do not show (how many pours or presses so far):
+    /// a judge looking at them cannot tell.
+    Unseen,
     /// The scorer has no ground truth for this stage.
     Unknown,
 }
@@ -28,7 +31,8 @@ pub trait Scorer {
     fn csr(&self) -> f64;
     /// The task's goal predicate (a finished task) holds now. TSR is this at the episode's end.
     fn goal_reached(&self) -> bool;
-    /// What a judge looking at the cameras now could tell about the stage named `stage`.
+    /// What a judge looking at the cameras now could tell about the stage named `stage`: whether
+    /// its check holds in the scene now, not the latched progress (EVALUATION.md rule 5).
     fn vlm_truth(&self, stage: &str) -> VlmTruth;
     /// A scripted privileged expert's next `rows` action rows from the state now (the world is
     /// not changed), when the simulator has one.

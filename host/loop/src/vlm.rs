@@ -22,7 +22,7 @@ pub struct VlmQuery {
     pub question: String,
     /// Up to five recent frames, oldest first, PNG-encoded (a simulated VLM ignores them).
     pub frames: Vec<Vec<u8>>,
-    /// What a judge looking at the cameras at `step` could tell (the scorer's
+    /// What a judge looking at the camera at `step` could tell (the scorer's
     /// [`vlm_truth`](hymes_env::Scorer::vlm_truth) for the stage), for a simulated VLM only; a
     /// real backend ignores it.
     pub truth: VlmTruth,
@@ -70,7 +70,9 @@ pub trait Vlm {
 /// misjudging is `false_positive` while the stage is not done and `false_negative` while it is;
 /// misjudging spells last `error_persistence` queries on average (at least `1 / (1 - rate)`, the
 /// spell length of independent errors: `error_persistence` <= that gives independent errors).
-/// An occluded stage gets a guess: done with probability `occluded_done`, at a low confidence.
+/// An occluded stage, or one whose check is history the frames do not show (how many pours so
+/// far: [`VlmTruth::Unseen`]), gets a guess: done with probability `occluded_done`, at a low
+/// confidence, whatever the truth.
 /// Confidences are uniform in their `[low, high]` range.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
@@ -83,13 +85,13 @@ pub struct VlmErrorModel {
     pub latency_steps: u32,
     /// Mean length of a misjudging spell, in queries about the same question.
     pub error_persistence: f64,
-    /// Probability that a guess about an occluded stage says "done".
+    /// Probability that a guess about an occluded (or unseen) stage says "done".
     pub occluded_done: f64,
     /// Confidence of a right answer about a visible stage.
     pub confidence_right: [f32; 2],
     /// Confidence of a wrong answer about a visible stage.
     pub confidence_wrong: [f32; 2],
-    /// Confidence of a guess about an occluded stage.
+    /// Confidence of a guess about an occluded (or unseen) stage.
     pub confidence_occluded: [f32; 2],
 }
 
@@ -216,12 +218,16 @@ impl Vlm for SimulatedVlm {
                     "simulated",
                 )
             }
-            VlmTruth::Occluded => {
+            VlmTruth::Occluded | VlmTruth::Unseen => {
                 let guess = u_guess < model.occluded_done;
                 (
                     Some(guess),
                     uniform(&mut chain.rng, model.confidence_occluded),
-                    "simulated: what the stage concerns is out of sight (a guess)",
+                    if query.truth == VlmTruth::Occluded {
+                        "simulated: what the stage concerns is out of sight (a guess)"
+                    } else {
+                        "simulated: the frames do not show the history the stage asks about (a guess)"
+                    },
                 )
             }
             VlmTruth::Unknown => {
