@@ -14,6 +14,7 @@ use crate::{
     observation::{
         CUE_AT, GroundTruth, ItemTruth, POLICY_OBS_DIM, PolicyObservation, SLOT_DIM, SLOTS_AT,
     },
+    physics::Physics,
     setup::{CUE_STEPS, Cue, Setup},
     stage::{Progress, Stage},
     tasks::Task,
@@ -35,10 +36,17 @@ pub struct Arena {
 }
 
 impl Arena {
-    /// Lay out `task` for `seed`; the arm starts at home with the gripper open.
+    /// Lay out `task` for `seed` at the nominal physical constants; the arm starts at home with
+    /// the gripper open.
     pub fn new(task: &Task, seed: u64) -> Self {
-        let setup = Setup::new(task, seed);
-        let mut world = World::new(GRIPPER_JAW_LIMITS_RAD.1);
+        Self::with_physics(task, seed, Physics::nominal())
+    }
+
+    /// Lay out `task` for `seed` under `physics` (see [`Physics::of`]): the same layout as
+    /// [`Arena::new`], with the episode's sizes, travels and thresholds.
+    pub fn with_physics(task: &Task, seed: u64, physics: Physics) -> Self {
+        let setup = Setup::new(task, seed, &physics);
+        let mut world = World::with_physics(GRIPPER_JAW_LIMITS_RAD.1, physics);
         for (item, xy, container) in &setup.placements {
             world.place(*item, *xy, *container);
         }
@@ -82,6 +90,11 @@ impl Arena {
 
     pub fn seed(&self) -> u64 {
         self.seed
+    }
+
+    /// The episode's physical constants (privileged: the scorer's and the experts' side).
+    pub fn physics(&self) -> &Physics {
+        &self.world.physics
     }
 
     /// Control steps taken so far.
@@ -195,7 +208,7 @@ impl Arena {
                     position_m: w.pos[i].into(),
                     visible: self.world.visible(item),
                     support,
-                    opening_m: matches!(item.kind(), Kind::Handle { .. }).then_some(w.rail_m[i]),
+                    opening_m: matches!(w.kind(item), Kind::Handle { .. }).then_some(w.rail_m[i]),
                 }
             })
             .collect();

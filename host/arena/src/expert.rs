@@ -23,8 +23,10 @@ use crate::{
 
 const OPEN: f64 = GRIPPER_JAW_LIMITS_RAD.1;
 const CLOSED: f64 = GRIPPER_JAW_LIMITS_RAD.0;
-/// Wrist roll that tips a held bottle for a pour, radians.
+/// Wrist roll that tips a held bottle for a pour, radians (at least; see [`POUR_PAST_RAD`]).
 const POUR_ROLL_RAD: f64 = 1.3;
+/// The expert tips a bottle at least this far past the episode's pour tilt, radians.
+const POUR_PAST_RAD: f64 = 0.2;
 /// Default noise on transit waypoints, metres.
 pub const EXPERT_NOISE_M: f64 = 0.004;
 
@@ -149,13 +151,6 @@ impl Planner {
     }
 }
 
-fn half_height(item: Item) -> f64 {
-    match item.kind() {
-        Kind::Object { half_height_m, .. } => half_height_m,
-        _ => 0.0,
-    }
-}
-
 fn floor_and_rim(c: Item) -> (f64, f64) {
     match c.kind() {
         Kind::Container { floor_m, rim_m, .. } => (floor_m, rim_m),
@@ -181,6 +176,8 @@ impl Expert {
         let w = arena.world();
         let s = arena.setup();
         let pos = |i: Item| w.pos[i.slot()];
+        // privileged: the episode's true sizes, travel and pour tilt
+        let half_height = |i: Item| w.physics.half_height(i);
         match &arena.task().kind {
             TaskKind::Transfer { objects, to, .. } => {
                 let (floor, rim) = floor_and_rim(*to);
@@ -210,7 +207,7 @@ impl Expert {
                 let over = Vector3::new(t.x, t.y, base + 0.11);
                 let pose = p.to(over, false);
                 let mut tipped = pose;
-                tipped[4] += POUR_ROLL_RAD;
+                tipped[4] += POUR_ROLL_RAD.max(w.physics.pour_tilt_rad + POUR_PAST_RAD);
                 for _ in 0..*pours {
                     p.push(tipped);
                     p.ops.push(Op::Hold(8));
@@ -223,7 +220,7 @@ impl Expert {
             }
             TaskKind::Microwave { first, second } => {
                 let door = Item::MicrowaveDoor;
-                let Kind::Handle { axis, travel_m } = door.kind() else {
+                let Kind::Handle { axis, travel_m } = w.kind(door) else {
                     unreachable!()
                 };
                 let axis = Vector3::from(axis);

@@ -7,6 +7,8 @@
 //! RoboMemArena's visibility leaves the state hidden; `tests/aliasing.rs` lists the others).
 //!
 //! - [`catalog`]: the items (objects and fixtures), each with a fixed observation slot;
+//! - [`Physics`]: an episode's physical constants (button travel, the tilt that counts a pour, door
+//!   travel, object sizes), nominal or varied +-30 % per episode (EVALUATION.md rule 1);
 //! - `world`: the physics-lite rules (grasp, release, pour, press, rails) and the one visibility
 //!   function (RoboMemArena's: plates and open containers show their contents, a shut microwave
 //!   hides them, a cabinet hides them from the scene camera but not from the wrist camera above
@@ -52,6 +54,7 @@ pub mod catalog;
 pub mod demo;
 mod expert;
 mod observation;
+mod physics;
 mod render;
 mod setup;
 mod sim;
@@ -66,6 +69,7 @@ pub use observation::{
     GroundTruth, ItemTruth, POLICY_OBS_DIM, POLICY_OBS_LAYOUT, PolicyObservation, SLOT_DIM,
     policy_vector,
 };
+pub use physics::{Physics, VARIATION};
 pub use render::{FRAME_SIZE, RenderError, RgbImage};
 pub use setup::{CUE_STEPS, Cue};
 pub use sim::{ArenaEnvironment, ArenaScorer, ArenaSimulator};

@@ -120,7 +120,7 @@ impl Arena {
         items.sort_by(|a, b| w.pos[b.slot()].x.total_cmp(&w.pos[a.slot()].x));
         for item in items.iter().copied().filter(|i| !i.is_object()) {
             let c = w.pos[item.slot()];
-            match item.kind() {
+            match w.kind(item) {
                 Kind::Container {
                     half_extent_m,
                     rim_m,
@@ -180,7 +180,7 @@ impl Arena {
             .copied()
             .filter(|i| i.is_object() && w.visible(*i))
         {
-            let Kind::Object { half_height_m, .. } = item.kind() else {
+            let Kind::Object { half_height_m, .. } = w.kind(item) else {
                 continue;
             };
             let p = w.pos[item.slot()];

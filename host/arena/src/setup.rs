@@ -12,6 +12,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::{
     catalog::{Item, Kind},
+    physics::Physics,
     stage::{Check, Stage},
     tasks::{Task, TaskKind},
 };
@@ -97,7 +98,8 @@ const SLOTS_IN_CONTAINER: [[f64; 2]; 4] = [
 ];
 
 impl Setup {
-    pub fn new(task: &Task, seed: u64) -> Self {
+    /// The layout of `task`'s episode `seed` under the episode's `physics` (the objects' sizes).
+    pub fn new(task: &Task, seed: u64, physics: &Physics) -> Self {
         let mut rng = rng_for(task, seed);
         let mut s = Setup {
             placements: Vec::new(),
@@ -256,9 +258,7 @@ impl Setup {
                     s.placements.push((*pad, *xy, None));
                     s.placements.push((block, *xy, None));
                     if block != target {
-                        let Kind::Object { half_height_m, .. } = block.kind() else {
-                            unreachable!()
-                        };
+                        let half_height_m = physics.half_height(block);
                         s.goal
                             .push(Check::Untouched(block, [xy[0], xy[1], half_height_m]));
                     }

@@ -16,12 +16,12 @@
 use std::{cell::RefCell, rc::Rc};
 
 use hymes_env::{
-    ActionSpace, CameraView, EnvError, Environment, Proprio, Scorer, Simulator, SimulatorEpisode,
-    TaskSpec, VlmTruth,
+    ActionSpace, CameraView, EnvError, Environment, PhysicsVariation, Proprio, Scorer, Simulator,
+    SimulatorEpisode, TaskSpec, VlmTruth,
 };
 use hymes_so101::Action;
 
-use crate::{Arena, Expert, GroundTruth, Task};
+use crate::{Arena, Expert, GroundTruth, Physics, Task};
 
 impl Task {
     /// The task as the loop, reports and traces see it.
@@ -36,16 +36,33 @@ impl Task {
     }
 }
 
-/// Starts arena episodes for the tasks it holds, looked up by [`TaskSpec::id`].
+/// Starts arena episodes for the tasks it holds, looked up by [`TaskSpec::id`], under its
+/// physics variation ([`Physics::of`]: varied per episode unless built `with_physics(Nominal)`).
 #[derive(Debug, Clone)]
 pub struct ArenaSimulator {
     tasks: Vec<Task>,
+    physics: PhysicsVariation,
 }
 
 impl ArenaSimulator {
-    /// A simulator for these tasks (ids should be unique; the first of a repeated id is used).
+    /// A simulator for these tasks (ids should be unique; the first of a repeated id is used),
+    /// its physical constants varied per episode.
     pub fn new(tasks: Vec<Task>) -> Self {
-        ArenaSimulator { tasks }
+        ArenaSimulator {
+            tasks,
+            physics: PhysicsVariation::Varied,
+        }
+    }
+
+    /// The same simulator with its episodes' physics nominal or varied.
+    pub fn with_physics(mut self, physics: PhysicsVariation) -> Self {
+        self.physics = physics;
+        self
+    }
+
+    /// Whether its episodes' physical constants are varied.
+    pub fn physics(&self) -> PhysicsVariation {
+        self.physics
     }
 
     /// The tasks it can run.
@@ -68,7 +85,8 @@ impl ArenaSimulator {
         let t = self
             .task(&task.id)
             .ok_or_else(|| EnvError::UnknownTask(task.id.clone()))?;
-        let arena = Rc::new(RefCell::new(Arena::new(t, seed)));
+        let physics = Physics::of(self.physics, t, seed);
+        let arena = Rc::new(RefCell::new(Arena::with_physics(t, seed, physics)));
         Ok((
             ArenaEnvironment {
                 arena: Rc::clone(&arena),
@@ -83,7 +101,7 @@ impl ArenaSimulator {
 }
 
 impl Default for ArenaSimulator {
-    /// The registry's 15 tasks.
+    /// The registry's 15 tasks, physics varied.
     fn default() -> Self {
         ArenaSimulator::new(crate::registry())
     }

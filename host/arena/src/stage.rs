@@ -14,7 +14,7 @@ use serde::Serialize;
 
 use crate::{
     catalog::{Item, Kind},
-    world::{REARM_LIFT_M, Support, World},
+    world::{Support, World},
 };
 
 /// A ground-truth predicate on the world.
@@ -45,7 +45,7 @@ pub enum Check {
     /// The object is still where it started and not held.
     Untouched(Item, [f64; 3]),
     /// The arm back at rest: the TCP within `within_m` of the home pose's TCP and not touching
-    /// the button (over its top and less than `REARM_LIFT_M` above it).
+    /// the button (over its top and less than the episode's re-arming lift above it).
     AtRest {
         within_m: f64,
     },
@@ -102,16 +102,16 @@ impl Check {
 
 fn touching_button(w: &World) -> bool {
     let b = Item::Button;
-    let Kind::Button { radius_m, top_m } = b.kind() else {
+    let Kind::Button { radius_m, top_m } = w.kind(b) else {
         return false;
     };
     w.present[b.slot()]
         && (w.tcp.xy() - w.pos[b.slot()].xy()).norm() < radius_m
-        && w.tcp.z < top_m + REARM_LIFT_M
+        && w.tcp.z < top_m + w.physics.rearm_lift_m
 }
 
 fn rail_fraction(w: &World, handle: Item) -> f64 {
-    match handle.kind() {
+    match w.kind(handle) {
         Kind::Handle { travel_m, .. } => w.rail_m[handle.slot()] / travel_m,
         _ => 0.0,
     }

@@ -311,7 +311,7 @@ pub fn vocabulary_texts() -> Vec<String> {
         texts.push(task.instruction.clone());
         for seed in 0..16 {
             texts.extend(
-                crate::setup::Setup::new(task, seed)
+                crate::setup::Setup::new(task, seed, &crate::physics::Physics::nominal())
                     .stages
                     .iter()
                     .map(|s| s.name.clone()),

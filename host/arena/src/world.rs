@@ -6,9 +6,13 @@
 //! |---|---|---|
 //! | grasp | the opening falls below `CLOSE_BELOW` with a graspable point within `CAPTURE_M` of the TCP | the item moves with the TCP |
 //! | release | the opening rises above `OPEN_ABOVE` | an object drops into the container below (if its door is open), else onto it or the table |
-//! | pour | a held pourable object turned more than `POUR_TILT_RAD` (wrist roll since the grasp) within `POUR_RADIUS_M` of a pour target, for `POUR_STEPS` steps | one pour counted; re-arms once turned back below `REARM_TILT_RAD` |
-//! | press | the TCP `PRESS_DEPTH_M` below the button top, within its radius | one press counted; re-arms once `REARM_LIFT_M` above the top |
+//! | pour | a held pourable object turned more than the episode's `pour_tilt_rad` (wrist roll since the grasp) within `POUR_RADIUS_M` of a pour target, for `POUR_STEPS` steps | one pour counted; re-arms once turned back below `rearm_tilt_rad` |
+//! | press | the TCP the episode's `press_depth_m` below the button top, within its radius | one press counted; re-arms once `rearm_lift_m` above the top |
 //! | rail | a held handle | its opening is the TCP's travel along the rail, clamped to 0..travel |
+//!
+//! The constants named in lower case, the objects' sizes, the button's top and the handles' travel
+//! are the episode's [`Physics`] (nominal, or varied per episode); every rule here, the stage
+//! checks and the experts read them through [`World::kind`] and `World::physics`.
 //! | visibility | an object inside a container whose door is less than half open, or inside an occluding container (the cabinets) unless the TCP is over its opening within `WRIST_VIEW_ABOVE_RIM_M` of the rim (the wrist camera looks in) | hidden from every camera; everything else present is in view (objects on plates, in the basket, tray, frypan, drainer, an open microwave) |
 
 use hymes_so101::{
@@ -16,17 +20,16 @@ use hymes_so101::{
 };
 use nalgebra::Vector3;
 
-use crate::catalog::{ITEM_COUNT, Item, Kind};
+use crate::{
+    catalog::{ITEM_COUNT, Item, Kind},
+    physics::Physics,
+};
 
 pub(crate) const CLOSE_BELOW: f64 = 0.35;
 pub(crate) const OPEN_ABOVE: f64 = 0.5;
 pub(crate) const CAPTURE_M: f64 = 0.025;
-pub(crate) const POUR_TILT_RAD: f64 = 1.0;
-pub(crate) const REARM_TILT_RAD: f64 = 0.35;
 pub(crate) const POUR_RADIUS_M: f64 = 0.06;
 pub(crate) const POUR_STEPS: u32 = 10;
-pub(crate) const PRESS_DEPTH_M: f64 = 0.01;
-pub(crate) const REARM_LIFT_M: f64 = 0.02;
 /// The wrist (eye-in-hand) camera sees into an open-top occluding container while the TCP is over
 /// its opening and at most this far above its rim, metres.
 pub(crate) const WRIST_VIEW_ABOVE_RIM_M: f64 = 0.12;
@@ -68,10 +71,19 @@ pub(crate) struct World {
     pub q: Action,
     pub tcp: Vector3<f64>,
     pub opening: f64,
+    /// The episode's physical constants.
+    pub physics: Physics,
 }
 
 impl World {
+    /// A world at the nominal constants.
+    #[cfg(test)]
     pub fn new(jaw_rad: f64) -> Self {
+        Self::with_physics(jaw_rad, Physics::nominal())
+    }
+
+    /// An empty world under `physics`, the arm at home with the jaw at `jaw_rad`.
+    pub fn with_physics(jaw_rad: f64, physics: Physics) -> Self {
         let q = [
             HOME_RAD[0],
             HOME_RAD[1],
@@ -98,14 +110,20 @@ impl World {
             tcp: tcp_position(&HOME_RAD),
             opening: gripper_opening(jaw_rad),
             q,
+            physics,
         }
+    }
+
+    /// The item's geometry in this episode (its size, travel or top under [`Physics`]).
+    pub fn kind(&self, item: Item) -> Kind {
+        self.physics.kind(item)
     }
 
     /// Put an item into the scene. Objects rest on the table (or in `container`) at `xy`.
     pub fn place(&mut self, item: Item, xy: [f64; 2], container: Option<Item>) {
         let i = item.slot();
         self.present[i] = true;
-        match item.kind() {
+        match self.kind(item) {
             Kind::Object { half_height_m, .. } => {
                 let floor = match container.map(Item::kind) {
                     Some(Kind::Container { floor_m, .. }) => floor_m,
@@ -129,7 +147,7 @@ impl World {
         match container.kind() {
             Kind::Container {
                 door: Some(door), ..
-            } => match door.kind() {
+            } => match self.kind(door) {
                 Kind::Handle { travel_m, .. } => self.rail_m[door.slot()] >= 0.5 * travel_m,
                 _ => true,
             },
@@ -204,7 +222,7 @@ impl World {
     fn carry(&mut self) {
         let Some(item) = self.held else { return };
         let i = item.slot();
-        match item.kind() {
+        match self.kind(item) {
             Kind::Handle { axis, travel_m } => {
                 let axis = Vector3::from(axis);
                 let along = (self.tcp - self.handle_closed[i])
@@ -247,7 +265,7 @@ impl World {
     fn release(&mut self) {
         let Some(item) = self.held.take() else { return };
         let i = item.slot();
-        let Kind::Object { half_height_m, .. } = item.kind() else {
+        let Kind::Object { half_height_m, .. } = self.kind(item) else {
             return;
         };
         let (x, y) = (self.pos[i].x, self.pos[i].y);
@@ -277,7 +295,7 @@ impl World {
             return;
         }
         let tilt = (self.q[4] - self.grasp_roll_rad).abs();
-        if tilt < REARM_TILT_RAD {
+        if tilt < self.physics.rearm_tilt_rad {
             self.pour_armed = true;
             self.pour_timer = 0;
             return;
@@ -289,7 +307,7 @@ impl World {
                 && self.tcp.z > p.z
         });
         match over {
-            Some(target) if self.pour_armed && tilt > POUR_TILT_RAD => {
+            Some(target) if self.pour_armed && tilt > self.physics.pour_tilt_rad => {
                 self.pour_timer += 1;
                 if self.pour_timer >= POUR_STEPS {
                     self.pours[target.slot()] += 1;
@@ -303,7 +321,7 @@ impl World {
 
     fn press(&mut self) {
         let b = Item::Button;
-        let Kind::Button { radius_m, top_m } = b.kind() else {
+        let Kind::Button { radius_m, top_m } = self.kind(b) else {
             return;
         };
         if !self.present[b.slot()] {
@@ -311,10 +329,10 @@ impl World {
         }
         let centre = self.pos[b.slot()];
         let within = (self.tcp.xy() - centre.xy()).norm() < radius_m;
-        if within && self.tcp.z < top_m - PRESS_DEPTH_M && self.press_armed {
+        if within && self.tcp.z < top_m - self.physics.press_depth_m && self.press_armed {
             self.presses += 1;
             self.press_armed = false;
-        } else if self.tcp.z > top_m + REARM_LIFT_M {
+        } else if self.tcp.z > top_m + self.physics.rearm_lift_m {
             self.press_armed = true;
         }
     }

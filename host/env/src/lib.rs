@@ -15,6 +15,7 @@
 
 mod environment;
 mod perception;
+mod physics;
 mod scorer;
 mod task;
 
@@ -22,5 +23,6 @@ pub use environment::{ActionSpace, CameraView, Environment, Frame, Proprio, Sigh
 pub use perception::{
     DEFAULT_KEYPOINT_NOISE_M, Keypoint, Percept, Perception, PerceptionConfig, SimulatedDetector,
 };
+pub use physics::PhysicsVariation;
 pub use scorer::{Scorer, VlmTruth};
 pub use task::{EnvError, Simulator, SimulatorEpisode, TaskSpec};
