@@ -99,13 +99,14 @@ pub use plan::{DEFAULT_K, DEFAULT_W, StageBuilder, stage};
 pub use program::{__panic_hook, Program};
 pub use scene::{WRIST_ROLL, nearest};
 pub use skills::{
-    BESIDE_M, GRIPPER_RELEASED, GRIPPER_SHUT, REST_STAGE, Skill, approach, approach_guarded,
-    approach_weighted, holding, holding_rule, let_go_elsewhere, pressed, reach_above,
-    released_at_rule, released_in, resting_near, skill_stage, steer_until_over, tipped, travel,
+    BESIDE_M, GRIPPER_RELEASED, GRIPPER_SHUT, JAW_SHUT_AT, REST_STAGE, Skill, approach,
+    approach_guarded, approach_weighted, holding, holding_rule, let_go_elsewhere, pressed,
+    reach_above, released_at_rule, released_in, resting_near, skill_stage, steer_until_over,
+    tipped, travel,
 };
 pub use text::{after, between, mentions, parse_count, split_list, strip_article};
 pub use types::{Evidence, Keypoint, Memory, Name, Observation};
 pub use verify::{
-    check, ee_above, ee_below, ee_near, gripper_above, gripper_below, judge, judge_confident,
-    judge_rule, judge_unless_seen, keypoint, vote,
+    CheckSource, check, ee_above, ee_below, ee_near, gripper_above, gripper_below, judge,
+    judge_confident, judge_rule, judge_unless_seen, keypoint, rule_parts, source, vote,
 };

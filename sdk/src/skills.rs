@@ -261,37 +261,82 @@ impl Memory {
     }
 }
 
-/// The declarable part of [`holding`], for a stage's rule: the jaw shut (at or below
-/// [`GRIPPER_SHUT`]) and the end effector at least `lifted_m` above where the object lay (`rest`;
-/// a held object rides with the tool point, so the tool point's lift stands for the object's),
-/// both proprioceptive; and the end effector within `radius_m` of `object`'s keypoint
-/// (perception). Declare it only once perception has reported `object`.
-pub fn holding_rule(object: &str, rest: &Vec3, lifted_m: f64, radius_m: f64) -> Vec<ProprioCheck> {
+/// The binding [`Memory::track_grasp`] keeps: where the tool point was when the jaw last shut.
+pub const JAW_SHUT_AT: &str = "jaw shut at";
+/// The latch [`Memory::track_grasp`] keeps: the jaw is shut (set at [`GRIPPER_SHUT`], cleared at
+/// [`GRIPPER_RELEASED`]).
+const JAW_SHUT: &str = "jaw shut";
+
+impl Memory {
+    /// Follow the robot's own jaw (proprioception only): when it shuts (at or below
+    /// [`GRIPPER_SHUT`]) remember where the tool point was ([`JAW_SHUT_AT`]); when it opens again
+    /// (at or above [`GRIPPER_RELEASED`]) forget that a grasp is on. Call it on every observation
+    /// of a program that declares [`holding_rule`]s.
+    pub fn track_grasp(&mut self, observation: &Observation) {
+        let p = &observation.proprio;
+        if p.gripper <= GRIPPER_SHUT && !self.latch(JAW_SHUT) {
+            self.set_latch(JAW_SHUT, true);
+            self.bind_point(JAW_SHUT_AT, p.ee_position);
+        } else if p.gripper >= GRIPPER_RELEASED && self.latch(JAW_SHUT) {
+            self.set_latch(JAW_SHUT, false);
+        }
+    }
+
+    /// Where the tool point was when the jaw shut, while it stays shut ([`Memory::track_grasp`]).
+    pub fn jaw_shut_at(&self) -> Option<Vec3> {
+        self.latch(JAW_SHUT)
+            .then(|| self.point(JAW_SHUT_AT))
+            .flatten()
+    }
+}
+
+/// The declarable part of [`holding`], for a stage's rule, by source (EVALUATION.md rule 1:
+/// proprioception is the robot's own sensing; a check against a perceived position is
+/// perception):
+/// - proprio: the jaw shut (at or below [`GRIPPER_SHUT`]) and the end effector at least
+///   `lifted_m` above where it was when the jaw shut (`jaw_shut_at`, [`Memory::jaw_shut_at`]: a
+///   held object rides with the tool point, so the tool's lift since the grasp stands for the
+///   object's). With no grasp on (`None`) the proprio part cannot hold: the jaw both shut and let
+///   go;
+/// - perception: the end effector within `radius_m` of `object`'s keypoint.
+///
+/// Declare it only once perception has reported `object`.
+pub fn holding_rule(
+    object: &str,
+    jaw_shut_at: Option<&Vec3>,
+    lifted_m: f64,
+    radius_m: f64,
+) -> Vec<ProprioCheck> {
+    let lifted = match jaw_shut_at {
+        Some(at) => ee_above(at.z + lifted_m),
+        None => gripper_above(GRIPPER_RELEASED),
+    };
     vec![
         gripper_below(GRIPPER_SHUT),
-        ee_above(rest.z + lifted_m),
+        lifted,
         ee_near(object, radius_m),
     ]
 }
 
-/// The declarable part of [`released_in`] and [`resting_near`], for a stage's rule: the gripper
-/// let go (at or above [`GRIPPER_RELEASED`]) with the end effector within `above_m +
-/// half_extent_m` of `spot`, a fixed point (both proprioceptive): the release pose is at most
-/// `above_m` over the spot (the height a program steers to before letting go) and, for the
-/// object to land within `half_extent_m` of it, about that far off it in the table plane. With
-/// `keypoint` (the spot's reported keypoint), the same distance to its live position
-/// (perception). The object's own keypoint is not checked: the rule's checks are on the end
+/// The declarable part of [`released_in`] and [`resting_near`], for a stage's rule, by source:
+/// - proprio: the gripper let go (at or above [`GRIPPER_RELEASED`]);
+/// - perception, with `keypoint` (the place's reported keypoint: a container, a pad): the end
+///   effector within `above_m + half_extent_m` of its live position: the release pose is at most
+///   `above_m` over it (the height a program steers to before letting go) and, for the object to
+///   land within `half_extent_m` of it, about that far off it in the table plane.
+///
+/// A place that is no keypoint (where an object stood, remembered from sightings) has no
+/// perception part: a fixed point the program took from perception would pass for the robot's
+/// own sensing. The object's own keypoint is not checked: the rule's checks are on the end
 /// effector.
 pub fn released_at_rule(
-    spot: &Vec3,
     keypoint: Option<&str>,
     above_m: f64,
     half_extent_m: f64,
 ) -> Vec<ProprioCheck> {
-    let within = above_m + half_extent_m;
-    let mut rule = vec![gripper_above(GRIPPER_RELEASED), ee_near(*spot, within)];
+    let mut rule = vec![gripper_above(GRIPPER_RELEASED)];
     if let Some(name) = keypoint {
-        rule.push(ee_near(name, within));
+        rule.push(ee_near(name, above_m + half_extent_m));
     }
     rule
 }
@@ -594,6 +639,70 @@ mod tests {
                 .collect(),
             vlm: None,
         }
+    }
+
+    #[test]
+    fn declared_rules_keep_perceived_positions_out_of_their_proprio_part() {
+        use crate::{CheckSource, rule_parts, source};
+        let obs = |ee: Vec3, gripper: f64| Observation {
+            step: 1,
+            time_s: 0.0,
+            proprio: sample(ee, gripper, 0.0),
+            keypoints: vec![],
+            cue: None,
+        };
+        let mut m = Memory::new([skill_stage(&Skill::Pick {
+            object: "butter".into(),
+        })
+        .build()]);
+        let grasp = vec3(0.2, 0.1, 0.02);
+        m.track_grasp(&obs(grasp.raised(0.05), 0.9));
+        assert_eq!(m.jaw_shut_at(), None, "open: no grasp on");
+        let rule = holding_rule("butter", m.jaw_shut_at().as_ref(), 0.03, 0.035);
+        let lifted = sample(grasp.raised(0.05), 0.1, 0.0);
+        assert_eq!(
+            rule_parts(&rule, &lifted, &[]).0,
+            Some(false),
+            "no grasp seen yet: the proprio part cannot hold"
+        );
+        m.track_grasp(&obs(grasp, 0.1));
+        assert_eq!(m.jaw_shut_at(), Some(grasp), "shut here");
+        m.track_grasp(&obs(grasp.raised(0.05), 0.1));
+        assert_eq!(m.jaw_shut_at(), Some(grasp), "still the grasp pose");
+        let rule = holding_rule("butter", m.jaw_shut_at().as_ref(), 0.03, 0.035);
+        // The proprio part is decided by the arm alone, with no keypoint reported at all.
+        assert_eq!(rule_parts(&rule, &lifted, &[]), (Some(true), Some(false)));
+        let low = sample(grasp.raised(0.01), 0.1, 0.0);
+        assert_eq!(rule_parts(&rule, &low, &[]).0, Some(false), "not lifted");
+        let butter = Keypoint {
+            name: "butter".into(),
+            position: grasp.raised(0.05),
+            visible: true,
+            confidence: 1.0,
+        };
+        assert_eq!(
+            rule_parts(&rule, &lifted, &[butter]),
+            (Some(true), Some(true))
+        );
+        m.track_grasp(&obs(grasp, 0.9));
+        assert_eq!(m.jaw_shut_at(), None, "let go");
+
+        let place = released_at_rule(Some("basket"), 0.04, 0.04);
+        let no_keypoint = released_at_rule(None, 0.04, 0.025);
+        for rule in [&rule, &place, &no_keypoint] {
+            for c in rule.iter() {
+                if let ProprioCheck::EeNear(via) = c {
+                    assert!(
+                        matches!(via.target, Target::Keypoint(_)),
+                        "a distance to a point is perception's and must name its keypoint: {c:?}"
+                    );
+                    assert_eq!(source(c), CheckSource::Perception);
+                }
+            }
+        }
+        let open = sample(vec3(0.3, -0.2, 0.1), 0.9, 0.0);
+        assert_eq!(rule_parts(&place, &open, &[]), (Some(true), Some(false)));
+        assert_eq!(rule_parts(&no_keypoint, &open, &[]), (Some(true), None));
     }
 
     #[test]

@@ -57,6 +57,44 @@ pub fn check(check: &ProprioCheck, proprio: &Proprio, keypoints: &[Keypoint]) ->
     }
 }
 
+/// The PACE source a check is evidence of (EVALUATION.md rule 1): the robot's own sensing (the
+/// gripper, the end effector against fixed heights and points) or perception (the end effector
+/// against a keypoint). The host splits a stage's declared rule the same way for PACE's ablation
+/// arms (`--pace proprio-only` judges the proprio part alone), so a fixed point a program took
+/// from perception must not be declared: it would pass for proprioception.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CheckSource {
+    Proprio,
+    Perception,
+}
+
+/// Which source `check` is evidence of.
+pub fn source(check: &ProprioCheck) -> CheckSource {
+    match check {
+        ProprioCheck::EeNear(Via {
+            target: Target::Keypoint(_),
+            ..
+        }) => CheckSource::Perception,
+        _ => CheckSource::Proprio,
+    }
+}
+
+/// A rule's proprio and perception parts on one sample: each the AND of that source's checks,
+/// `None` when the rule has none of that kind (the host's split, for a program's own tests).
+pub fn rule_parts(
+    rule: &[ProprioCheck],
+    proprio: &Proprio,
+    keypoints: &[Keypoint],
+) -> (Option<bool>, Option<bool>) {
+    let part = |want: CheckSource| {
+        rule.iter()
+            .filter(|c| source(c) == want)
+            .map(|c| check(c, proprio, keypoints))
+            .reduce(|a, b| a && b)
+    };
+    (part(CheckSource::Proprio), part(CheckSource::Perception))
+}
+
 /// The standard judgment d_r = e_prop OR e_vlm (paper eq. 10). e_prop holds when the rule is
 /// non-empty and every check holds on the latest proprioception; e_vlm when the VLM said done.
 pub fn judge(verification: &Verification, evidence: &Evidence) -> Judgment {
