@@ -49,10 +49,12 @@
 //!   (`judge_unless_seen`): where the detector sees it, the keypoint rule already judges held and
 //!   lifted, and the simulated VLM's streaks of confident errors had advanced picks that never
 //!   happened.
-//! - a press is the fingertip 1 cm below the button's top (its actuation point, not 12 mm past
-//!   it) within its 2 cm radius, the top (as perceived) averaged over every sighting rather than
-//!   32: the 12 mm rule against a top perceived to about 1 mm missed shallow presses the button
-//!   counted, and the policy then pressed once more (plugins/README.md, refinement 10).
+//! - a press is the fingertip 16 mm below the button's sighted top within its 2 cm radius, the
+//!   top averaged over every sighting, and the press stage steers the fingertip 2 cm down through
+//!   the button once over it and lifts it 4 cm over it after a press: where a button actuates
+//!   and re-arms varies from button to button (the bench varies it per episode), so the program
+//!   pushes past the deepest actuation point and lifts past the highest re-arming height rather
+//!   than judging at one it cannot know (issue 30; it judged at the nominal 1 cm before);
 //!
 //! Every threshold is the program's own knowledge of the SO-101 and of the task, each with its
 //! reason; none is read from the simulator.
@@ -78,23 +80,30 @@ const POUR_OVER_M: f64 = 0.03;
 /// Wrist roll away from the grasp roll that counts as tipped, radians: sauce runs out of a bottle
 /// tilted past about 60 degrees from upright.
 const TIPPED_RAD: f64 = 1.05;
-/// Wrist roll back within this of the grasp roll re-arms the pour, radians (20 degrees: upright
-/// enough that nothing runs out).
-const UPRIGHT_RAD: f64 = 0.35;
+/// Wrist roll back within this of the grasp roll re-arms the pour, radians (about 11 degrees).
+/// How far back a bottle must turn before it stops running differs from bottle to bottle (the
+/// bench varies it per episode, EVALUATION.md rule 1), and nothing the robot senses says where it
+/// is for this one; but turning it back all the way is safe, and the policy does (it turns the
+/// bottle back to the grasp roll): so the program waits for a bottle that is upright by any
+/// bottle's standard, well under the 20-25 degrees where some stop running.
+const UPRIGHT_RAD: f64 = 0.2;
 /// A pour: the bottle held tipped over the target for at least this long, seconds, measured
 /// between the ends of control steps (sauce takes a moment to start running: a quarter second
 /// tipped pours some; a brush past the tilt does not).
 const POUR_HELD_S: f64 = 0.25;
-/// A press: the fingertip this far below the button's top, metres: the button's actuation point,
-/// 1 cm down its travel (the button's own specification, as a real push button's datasheet gives
-/// it; the demonstrated press goes 2 cm down). The judgment must sit at the actuation point, not
-/// to either side of it: a press the program misses makes the policy press once more, a press it
-/// counts that did not register ends the task one short, both fail the task, so neither way of
-/// erring is the safe one. The policy's pushes end anywhere from a few mm to 2 cm down, many
-/// near 1 cm: the earlier 12 mm ("only an unambiguous press") missed the 10-12 mm ones the button
-/// counted (plugins/README.md, refinement 10); the 8 mm before it counted ones that had not
-/// registered.
-const PRESS_DEPTH_M: f64 = 0.010;
+/// A press: the fingertip this far below the button's sighted top, metres. Where a push button
+/// actuates differs from button to button (the bench varies it per episode, EVALUATION.md rule
+/// 1: 7-13 mm down a travel that re-arms 14-26 mm over the top) and nothing the robot senses
+/// tells this one's; a press the program misses makes the policy press once more, one it counts
+/// that did not register ends the task one short. So the program does not judge at an
+/// actuation point it cannot know: it pushes past the deepest one ([`PRESS_PUSH_M`]) and counts
+/// a push that went past it with a few mm to spare for the perceived top (averaged over every
+/// sighting, [`BUTTON_SIGHTINGS`]). Pushing 2 cm down is the demonstrated press and safe.
+const PRESS_DEPTH_M: f64 = 0.016;
+/// Over the button and armed, the press stage steers the fingertip to this far below the
+/// button's sighted top, metres: the demonstrated press (2 cm down), past any button's actuation
+/// point, so that every push the program counts registered.
+const PRESS_PUSH_M: f64 = 0.02;
 /// ... within this distance of its centre in the table plane, metres: the button's radius (it is
 /// 4 cm across); a fingertip past its edge does not push it. Its centre is averaged over every
 /// sighting ([`BUTTON_SIGHTINGS`]), so no margin for perception's noise is added (22 mm counted
@@ -106,16 +115,21 @@ const PRESS_RADIUS_M: f64 = 0.020;
 /// about 5 mm / sqrt(n), so the button, which never moves and is in view all episode, is averaged
 /// over every sighting (0.5 mm after 100 control steps, 0.34 mm after a four-press episode's 220).
 const BUTTON_SIGHTINGS: i64 = i64::MAX;
-/// The press stage stops steering once the fingertip is this close to the button's centre in the
-/// table plane, metres: inside [`PRESS_RADIUS_M`] with room for the few mm the finger sways as it
-/// goes down; the push itself (demonstrated straight down from 5 cm above) is the policy's.
+/// The press stage steers down through the button ([`PRESS_PUSH_M`]) once the fingertip is this
+/// close to the button's centre in the table plane, metres: inside [`PRESS_RADIUS_M`] with room
+/// for the few mm the finger sways as it goes down (the push is demonstrated straight down from
+/// 5 cm above).
 const PRESS_OVER_M: f64 = 0.015;
 /// Presses in a row the arena policy was demonstrated (host/policy/assets/arena-policy/README.md:
 /// its demonstrations press once or twice).
 const DEMONSTRATED_PRESSES: u32 = 2;
-/// The fingertip this far above the button's top re-arms the press, metres: clear of the button
-/// by more than its travel and perception's noise.
-const PRESS_REARM_M: f64 = 0.025;
+/// The fingertip this far above the button's sighted top re-arms the press, metres: past the
+/// highest re-arming height of the buttons the bench varies (26 mm) with perception's noise to
+/// spare; after a press the stage steers the fingertip up to [`PRESS_LIFT_M`] first.
+const PRESS_REARM_M: f64 = 0.03;
+/// After a press, until the press re-arms, the stage steers the fingertip to this far above the
+/// button's top, metres (over [`PRESS_REARM_M`], under the demonstrated 5 cm hover).
+const PRESS_LIFT_M: f64 = 0.04;
 /// Returning to rest, the fingertip is kept this far above the button's top, metres (twice the
 /// re-arming height: well clear of another press).
 const CLEAR_OF_BUTTON_M: f64 = 0.05;
@@ -406,9 +420,16 @@ impl Program for Counting {
             }
             Some(Skill::Pour { .. }) => fixture_of(memory, &obs, "over")
                 .and_then(|p| steer_until_over(ee, p, POUR_ABOVE_M, POUR_OVER_M)),
-            // Over the button the push is the policy's.
-            Some(Skill::Press { .. }) => fixture_of(memory, &obs, "button")
-                .and_then(|p| steer_until_over(ee, p, ABOVE_M, PRESS_OVER_M)),
+            // Lifted clear after a press until the press re-arms, then over the button, then
+            // through it: past any button's actuation point, so that a press the program counts
+            // is one the button registered.
+            Some(Skill::Press { .. }) if !memory.armed("press") => {
+                fixture_of(memory, &obs, "button").map(|p| reach_above(p, PRESS_LIFT_M))
+            }
+            Some(Skill::Press { .. }) => fixture_of(memory, &obs, "button").map(|p| {
+                steer_until_over(ee, p, ABOVE_M, PRESS_OVER_M)
+                    .unwrap_or_else(|| reach_above(p, -PRESS_PUSH_M))
+            }),
             Some(Skill::Rest) => {
                 // Back to rest, and never down onto the button again on the way (a press after
                 // the last one is a task failed).
@@ -608,12 +629,17 @@ impl Counting {
     ///   latch: a rule on the arm's pose alone would count one pour or press over and over.
     fn declare(memory: &mut Memory) {
         memory.declare_rules(|memory, skill| match skill {
-            Skill::Pick { object } => memory
-                .seen(object)
-                .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+            Skill::Pick { object } => memory.seen(object).map(|_| {
+                holding_rule(
+                    object,
+                    memory.jaw_shut_at().as_ref(),
+                    LIFTED_M,
+                    GRASP_RADIUS_M,
+                )
+            }),
             Skill::PlaceIn { container, .. } => memory
                 .point(&format!("{FIXTURE_PREFIX}{container}"))
-                .map(|at| released_at_rule(&at, Some(container), ABOVE_M, CONTAINER_HALF_M)),
+                .map(|_| released_at_rule(Some(container), ABOVE_M, CONTAINER_HALF_M)),
             Skill::Rest => memory
                 .point("rest")
                 .map(|rest| vec![ee_near(rest, REST_RADIUS_M)]),
@@ -624,6 +650,7 @@ impl Counting {
     /// Fold this observation into what the memory knows: the fixtures' averaged positions and
     /// where the objects to pick rest.
     fn observe(memory: &mut Memory, obs: &Observation) {
+        memory.track_grasp(obs);
         let fixtures: Vec<String> = ["over", "finally", "first into"]
             .iter()
             .filter_map(|role| memory.text(role).map(str::to_string))

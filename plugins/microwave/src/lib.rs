@@ -8,7 +8,8 @@
 //! first object lies on the table its sightings are averaged (`seen <first>`), and when its pick is
 //! verified that average is frozen as `origin`, where the second placement steers. The door is
 //! judged by how far its handle has moved from where it was shut (`door shut at`, the average of
-//! the handle's sightings before the arm reached it).
+//! the handle's sightings before the arm reached it), or by its handle stopping at the end of its
+//! rail while the hand pulled on (`door at its end`): how far a door runs varies per episode.
 //!
 //! Perception reports an item only once seen: both objects stand on the table and the microwave
 //! and its door are fixtures, all in view from the start, but `init` names none of them as a
@@ -77,12 +78,25 @@ const ORIGIN_RADIUS_M: f64 = 0.025;
 /// A resting object's keypoint is at most this far above the origin's, metres: the objects' centres
 /// differ in height by up to 1 cm, plus perception's noise; a held one is well above that.
 const RESTING_RISE_M: f64 = 0.025;
-/// The door is open once its handle has moved this far from shut in the table plane, metres: wide
-/// enough for an object of up to 5 cm with room to spare.
-const OPENED_M: f64 = 0.065;
+/// The door is open once its handle has moved this far from shut in the table plane, metres, or
+/// once it has reached the end of its rail ([`LEFT_BEHIND_M`]). How far a door's rail runs
+/// differs from microwave to microwave (the bench varies it per episode, EVALUATION.md rule 1:
+/// 5.6-10.4 cm); a door pulled to the end of its rail is open whatever its travel, and one
+/// pulled 7.5 cm is open wide enough on any of them (past 70 % of the longest; an object needs
+/// it half open).
+const OPENED_M: f64 = 0.075;
+/// The handle has reached the end of its rail when the jaw is shut on it, it has moved at least
+/// [`DOOR_MOVED_M`] from shut, and it is this far, metres, from where it would be had it kept
+/// following the hand (the tool point now plus the handle's offset from it when the jaw shut):
+/// a held handle rides with the hand, so one left this far behind has stopped (three times
+/// perception's noise).
+const LEFT_BEHIND_M: f64 = 0.015;
+/// ... (a door that has not moved this far, metres, has not been pulled yet).
+const DOOR_MOVED_M: f64 = 0.03;
 /// The door is shut with its handle within this distance of where it was shut in the table plane,
-/// metres: about perception's noise on one sighting (a door still ajar is centimetres off).
-const SHUT_M: f64 = 0.01;
+/// metres: under a tenth of the shortest rail the bench varies (5.6 cm), about perception's noise
+/// on one sighting (a door still ajar is centimetres off).
+const SHUT_M: f64 = 0.005;
 /// The handle is averaged as "shut" until the tool first comes this close to it, metres (about
 /// to pull it).
 const HANDLE_CLEAR_M: f64 = 0.05;
@@ -126,6 +140,17 @@ fn door_travel(memory: &Memory, keypoints: &[Keypoint]) -> Option<f64> {
     let door = memory.text("door")?;
     let shut = memory.point("door shut at")?;
     keypoint(keypoints, door).map(|k| k.position.distance_xy(&shut))
+}
+
+/// Where a held handle would be had it kept following the hand: the tool point `ee` plus the
+/// handle's offset from the tool point when the jaw shut on it (`shut` the handle then, `grasp`
+/// the tool point then).
+fn following(ee: &Vec3, shut: &Vec3, grasp: &Vec3) -> Vec3 {
+    vec3(
+        ee.x + shut.x - grasp.x,
+        ee.y + shut.y - grasp.y,
+        ee.z + shut.z - grasp.z,
+    )
 }
 
 /// The VLM's "done" counts only at this confidence or more, the program's choice: the simulated
@@ -228,7 +253,8 @@ impl Program for Microwave {
         Ok(match memory.skill() {
             Some(Skill::Open { thing }) => {
                 let rule = released
-                    && door_travel(memory, &evidence.keypoints).is_some_and(|d| d >= OPENED_M);
+                    && (memory.latch("door at its end")
+                        || door_travel(memory, &evidence.keypoints).is_some_and(|d| d >= OPENED_M));
                 judged(
                     rule,
                     &evidence,
@@ -309,23 +335,28 @@ impl Microwave {
     /// one-source judgments (PACE's ablation arms) judge the same checks as `verify` where the
     /// check vocabulary can say them. A stage gets its rule once what it names is seen.
     /// - pick: [`holding_rule`], once the object is seen; place in the microwave:
-    ///   [`released_at_rule`] over it, once it is seen; place where the first one was:
-    ///   [`released_at_rule`] over the remembered `origin` (proprio only: nothing there is a
-    ///   keypoint);
+    ///   [`released_at_rule`] at its keypoint, once it is seen; place where the first one was:
+    ///   [`released_at_rule`] without a keypoint (the let-go alone, proprio: the remembered
+    ///   `origin` is perception's, and no check can name it);
     /// - open and close: none. The door is judged by how far its handle's keypoint has moved
     ///   from where it was shut, a keypoint-to-point distance no check can say; and a let-go
     ///   gripper alone (open's other half) already holds before the door is touched.
     fn declare(memory: &mut Memory) {
         memory.declare_rules(|memory, skill| match skill {
-            Skill::Pick { object } => memory
-                .seen(object)
-                .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+            Skill::Pick { object } => memory.seen(object).map(|_| {
+                holding_rule(
+                    object,
+                    memory.jaw_shut_at().as_ref(),
+                    LIFTED_M,
+                    GRASP_RADIUS_M,
+                )
+            }),
             Skill::PlaceIn { container, .. } => memory
                 .point(&format!("{FIXTURE_PREFIX}{container}"))
-                .map(|at| released_at_rule(&at, Some(container), ABOVE_M, CONTAINER_HALF_M)),
+                .map(|_| released_at_rule(Some(container), ABOVE_M, CONTAINER_HALF_M)),
             Skill::PlaceWhere { .. } => memory
                 .point("origin")
-                .map(|at| released_at_rule(&at, None, ABOVE_M, ORIGIN_RADIUS_M)),
+                .map(|_| released_at_rule(None, ABOVE_M, ORIGIN_RADIUS_M)),
             _ => None,
         });
     }
@@ -334,6 +365,7 @@ impl Microwave {
     /// the door handle stood shut (while the arm is not at it and the door not yet opened), where
     /// the objects rest, and, until the first object is picked, the origin.
     fn observe(memory: &mut Memory, obs: &Observation) {
+        memory.track_grasp(obs);
         if let Some(container) = memory.text("container").map(str::to_string) {
             memory.track_fixture(obs, &container);
         }
@@ -349,6 +381,21 @@ impl Microwave {
             } else if let Some(shut) = memory.track_fixture(obs, &door) {
                 memory.bind_point("door shut at", shut);
             }
+        }
+        // The door pulled to the end of its rail: the handle stopped while the hand went on.
+        if memory.active() == 0
+            && obs.proprio.gripper <= GRIPPER_SHUT
+            && let Some(door) = memory.text("door")
+            && let Some(k) = obs.keypoint(door).filter(|k| k.visible)
+            && let (Some(shut), Some(grasp)) = (memory.point("door shut at"), memory.jaw_shut_at())
+            && door_travel(memory, &obs.keypoints).is_some_and(|d| d >= DOOR_MOVED_M)
+            && k.position
+                .distance(&following(&obs.proprio.ee_position, &shut, &grasp))
+                >= LEFT_BEHIND_M
+            && !memory.latch("door at its end")
+        {
+            memory.set_latch("door at its end", true);
+            info("the door handle reached the end of its rail");
         }
         for role in ["first", "second"] {
             if let Some(object) = memory.text(role).map(str::to_string) {

@@ -179,18 +179,32 @@ impl ObservePick {
     /// one-source judgments (PACE's ablation arms) judge the same checks as `verify` where the
     /// check vocabulary can say them. A stage gets its rule once what it names is seen.
     /// - pick: [`holding_rule`] lifted [`LIFTED_M`], lift: [`holding_rule`] lifted
-    ///   [`HELD_UP_M`], both from where the block was picked (or rests), once it is seen;
+    ///   [`HELD_UP_M`], both from where the tool was when the jaw shut, once the block is seen;
     /// - finding the card's block: none (the program's own bookkeeping; update replaces it).
     fn declare(memory: &mut Memory) {
         memory.declare_rules(|memory, skill| match skill {
             Skill::Pick { object } => memory
                 .point("picked at")
                 .or_else(|| memory.seen(object))
-                .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+                .map(|_| {
+                    holding_rule(
+                        object,
+                        memory.jaw_shut_at().as_ref(),
+                        LIFTED_M,
+                        GRASP_RADIUS_M,
+                    )
+                }),
             Skill::Lift { object } => memory
                 .point("picked at")
                 .or_else(|| memory.seen(object))
-                .map(|rest| holding_rule(object, &rest, HELD_UP_M, GRASP_RADIUS_M)),
+                .map(|_| {
+                    holding_rule(
+                        object,
+                        memory.jaw_shut_at().as_ref(),
+                        HELD_UP_M,
+                        GRASP_RADIUS_M,
+                    )
+                }),
             _ => None,
         });
     }
@@ -198,6 +212,7 @@ impl ObservePick {
     /// Read the card when it shows, bind its block when perception reports one, build the plan
     /// then, and keep where the block rests.
     fn observe(memory: &mut Memory, obs: &Observation) {
+        memory.track_grasp(obs);
         if memory.text("cue").is_none()
             && let Some(cue) = obs.cue.as_deref().map(str::trim).filter(|c| !c.is_empty())
         {

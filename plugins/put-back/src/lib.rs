@@ -238,22 +238,27 @@ impl PutBack {
     /// one-source judgments (PACE's ablation arms) judge the same checks as `verify` where the
     /// check vocabulary can say them. A stage gets its rule once what it names is seen.
     /// - pick and pick again: [`holding_rule`], once the block is seen;
-    /// - place in the tray: [`released_at_rule`] over the tray, once it is seen;
-    /// - put back: [`released_at_rule`] over the remembered `origin position`, and over the
-    ///   pad's keypoint when the block stood on that (seen) pad.
+    /// - place in the tray: [`released_at_rule`] at the tray's keypoint, once it is seen;
+    /// - put back: [`released_at_rule`] at the pad's keypoint when the block stood on that
+    ///   (seen) pad, else the let-go alone (the remembered `origin position` is perception's).
     fn declare(memory: &mut Memory) {
         memory.declare_rules(|memory, skill| match skill {
-            Skill::Pick { object } | Skill::PickAgain { object } => memory
-                .seen(object)
-                .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+            Skill::Pick { object } | Skill::PickAgain { object } => memory.seen(object).map(|_| {
+                holding_rule(
+                    object,
+                    memory.jaw_shut_at().as_ref(),
+                    LIFTED_M,
+                    GRASP_RADIUS_M,
+                )
+            }),
             Skill::PlaceIn { container, .. } => memory
                 .point(&format!("{FIXTURE_PREFIX}{container}"))
-                .map(|at| released_at_rule(&at, Some(container), ABOVE_M, TRAY_HALF_M)),
-            Skill::PutBack { place, .. } => memory.point("origin position").map(|at| {
+                .map(|_| released_at_rule(Some(container), ABOVE_M, TRAY_HALF_M)),
+            Skill::PutBack { place, .. } => memory.point("origin position").map(|_| {
                 let pad = (memory.text("origin") == Some(place.as_str())
                     && memory.point(&format!("{FIXTURE_PREFIX}{place}")).is_some())
                 .then_some(place.as_str());
-                released_at_rule(&at, pad, ABOVE_M, PAD_RADIUS_M)
+                released_at_rule(pad, ABOVE_M, PAD_RADIUS_M)
             }),
             _ => None,
         });
@@ -263,6 +268,7 @@ impl PutBack {
     /// (building the plan), the pad it stands on and where, until it is picked, the tray's and
     /// the pads' averaged positions, and where the block rests.
     fn observe(memory: &mut Memory, obs: &Observation) -> Result<(), String> {
+        memory.track_grasp(obs);
         let tray = memory.text("tray").unwrap_or_default().to_string();
         if memory.text("block").is_none() {
             let instruction = memory.text("instruction").unwrap_or_default().to_string();

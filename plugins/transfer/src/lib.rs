@@ -374,18 +374,23 @@ impl Transfer {
     /// Declare each stage's rule (`verify.rule`) from what the memory knows, so the host's
     /// one-source judgments (PACE's ablation arms) judge the same checks as `verify` where the
     /// check vocabulary can say them. A stage gets its rule once what it names is seen.
-    /// - pick: [`holding_rule`] (jaw shut and the tool point lifted, proprio; the tool point at
-    ///   the object's keypoint, perception), once the object is seen;
-    /// - place: [`released_at_rule`] (let go at the release pose over the destination's averaged
-    ///   position, proprio; the same distance to its keypoint, perception), once it is seen.
+    /// - pick: [`holding_rule`] (jaw shut and the tool point lifted since it shut, proprio; the
+    ///   tool point at the object's keypoint, perception), once the object is seen;
+    /// - place: [`released_at_rule`] (let go, proprio; the release pose near the destination's
+    ///   keypoint, perception), once it is seen.
     fn declare(memory: &mut Memory) {
         memory.declare_rules(|memory, skill| match skill {
-            Skill::Pick { object } => memory
-                .seen(object)
-                .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+            Skill::Pick { object } => memory.seen(object).map(|_| {
+                holding_rule(
+                    object,
+                    memory.jaw_shut_at().as_ref(),
+                    LIFTED_M,
+                    GRASP_RADIUS_M,
+                )
+            }),
             Skill::PlaceIn { container, .. } => memory
                 .point(&format!("{FIXTURE_PREFIX}{container}"))
-                .map(|at| released_at_rule(&at, Some(container), ABOVE_M, CONTAINER_HALF_M)),
+                .map(|_| released_at_rule(Some(container), ABOVE_M, CONTAINER_HALF_M)),
             _ => None,
         });
     }
@@ -393,6 +398,7 @@ impl Transfer {
     /// Fold this observation into what the memory knows: the containers' averaged positions and
     /// where each object of the plan rests.
     fn observe(memory: &mut Memory, obs: &Observation) {
+        memory.track_grasp(obs);
         let mut fixtures = candidates(memory, obs);
         if let Some(d) = memory.text("destination") {
             fixtures.push(d.to_string());
