@@ -99,7 +99,7 @@ const POUR_HELD_S: f64 = 0.25;
 /// actuation point it cannot know: it pushes past the deepest one ([`PRESS_PUSH_M`]) and counts
 /// a push that went past it with a few mm to spare for the perceived top (averaged over every
 /// sighting, [`BUTTON_SIGHTINGS`]). Pushing 2 cm down is the demonstrated press and safe.
-const PRESS_DEPTH_M: f64 = 0.016;
+const PRESS_PAST_M: f64 = 0.016;
 /// Over the button and armed, the press stage steers the fingertip to this far below the
 /// button's sighted top, metres: the demonstrated press (2 cm down), past any button's actuation
 /// point, so that every push the program counts registered.
@@ -481,7 +481,7 @@ impl Program for Counting {
             Some(Skill::Press { n }) => {
                 let rule = memory.armed("press")
                     && fixture_bound(memory, &evidence, "button")
-                        .is_some_and(|top| pressed(&evidence, &top, PRESS_DEPTH_M, PRESS_RADIUS_M));
+                        .is_some_and(|top| pressed(&evidence, &top, PRESS_PAST_M, PRESS_RADIUS_M));
                 judged(rule, &evidence, &format!("button pressed (press {n})"))
             }
             Some(Skill::Rest) => {

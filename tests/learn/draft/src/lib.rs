@@ -616,12 +616,17 @@ impl Counting {
     ///   latch: a rule on the arm's pose alone would count one pour or press over and over.
     fn declare(memory: &mut Memory) {
         memory.declare_rules(|memory, skill| match skill {
-            Skill::Pick { object } => memory
-                .seen(object)
-                .map(|rest| holding_rule(object, &rest, LIFTED_M, GRASP_RADIUS_M)),
+            Skill::Pick { object } => memory.seen(object).map(|_| {
+                holding_rule(
+                    object,
+                    memory.jaw_shut_at().as_ref(),
+                    LIFTED_M,
+                    GRASP_RADIUS_M,
+                )
+            }),
             Skill::PlaceIn { container, .. } => memory
                 .point(&format!("{FIXTURE_PREFIX}{container}"))
-                .map(|at| released_at_rule(&at, Some(container), ABOVE_M, CONTAINER_HALF_M)),
+                .map(|_| released_at_rule(Some(container), ABOVE_M, CONTAINER_HALF_M)),
             Skill::Rest => memory
                 .point("rest")
                 .map(|rest| vec![ee_near(rest, REST_RADIUS_M)]),
@@ -632,6 +637,7 @@ impl Counting {
     /// Fold this observation into what the memory knows: the fixtures' averaged positions and
     /// where the objects to pick rest.
     fn observe(memory: &mut Memory, obs: &Observation) {
+        memory.track_grasp(obs);
         let fixtures: Vec<String> = ["over", "finally", "first into"]
             .iter()
             .filter_map(|role| memory.text(role).map(str::to_string))
