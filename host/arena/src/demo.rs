@@ -26,6 +26,7 @@ use std::{
     path::{Path, PathBuf},
 };
 
+use hymes_env::PhysicsVariation;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -33,6 +34,7 @@ use crate::{
     arena::{Arena, CONTROL_HZ},
     expert::Expert,
     observation::{POLICY_OBS_DIM, POLICY_OBS_LAYOUT},
+    physics::Physics,
     tasks::Task,
 };
 
@@ -332,16 +334,27 @@ pub fn demo_file_name(task: &Task, seed: u64) -> String {
     format!("{}-{seed}.jsonl", task.id)
 }
 
-/// Run the expert on `task`'s demo configuration with `seed` and write the episode to `path`.
-/// Returns the summary (the file is written whatever the outcome; callers keep successes).
-pub fn record_demo(task: &Task, seed: u64, path: &Path) -> Result<DemoSummary, DemoError> {
-    record_configuration(&task.demo_variant(), seed, path)
+/// Run the expert on `task`'s demo configuration with `seed` under `physics` (nominal, or the
+/// episode's varied constants) and write the episode to `path`. Returns the summary (the file is
+/// written whatever the outcome; callers keep successes).
+pub fn record_demo(
+    task: &Task,
+    seed: u64,
+    physics: PhysicsVariation,
+    path: &Path,
+) -> Result<DemoSummary, DemoError> {
+    record_configuration(&task.demo_variant(), seed, physics, path)
 }
 
 /// As [`record_demo`], on `task` exactly as given (not its demo variant): demonstrations of the
 /// evaluation configuration itself, e.g. two pours under the instruction that says twice.
-pub fn record_configuration(task: &Task, seed: u64, path: &Path) -> Result<DemoSummary, DemoError> {
-    let mut arena = Arena::new(task, seed);
+pub fn record_configuration(
+    task: &Task,
+    seed: u64,
+    physics: PhysicsVariation,
+    path: &Path,
+) -> Result<DemoSummary, DemoError> {
+    let mut arena = Arena::with_physics(task, seed, Physics::of(physics, task, seed));
     let mut expert = Expert::new(&arena);
     let mut writer = DemoWriter::create(path, &DemoHeader::for_episode(&arena))?;
     while !arena.is_done() && !expert.is_finished() {
@@ -375,7 +388,8 @@ mod tests {
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("demo.jsonl");
         let task = Task::by_id("count-sauce-cookies-drainer").expect("registered");
-        let summary = record_demo(&task, DEMO_SEED_BASE, &path).expect("records");
+        let summary =
+            record_demo(&task, DEMO_SEED_BASE, PhysicsVariation::Varied, &path).expect("records");
         assert_eq!(summary.tsr, 1.0);
         (dir, path)
     }

@@ -54,6 +54,10 @@ pub struct DemosArgs {
     /// base, so that no demonstration shares a seed with the evaluation or development seeds.
     #[arg(long, default_value_t = DEMO_SEED_BASE)]
     first_seed: u64,
+    /// The arena's physical constants: varied (drawn per episode from its seed: button travel,
+    /// the tilt that counts a pour, door travel, object sizes, +-30 %) or nominal.
+    #[arg(long, default_value_t = hymes_env::PhysicsVariation::Varied)]
+    physics: hymes_env::PhysicsVariation,
 }
 
 /// The catalogue items called `names`.
@@ -223,9 +227,9 @@ pub fn demos(args: DemosArgs) -> Result<ExitCode> {
             let seed = args.first_seed.saturating_add(k);
             let path = args.out.join(demo_file_name(task, seed));
             let summary = if args.as_is {
-                record_configuration(task, seed, &path)?
+                record_configuration(task, seed, args.physics, &path)?
             } else {
-                record_demo(task, seed, &path)?
+                record_demo(task, seed, args.physics, &path)?
             };
             if summary.tsr < 1.0 {
                 // keep only successful demonstrations

@@ -18,7 +18,9 @@ use hymes_artifact::TrustPolicy;
 use hymes_eval::bench_table::{self, AblationRow, BenchReport, score};
 use hymes_eval::{BenchPrograms, BenchSetup, Candidate, Variant};
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
-use hymes_loop::{Actor, Arm, LoopConfig, PaceConfig, RunSetup, Sources, VlmBackend, jobs};
+use hymes_loop::{
+    Actor, Arm, LoopConfig, PaceConfig, PhysicsVariation, RunSetup, Sources, VlmBackend, jobs,
+};
 use hymes_policy::AdaptiveSchedule;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -90,6 +92,10 @@ pub struct Common {
     #[arg(long, default_value_t = hymes_loop::PerceptionConfig::default().noise_m,
           value_parser = parse_noise_m, allow_hyphen_values = true)]
     keypoint_noise: f64,
+    /// The arena's physical constants: varied (drawn per episode from its seed: button travel,
+    /// the tilt that counts a pour, door travel, object sizes, +-30 %) or nominal.
+    #[arg(long, default_value_t = PhysicsVariation::Varied)]
+    physics: PhysicsVariation,
     /// Eq. 9's guidance schedule as `lambda0,beta,p_mid` (default: the loop's, 700,15,0.7, chosen
     /// on development seeds; see BENCHMARKS.md). For tuning on development seeds.
     #[arg(long, value_parser = parse_guidance, allow_hyphen_values = true)]
@@ -291,6 +297,7 @@ fn config(common: &Common, record: bool, frame_every: Option<u32>) -> LoopConfig
             ..hymes_loop::PerceptionConfig::default()
         },
         vlm: common.vlm.clone(),
+        physics: common.physics,
         workers: common.workers,
         record_steps: record,
         frame_every,
@@ -367,7 +374,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         settings: config.settings(),
     };
     let mut writer = crate::run_cmd::trace_writer(args.record.as_deref(), &meta)?;
-    let simulator = ArenaSimulator::new(vec![task.clone()]);
+    let simulator = ArenaSimulator::new(vec![task.clone()]).with_physics(config.physics);
     let jobs = jobs(&[task.spec()], args.episodes, args.seed);
     let bar = progress(jobs.len(), args.common.quiet, arm.as_str());
     let setup = RunSetup {

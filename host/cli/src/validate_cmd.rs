@@ -17,7 +17,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use hymes_eval::{Candidate, Report, Shard, Status, ValidateSpec};
-use hymes_loop::{Actor, VlmBackend};
+use hymes_loop::{Actor, PhysicsVariation, VlmBackend};
 
 #[derive(Debug, clap::Args)]
 pub struct ValidateArgs {
@@ -75,6 +75,10 @@ pub struct ValidateArgs {
     /// deterministic: the `determinism` check then compares answers that may differ.
     #[arg(long, default_value = "simulated")]
     vlm: VlmBackend,
+    /// The arena's physical constants: varied (drawn per episode from its seed, +-30 %) or
+    /// nominal.
+    #[arg(long, default_value_t = PhysicsVariation::Varied)]
+    physics: PhysicsVariation,
     /// Bound on compiling the candidate, seconds: it compiles in a child process first, killed
     /// past this (a hostile component can make compiling hang or blow up).
     #[arg(long, default_value_t = 30.0, value_parser = parse_seconds)]
@@ -168,6 +172,7 @@ pub fn validate(args: ValidateArgs) -> Result<ExitCode> {
     };
     spec.workers = args.workers;
     spec.vlm = args.vlm;
+    spec.physics = args.physics;
     // Compile in a bounded child (the bytes checked above, not the file again): a candidate that
     // hangs or blows up the compiler costs the bound, not this process.
     spec.compiler = Arc::new(crate::compile_child::ChildCompiler {

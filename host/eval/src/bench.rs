@@ -199,7 +199,7 @@ pub fn run_arm(
     let mut config = setup.config.clone();
     config.pace.sources = arm.sources;
     config.judge = arm.arm.judge();
-    let simulator = ArenaSimulator::new(setup.tasks.to_vec());
+    let simulator = ArenaSimulator::new(setup.tasks.to_vec()).with_physics(config.physics);
     let specs: Vec<_> = setup.tasks.iter().map(Task::spec).collect();
     let all = jobs(&specs, setup.episodes, setup.seed);
     let mode = arm.arm.mode();

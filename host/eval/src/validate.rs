@@ -12,7 +12,9 @@ use std::time::Instant;
 use hymes_arena::{ArenaSimulator, Task};
 use hymes_artifact::TrustPolicy;
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
-use hymes_loop::{Actor, Job, LoopConfig, RunSetup, TraceWriter, VlmBackend, jobs};
+use hymes_loop::{
+    Actor, Job, LoopConfig, PhysicsVariation, RunSetup, TraceWriter, VlmBackend, jobs,
+};
 use hymes_policy::PolicySource;
 use hymes_runtime::Program;
 
@@ -58,6 +60,8 @@ pub struct ValidateSpec {
     /// Where VLM verdicts come from. A real VLM is not deterministic: the `determinism` check
     /// then compares answers that may differ.
     pub vlm: VlmBackend,
+    /// The arena's physical constants: varied per episode (the default) or nominal.
+    pub physics: PhysicsVariation,
     /// Compiles the candidate and the reference (the command line's is a bounded child process).
     pub compiler: Arc<dyn Compiler>,
     /// Record the candidate's episodes of this shard, every control step, as an MCAP trace here
@@ -81,6 +85,7 @@ impl std::fmt::Debug for ValidateSpec {
             .field("shard", &self.shard)
             .field("policy", &self.policy)
             .field("actor", &self.actor)
+            .field("physics", &self.physics)
             .field("record", &self.record)
             .finish_non_exhaustive()
     }
@@ -107,6 +112,7 @@ impl ValidateSpec {
             actor: Actor::Policy,
             workers: 0,
             vlm: LoopConfig::default().vlm,
+            physics: PhysicsVariation::Varied,
             compiler: Arc::new(InProcess),
             record: None,
         }
@@ -161,9 +167,10 @@ pub fn validate(spec: &ValidateSpec) -> Result<Report, EvalError> {
     let base = LoopConfig {
         workers: spec.workers,
         vlm: spec.vlm.clone(),
+        physics: spec.physics,
         ..LoopConfig::default()
     };
-    let simulator = ArenaSimulator::new(spec.tasks.clone());
+    let simulator = ArenaSimulator::new(spec.tasks.clone()).with_physics(spec.physics);
     let specs: Vec<_> = spec.tasks.iter().map(Task::spec).collect();
     let all = jobs(&specs, spec.episodes, spec.seed);
     let mine = shard_jobs(&all, base.batch, spec.shard);

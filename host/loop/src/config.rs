@@ -1,7 +1,7 @@
 //! What shapes a run besides its jobs: who moves the arm, the VLM, guidance, PACE, perception,
 //! who decides stage events.
 
-use hymes_env::PerceptionConfig;
+use hymes_env::{PerceptionConfig, PhysicsVariation};
 use hymes_policy::{AdaptiveSchedule, GuidanceOptions};
 
 use crate::oracle::StageJudge;
@@ -46,6 +46,9 @@ pub struct LoopConfig {
     pub vlm: VlmBackend,
     /// The simulated detector: keypoint noise (5 mm by default), confidences.
     pub perception: PerceptionConfig,
+    /// Whether the simulator varies its physical constants per episode (varied by default;
+    /// EVALUATION.md rule 1). The loop records it; whoever builds the simulator applies it.
+    pub physics: PhysicsVariation,
     /// Episodes sampled together on one worker.
     pub batch: usize,
     /// Worker threads; 0 = one per core.
@@ -75,6 +78,7 @@ impl Default for LoopConfig {
             vlm_every: 2,
             vlm: VlmBackend::Simulated(VlmErrorModel::default()),
             perception: PerceptionConfig::default(),
+            physics: PhysicsVariation::Varied,
             batch: 8,
             workers: 0,
             record_steps: false,

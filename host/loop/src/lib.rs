@@ -54,7 +54,8 @@ pub use config::{Actor, LoopConfig, VlmBackend};
 pub use ground::{GroundError, ground};
 pub use hymes_env::{
     ActionSpace, CameraView, EnvError, Environment, Keypoint, Percept, Perception,
-    PerceptionConfig, Scorer, SimulatedDetector, Simulator, SimulatorEpisode, TaskSpec, VlmTruth,
+    PerceptionConfig, PhysicsVariation, Scorer, SimulatedDetector, Simulator, SimulatorEpisode,
+    TaskSpec, VlmTruth,
 };
 pub use openai::{OpenAiConfig, OpenAiVlm, parse_verdict, request_body};
 pub use oracle::{OracleDecision, StageJudge, oracle_decision};

@@ -5,7 +5,7 @@
 //! every report's [`Protocol`] carries it flattened, and every trace's run header carries it as
 //! its `settings`, so a trace says how it was made as a report does.
 
-use hymes_env::PerceptionConfig;
+use hymes_env::{PerceptionConfig, PhysicsVariation};
 use serde::{Deserialize, Serialize};
 
 use crate::arm::Arm;
@@ -72,6 +72,10 @@ pub const SAFETY_ENVELOPE: &str =
 pub struct LoopSettings {
     /// The simulated detector: keypoint noise, confidences.
     pub perception: PerceptionConfig,
+    /// The simulator's physical constants: nominal, or varied per episode. Reports and traces
+    /// made before the variation existed ran at the nominal constants, and read so.
+    #[serde(default = "nominal_physics")]
+    pub physics: PhysicsVariation,
     pub vlm: VlmProtocol,
     /// A VLM question every this many control steps while a stage has one.
     pub vlm_every: u32,
@@ -86,11 +90,16 @@ pub struct LoopSettings {
     pub safety_envelope: String,
 }
 
+fn nominal_physics() -> PhysicsVariation {
+    PhysicsVariation::Nominal
+}
+
 impl LoopSettings {
     /// The settings of `config`.
     pub fn of(config: &LoopConfig) -> LoopSettings {
         LoopSettings {
             perception: config.perception,
+            physics: config.physics,
             vlm: VlmProtocol::of(&config.vlm),
             vlm_every: config.vlm_every,
             pace: config.pace.clone(),
@@ -185,6 +194,7 @@ mod tests {
         let json = serde_json::to_value(&p).expect("json");
         for key in [
             "perception",
+            "physics",
             "vlm",
             "vlm_every",
             "pace",
@@ -200,8 +210,14 @@ mod tests {
         assert_eq!(json["arms"][0]["arm"], "baseline");
         assert!(json["arms"][0]["stage_events"].is_null());
         assert_eq!(json["arms"][1]["stage_events"], "oracle");
-        let back: Protocol = serde_json::from_value(json).expect("reads back");
+        assert_eq!(json["physics"], "varied");
+        let back: Protocol = serde_json::from_value(json.clone()).expect("reads back");
         assert_eq!(back, p);
+        // a report from before the variation ran at the nominal constants
+        let mut old = json;
+        old.as_object_mut().expect("an object").remove("physics");
+        let old: Protocol = serde_json::from_value(old).expect("an old report reads");
+        assert_eq!(old.settings.physics, PhysicsVariation::Nominal);
     }
 
     #[test]

@@ -64,6 +64,8 @@ pub(super) fn run_meta(json: &str) -> Result<RunMeta, serde_json::Error> {
                 noise_m: s.keypoint_noise_m,
                 ..PerceptionConfig::default()
             },
+            // format 1 predates the physics variation
+            physics: hymes_env::PhysicsVariation::Nominal,
             vlm,
             vlm_every: s.vlm_every,
             pace: s.pace,

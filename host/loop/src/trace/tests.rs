@@ -53,6 +53,7 @@ pub(crate) fn run_meta() -> RunMeta {
                 noise_m: 0.0,
                 ..PerceptionConfig::default()
             },
+            physics: hymes_env::PhysicsVariation::Varied,
             vote: crate::protocol::VOTE.into(),
             safety_envelope: crate::protocol::SAFETY_ENVELOPE.into(),
         },
