@@ -62,6 +62,8 @@ pub(super) fn run_meta(json: &str) -> Result<RunMeta, serde_json::Error> {
         program: old.program,
         settings: LoopSettings {
             perception: PerceptionConfig::independent_noise(s.keypoint_noise_m),
+            // format 1 predates the physics variation
+            physics: hymes_env::PhysicsVariation::Nominal,
             vlm,
             prompt: crate::Prompt::before_it_was_recorded(),
             stage_choice: crate::StageChoice::Memory,

@@ -52,6 +52,7 @@ pub(crate) fn run_meta() -> RunMeta {
                 model: VlmErrorModel::default(),
             },
             perception: PerceptionConfig::exact(),
+            physics: hymes_env::PhysicsVariation::Varied,
             vote: crate::protocol::VOTE.into(),
             safety_envelope: crate::protocol::SAFETY_ENVELOPE.into(),
         },
