@@ -64,13 +64,14 @@ pub fn first_memory_stage(task: &Task, stages: &[Stage]) -> Option<usize> {
 mod tests {
     use super::*;
     use crate::registry;
+    use crate::physics::Physics;
     use crate::setup::Setup;
 
     #[test]
     fn every_task_names_its_memory_stage_by_kind() {
         let at = |id: &str, seed: u64| {
             let task = Task::by_id(id).expect("registered");
-            let setup = Setup::new(&task, seed);
+            let setup = Setup::new(&task, seed, &Physics::nominal());
             let k = first_memory_stage(&task, &setup.stages);
             (
                 k.map(|k| setup.stages.get(k).map(|s| s.name.clone())),
@@ -93,7 +94,7 @@ mod tests {
             Some(true)
         );
         for task in registry() {
-            let setup = Setup::new(&task, 3);
+            let setup = Setup::new(&task, 3, &Physics::nominal());
             if let Some(k) = first_memory_stage(&task, &setup.stages) {
                 assert!(k <= setup.stages.len(), "{}", task.id);
             }
@@ -102,7 +103,7 @@ mod tests {
         let once = Task::by_id("count-sauce-cookies-drainer")
             .expect("registered")
             .with_count(1);
-        let setup = Setup::new(&once, 0);
+        let setup = Setup::new(&once, 0, &Physics::nominal());
         let k = first_memory_stage(&once, &setup.stages).expect("a memory stage");
         assert_eq!(setup.stages[k].name, "place tomato sauce in bowl drainer");
     }
