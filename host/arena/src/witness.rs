@@ -63,8 +63,8 @@ pub fn first_memory_stage(task: &Task, stages: &[Stage]) -> Option<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::registry;
     use crate::physics::Physics;
+    use crate::registry;
     use crate::setup::Setup;
 
     #[test]
