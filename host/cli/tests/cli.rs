@@ -302,7 +302,9 @@ fn bench_refuses_an_unknown_arm_naming_the_accepted_ones() {
         assert_eq!(out.status.code(), Some(2), "{bad}");
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(
-            stderr.contains("unknown arm") && stderr.contains("expected baseline, hymes or oracle"),
+            stderr.contains("unknown arm")
+                && stderr
+                    .contains("expected baseline, hymes, hymes-prompted, hierarchical or oracle"),
             "{bad}: {stderr}"
         );
     }
@@ -323,6 +325,39 @@ fn run_takes_one_arm() {
         stderr.contains("--baseline") && stderr.contains("--oracle"),
         "{stderr}"
     );
+}
+
+#[test]
+fn run_takes_an_arm_by_name_and_refuses_to_record_the_memoryless_one() {
+    let out = hymes(&[
+        "run",
+        "--task",
+        "real-button-count",
+        "--arm",
+        "hymes",
+        "--baseline",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "--arm and --baseline together");
+    let trace = workspace_root().join("target/fixtures/cli-hierarchical.mcap");
+    let out = hymes(&[
+        "run",
+        "--task",
+        "real-button-count",
+        "--arm",
+        "hierarchical",
+        "--expert",
+        "--episodes",
+        "1",
+        "--record",
+        trace.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("hierarchical arm cannot be recorded"),
+        "{stderr}"
+    );
+    assert!(!trace.exists(), "nothing was written");
 }
 
 #[test]

@@ -283,7 +283,7 @@ pub fn render(t: &Table) -> String {
                 out.push_str("   ");
                 out.push_str(flags);
             }
-            out.push_str("\n");
+            out.push('\n');
         };
     let header = |out: &mut String| {
         out.push_str(&format!("{:<40} {:<13} {:>4}", "task", "category", "eps"));
