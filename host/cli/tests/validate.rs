@@ -146,8 +146,8 @@ fn a_candidate_that_traps_in_one_episode_fails_naming_it() {
     let report = dir.join("report.json");
     let junit = dir.join("report.xml");
     // `midway` panics in select from arena step 40 in the episodes whose first keypoint lies at
-    // an even millimetre, as perception reports it (noise included): seed 4 of this task, not
-    // seed 5.
+    // an even millimetre, as perception reports it (bias and noise included): seed 5 of this task,
+    // not seed 4.
     let run = hymes(&[
         "validate".into(),
         s(&fixtures().path("midway")),
@@ -168,7 +168,7 @@ fn a_candidate_that_traps_in_one_episode_fails_naming_it() {
     let reason = failed(&r, "limits");
     assert!(
         reason.contains("1 of 2 episodes")
-            && reason.contains("count-sauce-cookies-drainer seed 4 (episode 0): panic")
+            && reason.contains("count-sauce-cookies-drainer seed 5 (episode 1): panic")
             && reason.contains("midway through the episode"),
         "{reason}"
     );
@@ -219,7 +219,7 @@ fn a_candidate_that_refuses_or_panics_at_init_fails_limits() {
     }
 }
 
-/// `hymes validate` of `program` on the button task, 2 episodes from seed 3, the scripted expert
+/// `hymes validate` of `program` on the button task, 2 episodes from seed 8, the scripted expert
 /// moving the arm, its report to `report`, with `extra` arguments.
 fn on_the_button(program: &Path, extra: &[&str], report: &Path) -> support::Run {
     let mut args: Vec<String> = vec![
@@ -230,7 +230,7 @@ fn on_the_button(program: &Path, extra: &[&str], report: &Path) -> support::Run 
         "--episodes".into(),
         "2".into(),
         "--seed".into(),
-        "3".into(),
+        "8".into(),
         "--expert".into(),
         "--report".into(),
         s(report),
@@ -244,7 +244,8 @@ fn scores_and_the_reference_are_checked_against_their_thresholds() {
     let dir = scratch("scores");
     let (counting, midway) = (fixtures().path("counting"), fixtures().path("midway"));
     // The scripted expert moves the arm: the counting program then presses the count (TSR 1);
-    // midway panics mid-episode at seeds 3 and 4 (its doomed seeds under perception noise), so
+    // midway panics mid-episode at seeds 8 and 9 (its doomed seeds under perception's bias and
+    // noise), so
     // the arm holds short of the goal (TSR 0).
     let report = dir.join("good.json");
     let c = s(&counting);
@@ -306,7 +307,7 @@ fn a_min_gain_asks_the_candidate_to_beat_the_reference_and_trace_records_it() {
         );
         (run, json(&report), trace)
     };
-    // Counting (TSR 1) against midway (TSR 0 at seeds 3 and 4): a gain of 1.
+    // Counting (TSR 1) against midway (TSR 0 at seeds 8 and 9): a gain of 1.
     let (run, r, trace) = validate(&counting, &midway, "better");
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
     let reference = check(&r, "reference");
