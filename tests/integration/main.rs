@@ -25,8 +25,14 @@ pub(crate) mod seams {
             .start(&task.spec(), seed)
             .unwrap();
         let env: &dyn hymes_env::Environment = &env;
-        let percept =
-            SimulatedDetector::new(PerceptionConfig::default(), seed).perceive(0, &env.camera());
+        // Biased and noisy, but no missed or false detection in the one frame a program's plan
+        // is built from: the tests on it check the program's logic, not a detector's luck.
+        let detector = PerceptionConfig {
+            miss_rate: 0.0,
+            false_sighting_rate: 0.0,
+            ..PerceptionConfig::default()
+        };
+        let percept = SimulatedDetector::new(detector, seed).perceive(0, &env.camera());
         hymes_loop::convert::observation(env.step_index(), env.time_s(), &env.proprio(), &percept)
     }
 }
