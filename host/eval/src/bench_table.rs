@@ -459,7 +459,7 @@ mod tests {
     use hymes_loop::record::Mode;
     use hymes_loop::{Actor, LoopConfig};
 
-    fn outcome(task: &str, category: &str, csr: f64, tsr: f64) -> EpisodeOutcome {
+    pub(super) fn outcome(task: &str, category: &str, csr: f64, tsr: f64) -> EpisodeOutcome {
         EpisodeOutcome {
             index: 0,
             task: task.into(),
@@ -634,31 +634,19 @@ mod rule3 {
         won: bool,
     ) -> EpisodeOutcome {
         let names = ["pick bottle", "pour 1", "pour 2", "place bottle"];
+        let tsr = if won { 1.0 } else { 0.0 };
         EpisodeOutcome {
             index: seed as u32,
-            task: task.into(),
-            category: "counting".into(),
             seed,
             mode: Mode::Baseline,
-            csr: done as f64 / 4.0,
-            tsr: if won { 1.0 } else { 0.0 },
             stages: names
                 .iter()
                 .enumerate()
                 .map(|(k, n)| ((*n).to_string(), k < done))
                 .collect(),
             memory_stage: memory,
-            control_steps: 1,
-            arena_steps: 4,
             ended: "step limit".into(),
-            failure: None,
-            transitions: vec![],
-            fuel_peak: 0,
-            episode_fuel: 0,
-            memory_peak: 0,
-            held_chunks: 0,
-            clamped_chunks: 0,
-            digest: String::new(),
+            ..super::tests::outcome(task, "counting", done as f64 / 4.0, tsr)
         }
     }
 
