@@ -3,6 +3,7 @@
 
 use hymes_env::{PerceptionConfig, PhysicsVariation};
 use hymes_policy::{AdaptiveSchedule, GuidanceOptions};
+use hymes_runtime::types::Memory;
 
 use crate::oracle::StageJudge;
 use crate::protocol::LoopSettings;
@@ -36,6 +37,21 @@ impl Prompt {
     /// What runs recorded before the prompt was a setting did: the stage's words.
     pub fn before_it_was_recorded() -> Prompt {
         Prompt::Stage
+    }
+
+    /// The words the policy gets under this prompt: `task` (the task instruction) under
+    /// [`Prompt::Task`]; under [`Prompt::Stage`] the active stage's sub-instruction of `memory`
+    /// when it has a non-empty one, else `task` (no memory, a finished plan, a stage without
+    /// words). The one rule the episode loop and a served session both follow.
+    pub fn words<'a>(self, memory: Option<&'a Memory>, task: &'a str) -> &'a str {
+        if self == Prompt::Task {
+            return task;
+        }
+        memory
+            .and_then(|m| m.plan.get(m.active as usize))
+            .map(|stage| stage.instruction.trim())
+            .filter(|text| !text.is_empty())
+            .unwrap_or(task)
     }
 
     pub fn as_str(self) -> &'static str {

@@ -319,14 +319,7 @@ impl Slot {
     /// active stage's sub-instruction when the program gives a non-empty one, else the task
     /// instruction (a failed init, a finished plan, a stage without words).
     pub(crate) fn policy_instruction(&self) -> &str {
-        if self.prompt == Prompt::Task {
-            return &self.job.task.instruction;
-        }
-        self.memory()
-            .and_then(|m| m.plan.get(m.active as usize))
-            .map(|stage| stage.instruction.trim())
-            .filter(|text| !text.is_empty())
-            .unwrap_or(&self.job.task.instruction)
+        self.prompt.words(self.memory(), &self.job.task.instruction)
     }
 
     /// s_t, as the program holds it (none in the baseline, or when init failed).

@@ -183,15 +183,9 @@ impl ServedEpisode {
     /// [`Prompt::Stage`](crate::Prompt::Stage) the active stage's sub-instruction when the
     /// program gives one.
     pub fn policy_instruction(&self) -> &str {
-        if self.config.prompt == crate::Prompt::Task {
-            return &self.instruction;
-        }
-        let m = &self.memory;
-        m.plan
-            .get(m.active as usize)
-            .map(|s| s.instruction.trim())
-            .filter(|t| !t.is_empty())
-            .unwrap_or(&self.instruction)
+        self.config
+            .prompt
+            .words(Some(&self.memory), &self.instruction)
     }
 
     /// The memory now.
