@@ -389,7 +389,7 @@ fn a_job_array_merged_by_a_dependent_job_equals_one_machine() {
         ),
         3,
     );
-    // A candidate that panics in seed 4 of this task, not in seed 5 (host/cli/tests/validate.rs):
+    // A candidate that panics in seed 5 of this task, not in seed 4 (host/cli/tests/validate.rs):
     // both seeds are one block, so shard 1 of 2 runs both and exits 1 (`limits` fails), shard 2
     // runs none. `afterany` merges anyway, and the merged verdict is one machine's.
     let failing = submit(
@@ -426,7 +426,7 @@ fn a_job_array_merged_by_a_dependent_job_equals_one_machine() {
     assert_eq!(limits["status"], "fail");
     let reason = limits["reason"].as_str().unwrap();
     assert!(
-        reason.contains("count-sauce-cookies-drainer seed 4 (episode 0): panic"),
+        reason.contains("count-sauce-cookies-drainer seed 5 (episode 1): panic"),
         "{reason}"
     );
 
