@@ -27,6 +27,14 @@ const CLOSED: f64 = GRIPPER_JAW_LIMITS_RAD.0;
 const POUR_ROLL_RAD: f64 = 1.3;
 /// The expert tips a bottle at least this far past the episode's pour tilt, radians.
 const POUR_PAST_RAD: f64 = 0.2;
+/// Height of the TCP over a pour target where the bottle turns back upright, metres (above the
+/// target object's centre, or above the table for a fixture).
+const POUR_LOW_M: f64 = 0.11;
+/// The bottle tips this much higher than it turns back, metres.
+const POUR_RISE_M: f64 = 0.03;
+/// A press goes down this far to one side of the button's centre and comes up as far to the
+/// other, metres (well inside the smallest button's radius).
+const PRESS_SIDE_M: f64 = 0.006;
 /// Default noise on transit waypoints, metres.
 pub const EXPERT_NOISE_M: f64 = 0.004;
 
@@ -71,6 +79,13 @@ impl Planner {
 
     /// Move the TCP to a point; `noisy` adds the transit noise.
     fn to(&mut self, p: Vector3<f64>, noisy: bool) -> Action {
+        let q = self.solve(p, noisy);
+        self.push(q)
+    }
+
+    /// The arm's pose (the jaw as it is) that puts the TCP at a point, found from the current
+    /// pose; nothing is pushed. `noisy` adds the transit noise.
+    fn solve(&mut self, p: Vector3<f64>, noisy: bool) -> Action {
         let mut p = p;
         if noisy && self.noise_m > 0.0 {
             let n = self.noise_m;
@@ -115,8 +130,7 @@ impl Planner {
         if !sol.converged {
             self.ik_failures += 1;
         }
-        let q = self.with_arm(sol.joints_rad);
-        self.push(q)
+        self.with_arm(sol.joints_rad)
     }
 
     fn jaw(&mut self, jaw: f64) {
@@ -204,14 +218,26 @@ impl Expert {
                 p.pick(pos(*bottle), 0.05);
                 let t = pos(*target);
                 let base = if target.is_object() { t.z } else { 0.0 };
-                let over = Vector3::new(t.x, t.y, base + 0.11);
-                let pose = p.to(over, false);
-                let mut tipped = pose;
-                tipped[4] += POUR_ROLL_RAD.max(w.physics.pour_tilt_rad + POUR_PAST_RAD);
-                for _ in 0..*pours {
-                    p.push(tipped);
-                    p.ops.push(Op::Hold(8));
-                    p.push(pose);
+                // A pour is a loop, not a back and forth: tip high, sink while tipped, turn
+                // back low. Each point of it then has one way on, which a policy that sees only
+                // the arm's pose can learn; only the low upright pose, where one more pour or
+                // the drainer follows, is the count's decision (the task's memory).
+                let low = Vector3::new(t.x, t.y, base + POUR_LOW_M);
+                let high = p.to(low + Vector3::new(0.0, 0.0, POUR_RISE_M), false);
+                let low = p.solve(low, false);
+                let roll = POUR_ROLL_RAD.max(w.physics.pour_tilt_rad + POUR_PAST_RAD);
+                let tipped = |mut q: Action| {
+                    q[4] += roll;
+                    q
+                };
+                for k in 0..*pours {
+                    if k > 0 {
+                        p.push(high);
+                    }
+                    p.push(tipped(high));
+                    p.push(tipped(low));
+                    p.ops.push(Op::Hold(4));
+                    p.push(low);
                 }
                 let (floor, rim) = floor_and_rim(*finally);
                 let c = pos(*finally);
@@ -261,10 +287,17 @@ impl Expert {
                 let n = s.stages.len();
                 let b = pos(Item::Button);
                 p.jaw(CLOSED);
-                let hover = p.to(b + Vector3::new(0.0, 0.0, 0.05), false);
-                for _ in 0..n {
-                    p.to(b - Vector3::new(0.0, 0.0, 0.02), false);
-                    p.push(hover);
+                // A press is a loop too: down on one side of the button's centre, across, up on
+                // the other; the count's decision is at the top of the way up.
+                let side = Vector3::new(0.0, PRESS_SIDE_M, 0.0);
+                let hover = p.to(b - side + Vector3::new(0.0, 0.0, 0.05), false);
+                for k in 0..n {
+                    if k > 0 {
+                        p.push(hover);
+                    }
+                    p.to(b - side - Vector3::new(0.0, 0.0, 0.02), false);
+                    p.to(b + side - Vector3::new(0.0, 0.0, 0.02), false);
+                    p.to(b + side + Vector3::new(0.0, 0.0, 0.05), false);
                 }
                 p.home();
             }

@@ -69,6 +69,12 @@ const ABOVE_M: f64 = 0.04;
 /// Pour pose: this far above the pour target's keypoint, metres: a bottle some 8 cm tall held by
 /// its middle clears a pan's rim or a plate of cookies with its mouth a few cm above it.
 const POUR_ABOVE_M: f64 = 0.09;
+/// The policy tips a bottle this much higher than [`POUR_ABOVE_M`], metres, and turns it back
+/// upright low (the demonstrated pour is a loop: tip high, sink tipped, turn back low).
+const POUR_RISE_M: f64 = 0.03;
+/// The pour stage steers an upright bottle up until the end effector is within this of the
+/// tipping height, metres.
+const POUR_HIGH_SLACK_M: f64 = 0.01;
 /// A tipped bottle is over the target when the tool is within this distance of the target's
 /// centre in the table plane, metres: the targets (a frypan, a plate of cookies) are about 10 cm
 /// across.
@@ -413,13 +419,20 @@ impl Program for Counting {
             Some(Skill::PlaceIn { container, .. }) => memory
                 .fixture(&obs, &container)
                 .map(|p| reach_above(p, ABOVE_M)),
-            // Over the target the tilt is the policy's; still tipped from the pour before, the
-            // bottle is held over the target while the policy turns it back.
+            // Still tipped from the pour before, the bottle is held low over the target while
+            // the policy turns it back. Upright, it is steered up to where the policy tips it
+            // (the demonstrated pour tips high and turns back low): from the low pose after a
+            // pour the policy alone may as well leave for the drainer, which is the count's
+            // decision, the program's. There the tilt is the policy's.
             Some(Skill::Pour { .. }) if !memory.armed("pour") => {
                 fixture_of(memory, &obs, "over").map(|p| reach_above(p, POUR_ABOVE_M))
             }
-            Some(Skill::Pour { .. }) => fixture_of(memory, &obs, "over")
-                .and_then(|p| steer_until_over(ee, p, POUR_ABOVE_M, POUR_OVER_M)),
+            Some(Skill::Pour { .. }) => fixture_of(memory, &obs, "over").and_then(|p| {
+                let high = POUR_ABOVE_M + POUR_RISE_M;
+                let up = ee.z >= p.z + high - POUR_HIGH_SLACK_M;
+                steer_until_over(ee, p, high, POUR_OVER_M)
+                    .or_else(|| (!up).then(|| reach_above(p, high)))
+            }),
             // Lifted clear after a press until the press re-arms, then over the button, then
             // through it: past any button's actuation point, so that a press the program counts
             // is one the button registered.
