@@ -31,7 +31,7 @@ use sha2::{Digest, Sha256};
 use crate::config::{Actor, Prompt, StageChoice, VlmBackend};
 use crate::oracle::StageJudge;
 use crate::record::{EpisodeMeta, EpisodeOutcome, Failure, Mode, QueryRecord, StepRecord};
-use crate::run::{Finished, Job, LoopError, RunSetup};
+use crate::job::{Finished, Job, LoopError, RunSetup};
 use crate::stage_switch::{Oracle, OracleTruth, SwitchError, evidence_for, stage_switch};
 use crate::vlm::{Vlm, VlmQuery};
 use crate::{Pace, PaceConfig};

@@ -34,6 +34,7 @@ mod config;
 pub mod convert;
 mod episode;
 mod ground;
+mod job;
 mod openai;
 pub mod oracle;
 mod pace;
@@ -57,6 +58,7 @@ pub use hymes_env::{
     PerceptionConfig, PhysicsVariation, Scorer, SimulatedDetector, Simulator, SimulatorEpisode,
     TaskSpec, VlmTruth,
 };
+pub use job::{Finished, Job, LoopError, RunSetup, blocks, jobs};
 pub use openai::{OpenAiConfig, OpenAiVlm, parse_verdict, request_body};
 pub use oracle::{OracleDecision, StageJudge, oracle_decision};
 pub use pace::{
@@ -67,7 +69,7 @@ pub use protocol::{ArmProtocol, LoopSettings, Protocol, TaskProtocol, VlmProtoco
 pub use replay::{
     ActiveStage, Divergence, ReplayError, ReplayReport, Start, Transition, replay, replay_from,
 };
-pub use run::{Finished, Job, LoopError, RunSetup, blocks, finished_bound, jobs, run};
+pub use run::{finished_bound, run};
 pub use served::{ServedConfig, ServedEpisode, ServedError, ServedStep};
 pub use trace::{
     RecordedEpisode, Recovered, Trace, TraceError, TraceReader, TraceSummary, TraceWriter,

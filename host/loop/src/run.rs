@@ -2,103 +2,19 @@
 //!
 //! Each worker owns a policy session and samples the chunks of its whole batch with one batched
 //! velocity call per Euler step. A batch is a pure function of the jobs (same task, seeds in the
-//! same block of [`LoopConfig::batch`]), and every episode has its own environment, perception,
-//! noise stream, VLM, PACE vote and program instance, so an episode's result does not depend on
-//! thread count, scheduling or which other jobs ran.
+//! same block of [`LoopConfig::batch`](crate::LoopConfig)), and every episode has its own
+//! environment, perception, noise stream, VLM, PACE vote and program instance, so an episode's
+//! result does not depend on thread count, scheduling or which other jobs ran.
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 
-use hymes_env::{Simulator, TaskSpec};
 use hymes_runtime::Program;
 
-use crate::config::{Actor, LoopConfig};
-use crate::record::{EpisodeMeta, EpisodeOutcome, Mode, StepRecord};
+use crate::job::{Finished, Job, LoopError, RunSetup, blocks};
+use crate::record::{EpisodeOutcome, Mode};
 use crate::worker::Worker;
-
-/// One episode to run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Job {
-    /// Position in the run (reports and traces are ordered by it).
-    pub index: u32,
-    pub task: TaskSpec,
-    pub seed: u64,
-}
-
-/// The jobs of `tasks` with seeds `first_seed..first_seed + episodes` each (the task's own
-/// protocol count when `episodes` is None), indexed in order.
-pub fn jobs(tasks: &[TaskSpec], episodes: Option<u32>, first_seed: u64) -> Vec<Job> {
-    let mut out = Vec::new();
-    for task in tasks {
-        for k in 0..episodes.unwrap_or(task.episodes) {
-            out.push(Job {
-                index: out.len() as u32,
-                task: task.clone(),
-                seed: first_seed + u64::from(k),
-            });
-        }
-    }
-    out
-}
-
-/// A finished episode, as the workers hand it to the caller.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Finished {
-    pub meta: EpisodeMeta,
-    /// Every control step, when [`LoopConfig::record_steps`]; else empty.
-    pub steps: Vec<StepRecord>,
-    pub outcome: EpisodeOutcome,
-}
-
-/// Why a run could not run (an episode's own failure is in its outcome instead).
-#[derive(Debug, thiserror::Error)]
-pub enum LoopError {
-    #[error("cannot open the policy {policy}: {message}")]
-    Policy { policy: String, message: String },
-    #[error(
-        "the policy's actions ({dim} numbers a row) do not fit the environment's {space} ({expected})"
-    )]
-    ActionSpace {
-        dim: usize,
-        space: String,
-        expected: usize,
-    },
-    #[error("HyMeS mode needs a program")]
-    NoProgram,
-    #[error("policy inference failed: {0}")]
-    Sampling(String),
-    #[error("cannot start an episode of {task} (seed {seed}): {message}")]
-    Environment {
-        task: String,
-        seed: u64,
-        message: String,
-    },
-}
-
-/// What a run needs besides its jobs.
-#[derive(Clone, Copy)]
-pub struct RunSetup<'a> {
-    /// Starts each episode's environment and scorer.
-    pub simulator: &'a dyn Simulator,
-    /// The motor policy: a local folder, a remote folder or a server's address.
-    pub policy: &'a hymes_policy::PolicySource,
-    /// The loaded program (each episode runs in its own fresh instance of it).
-    pub program: Option<&'a Program>,
-    pub mode: Mode,
-    pub actor: Actor,
-    pub config: &'a LoopConfig,
-}
-
-impl std::fmt::Debug for RunSetup<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RunSetup")
-            .field("policy", &self.policy)
-            .field("mode", &self.mode)
-            .field("actor", &self.actor)
-            .finish_non_exhaustive()
-    }
-}
 
 /// Runs `jobs`, calling `on_finished` on the caller's thread as each episode ends (in completion
 /// order), and returns the outcomes in job order.
@@ -191,23 +107,4 @@ pub fn run(
 /// per worker.
 pub fn finished_bound(workers: usize) -> usize {
     workers.max(1)
-}
-
-/// Jobs grouped into lockstep batches: the same task, seeds in the same block of `batch`.
-pub fn blocks(jobs: &[Job], batch: usize) -> Vec<Vec<Job>> {
-    let mut out: Vec<Vec<Job>> = Vec::new();
-    for job in jobs {
-        let key = |j: &Job| {
-            (
-                j.task.id.clone(),
-                j.task.instruction.clone(),
-                j.seed / batch.max(1) as u64,
-            )
-        };
-        match out.iter_mut().find(|b| key(&b[0]) == key(job)) {
-            Some(b) => b.push(job.clone()),
-            None => out.push(vec![job.clone()]),
-        }
-    }
-    out
 }

@@ -16,7 +16,7 @@ use hymes_runtime::Program;
 use crate::config::Actor;
 use crate::episode::{Sampled, Slot};
 use crate::program_reward::ProgramReward;
-use crate::run::{Finished, Job, LoopError, RunSetup};
+use crate::job::{Finished, Job, LoopError, RunSetup};
 
 /// The adapter (actions to end-effector terms) and envelope of an action space.
 fn action_space_parts(space: ActionSpace) -> (ActionAdapter, SafetyEnvelope) {

@@ -16,8 +16,8 @@ use super::schema::{
     PaceMsg, Pose, PoseInFrame, Quaternion, StageTruth, StepMsg, Time, Topic, TruthMsg, Xyz,
 };
 use super::{TRACE_FORMAT, TraceError};
+use crate::job::Finished;
 use crate::record::{EpisodeMeta, EpisodeOutcome, RunMeta, StepRecord};
-use crate::run::Finished;
 use hymes_runtime::types::Memory;
 
 /// Metadata record names.
