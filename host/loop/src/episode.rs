@@ -1,47 +1,37 @@
-//! One episode in flight: the control step of paper eqs. 3-6 over the seams.
+//! One episode in the arena: the batched worker's driver over the [`Steering`] core.
 //!
-//! Per control step: select (C) -> ground -> guided sampling (eq. 8, eq. 9's schedule, in the
-//! worker) -> safety envelope -> execute the first rows -> perceive -> PACE evidence -> the stage
-//! switch (verify -> k-of-w vote -> update, [`stage_switch`](crate::stage_switch)). A program
-//! error ends that episode as a failure with its reason (the arm holds where it is); the run goes
-//! on.
+//! Per control step: select (C) -> ground -> guided sampling (eq. 8, eq. 9's schedule: the
+//! core's [`Guide`], sampled by the worker with every live episode of its block) -> safety
+//! envelope -> execute the first rows -> perceive -> PACE evidence -> the stage switch (verify ->
+//! k-of-w vote -> update). The control step and the stage switch are the core's; what is the
+//! arena's is here. A program error ends that episode as a failure with its reason (the arm
+//! holds where it is); the run goes on.
 //!
 //! An episode is four parts that do not reach into each other:
 //! - [`World`]: the environment (what the robot senses and does), perception (keypoints of what
 //!   the cameras have shown) and the scorer (ground truth, for the outcome, the simulated VLM,
 //!   the expert arm and the oracle judge's events only: nothing else from it reaches the program
 //!   or the policy);
-//! - [`Judge`]: PACE's vote and the VLM traffic;
-//! - [`Steering`]: the selected constraint, the noise stream and eq. 9's schedule state;
-//! - [`Ledger`]: what is recorded (steps, digest, transitions, costs, the end).
+//! - [`Steering`]: the program, its memory, PACE's vote, the noise stream, eq. 9's schedule state
+//!   and the selected constraint (crate::steering);
+//! - [`VlmTraffic`]: the VLM's questions and answers;
+//! - [`Ledger`]: what is recorded (steps, digest, costs, the end).
 
 use std::collections::VecDeque;
-use std::sync::Arc;
 
 use hymes_env::{ActionSpace, Environment, Perception, Scorer, SimulatedDetector, VlmTruth};
-use hymes_policy::constraint as native;
-use hymes_policy::{
-    ActionAdapter, AdaptiveSchedule, CameraNeed, Objective, PolicySpec, RgbFrame, Rng,
-    SafetyEnvelope, ScheduleState, Verdict,
-};
-use hymes_runtime::types::{self as wit, Constraint, Evidence, Memory, Observation};
+use hymes_policy::{ActionAdapter, CameraNeed, PolicySpec, RgbFrame, SafetyEnvelope, Verdict};
+use hymes_runtime::types::{self as wit, Evidence, Observation};
 use hymes_runtime::{Program, ProgramError};
 use sha2::{Digest, Sha256};
 
-use crate::config::{Actor, Prompt, StageChoice, VlmBackend};
-use crate::oracle::StageJudge;
-use crate::record::{EpisodeMeta, EpisodeOutcome, Failure, Mode, QueryRecord, StepRecord};
+use crate::config::{Actor, StageChoice, VlmBackend};
 use crate::job::{Finished, Job, LoopError, RunSetup};
-use crate::stage_switch::{Oracle, OracleTruth, SwitchError, evidence_for, stage_switch};
-use crate::vlm::{Vlm, VlmQuery};
-use crate::{Pace, PaceConfig};
-
-/// A sampled chunk, denormalised, with R on it and the lambda it was steered with.
-pub(crate) struct Sampled {
-    pub chunk: Vec<f64>,
-    pub value: Option<f64>,
-    pub lambda: Option<f64>,
-}
+use crate::oracle::StageJudge;
+use crate::record::{EpisodeMeta, EpisodeOutcome, Failure, Mode, StepRecord};
+use crate::stage_switch::OracleTruth;
+use crate::steering::{After, Guide, Rules, Sampled, Steering, StepChunk, StepError, Traffic};
+use crate::vlm::{Vlm, VlmAnswer, VlmQuery};
 
 /// Mixes a job into a 64-bit seed for one of its random streams.
 fn stream_seed(job: &Job, stream: &str) -> u64 {
@@ -80,11 +70,8 @@ impl World {
     }
 }
 
-/// PACE's vote and the VLM traffic of one episode.
-struct Judge {
-    pace: Pace,
-    /// The oracle judge's vote over its judgments (used when the run's judge is the oracle).
-    oracle: Pace,
+/// The VLM traffic of one episode.
+struct VlmTraffic {
     vlm: Option<Box<dyn Vlm>>,
     /// Recent frames for a VLM that looks at images (up to five).
     frames: VecDeque<Vec<u8>>,
@@ -96,46 +83,26 @@ struct Judge {
     verdict: Option<wit::VlmVerdict>,
 }
 
-/// What steers this step's chunk.
-pub(crate) struct Steering {
-    pub(crate) noise: Rng,
-    schedule_state: ScheduleState,
-    residual: f64,
-    residual_stage: Option<u32>,
-    /// R_t this step, as selected (shared with the step records, and kept from the step before
-    /// when the program selected the same again) and as grounded.
-    constraint: Option<Arc<Constraint>>,
-    pub(crate) native: Option<native::Constraint>,
-}
-
 /// What the episode records and how it ended.
 struct Ledger {
     meta: EpisodeMeta,
     steps: Vec<StepRecord>,
     record_steps: bool,
     digest: Sha256,
-    transitions: Vec<(u32, String)>,
     failure: Option<Failure>,
     ended: Option<&'static str>,
     reported: bool,
-    fuel_peak: u64,
-    memory_peak: usize,
     held_chunks: u32,
     clamped_chunks: u32,
 }
 
 /// One episode in flight.
 pub(crate) struct Slot {
-    pub(crate) job: Job,
+    job: Job,
     world: World,
-    /// The episode's program instance, which holds its memory s_t.
-    program: Option<Program>,
-    /// s_t as the loop shares it with the records: the program's memory, copied only when it
-    /// changed (init, an update that changed it), so the steps of an unchanged memory hold one
-    /// copy.
-    memory: Option<Arc<Memory>>,
-    judge: Judge,
-    pub(crate) steering: Steering,
+    /// The control step and the stage switch, over the episode's program instance.
+    steering: Steering,
+    traffic: VlmTraffic,
     /// o_t: the program's view now.
     observation: Observation,
     /// Filled by execute, read by verify_and_update.
@@ -143,9 +110,7 @@ pub(crate) struct Slot {
     /// Proprioception of the rows executed this step.
     proprio: Vec<wit::Proprio>,
     executed_chunk: Option<wit::Chunk>,
-    control_step: u32,
-    /// What the policy is told, and where the active stage comes from (the run's settings).
-    prompt: Prompt,
+    /// Where the active stage comes from (the run's setting).
     stage_choice: StageChoice,
     ledger: Ledger,
 }
@@ -192,117 +157,82 @@ impl Slot {
             first_observation: observation.clone(),
             initial_memory: None,
         };
-        let mut slot = Slot {
-            job: job.clone(),
-            world,
-            program: if setup.mode == Mode::Hymes {
+        let steering = Steering::new(
+            if setup.mode == Mode::Hymes {
                 program
             } else {
                 None
             },
-            memory: None,
-            judge: Judge {
-                pace: Pace::new(config.pace.clone()),
-                oracle: Pace::new(PaceConfig::default()),
+            &job.task.instruction,
+            stream_seed(job, "noise"),
+            Rules {
+                pace: config.pace.clone(),
+                schedule: config.schedule,
+                options: config.options,
+                prompt: config.prompt,
+            },
+        );
+        let mut slot = Slot {
+            job: job.clone(),
+            world,
+            steering,
+            traffic: VlmTraffic {
                 vlm,
                 frames: VecDeque::new(),
                 stage: (0, 0),
                 verdict: None,
             },
-            steering: Steering {
-                noise: Rng::new(stream_seed(job, "noise")),
-                schedule_state: ScheduleState::default(),
-                residual: 0.0,
-                residual_stage: None,
-                constraint: None,
-                native: None,
-            },
             observation,
             pending: None,
             proprio: Vec::new(),
             executed_chunk: None,
-            control_step: 0,
-            prompt: config.prompt,
             stage_choice: config.stage_choice,
             ledger: Ledger {
                 meta,
                 steps: Vec::new(),
                 record_steps: config.record_steps,
                 digest: Sha256::new(),
-                transitions: Vec::new(),
                 failure: None,
                 ended: None,
                 reported: false,
-                fuel_peak: 0,
-                memory_peak: 0,
                 held_chunks: 0,
                 clamped_chunks: 0,
             },
         };
-        if let Some(program) = slot.program.as_mut() {
-            match program.init(&job.task.instruction, &slot.observation) {
-                Ok(memory) => {
-                    let memory = Arc::new(memory.clone());
-                    slot.ledger.meta.initial_memory = Some(Arc::clone(&memory));
-                    slot.memory = Some(memory);
-                }
-                Err(e) => slot.fail(&e),
-            }
-            slot.note_cost();
+        match slot.steering.init(&slot.observation) {
+            Ok(memory) => slot.ledger.meta.initial_memory = memory,
+            Err(e) => slot.fail(&e),
         }
-        if slot.stage_choice == StageChoice::Memoryless && slot.memory.is_some() {
+        if slot.stage_choice == StageChoice::Memoryless && slot.steering.memory().is_some() {
             let rows = vec![crate::convert::proprio(&slot.world.env.proprio())];
+            let evidence = slot.memoryless_evidence(&slot.observation, rows);
             let observation = slot.observation.clone();
-            slot.choose_memoryless(&observation, rows, setup);
+            if let Err(e) = slot.steering.choose_memoryless(&observation, &evidence) {
+                slot.fail(&e);
+            }
         }
         Ok(slot)
     }
 
-    /// The hierarchical arm's stage choice on `observation` (with `rows`, the proprioception of
-    /// the rows just executed): the program from `init` on this observation, advanced through
-    /// its plan while each stage's own check holds on this step's evidence, under the run's
-    /// PACE sources (no VLM, no vote). Returns whether the active stage changed; a program
-    /// error ends the episode.
-    fn choose_memoryless(
-        &mut self,
-        observation: &Observation,
-        rows: Vec<wit::Proprio>,
-        setup: RunSetup<'_>,
-    ) -> bool {
-        let Some(program) = self.program.as_mut() else {
-            return false;
-        };
-        let before = self.memory.as_ref().map(|m| m.active);
-        let evidence = Evidence {
+    /// The evidence of the hierarchical arm's stage choice on `observation` (with `rows`, the
+    /// proprioception of the rows just executed): this one step's, nothing from an earlier one.
+    fn memoryless_evidence(&self, observation: &Observation, rows: Vec<wit::Proprio>) -> Evidence {
+        Evidence {
             step: self.world.env.step_index(),
             proprio: rows,
             chunks: self.executed_chunk.clone().into_iter().collect(),
             keypoints: observation.keypoints.clone(),
             vlm: None,
-        };
-        let chosen = crate::stage_switch::memoryless_stage(
-            program,
-            &self.job.task.instruction,
-            observation,
-            &evidence,
-            setup.config.pace.sources,
-        );
-        self.note_cost();
-        match chosen {
-            Ok(memory) => {
-                let changed = before != Some(memory.active);
-                self.memory = Some(crate::record::share(self.memory.as_ref(), &memory));
-                changed
-            }
-            Err(e) => {
-                self.fail(&e);
-                false
-            }
         }
     }
 
     pub(crate) fn live(&self) -> bool {
         self.ledger.ended.is_none()
+    }
+
+    /// The episode's seed (which row of a fixed batch it samples in).
+    pub(crate) fn seed(&self) -> u64 {
+        self.job.seed
     }
 
     pub(crate) fn action_space(&self) -> ActionSpace {
@@ -314,42 +244,30 @@ impl Slot {
         self.world.env.policy_input()
     }
 
-    /// The instruction the policy is given now: the task instruction under [`Prompt::Task`]
-    /// (the paper's protocol, every arm but the prompted ones); under [`Prompt::Stage`] the
-    /// active stage's sub-instruction when the program gives a non-empty one, else the task
-    /// instruction (a failed init, a finished plan, a stage without words).
+    /// The instruction the policy is given now: the task instruction under
+    /// [`Prompt::Task`](crate::Prompt) (the paper's protocol, every arm but the prompted ones);
+    /// under `Prompt::Stage` the active stage's sub-instruction when the program gives a
+    /// non-empty one, else the task instruction (a failed init, a finished plan, a stage without
+    /// words).
     pub(crate) fn policy_instruction(&self) -> &str {
-        self.prompt.words(self.memory(), &self.job.task.instruction)
+        self.steering.policy_instruction()
     }
 
-    /// s_t, as the program holds it (none in the baseline, or when init failed).
-    fn memory(&self) -> Option<&Memory> {
-        self.memory.as_deref()
-    }
-
-    fn stage_index(&self) -> Option<u32> {
-        self.memory().map(|m| m.active)
-    }
-
-    fn note_cost(&mut self) {
-        if let Some(p) = &self.program {
-            let last = p.last_call();
-            self.ledger.fuel_peak = self.ledger.fuel_peak.max(last.fuel_used);
-            self.ledger.memory_peak = self.ledger.memory_peak.max(last.memory_bytes);
-        }
-    }
-
-    /// This step's grounded constraint, and the program that serves its custom reward.
-    pub(crate) fn constraint_and_program(
-        &mut self,
-    ) -> (Option<&native::Constraint>, Option<&mut Program>) {
-        (self.steering.native.as_ref(), self.program.as_mut())
+    /// What this episode gives the sampler this step, for a policy of `spec` (the core's
+    /// [`Guide`]: noise, lambda, guidance, the program's reward), measured from where the arm is.
+    pub(crate) fn guide<'a>(
+        &'a mut self,
+        adapter: &'a ActionAdapter,
+        spec: &'a PolicySpec,
+    ) -> Guide<'a> {
+        let hold = self.world.env.hold();
+        self.steering.guide(&hold, adapter, spec)
     }
 
     /// A program call outside the slot's own (its reward, called while sampling) failed: the
     /// episode ends with it.
     pub(crate) fn program_failed(&mut self, e: &ProgramError) {
-        self.note_cost();
+        self.steering.note_cost();
         self.fail(e);
     }
 
@@ -359,7 +277,7 @@ impl Slot {
 
     fn fail_with(&mut self, kind: &str, message: String) {
         self.ledger.failure = Some(Failure {
-            control_step: self.control_step,
+            control_step: self.steering.control_step(),
             kind: kind.into(),
             message,
         });
@@ -367,55 +285,18 @@ impl Slot {
         self.ledger.ended = Some("failure");
     }
 
-    /// R_t = C(s_t, o_t, l), grounded on o_t's keypoints.
-    pub(crate) fn select(&mut self, mode: Mode) {
-        let previous = self.steering.constraint.take();
-        self.steering.native = None;
-        if mode == Mode::Baseline {
-            return;
-        }
-        let Some(program) = self.program.as_mut().filter(|p| p.memory().is_some()) else {
-            return;
-        };
-        let selected = program.select(&self.observation, &self.job.task.instruction);
-        self.note_cost();
-        match selected {
-            Ok(c) => match crate::ground(&c, &self.observation.keypoints) {
-                Ok(n) => {
-                    self.steering.native = Some(n);
-                    self.steering.constraint = Some(match previous {
-                        Some(p) if *p == c => p,
-                        _ => Arc::new(c),
-                    });
-                }
-                Err(e) => self.fail_with("ground", e.to_string()),
-            },
-            Err(e) => self.fail(&e),
+    fn step_failed(&mut self, e: StepError) {
+        match e {
+            StepError::Program(e) => self.fail(&e),
+            StepError::Ground(e) => self.fail_with("ground", e.to_string()),
         }
     }
 
-    /// Eq. 9's lambda for this step's constraint (None when nothing steers), measuring the
-    /// residual at the held arm when a stage starts.
-    pub(crate) fn lambda(
-        &mut self,
-        adapter: &ActionAdapter,
-        spec: &PolicySpec,
-        schedule: &AdaptiveSchedule,
-    ) -> Option<f64> {
-        let stage = self.stage_index()?;
-        let hold = spec.widen(&self.world.env.hold());
-        let s = &mut self.steering;
-        // A program reward steers too (its residual is not measured here: the program's reward
-        // runs only where the sampler needs it).
-        let c = s
-            .native
-            .as_ref()
-            .filter(|c| !c.terms.is_empty() || c.custom.is_some())?;
-        if s.residual_stage != Some(stage) {
-            s.residual = residual_at_hold(c, adapter, spec, &hold);
-            s.residual_stage = Some(stage);
+    /// R_t = C(s_t, o_t, l), grounded on o_t's keypoints (nothing in the baseline).
+    pub(crate) fn select(&mut self) {
+        if let Err(e) = self.steering.select(&self.observation) {
+            self.step_failed(e);
         }
-        Some(s.schedule_state.lambda(schedule, stage, s.residual))
     }
 
     /// The policy server failed while serving this episode: it ends (the arm holds).
@@ -458,41 +339,22 @@ impl Slot {
             (None, Actor::Expert) => self.world.scorer.expert(rows),
             _ => None,
         };
-        let (sampled_chunk, value, lambda, executed, verdict) = match (sampled, expert) {
-            (Some(s), _) => {
-                let head: Vec<f64> = s.chunk.iter().copied().take(rows * dim).collect();
-                let enveloped = envelope.apply(&current, &head);
-                (
-                    s.chunk,
-                    s.value,
-                    s.lambda,
-                    enveloped.chunk,
-                    enveloped.verdict,
-                )
-            }
-            (None, Some(out)) => (out.clone(), None, None, out, Verdict::Passed),
+        let chunk = match (sampled, expert) {
+            (Some(s), _) => self.steering.envelope(s, rows, dim, envelope, &current),
+            (None, Some(out)) => StepChunk::unsteered(out.clone(), out),
             (None, None) => {
                 let held: Vec<f64> = current.iter().copied().cycle().take(rows * dim).collect();
-                (held.clone(), None, None, held, Verdict::Passed)
+                StepChunk::unsteered(held.clone(), held)
             }
         };
-        let envelope_note = match &verdict {
-            Verdict::Passed => "passed".to_string(),
-            Verdict::Clamped { changed } => {
-                self.ledger.clamped_chunks += 1;
-                format!("clamped {changed}")
-            }
-            Verdict::Held { reason } => {
-                self.ledger.held_chunks += 1;
-                format!("held: {reason}")
-            }
-        };
-        if let Some(v) = value {
-            self.steering.residual = -v;
+        match &chunk.verdict {
+            Verdict::Passed => {}
+            Verdict::Clamped { .. } => self.ledger.clamped_chunks += 1,
+            Verdict::Held { .. } => self.ledger.held_chunks += 1,
         }
         self.proprio.clear();
         let mut observation = None;
-        for row in executed.chunks(dim.max(1)) {
+        for row in chunk.executed.chunks(dim.max(1)) {
             if self.world.env.step_limit_reached() {
                 break;
             }
@@ -504,67 +366,53 @@ impl Slot {
         }
         let observation = observation.unwrap_or_else(|| self.world.observe());
         self.executed_chunk = Some(wit::Chunk {
-            horizon: (executed.len() / dim.max(1)) as u32,
+            horizon: (chunk.executed.len() / dim.max(1)) as u32,
             dim: dim as u32,
-            values: executed.iter().map(|v| *v as f32).collect(),
+            values: chunk.executed.iter().map(|v| *v as f32).collect(),
         });
         let frame = match setup.config.frame_every {
             Some(every)
-                if setup.config.record_steps && self.control_step.is_multiple_of(every.max(1)) =>
+                if setup.config.record_steps
+                    && self.steering.control_step().is_multiple_of(every.max(1)) =>
             {
                 self.world.env.frame_png()
             }
             _ => None,
         };
         let proprio = self.world.env.proprio();
-        self.pending = Some(StepRecord {
-            control_step: self.control_step,
+        let after = After {
             arena_step: self.world.env.step_index(),
             time_s: self.world.env.time_s(),
-            executed,
-            sampled: sampled_chunk,
-            envelope: envelope_note,
             joints: self.world.env.hold(),
             ee_position: proprio.ee_position_m,
             gripper: proprio.gripper,
-            memory: self.memory.clone(),
-            constraint: self.steering.constraint.clone(),
-            constraint_value: value,
-            lambda,
-            query: None,
-            event: false,
-            memory_after: None,
             observation,
-            truth: Vec::new(),
-            truth_now: Vec::new(),
-            oracle: None,
             frame,
-        });
+        };
+        self.pending = Some(self.steering.record(chunk, after));
     }
 
     /// VLM traffic for the active stage: the answers that arrived, the verdict for this stage's
-    /// question when a query is due (the newest answer asked during this visit of the stage, with
-    /// the step it was asked at), and a new question when one is due.
+    /// question when a query is `due` (the newest answer asked during this visit of the stage,
+    /// with the step it was asked at), and a new question when one is due.
     fn vlm_traffic(
         &mut self,
         active: u32,
         stage: &wit::Stage,
+        due: bool,
         setup: RunSetup<'_>,
-    ) -> (
-        Vec<crate::VlmAnswer>,
-        Option<wit::VlmVerdict>,
-        Option<String>,
-    ) {
-        let step = self.control_step;
-        let Some(vlm) = self.judge.vlm.as_mut() else {
+    ) -> (Vec<VlmAnswer>, Option<wit::VlmVerdict>, Option<String>) {
+        let step = self.steering.control_step();
+        let traffic = &mut self.traffic;
+        let Some(vlm) = traffic.vlm.as_mut() else {
             return (Vec::new(), None, None);
         };
-        if self.judge.stage.0 != active {
-            self.judge.stage = (active, step);
-            self.judge.verdict = None;
+        if traffic.stage.0 != active {
+            traffic.stage = (active, step);
+            traffic.verdict = None;
         }
         let answers = vlm.poll(step);
-        let began = self.judge.stage.1;
+        let began = traffic.stage.1;
         let fresh = answers
             .iter()
             .filter(|a| {
@@ -582,22 +430,17 @@ impl Slot {
             })
             .max_by_key(|v| v.asked_at);
         if let Some(v) = fresh
-            && self
-                .judge
+            && traffic
                 .verdict
                 .as_ref()
                 .is_none_or(|held| held.asked_at <= v.asked_at)
         {
-            self.judge.verdict = Some(v);
+            traffic.verdict = Some(v);
         }
-        let verdict = if self.judge.pace.due(step) {
-            self.judge.verdict.take()
-        } else {
-            None
-        };
+        let verdict = if due { traffic.verdict.take() } else { None };
         let mut asked = None;
         if let Some(question) = &stage.verify.question
-            && self.judge.pace.due(step)
+            && due
             && step.is_multiple_of(setup.config.vlm_every.max(1))
         {
             // The simulated VLM's answer comes from what a camera could see of this stage now.
@@ -608,12 +451,12 @@ impl Slot {
             let frames = match &setup.config.vlm {
                 VlmBackend::OpenAi(_) => {
                     if let Some(png) = self.world.env.frame_png() {
-                        self.judge.frames.push_back(png);
+                        traffic.frames.push_back(png);
                     }
-                    while self.judge.frames.len() > 5 {
-                        self.judge.frames.pop_front();
+                    while traffic.frames.len() > 5 {
+                        traffic.frames.pop_front();
                     }
-                    self.judge.frames.iter().cloned().collect()
+                    traffic.frames.iter().cloned().collect()
                 }
                 _ => Vec::new(),
             };
@@ -635,9 +478,8 @@ impl Slot {
         let Some(mut record) = self.pending.take() else {
             return;
         };
-        let step = self.control_step;
         // A handle on s_t, not a copy: the active stage is read from it while the slot changes.
-        let current = self.memory.clone();
+        let current = self.steering.memory().cloned();
         let Some((current, stage)) = current
             .as_ref()
             .and_then(|m| Some((m, m.plan.get(m.active as usize)?)))
@@ -645,88 +487,42 @@ impl Slot {
             self.push(record);
             return;
         };
-        let active = current.active;
         if self.stage_choice == StageChoice::Memoryless {
             // No memory to switch: the next step's stage is chosen afresh from what this step
             // left in view.
             let rows = std::mem::take(&mut self.proprio);
-            if self.choose_memoryless(&record.observation, rows, setup) {
-                self.ledger.transitions.push((step, stage.name.clone()));
+            let evidence = self.memoryless_evidence(&record.observation, rows);
+            if let Err(e) = self.steering.switch_memoryless(&mut record, &evidence) {
+                self.fail(&e);
             }
             self.executed_chunk = None;
-            record.memory_after = self.memory.clone();
             self.push(record);
             return;
         }
-        let (answers, verdict, asked) = self.vlm_traffic(active, stage, setup);
-        let evidence = self.judge.pace.due(step).then(|| {
-            evidence_for(
-                stage,
-                Evidence {
-                    step: record.arena_step,
-                    proprio: std::mem::take(&mut self.proprio),
-                    chunks: self.executed_chunk.take().into_iter().collect(),
-                    keypoints: record.observation.keypoints.clone(),
-                    vlm: verdict,
-                },
-            )
+        let due = self.steering.due();
+        let (answers, verdict, asked) = self.vlm_traffic(current.active, stage, due, setup);
+        let evidence = due.then(|| Evidence {
+            step: record.arena_step,
+            proprio: std::mem::take(&mut self.proprio),
+            chunks: self.executed_chunk.take().into_iter().collect(),
+            keypoints: record.observation.keypoints.clone(),
+            vlm: verdict,
         });
         // The oracle judge reads the scorer's truth after this step's execution.
         let truth = match setup.config.judge {
             StageJudge::Oracle => Some((self.world.truth(), self.world.truth_now())),
             StageJudge::Pace => None,
         };
-        let Some(program) = self.program.as_mut() else {
-            self.push(record);
-            return;
-        };
-        let switched = stage_switch(
-            program,
-            current,
-            &mut self.judge.pace,
-            stage,
-            evidence.as_ref(),
-            &record.observation,
-            truth.as_ref().map(|(stages, now)| Oracle {
-                truth: OracleTruth { stages, now },
-                vote: &mut self.judge.oracle,
-            }),
+        let switched = self.steering.switch(
+            &mut record,
+            evidence,
+            Traffic { asked, answers },
+            truth
+                .as_ref()
+                .map(|(stages, now)| OracleTruth { stages, now }),
         );
-        self.note_cost();
-        let query_record = |query: Option<crate::stage_switch::Query>| {
-            query
-                .zip(evidence.clone())
-                .map(|(q, evidence)| QueryRecord {
-                    evidence,
-                    judgment: q.judgment,
-                    vlm_asked: asked.clone(),
-                    vlm_answers: answers.clone(),
-                    decision: q.decision,
-                })
-        };
-        match switched {
-            Ok(s) => {
-                if s.next.active != active {
-                    self.ledger.transitions.push((step, stage.name.clone()));
-                }
-                record.query = query_record(s.query);
-                record.event = s.event;
-                record.oracle = s.oracle;
-                self.memory = Some(Arc::clone(&s.next));
-                record.memory_after = Some(s.next);
-            }
-            Err(SwitchError::Verify(e)) => self.fail(&e),
-            Err(SwitchError::Update {
-                error,
-                query,
-                event,
-                oracle,
-            }) => {
-                record.query = query_record(query);
-                record.event = event;
-                record.oracle = oracle;
-                self.fail(&error);
-            }
+        if let Err(e) = switched {
+            self.fail(&e);
         }
         self.push(record);
     }
@@ -755,16 +551,13 @@ impl Slot {
             // scored by the same predicate.
             if self.world.scorer.goal_reached() {
                 self.ledger.ended = Some("goal");
-            } else if self
-                .memory()
-                .is_some_and(|m| m.active as usize >= m.plan.len())
-            {
+            } else if self.steering.plan_done() {
                 self.ledger.ended = Some("plan done");
             } else if self.world.env.step_limit_reached() {
                 self.ledger.ended = Some("step limit");
             }
         }
-        self.control_step += 1;
+        self.steering.advance();
         if self.ledger.record_steps {
             self.ledger.steps.push(record);
         }
@@ -782,6 +575,7 @@ impl Slot {
             .map(|b| format!("{b:02x}"))
             .collect();
         let scorer = &self.world.scorer;
+        let (fuel_peak, memory_peak) = self.steering.peaks();
         let outcome = EpisodeOutcome {
             index: self.job.index,
             task: self.job.task.id.clone(),
@@ -792,53 +586,27 @@ impl Slot {
             tsr: if scorer.goal_reached() { 1.0 } else { 0.0 },
             stages: scorer.stages(),
             memory_stage: scorer.memory_stage().map(|k| k as u32),
-            control_steps: self.control_step,
+            control_steps: self.steering.control_step(),
             arena_steps: self.world.env.step_index(),
             ended: ended.into(),
             failure: self.ledger.failure.clone(),
-            transitions: std::mem::take(&mut self.ledger.transitions),
-            fuel_peak: self.ledger.fuel_peak,
-            episode_fuel: self.program.as_ref().map_or(0, |p| p.episode_use().fuel),
-            memory_peak: self.ledger.memory_peak,
+            transitions: self.steering.take_transitions(),
+            fuel_peak,
+            episode_fuel: self.steering.program().map_or(0, |p| p.episode_use().fuel),
+            memory_peak,
             held_chunks: self.ledger.held_chunks,
             clamped_chunks: self.ledger.clamped_chunks,
             digest,
         };
         let steps = std::mem::take(&mut self.ledger.steps);
-        self.program = None;
-        self.memory = None;
-        self.judge.vlm = None;
+        self.steering.release();
+        self.traffic.vlm = None;
         Some(Finished {
             meta: self.ledger.meta.clone(),
             steps,
             outcome,
         })
     }
-}
-
-/// c = -R of the chunk that holds the arm at `hold` (a row of the field's width) for the whole
-/// horizon: eq. 9's residual when a stage starts (0 when R cannot be computed there).
-pub(crate) fn residual_at_hold(
-    constraint: &native::Constraint,
-    adapter: &ActionAdapter,
-    spec: &PolicySpec,
-    hold: &[f64],
-) -> f64 {
-    let norm = &spec.normalization;
-    let objective = Objective {
-        constraint,
-        adapter,
-        normalization: norm,
-    };
-    let held: Vec<f64> = hold
-        .iter()
-        .copied()
-        .cycle()
-        .take(spec.horizon * hold.len())
-        .collect();
-    -objective
-        .value(&norm.normalize(&held), spec.horizon, None)
-        .unwrap_or(0.0)
 }
 
 /// `frame` at `width` x `height`, nearest pixel.

@@ -45,6 +45,7 @@ mod replay;
 mod run;
 mod served;
 mod stage_switch;
+mod steering;
 pub mod trace;
 mod vlm;
 mod worker;

@@ -4,19 +4,18 @@
 use std::sync::mpsc;
 
 use hymes_env::ActionSpace;
-use hymes_policy::constraint as native;
 use hymes_policy::{
-    ActionAdapter, Episode as SamplerEpisode, FieldError, Guidance, GuidedSampler, LocalPolicy,
-    MotorPolicy, Objective, Policy, PolicyObservation, PolicySource, PolicySpec, RewardProvider,
-    RgbFrame, SafetyEnvelope, SampleError, so101_adapter,
+    ActionAdapter, Episode as SamplerEpisode, FieldError, GuidedSampler, LocalPolicy, MotorPolicy,
+    Policy, PolicyObservation, PolicySource, PolicySpec, RgbFrame, SafetyEnvelope, SampleError,
+    so101_adapter,
 };
 use hymes_remote::RemotePolicy;
 use hymes_runtime::Program;
 
 use crate::config::Actor;
-use crate::episode::{Sampled, Slot};
-use crate::program_reward::ProgramReward;
+use crate::episode::Slot;
 use crate::job::{Finished, Job, LoopError, RunSetup};
+use crate::steering::{Guide, Sampled};
 
 /// The adapter (actions to end-effector terms) and envelope of an action space.
 fn action_space_parts(space: ActionSpace) -> (ActionAdapter, SafetyEnvelope) {
@@ -143,7 +142,7 @@ impl<'a> Worker<'a> {
             }
             // C: each episode's constraint, grounded.
             for &i in &active {
-                slots[i].select(setup.mode);
+                slots[i].select();
             }
             let active: Vec<usize> = active.into_iter().filter(|i| slots[*i].live()).collect();
             let chunks = match setup.actor {
@@ -223,7 +222,7 @@ impl<'a> Worker<'a> {
         let row: Vec<usize> = if spec.fixed_batch {
             active
                 .iter()
-                .map(|&i| (slots[i].job.seed % rows as u64) as usize)
+                .map(|&i| (slots[i].seed() % rows as u64) as usize)
                 .collect()
         } else {
             (0..active.len()).collect()
@@ -287,83 +286,56 @@ impl<'a> Worker<'a> {
             .collect();
         let contexts = policy.condition(&observations).map_err(Failed::field)?;
         let cdim = contexts.len() / rows;
-        let n = spec.horizon * spec.field_dim;
-        let mut noises: Vec<Vec<f32>> = vec![vec![0.0; n]; rows];
-        for (&i, &r) in active.iter().zip(&row) {
-            noises[r] = slots[i].steering.noise.normals(n);
-        }
-        // Residual and lambda per steered episode.
-        let mut lambdas = Vec::with_capacity(active.len());
-        for &i in active {
-            let lambda = slots[i].lambda(adapter, spec, &self.setup.config.schedule);
-            lambdas.push(lambda);
-        }
-        // Each active episode's grounded constraint and, when it asks for the program's own
-        // reward, its program to compute it.
-        let mut parts: Vec<(Option<&native::Constraint>, Option<ProgramReward<'_>>)> =
-            active.iter().map(|_| (None, None)).collect();
-        for (i, slot) in slots.iter_mut().enumerate() {
-            if let Some(k) = active.iter().position(|&a| a == i) {
-                let (constraint, program) = slot.constraint_and_program();
-                let custom = constraint.is_some_and(|c| c.custom.is_some());
-                parts[k] = (
-                    constraint,
-                    program.filter(|_| custom).map(ProgramReward::new),
-                );
-            }
-        }
-        let mut by_episode: Vec<_> = parts
+        // Each active episode's noise, lambda, guidance and program reward, from its own core.
+        let mut guides: Vec<Guide<'_>> = slots
             .iter_mut()
-            .map(|(c, p)| Some((*c, p.as_mut())))
+            .enumerate()
+            .filter(|(i, _)| active.contains(i))
+            .map(|(_, slot)| slot.guide(adapter, spec))
             .collect();
-        let mut episodes: Vec<SamplerEpisode<'_>> = Vec::with_capacity(rows);
-        for (r, episode) in row_episode.iter().enumerate() {
-            let (constraint, provider) = episode
-                .and_then(|k| by_episode[k].take())
-                .unwrap_or((None, None));
-            let guidance = match (constraint, episode.and_then(|k| lambdas[k])) {
-                (Some(c), Some(lambda)) => Some(Guidance {
-                    objective: Objective {
-                        constraint: c,
-                        adapter,
-                        normalization: &spec.normalization,
-                    },
-                    lambda,
-                    options: self.setup.config.options,
-                }),
-                _ => None,
-            };
-            episodes.push(SamplerEpisode {
-                context: &contexts[r * cdim..(r + 1) * cdim],
-                noise: &noises[r],
-                guidance,
-                provider: provider.map(|p| p as &mut dyn RewardProvider),
-            });
+        let lambdas: Vec<Option<f64>> = guides.iter().map(|g| g.lambda).collect();
+        let mut by_row: Vec<Option<&mut Guide<'_>>> = (0..rows).map(|_| None).collect();
+        for (guide, &r) in guides.iter_mut().zip(&row) {
+            by_row[r] = Some(guide);
         }
+        let idle = vec![0.0; spec.horizon * spec.field_dim];
+        let mut episodes: Vec<SamplerEpisode<'_>> = by_row
+            .into_iter()
+            .enumerate()
+            .map(|(r, guide)| {
+                let context = &contexts[r * cdim..(r + 1) * cdim];
+                match guide {
+                    Some(guide) => guide.episode(context),
+                    None => SamplerEpisode {
+                        context,
+                        noise: &idle,
+                        guidance: None,
+                        provider: None,
+                    },
+                }
+            })
+            .collect();
         let sampled = self.sampler.sample(&mut **policy, &mut episodes);
         drop(episodes);
-        let mut samples = match sampled {
+        let samples = match sampled {
             Ok(s) => s,
             Err(SampleError::Field(FieldError::Remote(m))) => return Err(Failed::Remote(m)),
             Err(e) => return Err(Failed::Run(LoopError::Sampling(e.to_string()))),
         };
         // A program reward that failed ends its episode (typed), before its chunk runs.
-        let failed: Vec<(usize, hymes_runtime::ProgramError)> = parts
+        let failed: Vec<(usize, hymes_runtime::ProgramError)> = guides
             .into_iter()
             .zip(active)
-            .filter_map(|((_, p), &i)| p.and_then(|p| p.failed).map(|e| (i, e)))
+            .filter_map(|(g, &i)| g.failure().map(|e| (i, e)))
             .collect();
         for (i, e) in failed {
             slots[i].program_failed(&e);
         }
+        let mut samples: Vec<Option<hymes_policy::Sample>> =
+            samples.into_iter().map(Some).collect();
         let mut out = Vec::with_capacity(active.len());
         for (k, &r) in row.iter().enumerate() {
-            let s = &mut samples[r];
-            out.push(Some(Sampled {
-                chunk: spec.actions_of(&spec.normalization.denormalize(&s.chunk)),
-                value: s.reward.take(),
-                lambda: lambdas[k],
-            }));
+            out.push(samples[r].take().map(|s| Sampled::new(spec, s, lambdas[k])));
         }
         Ok(out)
     }

@@ -252,7 +252,7 @@ impl Session {
             failure: t.failure.take(),
             transitions: episode.transitions().to_vec(),
             fuel_peak: 0,
-            episode_fuel: episode.program().episode_use().fuel,
+            episode_fuel: episode.episode_fuel(),
             memory_peak: 0,
             held_chunks: 0,
             clamped_chunks: 0,
