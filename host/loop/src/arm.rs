@@ -2,9 +2,29 @@
 //! (EVALUATION.md rule 2); what differs is whether a program steers and who decides its stage
 //! events.
 
+use serde::{Deserialize, Serialize};
+
 use crate::config::{LoopConfig, Prompt, StageChoice};
 use crate::oracle::StageJudge;
-use crate::record::Mode;
+
+/// Whether the program steered the policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// The same policy, unsteered, no program.
+    Baseline,
+    /// The program's memory, constraints and PACE verification (HyMeS).
+    Hymes,
+}
+
+impl Mode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Baseline => "baseline",
+            Mode::Hymes => "hymes",
+        }
+    }
+}
 
 /// One arm of the bench. Every arm runs the same policy weights, seeds, noise, physics, step
 /// limits and envelope; they differ in whether a program steers, who decides its stage events,

@@ -8,7 +8,8 @@
 use std::str::FromStr;
 
 use crate::config::VlmBackend;
-use crate::{OpenAiConfig, OpenAiVlm, SimulatedVlm, Vlm, VlmErrorModel};
+use crate::openai::{OpenAiConfig, OpenAiVlm};
+use crate::vlm::{SimulatedVlm, Vlm, VlmErrorModel};
 
 /// The environment variable naming the model an `openai:` backend asks for.
 pub const VLM_MODEL_VAR: &str = "HYMES_VLM_MODEL";
@@ -212,7 +213,7 @@ mod tests {
             .unwrap()
             .start(3)
             .unwrap();
-        vlm.ask(crate::VlmQuery {
+        vlm.ask(crate::vlm::VlmQuery {
             step: 0,
             asked_at: 0,
             stage: 0,

@@ -5,14 +5,15 @@ use hymes_env::{PerceptionConfig, PhysicsVariation};
 use hymes_policy::{AdaptiveSchedule, GuidanceOptions};
 use hymes_runtime::types::Memory;
 
+use crate::openai::OpenAiConfig;
 use crate::oracle::StageJudge;
-use crate::protocol::LoopSettings;
-use crate::{OpenAiConfig, PaceConfig, VlmErrorModel};
+use crate::pace::PaceConfig;
+use crate::vlm::VlmErrorModel;
 
 /// Who moves the arm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Actor {
-    /// The flow-matching policy, steered by the program's constraint in [`Mode::Hymes`](crate::record::Mode).
+    /// The flow-matching policy, steered by the program's constraint in [`Mode::Hymes`](crate::arm::Mode).
     Policy,
     /// The simulator's scripted expert (the program still selects, verifies and updates, unapplied):
     /// for testing programs against a competent arm.
@@ -171,12 +172,5 @@ impl Default for LoopConfig {
             record_steps: false,
             frame_every: None,
         }
-    }
-}
-
-impl LoopConfig {
-    /// The settings reports and trace headers record.
-    pub fn settings(&self) -> LoopSettings {
-        LoopSettings::of(self)
     }
 }

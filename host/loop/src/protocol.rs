@@ -11,8 +11,17 @@ use serde::{Deserialize, Serialize};
 use crate::arm::Arm;
 use crate::config::{Actor, LoopConfig, Prompt, StageChoice, VlmBackend};
 use crate::oracle::StageJudge;
-use crate::record::Identity;
-use crate::{PaceConfig, VlmErrorModel};
+use crate::pace::PaceConfig;
+use crate::vlm::VlmErrorModel;
+
+/// Identity of the artifacts a run used.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Identity {
+    /// A display name (program crate or file name, policy name).
+    pub name: String,
+    /// sha256 of the bytes that ran (the component; the policy manifest's content digest).
+    pub digest: String,
+}
 
 /// One task's share of a protocol.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -103,6 +112,13 @@ fn nominal_physics() -> PhysicsVariation {
     PhysicsVariation::Nominal
 }
 
+impl LoopConfig {
+    /// The settings reports and trace headers record.
+    pub fn settings(&self) -> LoopSettings {
+        LoopSettings::of(self)
+    }
+}
+
 impl LoopSettings {
     /// The settings of `config`.
     pub fn of(config: &LoopConfig) -> LoopSettings {
@@ -183,7 +199,7 @@ impl Protocol {
             }
             .into(),
             arms: vec![ArmProtocol::of(Arm::of_config(
-                crate::record::Mode::Hymes,
+                crate::arm::Mode::Hymes,
                 config,
             ))],
             episodes: tasks.iter().map(|t| t.episodes).sum(),
@@ -242,11 +258,11 @@ mod tests {
     #[test]
     fn an_openai_vlm_is_recorded_by_url_and_model_only() {
         let config = LoopConfig {
-            vlm: VlmBackend::OpenAi(crate::OpenAiConfig {
+            vlm: VlmBackend::OpenAi(crate::openai::OpenAiConfig {
                 base_url: "http://127.0.0.1:8080/v1".into(),
                 model: "qwen".into(),
                 api_key: Some("secret-key".into()),
-                ..crate::OpenAiConfig::default()
+                ..crate::openai::OpenAiConfig::default()
             }),
             ..LoopConfig::default()
         };

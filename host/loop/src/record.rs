@@ -13,39 +13,12 @@ use std::sync::Arc;
 use hymes_runtime::types::{Constraint, Evidence, Judgment, Memory, Observation};
 use serde::{Deserialize, Serialize};
 
-pub use crate::protocol::LoopSettings;
+pub use crate::arm::Mode;
+pub use crate::protocol::{Identity, LoopSettings};
 
 use crate::oracle::{OracleDecision, StageJudge};
 use crate::pace::PaceDecision;
 use crate::vlm::VlmAnswer;
-
-/// Whether the program steered the policy.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Mode {
-    /// The same policy, unsteered, no program.
-    Baseline,
-    /// The program's memory, constraints and PACE verification (HyMeS).
-    Hymes,
-}
-
-impl Mode {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Mode::Baseline => "baseline",
-            Mode::Hymes => "hymes",
-        }
-    }
-}
-
-/// Identity of the artifacts a run used.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Identity {
-    /// A display name (program crate or file name, policy name).
-    pub name: String,
-    /// sha256 of the bytes that ran (the component; the policy manifest's content digest).
-    pub digest: String,
-}
 
 /// The run's header.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

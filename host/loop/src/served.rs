@@ -42,7 +42,7 @@ pub struct ServedConfig {
     pub rows: usize,
     /// What the policy is told: the client's prompt (the task instruction: the paper's
     /// protocol, the default) or the active stage's sub-instruction.
-    pub prompt: crate::Prompt,
+    pub prompt: crate::config::Prompt,
 }
 
 impl Default for ServedConfig {

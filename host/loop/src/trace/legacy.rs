@@ -65,8 +65,8 @@ pub(super) fn run_meta(json: &str) -> Result<RunMeta, serde_json::Error> {
             // format 1 predates the physics variation
             physics: hymes_env::PhysicsVariation::Nominal,
             vlm,
-            prompt: crate::Prompt::before_it_was_recorded(),
-            stage_choice: crate::StageChoice::Memory,
+            prompt: crate::config::Prompt::before_it_was_recorded(),
+            stage_choice: crate::config::StageChoice::Memory,
             vlm_every: s.vlm_every,
             pace: s.pace,
             vote: VOTE.into(),

@@ -27,10 +27,10 @@ use mcap::records::{MessageHeader, Metadata, Record};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use serde::Deserialize;
 
+use super::format::{RecordedEpisode, TRACE_FORMAT, TraceError};
 use super::legacy;
 use super::schema::{CompressedImageIn, EpisodeMsgIn, MemoryMsgIn, StepMsgIn, Topic};
 use super::write::RUN_METADATA;
-use super::{RecordedEpisode, TRACE_FORMAT, TraceError};
 use crate::record::RunMeta;
 use hymes_runtime::types::Memory;
 
@@ -57,7 +57,7 @@ pub struct Recovered {
     pub damage: Option<TraceError>,
 }
 
-/// Reads traces written by [`super::TraceWriter`].
+/// Reads traces written by [`TraceWriter`](super::TraceWriter).
 #[derive(Debug, Clone, Copy)]
 pub struct TraceReader;
 

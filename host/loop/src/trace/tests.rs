@@ -16,7 +16,9 @@ use super::*;
 use crate::oracle::{OracleDecision, StageJudge};
 use crate::pace::{PaceConfig, PaceDecision};
 use crate::protocol::VlmProtocol;
-use crate::record::{Identity, LoopSettings, Mode, QueryRecord, RunMeta};
+use crate::record::{
+    EpisodeMeta, EpisodeOutcome, Identity, LoopSettings, Mode, QueryRecord, RunMeta, StepRecord,
+};
 use crate::vlm::{VlmAnswer, VlmErrorModel};
 use hymes_env::PerceptionConfig;
 
@@ -46,8 +48,8 @@ pub(crate) fn run_meta() -> RunMeta {
             guidance: [1.0, 10.0, 0.5],
             pace: PaceConfig::default(),
             vlm_every: 3,
-            prompt: crate::Prompt::Task,
-            stage_choice: crate::StageChoice::Memory,
+            prompt: crate::config::Prompt::Task,
+            stage_choice: crate::config::StageChoice::Memory,
             vlm: VlmProtocol::Simulated {
                 model: VlmErrorModel::default(),
             },

@@ -11,11 +11,11 @@ use base64::Engine as _;
 use mcap::records::{MessageHeader, Metadata};
 use serde::Serialize;
 
+use super::format::{TRACE_FORMAT, TraceError};
 use super::schema::{
     ChunkMsg, CompressedImage, ConstraintMsg, EpisodeMsg, EventMsg, Joint, JointStates, MemoryMsg,
     PaceMsg, Pose, PoseInFrame, Quaternion, StageTruth, StepMsg, Time, Topic, TruthMsg, Xyz,
 };
-use super::{TRACE_FORMAT, TraceError};
 use crate::job::Finished;
 use crate::record::{EpisodeMeta, EpisodeOutcome, RunMeta, StepRecord};
 use hymes_runtime::types::Memory;
