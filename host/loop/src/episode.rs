@@ -30,7 +30,9 @@ use crate::job::{Finished, Job, LoopError, RunSetup};
 use crate::oracle::StageJudge;
 use crate::record::{EpisodeMeta, EpisodeOutcome, Failure, Mode, StepRecord};
 use crate::stage_switch::OracleTruth;
-use crate::steering::{After, Guide, Rules, Sampled, Steering, StepChunk, StepError, Traffic};
+use crate::steering::{
+    After, Guide, Rules, Sampled, Steering, StepChunk, StepError, Traffic, held,
+};
 use crate::vlm::{Vlm, VlmAnswer, VlmQuery};
 
 /// Mixes a job into a 64-bit seed for one of its random streams.
@@ -343,8 +345,8 @@ impl Slot {
             (Some(s), _) => self.steering.envelope(s, rows, dim, envelope, &current),
             (None, Some(out)) => StepChunk::unsteered(out.clone(), out),
             (None, None) => {
-                let held: Vec<f64> = current.iter().copied().cycle().take(rows * dim).collect();
-                StepChunk::unsteered(held.clone(), held)
+                let rows = held(&current, rows, dim);
+                StepChunk::unsteered(rows.clone(), rows)
             }
         };
         match &chunk.verdict {

@@ -14,8 +14,13 @@
 //!   through [`Perception`] and scores with a [`Scorer`] that nothing of the program's or the
 //!   policy's reaches; a [`Simulator`] starts each episode's environment and scorer. The loop does
 //!   not know which simulator (or robot) it runs.
-//! - `run` ([`run()`]: lockstep batches on worker threads), `episode` (one episode's control
-//!   step), `stage_switch` (verify -> vote -> update, shared with [`replay()`]).
+//! - `steering`: the one steering core. It owns an episode's program, memory, PACE vote, noise
+//!   stream and eq. 9's schedule state, and does its control step (select -> ground -> lambda ->
+//!   the sampler's inputs -> envelope -> record) and its stage switch (`stage_switch`: verify ->
+//!   vote -> update, the function [`replay()`] calls too). Its drivers: the arena's `episode`
+//!   (one episode in a worker's lockstep batch, which `run` ([`run()`]) spreads over worker
+//!   threads; `hymes robot` runs through it too) and [`ServedEpisode`] (a client executes the
+//!   rows: `hymes serve`). `job` holds what they exchange (a [`Job`], [`RunSetup`], [`Finished`]).
 //! - [`oracle`]: the oracle-memory judge, the motor ceiling (EVALUATION.md rule 3): the scorer's
 //!   truth decides a program's stage events instead of PACE ([`StageJudge`]); [`Arm`] names the
 //!   bench's arms (baseline, hymes, oracle).

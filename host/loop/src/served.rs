@@ -28,7 +28,7 @@ use hymes_runtime::{Program, ProgramError};
 use crate::config::LoopConfig;
 use crate::pace::PaceConfig;
 use crate::record::StepRecord;
-use crate::steering::{After, Rules, Sampled, Steering, StepChunk, StepError, Traffic};
+use crate::steering::{After, Rules, Sampled, Steering, StepChunk, StepError, Traffic, held};
 
 /// What shapes a served episode: the loop's PACE, schedule and guidance options, and how many
 /// rows of each chunk a reply carries.
@@ -245,12 +245,7 @@ impl ServedEpisode {
         let sampled = if plan_done {
             self.steering.coast();
             Sampled {
-                chunk: hold
-                    .iter()
-                    .copied()
-                    .cycle()
-                    .take(spec.horizon * dim)
-                    .collect(),
+                chunk: held(hold, spec.horizon, dim),
                 value: None,
                 lambda: None,
             }

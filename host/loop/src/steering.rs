@@ -21,7 +21,8 @@
 //!
 //! The stage switch is [`stage_switch`], the one function
 //! [`replay`](crate::replay()) also calls, so a replay is faithful by construction. What the
-//! core does not know: the world (an environment, a scorer, a client), the VLM's traffic, how an
+//! core does not know: the world (an environment, a scorer, a client), the VLM (a driver hands
+//! the core a query's verdict inside its evidence, and the traffic for the record), how an
 //! episode ends. The drivers keep those.
 
 use std::sync::Arc;
@@ -29,7 +30,7 @@ use std::sync::Arc;
 use hymes_policy::constraint as native;
 use hymes_policy::{
     ActionAdapter, AdaptiveSchedule, Episode as SamplerEpisode, Guidance, GuidanceOptions,
-    Objective, PolicySpec, RewardProvider, Rng, SafetyEnvelope, Sample, ScheduleState, Verdict,
+    Objective, PolicySpec, RewardProvider, Rng, SafetyEnvelope, ScheduleState,
 };
 use hymes_runtime::types::{Constraint, Evidence, Memory, Observation};
 use hymes_runtime::{Program, ProgramError};
@@ -42,7 +43,11 @@ use crate::record::{QueryRecord, StepRecord, share};
 use crate::stage_switch::{
     Oracle, OracleTruth, Query, SwitchError, evidence_for, memoryless_stage, stage_switch,
 };
-use crate::vlm::VlmAnswer;
+
+mod step;
+
+use step::envelope_note;
+pub(crate) use step::{After, Sampled, StepChunk, Traffic, held};
 
 /// What shapes an episode's steering: PACE, eq. 9's schedule, the guidance options and the words
 /// the policy is given.
@@ -59,84 +64,6 @@ pub(crate) struct Rules {
 pub(crate) enum StepError {
     Program(ProgramError),
     Ground(GroundError),
-}
-
-/// A sampled chunk, denormalised (the policy's action columns), with R on it and the lambda it
-/// was steered with.
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) struct Sampled {
-    pub chunk: Vec<f64>,
-    pub value: Option<f64>,
-    pub lambda: Option<f64>,
-}
-
-impl Sampled {
-    /// The sampler's `sample` of a policy of `spec`, steered with `lambda`.
-    pub(crate) fn new(spec: &PolicySpec, sample: Sample, lambda: Option<f64>) -> Sampled {
-        Sampled {
-            chunk: spec.actions_of(&spec.normalization.denormalize(&sample.chunk)),
-            value: sample.reward,
-            lambda,
-        }
-    }
-}
-
-/// The rows of one control step: the chunk as it came (sampled, the expert's or held) and as
-/// the envelope let it through.
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) struct StepChunk {
-    /// The whole chunk before the envelope.
-    pub sampled: Vec<f64>,
-    /// The rows to execute, after the envelope.
-    pub executed: Vec<f64>,
-    pub verdict: Verdict,
-    /// R on the sampled chunk and lambda_t (None when nothing steered).
-    pub value: Option<f64>,
-    pub lambda: Option<f64>,
-}
-
-impl StepChunk {
-    /// Rows nothing steered and no envelope saw (the arena's expert, an arm held in place).
-    pub(crate) fn unsteered(sampled: Vec<f64>, executed: Vec<f64>) -> StepChunk {
-        StepChunk {
-            sampled,
-            executed,
-            verdict: Verdict::Passed,
-            value: None,
-            lambda: None,
-        }
-    }
-}
-
-/// What the envelope did, as a step record says it.
-pub(crate) fn envelope_note(verdict: &Verdict) -> String {
-    match verdict {
-        Verdict::Passed => "passed".to_string(),
-        Verdict::Clamped { changed } => format!("clamped {changed}"),
-        Verdict::Held { reason } => format!("held: {reason}"),
-    }
-}
-
-/// The state the executed rows led to, as the driver observed it.
-#[derive(Debug, Clone)]
-pub(crate) struct After {
-    pub arena_step: u32,
-    pub time_s: f64,
-    /// The action-space row of the arm now (SO-101: five joints, then the jaw).
-    pub joints: Vec<f64>,
-    pub ee_position: [f64; 3],
-    pub gripper: f64,
-    /// o_{t+1}.
-    pub observation: Observation,
-    /// A PNG frame of the scene, when the driver records one.
-    pub frame: Option<Vec<u8>>,
-}
-
-/// The VLM traffic of a step, for its query record (none where no VLM is asked).
-#[derive(Debug, Clone, Default)]
-pub(crate) struct Traffic {
-    pub asked: Option<String>,
-    pub answers: Vec<VlmAnswer>,
 }
 
 /// What one episode gives the sampler this control step: its noise, lambda_t and, when it
@@ -582,7 +509,7 @@ impl Steering {
 
 /// c = -R of the chunk that holds the arm at `hold` (a row of the field's width) for the whole
 /// horizon: eq. 9's residual when a stage starts (0 when R cannot be computed there).
-pub(crate) fn residual_at_hold(
+fn residual_at_hold(
     constraint: &native::Constraint,
     adapter: &ActionAdapter,
     spec: &PolicySpec,
@@ -604,3 +531,6 @@ pub(crate) fn residual_at_hold(
         .value(&norm.normalize(&held), spec.horizon, None)
         .unwrap_or(0.0)
 }
+
+#[cfg(test)]
+mod tests;
