@@ -28,7 +28,9 @@ use hymes_runtime::{Program, ProgramError};
 use crate::config::LoopConfig;
 use crate::pace::PaceConfig;
 use crate::record::StepRecord;
-use crate::steering::{After, Rules, Sampled, Steering, StepChunk, StepError, Traffic, held};
+use crate::steering::{
+    After, Rules, Sampled, Steering, StepChunk, StepError, Traffic, held, sample_guided,
+};
 
 /// What shapes a served episode: the loop's PACE, schedule and guidance options, and how many
 /// rows of each chunk a reply carries.
@@ -327,7 +329,13 @@ impl ServedEpisode {
         let context = policy.condition(&[shown]).map_err(failed)?;
         let mut guide = self.steering.guide(hold, adapter, spec);
         let lambda = guide.lambda;
-        let sampled = self.sampler.sample(policy, &mut [guide.episode(&context)]);
+        let sampled = sample_guided(
+            &mut self.sampler,
+            policy,
+            spec,
+            &context,
+            vec![Some(&mut guide)],
+        );
         if let Some(e) = guide.failure() {
             return Err(ServedError::program(&e));
         }

@@ -12,7 +12,9 @@
 //! ```text
 //!   select(o_t)                      C, then Gamma: R_t grounded on o_t's keypoints
 //!   guide(hold)       -> Guide       the sampler's inputs: noise, eq. 9's lambda_t, guidance,
-//!                                    the program's own reward (the driver samples, batched or not)
+//!                                    the program's own reward
+//!   sample_guided(guides)            eq. 8 for every row of one call (the worker's lockstep
+//!                                    batch, or a served episode's one row)
 //!   envelope(Sampled) -> StepChunk   the safety envelope over the rows to execute
 //!   record(chunk, After)             the step's record, with the state the rows led to
 //!   switch(record, evidence, ...)    PACE evidence -> verify -> k-of-w vote -> update
@@ -30,7 +32,8 @@ use std::sync::Arc;
 use hymes_policy::constraint as native;
 use hymes_policy::{
     ActionAdapter, AdaptiveSchedule, Episode as SamplerEpisode, Guidance, GuidanceOptions,
-    Objective, PolicySpec, RewardProvider, Rng, SafetyEnvelope, ScheduleState,
+    GuidedSampler, MotorPolicy, Objective, PolicySpec, RewardProvider, Rng, SafetyEnvelope, Sample,
+    SampleError, ScheduleState,
 };
 use hymes_runtime::types::{Constraint, Evidence, Memory, Observation};
 use hymes_runtime::{Program, ProgramError};
@@ -94,6 +97,38 @@ impl<'a> Guide<'a> {
     pub(crate) fn failure(self) -> Option<ProgramError> {
         self.reward.and_then(|r| r.failed)
     }
+}
+
+/// Guided sampling (eq. 8), one call for every row of `rows`: row r is conditioned on the r-th
+/// of the equal parts of `contexts` and samples its episode's [`Guide`], or, for an idle row
+/// (None), zero noise unsteered. The arena's worker samples its whole lockstep batch in one call
+/// (a fixed batch for a local policy); a served episode samples one row.
+pub(crate) fn sample_guided(
+    sampler: &mut GuidedSampler,
+    policy: &mut dyn MotorPolicy,
+    spec: &PolicySpec,
+    contexts: &[f32],
+    rows: Vec<Option<&mut Guide<'_>>>,
+) -> Result<Vec<Sample>, SampleError> {
+    let cdim = contexts.len() / rows.len().max(1);
+    let idle = vec![0.0; spec.horizon * spec.field_dim];
+    let mut episodes: Vec<SamplerEpisode<'_>> = rows
+        .into_iter()
+        .enumerate()
+        .map(|(r, guide)| {
+            let context = &contexts[r * cdim..(r + 1) * cdim];
+            match guide {
+                Some(guide) => guide.episode(context),
+                None => SamplerEpisode {
+                    context,
+                    noise: &idle,
+                    guidance: None,
+                    provider: None,
+                },
+            }
+        })
+        .collect();
+    sampler.sample(policy, &mut episodes)
 }
 
 /// One episode's steering: its program instance (which holds its memory s_t), PACE's votes, the

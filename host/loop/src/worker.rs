@@ -5,9 +5,8 @@ use std::sync::mpsc;
 
 use hymes_env::ActionSpace;
 use hymes_policy::{
-    ActionAdapter, Episode as SamplerEpisode, FieldError, GuidedSampler, LocalPolicy, MotorPolicy,
-    Policy, PolicyObservation, PolicySource, PolicySpec, RgbFrame, SafetyEnvelope, SampleError,
-    so101_adapter,
+    ActionAdapter, FieldError, GuidedSampler, LocalPolicy, MotorPolicy, Policy, PolicyObservation,
+    PolicySource, PolicySpec, RgbFrame, SafetyEnvelope, SampleError, so101_adapter,
 };
 use hymes_remote::RemotePolicy;
 use hymes_runtime::Program;
@@ -15,7 +14,7 @@ use hymes_runtime::Program;
 use crate::config::Actor;
 use crate::episode::Slot;
 use crate::job::{Finished, Job, LoopError, RunSetup};
-use crate::steering::{Guide, Sampled};
+use crate::steering::{Guide, Sampled, sample_guided};
 
 /// The adapter (actions to end-effector terms) and envelope of an action space.
 fn action_space_parts(space: ActionSpace) -> (ActionAdapter, SafetyEnvelope) {
@@ -285,7 +284,6 @@ impl<'a> Worker<'a> {
             })
             .collect();
         let contexts = policy.condition(&observations).map_err(Failed::field)?;
-        let cdim = contexts.len() / rows;
         // Each active episode's noise, lambda, guidance and program reward, from its own core.
         let mut guides: Vec<Guide<'_>> = slots
             .iter_mut()
@@ -298,25 +296,7 @@ impl<'a> Worker<'a> {
         for (guide, &r) in guides.iter_mut().zip(&row) {
             by_row[r] = Some(guide);
         }
-        let idle = vec![0.0; spec.horizon * spec.field_dim];
-        let mut episodes: Vec<SamplerEpisode<'_>> = by_row
-            .into_iter()
-            .enumerate()
-            .map(|(r, guide)| {
-                let context = &contexts[r * cdim..(r + 1) * cdim];
-                match guide {
-                    Some(guide) => guide.episode(context),
-                    None => SamplerEpisode {
-                        context,
-                        noise: &idle,
-                        guidance: None,
-                        provider: None,
-                    },
-                }
-            })
-            .collect();
-        let sampled = self.sampler.sample(&mut **policy, &mut episodes);
-        drop(episodes);
+        let sampled = sample_guided(&mut self.sampler, &mut **policy, spec, &contexts, by_row);
         let samples = match sampled {
             Ok(s) => s,
             Err(SampleError::Field(FieldError::Remote(m))) => return Err(Failed::Remote(m)),
