@@ -14,8 +14,13 @@
 //!   through [`Perception`] and scores with a [`Scorer`] that nothing of the program's or the
 //!   policy's reaches; a [`Simulator`] starts each episode's environment and scorer. The loop does
 //!   not know which simulator (or robot) it runs.
-//! - `run` ([`run()`]: lockstep batches on worker threads), `episode` (one episode's control
-//!   step), `stage_switch` (verify -> vote -> update, shared with [`replay()`]).
+//! - `steering`: the one steering core. It owns an episode's program, memory, PACE vote, noise
+//!   stream and eq. 9's schedule state, and does its control step (select -> ground -> lambda ->
+//!   the sampler's inputs -> envelope -> record) and its stage switch (`stage_switch`: verify ->
+//!   vote -> update, the function [`replay()`] calls too). Its drivers: the arena's `episode`
+//!   (one episode in a worker's lockstep batch, which `run` ([`run()`]) spreads over worker
+//!   threads; `hymes robot` runs through it too) and [`ServedEpisode`] (a client executes the
+//!   rows: `hymes serve`). `job` holds what they exchange (a [`Job`], [`RunSetup`], [`Finished`]).
 //! - [`oracle`]: the oracle-memory judge, the motor ceiling (EVALUATION.md rule 3): the scorer's
 //!   truth decides a program's stage events instead of PACE ([`StageJudge`]); [`Arm`] names the
 //!   bench's arms (baseline, hymes, oracle).
@@ -34,6 +39,7 @@ mod config;
 pub mod convert;
 mod episode;
 mod ground;
+mod job;
 mod openai;
 pub mod oracle;
 mod pace;
@@ -44,6 +50,7 @@ mod replay;
 mod run;
 mod served;
 mod stage_switch;
+mod steering;
 pub mod trace;
 mod vlm;
 mod worker;
@@ -57,6 +64,7 @@ pub use hymes_env::{
     PerceptionConfig, PhysicsVariation, Scorer, SimulatedDetector, Simulator, SimulatorEpisode,
     TaskSpec, VlmTruth,
 };
+pub use job::{Finished, Job, LoopError, RunSetup, blocks, jobs};
 pub use openai::{OpenAiConfig, OpenAiVlm, parse_verdict, request_body};
 pub use oracle::{OracleDecision, StageJudge, oracle_decision};
 pub use pace::{
@@ -67,7 +75,7 @@ pub use protocol::{ArmProtocol, LoopSettings, Protocol, TaskProtocol, VlmProtoco
 pub use replay::{
     ActiveStage, Divergence, ReplayError, ReplayReport, Start, Transition, replay, replay_from,
 };
-pub use run::{Finished, Job, LoopError, RunSetup, blocks, finished_bound, jobs, run};
+pub use run::{finished_bound, run};
 pub use served::{ServedConfig, ServedEpisode, ServedError, ServedStep};
 pub use trace::{
     RecordedEpisode, Recovered, Trace, TraceError, TraceReader, TraceSummary, TraceWriter,
