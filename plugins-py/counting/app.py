@@ -12,7 +12,7 @@ The memory program for the arena's counting tasks and the button task:
 It is plugins/counting/src/lib.rs line for line, on the Python SDK: the same plan, the same
 memory (bindings, counters and latches of the same names, in the same order), the same
 thresholds and the same arithmetic, so it gives the same episodes and the same bench row on the
-same seeds (tests/integration/python.rs checks it). The reasons for every threshold are written
+same seeds (host/cli/tests/python.rs checks it). The reasons for every threshold are written
 there; here each carries its one-line summary.
 
 Build: `hymes build plugins-py/counting -o target/counting-py.wasm`.
@@ -477,13 +477,13 @@ def declare(memory):
 
     def rule_for(memory, skill):
         if isinstance(skill, Pick):
-            rest = memory.seen(skill.object)
-            return None if rest is None else holding_rule(skill.object, rest, LIFTED_M, GRASP_RADIUS_M)
-        if isinstance(skill, PlaceIn):
-            at = memory.point(FIXTURE_PREFIX + skill.container)
-            if at is None:
+            if memory.seen(skill.object) is None:
                 return None
-            return released_at_rule(at, skill.container, ABOVE_M, CONTAINER_HALF_M)
+            return holding_rule(skill.object, memory.jaw_shut_at(), LIFTED_M, GRASP_RADIUS_M)
+        if isinstance(skill, PlaceIn):
+            if memory.point(FIXTURE_PREFIX + skill.container) is None:
+                return None
+            return released_at_rule(skill.container, ABOVE_M, CONTAINER_HALF_M)
         if isinstance(skill, Rest):
             rest = memory.point("rest")
             return None if rest is None else [ee_near(rest, REST_RADIUS_M)]
@@ -495,9 +495,11 @@ def declare(memory):
 def observe(memory, obs):
     """Fold this observation into what the memory knows: the fixtures' averaged positions and
     where the objects to pick rest."""
+    memory.track_grasp(obs)
     # The roles' names are read from the bindings at once (`memory.text` each, as the Rust
     # program does, is a Python call apiece: this runs at every control step). Tracking binds
-    # only `at ...` and `seen ...` names, never a role, so reading first changes nothing.
+    # only `jaw shut at`, `at ...` and `seen ...` names, never a role, so reading first changes
+    # nothing.
     bound = memory.bindings
     fixtures = [bound.get(role) for role in ("over", "finally", "first into")]
     for f in fixtures:

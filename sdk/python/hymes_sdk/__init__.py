@@ -60,6 +60,7 @@ from .skills import (  # noqa: E402
     BESIDE_M,
     GRIPPER_RELEASED,
     GRIPPER_SHUT,
+    JAW_SHUT_AT,
     REST_STAGE,
     Close,
     Lift,
@@ -92,6 +93,7 @@ from .skills import (  # noqa: E402
 )
 from .text import after, between, mentions, parse_count, split_list, strip_article  # noqa: E402
 from .verify import (  # noqa: E402
+    CheckSource,
     check,
     ee_above,
     ee_below,
@@ -102,6 +104,8 @@ from .verify import (  # noqa: E402
     judge_confident,
     judge_rule,
     judge_unless_seen,
+    rule_parts,
+    source,
     vote,
 )
 

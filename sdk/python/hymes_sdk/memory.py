@@ -13,19 +13,19 @@ Patterns on top of the accessors, as in the Rust SDK:
 - last-seen positions: `remember_position`, `refresh_seen`, `locate`, `seen`;
 - re-arming latches: `armed`, `disarm`, `rearm_when`;
 - honest perception: `track_fixture` (a fixture's position is the mean of its sightings, bound
-  as `at <name>`), `track_resting` (an object lying still, `seen <name>`), `fixture`.
+  as `at <name>`), `track_resting` (an object lying still, `seen <name>`), `fixture`;
+- the robot's own jaw: `track_grasp` (where the tool point was when the jaw shut, bound as
+  `jaw shut at`), `jaw_shut_at`, for `holding_rule`.
 """
 
 from ._wire import Vec3, wire
 from .plan import as_stage
-from .skills import Pick, PickAgain, Skill
+from .skills import GRIPPER_RELEASED, GRIPPER_SHUT, JAW_SHUT, JAW_SHUT_AT, Pick, PickAgain, Skill
 
 SEEN_PREFIX = "seen "
 FIXTURE_PREFIX = "at "
 #: Sightings a fixture's mean is taken over (about 1 mm of perception's 5 mm noise).
 FIXTURE_SAMPLES = 32
-#: Gripper opening at or above which a held object counts as let go.
-_RELEASED = 0.55
 
 
 def _value(v):
@@ -362,7 +362,7 @@ class Memory:
         if k is None or not k.visible:
             return current
         p = observation.proprio
-        free = p.gripper >= _RELEASED or k.position.distance(p.ee_position) > held_radius_m
+        free = p.gripper >= GRIPPER_RELEASED or k.position.distance(p.ee_position) > held_radius_m
         if not free:
             return current
         n = self.counter(counter)
@@ -375,6 +375,26 @@ class Memory:
         self.bind(binding, mean)
         self.set_counter(counter, n)
         return mean
+
+    # The robot's own jaw (proprioception only).
+
+    def track_grasp(self, observation):
+        """Follow the robot's own jaw: when it shuts (at or below `GRIPPER_SHUT`) remember where
+        the tool point was (`JAW_SHUT_AT`); when it opens again (at or above `GRIPPER_RELEASED`)
+        forget that a grasp is on. Call it on every observation of a program that declares
+        `holding_rule`s."""
+        p = observation.proprio
+        shut = self._latches.get(JAW_SHUT, False)
+        if p.gripper <= GRIPPER_SHUT and not shut:
+            self.set_latch(JAW_SHUT, True)
+            self.bind(JAW_SHUT_AT, p.ee_position)
+        elif p.gripper >= GRIPPER_RELEASED and shut:
+            self.set_latch(JAW_SHUT, False)
+
+    def jaw_shut_at(self):
+        """Where the tool point was when the jaw shut, while it stays shut (`track_grasp`), else
+        None."""
+        return self.point(JAW_SHUT_AT) if self._latches.get(JAW_SHUT, False) else None
 
     # Skills (see skills.py).
 

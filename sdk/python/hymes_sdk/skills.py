@@ -279,17 +279,35 @@ def steer_until_over(ee, point, above_m, over_m):
     return None
 
 
-def holding_rule(obj, rest, lifted_m, radius_m):
-    """The declarable part of `holding`, for a stage's rule."""
-    return [gripper_below(GRIPPER_SHUT), ee_above(rest.z + lifted_m), ee_near(obj, radius_m)]
+#: The binding `Memory.track_grasp` keeps: where the tool point was when the jaw last shut.
+JAW_SHUT_AT = "jaw shut at"
+#: The latch `Memory.track_grasp` keeps: the jaw is shut (set at `GRIPPER_SHUT`, cleared at
+#: `GRIPPER_RELEASED`).
+JAW_SHUT = "jaw shut"
 
 
-def released_at_rule(spot, keypoint, above_m, half_extent_m):
-    """The declarable part of `released_in`, for a stage's rule."""
-    within = above_m + half_extent_m
-    rule = [gripper_above(GRIPPER_RELEASED), ee_near(spot, within)]
+def holding_rule(obj, jaw_shut_at, lifted_m, radius_m):
+    """The declarable part of `holding`, for a stage's rule, by source (EVALUATION.md rule 1):
+    proprio, the jaw shut (at or below `GRIPPER_SHUT`) and the end effector at least `lifted_m`
+    above where it was when the jaw shut (`jaw_shut_at`, `Memory.jaw_shut_at()`; with no grasp on,
+    None, the proprio part cannot hold); perception, the end effector within `radius_m` of `obj`'s
+    keypoint. Declare it only once perception has reported `obj`."""
+    if jaw_shut_at is not None:
+        lifted = ee_above(jaw_shut_at.z + lifted_m)
+    else:
+        lifted = gripper_above(GRIPPER_RELEASED)
+    return [gripper_below(GRIPPER_SHUT), lifted, ee_near(obj, radius_m)]
+
+
+def released_at_rule(keypoint, above_m, half_extent_m):
+    """The declarable part of `released_in` and `resting_near`, for a stage's rule, by source:
+    proprio, the gripper let go (at or above `GRIPPER_RELEASED`); perception, with `keypoint` (the
+    place's keypoint name), the end effector within `above_m + half_extent_m` of its live
+    position. A place that is no keypoint (None) has no perception part: a fixed point taken from
+    perception would pass for the robot's own sensing."""
+    rule = [gripper_above(GRIPPER_RELEASED)]
     if keypoint is not None:
-        rule.append(ee_near(keypoint, within))
+        rule.append(ee_near(keypoint, above_m + half_extent_m))
     return rule
 
 

@@ -1,5 +1,7 @@
 """Verification helpers: proprioceptive checks, the per-query judgment d_r and the k-of-w vote."""
 
+import enum
+
 from ._wire import Judgment, wire
 from .constraint import target
 
@@ -54,6 +56,40 @@ def check(c, proprio, keypoints):
             point = k.position
         return ee.distance(point) <= c.value.radius_m
     raise TypeError(f"not a proprio check: {c!r}")
+
+
+class CheckSource(enum.Enum):
+    """The PACE source a check is evidence of (EVALUATION.md rule 1): the robot's own sensing
+    (the gripper, the end effector against fixed heights and points) or perception (the end
+    effector against a keypoint). The host splits a stage's declared rule the same way for PACE's
+    ablation arms (`--pace proprio-only` judges the proprio part alone), so a fixed point a
+    program took from perception must not be declared: it would pass for proprioception."""
+
+    PROPRIO = "proprio"
+    PERCEPTION = "perception"
+
+
+def source(c):
+    """Which source check `c` is evidence of."""
+    if isinstance(c, wire.ProprioCheck_EeNear) and isinstance(
+        c.value.target, wire.Target_Keypoint
+    ):
+        return CheckSource.PERCEPTION
+    return CheckSource.PROPRIO
+
+
+def rule_parts(rule, proprio, keypoints):
+    """A rule's proprio and perception parts on one sample: each the AND of that source's checks,
+    None when the rule has none of that kind (the host's split, for a program's own tests)."""
+
+    def part(want):
+        held = None
+        for c in rule:
+            if source(c) is want:
+                held = check(c, proprio, keypoints) and (held is None or held)
+        return held
+
+    return part(CheckSource.PROPRIO), part(CheckSource.PERCEPTION)
 
 
 def judge(verification, evidence):
