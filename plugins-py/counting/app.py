@@ -61,28 +61,41 @@ from hymes_sdk import (
 ABOVE_M = 0.04
 # Pour pose: this far above the pour target's keypoint, metres.
 POUR_ABOVE_M = 0.09
+# The policy tips a bottle this much higher than POUR_ABOVE_M, metres (tip high, turn back low).
+POUR_RISE_M = 0.03
+# The pour stage steers an upright bottle up until within this of the tipping height, metres.
+POUR_HIGH_SLACK_M = 0.01
 # A tipped bottle is over the target within this distance of its centre (table plane), metres.
 POUR_RADIUS_M = 0.05
 # The pour stage stops steering this close to the target's centre (table plane), metres.
 POUR_OVER_M = 0.03
 # Wrist roll away from the grasp roll that counts as tipped, radians.
 TIPPED_RAD = 1.05
-# Wrist roll back within this of the grasp roll re-arms the pour, radians.
-UPRIGHT_RAD = 0.35
+# Wrist roll back within this of the grasp roll re-arms the pour, radians (upright by any
+# bottle's standard).
+UPRIGHT_RAD = 0.2
 # A pour: the bottle held tipped over the target at least this long, seconds.
 POUR_HELD_S = 0.25
-# A press: the fingertip this far below the button's top (its actuation point), metres.
-PRESS_DEPTH_M = 0.010
+# A press: the fingertip this far below the button's sighted top (past any button's actuation
+# point, with a few mm to spare for the perceived top), metres.
+PRESS_PAST_M = 0.016
+# Over the button and armed, the press stage steers the fingertip this far below its sighted
+# top (the demonstrated press), metres.
+PRESS_PUSH_M = 0.02
 # ... within this distance of its centre in the table plane (its radius), metres.
 PRESS_RADIUS_M = 0.020
 # The button's top is the mean of every sighting (i64::MAX in the Rust program).
 BUTTON_SIGHTINGS = (1 << 63) - 1
-# The press stage stops steering this close to the button's centre (table plane), metres.
+# The press stage steers down through the button this close to its centre (table plane), metres.
 PRESS_OVER_M = 0.015
 # Presses in a row the arena policy was demonstrated.
 DEMONSTRATED_PRESSES = 2
-# The fingertip this far above the button's top re-arms the press, metres.
-PRESS_REARM_M = 0.025
+# The fingertip this far above the button's sighted top re-arms the press (past the highest
+# re-arming height of the varied buttons), metres.
+PRESS_REARM_M = 0.03
+# After a press, until it re-arms, the stage steers the fingertip this far above the button's
+# top, metres.
+PRESS_LIFT_M = 0.04
 # Returning to rest, the fingertip is kept this far above the button's top, metres.
 CLEAR_OF_BUTTON_M = 0.05
 # At rest: every sample of the window within this distance of where the arm started, metres.
@@ -331,15 +344,29 @@ class Counting(Program):
         elif isinstance(skill, Pour):
             p = fixture_of(memory, obs, "over")
             if not memory.armed("pour"):
-                # Still tipped from the pour before: held over the target while it turns back.
+                # Still tipped from the pour before: held low over the target while it turns
+                # back.
                 term = None if p is None else reach_above(p, POUR_ABOVE_M)
-            else:
-                # Over the target the tilt is the policy's.
-                term = None if p is None else steer_until_over(ee, p, POUR_ABOVE_M, POUR_OVER_M)
+            elif p is not None:
+                # Upright: steered up to where the policy tips it. There the tilt is the
+                # policy's.
+                high = POUR_ABOVE_M + POUR_RISE_M
+                up = ee.z >= p.z + high - POUR_HIGH_SLACK_M
+                term = steer_until_over(ee, p, high, POUR_OVER_M)
+                if term is None and not up:
+                    term = reach_above(p, high)
         elif isinstance(skill, Press):
-            # Over the button the push is the policy's.
             p = fixture_of(memory, obs, "button")
-            term = None if p is None else steer_until_over(ee, p, ABOVE_M, PRESS_OVER_M)
+            if p is None:
+                term = None
+            elif not memory.armed("press"):
+                # Lifted clear after a press until the press re-arms.
+                term = reach_above(p, PRESS_LIFT_M)
+            else:
+                # Over the button, then through it: past any button's actuation point.
+                term = steer_until_over(ee, p, ABOVE_M, PRESS_OVER_M)
+                if term is None:
+                    term = reach_above(p, -PRESS_PUSH_M)
         elif isinstance(skill, Rest):
             # Back to rest, and never down onto the button again on the way.
             rest = memory.point("rest")
@@ -381,7 +408,7 @@ class Counting(Program):
             rule = False
             if memory.armed("press"):
                 top = fixture_bound(memory, evidence, "button")
-                rule = top is not None and pressed(evidence, top, PRESS_DEPTH_M, PRESS_RADIUS_M)
+                rule = top is not None and pressed(evidence, top, PRESS_PAST_M, PRESS_RADIUS_M)
             return judged(rule, evidence, f"button pressed (press {skill.n})")
         if isinstance(skill, Rest):
             rest = memory.point("rest")
