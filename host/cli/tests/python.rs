@@ -1,7 +1,8 @@
 //! Python memory programs: `hymes build` of a folder with an `app.py` (componentize-py
 //! `--stub-wasi`), the same sandbox guarantees as a Rust program (each hostile fixture of
 //! tests/fixtures-py a typed error, the host serving the next call), determinism across instances,
-//! and the Python port of the counting program giving the Rust one's episodes.
+//! the SDK's declared rules split by source as the Rust SDK's, and the Python port of the counting
+//! program giving the Rust one's episodes.
 //!
 //! componentize-py comes from `$HYMES_COMPONENTIZE_PY` (scripts/test may hand it over) or from
 //! scripts/setup-componentize-py, run here (a pinned venv, once per machine); when it cannot be
@@ -28,6 +29,7 @@ use support::{code_cache, hymes, hymes_env};
 const PROGRAMS: &[(&str, &str)] = &[
     ("hostile", "tests/fixtures-py/hostile"),
     ("determinism", "tests/fixtures-py/determinism"),
+    ("rules", "tests/fixtures-py/rules"),
     ("counting", "plugins-py/counting"),
     ("press", "sdk/python/examples/press"),
     // plugins-py/counting asking for interface 0.3.0 (keypoints as records, not columns), written
@@ -491,6 +493,19 @@ fn random_and_hashing_are_the_same_in_every_instance() {
     assert_ne!(first.bindings[0], next_a.bindings[0]);
 }
 
+#[test]
+fn the_python_sdks_declared_rules_split_by_source_as_the_rust_sdks() {
+    // tests/fixtures-py/rules runs the Rust SDK's test of the split inside the sandbox: its
+    // `init` refuses, naming the check, at the first that does not hold.
+    let Some(p) = load("rules", relaxed()) else {
+        return;
+    };
+    let mut p = p.unwrap();
+    if let Err(e) = init(&mut p, "check") {
+        panic!("{}", refused(&e));
+    }
+}
+
 /// A run report without what names the program (its file and digest) or measures its cost
 /// (fuel and memory): what is left is the row (CSR, TSR) and each episode as it went, with its
 /// digest (the events and the active stage after each update).
@@ -513,7 +528,6 @@ fn rows(report: &Value) -> Value {
 }
 
 #[test]
-#[ignore = "the Python counting port has not followed issue 30's changes to plugins/counting (press and re-arm margins, the press steering, the SDK's proprio-only holding rule): port them, then remove this"]
 fn the_counting_port_gives_the_rust_programs_episodes() {
     let Some(py) = program_path("counting") else {
         return;
@@ -525,21 +539,28 @@ fn the_counting_port_gives_the_rust_programs_episodes() {
     let rust = fixtures().path("counting");
     // Every task of the counting family: the pours (with and without a first object) and the
     // button whose count is on a card. Development seeds (EVALUATION.md rule 4). The Python
-    // program on interface 0.4.0 (columns) and on 0.3.0 (records), the Rust one on 0.3.0.
-    for task in [
-        "count-sauce-cookies-drainer",
-        "count-butter-pour-drainer",
-        "real-button-count",
+    // program on interface 0.4.0 (columns) and on 0.3.0 (records), the Rust one on 0.3.0. Then
+    // the pour task with a first object judged by proprioception alone: what the program judges
+    // there is its declared rules' proprio part (the holding rule's jaw tracked since it shut,
+    // the let-go), which the default arm's episodes never read.
+    let every = [("rust", &rust), ("python", &py), ("python-0.3.0", &py_0_3)];
+    for (task, pace, programs) in [
+        ("count-sauce-cookies-drainer", "all", &every[..]),
+        ("count-butter-pour-drainer", "all", &every[..]),
+        ("real-button-count", "all", &every[..]),
+        ("count-butter-pour-drainer", "proprio-only", &every[..2]),
     ] {
         let mut reports = Vec::new();
-        for (name, program) in [("rust", &rust), ("python", &py), ("python-0.3.0", &py_0_3)] {
-            let report = dir.join(format!("{task}-{name}.json"));
+        for (name, program) in programs {
+            let report = dir.join(format!("{task}-{pace}-{name}.json"));
             let run = hymes(&[
                 "run".as_ref(),
                 "--task".as_ref(),
                 task.as_ref(),
                 "--program".as_ref(),
                 program.as_os_str(),
+                "--pace".as_ref(),
+                pace.as_ref(),
                 "--episodes".as_ref(),
                 "3".as_ref(),
                 "--seed".as_ref(),
@@ -548,24 +569,24 @@ fn the_counting_port_gives_the_rust_programs_episodes() {
                 "--report".as_ref(),
                 report.as_os_str(),
             ]);
-            assert_eq!(run.code, 0, "{task} {name}: {}{}", run.stdout, run.stderr);
+            assert_eq!(
+                run.code, 0,
+                "{task} {pace} {name}: {}{}",
+                run.stdout, run.stderr
+            );
             reports.push(
                 serde_json::from_str::<Value>(&std::fs::read_to_string(&report).unwrap()).unwrap(),
             );
         }
-        let (rust, python) = (rows(&reports[0]), rows(&reports[1]));
+        let rust = rows(&reports[0]);
         assert_eq!(rust["outcomes"].as_array().map(Vec::len), Some(3), "{rust}");
-        assert_eq!(rust, python, "{task}");
-        assert_eq!(
-            rust,
-            rows(&reports[2]),
-            "{task}, the Python program on 0.3.0"
-        );
+        for (report, (name, _)) in reports.iter().zip(programs).skip(1) {
+            assert_eq!(rust, rows(report), "{task}, --pace {pace}, {name}");
+        }
     }
 }
 
 #[test]
-#[ignore = "the Python counting port has not followed issue 30's changes to plugins/counting (press and re-arm margins, the press steering, the SDK's proprio-only holding rule): port them, then remove this"]
 fn the_counting_port_benches_as_the_rust_program_does() {
     let Some(py) = program_path("counting") else {
         return;
