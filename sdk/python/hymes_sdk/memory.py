@@ -20,7 +20,7 @@ Patterns on top of the accessors, as in the Rust SDK:
 
 from ._wire import Vec3, wire
 from .plan import as_stage
-from .skills import GRIPPER_RELEASED, GRIPPER_SHUT, JAW_SHUT, JAW_SHUT_AT, Pick, PickAgain, Skill
+from .skills import _JAW_SHUT, GRIPPER_RELEASED, GRIPPER_SHUT, JAW_SHUT_AT, Pick, PickAgain, Skill
 
 SEEN_PREFIX = "seen "
 FIXTURE_PREFIX = "at "
@@ -384,17 +384,17 @@ class Memory:
         forget that a grasp is on. Call it on every observation of a program that declares
         `holding_rule`s."""
         p = observation.proprio
-        shut = self._latches.get(JAW_SHUT, False)
+        shut = self._latches.get(_JAW_SHUT, False)
         if p.gripper <= GRIPPER_SHUT and not shut:
-            self.set_latch(JAW_SHUT, True)
+            self.set_latch(_JAW_SHUT, True)
             self.bind(JAW_SHUT_AT, p.ee_position)
         elif p.gripper >= GRIPPER_RELEASED and shut:
-            self.set_latch(JAW_SHUT, False)
+            self.set_latch(_JAW_SHUT, False)
 
     def jaw_shut_at(self):
         """Where the tool point was when the jaw shut, while it stays shut (`track_grasp`), else
         None."""
-        return self.point(JAW_SHUT_AT) if self._latches.get(JAW_SHUT, False) else None
+        return self.point(JAW_SHUT_AT) if self._latches.get(_JAW_SHUT, False) else None
 
     # Skills (see skills.py).
 

@@ -283,7 +283,7 @@ def steer_until_over(ee, point, above_m, over_m):
 JAW_SHUT_AT = "jaw shut at"
 #: The latch `Memory.track_grasp` keeps: the jaw is shut (set at `GRIPPER_SHUT`, cleared at
 #: `GRIPPER_RELEASED`).
-JAW_SHUT = "jaw shut"
+_JAW_SHUT = "jaw shut"
 
 
 def holding_rule(obj, jaw_shut_at, lifted_m, radius_m):
