@@ -219,7 +219,7 @@ const SCHEDULE: AdaptiveSchedule = AdaptiveSchedule {
 };
 
 #[test]
-#[ignore = "the single language-conditioned policy, told the task instruction, picks butter 28 and cream cheese 2 of 30 unguided (seed 0); guided toward butter it passes, guided toward cream cheese it picks it 2 of 30: its habit (the demonstrations take the butter first) outweighs this schedule (p_mid 0.4); retrain (assets/arena-policy/README.md)"]
+#[ignore = "the single language-conditioned policy, told the task instruction, picks butter 26 and cream cheese 2 of 30 unguided (seed 0); guided toward butter it passes, guided toward cream cheese it picks it 25 of 30 (the test asks 27): its habit (the demonstrations take the butter first) still outweighs this schedule (p_mid 0.4) now and then (assets/arena-policy/README.md)"]
 fn aliased_decision_unguided_splits_guided_picks_the_remembered_object() {
     let mut policy = committed();
     let samples = 30;
