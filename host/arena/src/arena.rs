@@ -455,15 +455,18 @@ mod tests {
                 ));
             }
         }
-        let zero = at_pose.iter().find(|(n, _)| *n == 0).map(|(_, o)| o);
+        // The bottle upright again over the target after a pour (the demonstrated pour is a
+        // loop that closes there): one more pour or the drainer follows, and nothing in view
+        // says which.
+        let one = at_pose.iter().find(|(n, _)| *n == 1).map(|(_, o)| o);
         let two = at_pose.iter().find(|(n, _)| *n == 2).map(|(_, o)| o);
-        assert!(zero.is_some() && two.is_some());
+        assert!(one.is_some() && two.is_some());
         let same = at_pose
             .iter()
-            .any(|(n, o)| *n == 0 && at_pose.iter().any(|(m, p)| *m == 2 && o == p));
+            .any(|(n, o)| *n == 1 && at_pose.iter().any(|(m, p)| *m == 2 && o == p));
         assert!(
             same,
-            "some pose before the first pour looks exactly like one after the second"
+            "no pose after the first pour looks exactly like one after the second"
         );
     }
 

@@ -723,6 +723,11 @@ fn learn_keeps_a_fix_to_a_python_draft_with_its_lineage() {
                 "20".as_ref(),
                 "--workers".as_ref(),
                 "1".as_ref(),
+                // A Python component carries its interpreter: compiling one in this debug build
+                // passed the default 30 s bound with little to spare, and missed it on a loaded
+                // machine. The bound is not what this test is about.
+                "--compile-timeout".as_ref(),
+                "300".as_ref(),
                 "--out".as_ref(),
                 out.as_os_str(),
             ],
