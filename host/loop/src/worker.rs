@@ -5,10 +5,9 @@ use std::sync::mpsc;
 
 use hymes_env::ActionSpace;
 use hymes_policy::{
-    ActionAdapter, FieldError, GuidedSampler, LocalPolicy, MotorPolicy, Policy, PolicyObservation,
-    PolicySource, PolicySpec, RgbFrame, SafetyEnvelope, SampleError, so101_adapter,
+    ActionAdapter, FieldError, GuidedSampler, MotorPolicy, PolicyObservation, PolicySource,
+    PolicySpec, RgbFrame, SafetyEnvelope, SampleError, so101_adapter,
 };
-use hymes_remote::RemotePolicy;
 use hymes_runtime::Program;
 
 use crate::config::Actor;
@@ -30,38 +29,15 @@ pub(crate) fn open_policy(
     source: &PolicySource,
     actor: Actor,
 ) -> Result<(PolicySpec, Option<Box<dyn MotorPolicy>>), LoopError> {
-    let failed = |message: String| LoopError::Policy {
-        policy: source.to_string(),
-        message,
-    };
-    let remote = match source {
-        PolicySource::Url(url) => Some(
-            RemotePolicy::open(url, hymes_remote::Timeouts::default())
-                .map_err(|e| failed(e.to_string()))?,
-        ),
-        PolicySource::Folder(dir) => {
-            match hymes_policy::motor::RemoteManifest::load(dir)
-                .map_err(|e| failed(e.to_string()))?
-            {
-                Some(m) => {
-                    Some(RemotePolicy::from_manifest(&m).map_err(|e| failed(e.to_string()))?)
-                }
-                None => None,
-            }
-        }
-    };
-    if let Some(r) = remote {
-        return Ok((r.spec().clone(), Some(Box::new(r))));
-    }
-    let PolicySource::Folder(dir) = source else {
-        return Err(failed("not a policy folder".into()));
+    let failed = |e: hymes_remote::OpenError| LoopError::Policy {
+        policy: e.policy,
+        message: e.message,
     };
     if actor == Actor::Expert {
-        let m = hymes_policy::Manifest::load(dir).map_err(|e| failed(e.to_string()))?;
-        return Ok((LocalPolicy::spec_of(&m), None));
+        return Ok((hymes_remote::policy_spec(source).map_err(failed)?, None));
     }
-    let policy = LocalPolicy::new(Policy::load(dir).map_err(|e| failed(e.to_string()))?);
-    Ok((policy.spec().clone(), Some(Box::new(policy))))
+    let policy = hymes_remote::open_policy(source).map_err(failed)?;
+    Ok((policy.spec().clone(), Some(policy)))
 }
 
 /// What one live episode shows the policy this control step.

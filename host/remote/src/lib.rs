@@ -9,6 +9,8 @@
 //! - [`codec`]: msgpack messages in openpi's numpy convention;
 //! - [`client`]: one connection, its metadata, one call at a time with a timeout;
 //! - [`RemotePolicy`]: the loop's seam over a connection, reconnecting after a failure;
+//! - [`open_policy`]: what a `--policy` argument names (an address, a `[remote]` folder, a local
+//!   ONNX folder), opened: the one opener every front end uses;
 //! - [`totals`]: what this process's calls cost, the server's own model time beside the round
 //!   trip (`hymes run` reports the host's added cost from them);
 //! - [`toy`]: a velocity server in Rust with a known field and injectable faults, for tests.
@@ -20,10 +22,12 @@
 
 pub mod client;
 pub mod codec;
+mod open;
 pub mod totals;
 pub mod toy;
 
 pub use client::{Connection, Metadata, PrefixRequest, Prompt, RemoteError, Timeouts};
+pub use open::{OpenError, open_policy, policy_spec};
 
 use hymes_policy::motor::{MotorPolicy, Needs, PolicyObservation, PolicySpec, RemoteManifest};
 use hymes_policy::policy::ActionSpace;
