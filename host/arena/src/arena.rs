@@ -143,10 +143,7 @@ impl Arena {
             in_view: Item::ALL
                 .into_iter()
                 .filter(|i| self.world.visible(*i))
-                .map(|item| Sighting {
-                    name: item.name().to_string(),
-                    position_m: self.world.pos[item.slot()].into(),
-                })
+                .map(|item| Sighting::new(item.name(), self.world.pos[item.slot()].into()))
                 .collect(),
             text: self.cue().map(Cue::text),
         }

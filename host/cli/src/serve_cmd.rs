@@ -63,6 +63,21 @@ pub struct Args {
     /// Policy sessions sampling at once (default: one per core).
     #[arg(long, default_value_t = 0)]
     policies: usize,
+    /// Error the tracker adds to the client's keypoints, metres: a per-episode, per-object bias
+    /// and a time-correlated noise of this standard deviation per axis. 0 by default (a lab's
+    /// detector errs on its own); a client reporting a simulator's true positions wants the
+    /// simulated detector's 0.005.
+    #[arg(long, default_value_t = 0.0)]
+    keypoint_noise: f64,
+    /// Extra missed detections: share of in-view keypoints a step dropped (0..1; default 0).
+    #[arg(long, default_value_t = 0.0, value_parser = crate::run_cmd::parse_rate,
+          allow_hyphen_values = true)]
+    detection_miss_rate: f64,
+    /// Extra false sightings: share of steps a tracked keypoint out of view is reported visible at
+    /// a wrong position (0..1; default 0).
+    #[arg(long, default_value_t = 0.0, value_parser = crate::run_cmd::parse_rate,
+          allow_hyphen_values = true)]
+    false_sighting_rate: f64,
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
@@ -76,6 +91,12 @@ pub fn run(args: Args) -> Result<ExitCode> {
         bail!(
             "--max-frame-mib {} is out of range (1 to 1024)",
             args.max_frame_mib
+        );
+    }
+    if !(args.keypoint_noise.is_finite() && (0.0..1.0).contains(&args.keypoint_noise)) {
+        bail!(
+            "--keypoint-noise {} is not a noise level in metres",
+            args.keypoint_noise
         );
     }
     let api_key = match &args.api_key_env {
@@ -109,6 +130,11 @@ pub fn run(args: Args) -> Result<ExitCode> {
     config.seed = args.seed;
     config.max_frame_bytes = args.max_frame_mib << 20;
     config.policies = args.policies;
+    config.detector = hymes_env::PerceptionConfig {
+        miss_rate: args.detection_miss_rate,
+        false_sighting_rate: args.false_sighting_rate,
+        ..hymes_env::PerceptionConfig::with_noise(args.keypoint_noise)
+    };
     let server = Server::start(config)?;
     println!("hymes serve: listening on ws://{}", server.addr());
     eprintln!(

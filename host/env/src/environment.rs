@@ -37,6 +37,22 @@ pub struct Proprio {
 pub struct Sighting {
     pub name: String,
     pub position_m: [f64; 3],
+    /// The detector's own confidence in this sighting (0..1), where it reports one (a lab's
+    /// detector through `hymes serve` or the robot's keypoint socket); without it the tracker
+    /// gives an item in view its `visible_confidence`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confidence: Option<f32>,
+}
+
+impl Sighting {
+    /// A sighting without a confidence of its own (a simulator's camera).
+    pub fn new(name: impl Into<String>, position_m: [f64; 3]) -> Sighting {
+        Sighting {
+            name: name.into(),
+            position_m,
+            confidence: None,
+        }
+    }
 }
 
 /// What the cameras show at one step: the named points in view (anything occluded, removed or

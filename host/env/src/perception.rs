@@ -259,7 +259,10 @@ impl Perception for SimulatedDetector {
                 name: sighting.name.clone(),
                 position_m: p,
                 visible: true,
-                confidence: c.visible_confidence,
+                confidence: sighting
+                    .confidence
+                    .filter(|x| x.is_finite())
+                    .map_or(c.visible_confidence, |x| x.clamp(0.0, 1.0)),
             };
             let track = Track {
                 keypoint,

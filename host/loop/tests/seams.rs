@@ -107,10 +107,7 @@ impl Environment for ToyEnv {
         };
         CameraView {
             in_view: in_view
-                .then(|| hymes_env::Sighting {
-                    name: "cup".into(),
-                    position_m: [0.25, 0.05, 0.03],
-                })
+                .then(|| hymes_env::Sighting::new("cup", [0.25, 0.05, 0.03]))
                 .into_iter()
                 .collect(),
             text: None,

@@ -55,6 +55,9 @@ struct Line {
 struct Point {
     name: String,
     position_m: [f64; 3],
+    /// The detector's confidence (0..1), optional.
+    #[serde(default)]
+    confidence: Option<f32>,
 }
 
 /// The line format's parse, checked: names non-empty, positions finite.
@@ -71,9 +74,18 @@ pub fn parse_line(line: &str) -> Result<CameraView, String> {
                 p.name
             ));
         }
+        if let Some(c) = p.confidence
+            && !(c.is_finite() && (0.0..=1.0).contains(&c))
+        {
+            return Err(format!(
+                "keypoint {:?}: confidence {c} is not in 0..1",
+                p.name
+            ));
+        }
         in_view.push(Sighting {
             name: p.name,
             position_m: p.position_m,
+            confidence: p.confidence,
         });
     }
     Ok(CameraView {
@@ -183,6 +195,17 @@ mod tests {
         assert!(parse_line("nope").is_err());
         assert!(parse_line(r#"{"keypoints": [{"name": "", "position_m": [0, 0, 0]}]}"#).is_err());
         assert!(parse_line(r#"{"keypoints": [{"name": "a", "position_m": [0, 0]}]}"#).is_err());
+        let sure = parse_line(
+            r#"{"keypoints": [{"name": "a", "position_m": [0, 0, 0], "confidence": 0.4}]}"#,
+        )
+        .unwrap();
+        assert_eq!(sure.in_view[0].confidence, Some(0.4));
+        assert_eq!(v.in_view[0].confidence, None);
+        let e = parse_line(
+            r#"{"keypoints": [{"name": "a", "position_m": [0, 0, 0], "confidence": 1.5}]}"#,
+        )
+        .unwrap_err();
+        assert!(e.contains("confidence 1.5 is not in 0..1"), "{e}");
     }
 
     #[test]

@@ -73,8 +73,12 @@ pub struct ServeConfig {
     pub max_frame_bytes: usize,
     /// Policy sessions (requests sampled at once); 0: one per core.
     pub policies: usize,
-    /// Where keypoints for the program come from.
+    /// What a detector reports in view for a request (by default the client's `hymes/keypoints`).
     pub perception: Box<dyn Perception>,
+    /// The tracker's settings: exact by default (a lab's detector errs on its own); a simulated
+    /// detector's bias, correlated noise, misses and false sightings when a client reports a
+    /// simulator's true positions.
+    pub detector: hymes_env::PerceptionConfig,
     /// Every served request, for tests and logs.
     pub events: Option<std::sync::mpsc::Sender<ServeEvent>>,
 }
@@ -116,6 +120,7 @@ impl ServeConfig {
             max_frame_bytes: 16 << 20,
             policies: 0,
             perception: Box::new(RequestKeypoints),
+            detector: hymes_env::PerceptionConfig::exact(),
             events: None,
         }
     }
@@ -141,6 +146,8 @@ pub enum ServeEvent {
         plan_done: bool,
         /// Whether a constraint steered this request's chunk.
         steered: bool,
+        /// The keypoints the program saw (the tracker's, after this request's report).
+        keypoints: Vec<hymes_runtime::types::Keypoint>,
         memory: Arc<Memory>,
         /// The rows sent.
         actions: Vec<f64>,
@@ -240,6 +247,7 @@ pub(crate) struct Engine {
     pub(crate) envelope: SafetyEnvelope,
     pub(crate) pool: PolicyPool,
     pub(crate) perception: Box<dyn Perception>,
+    pub(crate) detector: hymes_env::PerceptionConfig,
     pub(crate) episode_requests: Option<u32>,
     pub(crate) served: ServedConfig,
     pub(crate) seed: u64,
@@ -358,6 +366,7 @@ impl Server {
             space,
             pool: PolicyPool::new(policies),
             perception: config.perception,
+            detector: config.detector,
             episode_requests: config.episode_requests,
             served: config.served,
             seed: config.seed,

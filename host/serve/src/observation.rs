@@ -9,14 +9,22 @@
 //! Every request needs `observation/state` (a float ndarray, `<f4` or `<f8`, finite) and `prompt`
 //! (a string). Images (`observation/image`, `observation/wrist_image`, and any other uint8
 //! (H, W, 3) arrays) are read only when the policy asks for cameras; other keys (RoboMemArena's
-//! histories, nested maps, bool arrays) are accepted and not read. The program's keypoints come
-//! from a [`Perception`] hook: openpi's clients send none, so under LIBERO a program has
-//! proprioception and the prompt.
+//! histories, nested maps, bool arrays) are accepted and not read.
+//!
+//! Keypoints: a [`Perception`] hook says what a detector reports in view for a request (by
+//! default [`RequestKeypoints`]: the client's own `hymes/keypoints`), and the session's tracker
+//! (`hymes_env::SimulatedDetector`, the one every path uses) turns those reports into what the
+//! program sees: an item exists once reported visible, keeps its last reported position once out
+//! of view, marked not visible, with a confidence that decays; `hymes serve --keypoint-noise`
+//! and the rate flags add a simulated detector's errors (none by default: a lab's detector errs
+//! on its own). openpi's clients send none, so under LIBERO a program has proprioception and the
+//! prompt.
 
+use hymes_env::{CameraView, Sighting};
 use hymes_policy::adapter::{EeDelta, GripperChannel};
 use hymes_policy::{ActionAdapter, CameraNeed, Manifest, Needs, RgbFrame, SafetyEnvelope};
 use hymes_remote::codec::{self, Array, Dtype};
-use hymes_runtime::types::{Keypoint, Observation, Proprio, Vec3};
+use hymes_runtime::types::{Observation, Proprio, Vec3};
 use nalgebra::Vector3;
 use rmpv::Value;
 
@@ -59,45 +67,106 @@ fn invalid(key: &str, reason: impl Into<String>) -> BadRequest {
     }
 }
 
-/// A perception hook: the keypoints a program sees for one request.
+/// A perception hook: what a detector reports in view for one request (the session's tracker
+/// keeps what it reported before).
 pub trait Perception: Send + Sync + std::fmt::Debug {
-    fn keypoints(&self, request: &Value) -> Result<Vec<Keypoint>, BadRequest>;
+    fn view(&self, request: &Value) -> Result<CameraView, BadRequest>;
 }
 
-/// Keypoints the client sends itself under `hymes/keypoints`: a map from a name to a float
-/// ndarray (3,) in the robot's base frame, metres (a client with its own detector). A request
-/// without the key has none.
+/// Keypoints the client sends itself under `hymes/keypoints` (a client with its own detector,
+/// or a simulator's gated by line of sight): a map from a name to either
+/// - a float ndarray (3,): in view at that position, or
+/// - a map `{"position": ndarray (3,), "visible": bool, "confidence": float}`, each optional but
+///   `position` when visible: `visible: false` reports the item out of view now (the program
+///   keeps its last reported position, or never sees it if it was never reported visible);
+///   `confidence` (0..1) is the detector's own, kept while in view.
+///
+/// Positions are in the frame of the robot's proprioception (`observation/state`'s end-effector
+/// position), metres. A request without the key reports nothing in view.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct RequestKeypoints;
 
 impl Perception for RequestKeypoints {
-    fn keypoints(&self, request: &Value) -> Result<Vec<Keypoint>, BadRequest> {
+    fn view(&self, request: &Value) -> Result<CameraView, BadRequest> {
         let Some(value) = codec::get(request, KEYPOINTS) else {
-            return Ok(Vec::new());
+            return Ok(CameraView::default());
         };
         let Value::Map(pairs) = value else {
             return Err(invalid(KEYPOINTS, "not a map of name -> position"));
         };
-        let mut out = Vec::with_capacity(pairs.len());
+        let mut in_view = Vec::with_capacity(pairs.len());
         for (k, v) in pairs {
-            let name = k
-                .as_str()
-                .ok_or_else(|| invalid(KEYPOINTS, "a name is not a string"))?;
+            let name = match k {
+                Value::String(s) => s.as_str(),
+                _ => None,
+            }
+            .ok_or_else(|| invalid(KEYPOINTS, "a name is not a string"))?;
             let key = format!("{KEYPOINTS}.{name}");
-            let p = floats(&array(v, &key)?, &key, &[3])?;
-            out.push(Keypoint {
-                name: name.to_string(),
-                position: Vec3 {
-                    x: p[0],
-                    y: p[1],
-                    z: p[2],
-                },
-                visible: true,
-                confidence: 1.0,
-            });
+            if name.trim().is_empty() {
+                return Err(invalid(&key, "an empty name"));
+            }
+            if in_view.iter().any(|s: &Sighting| s.name == name) {
+                return Err(invalid(&key, "reported twice"));
+            }
+            if let Some(sighting) = reported(name, v, &key)? {
+                in_view.push(sighting);
+            }
         }
-        Ok(out)
+        Ok(CameraView {
+            in_view,
+            text: None,
+        })
     }
+}
+
+/// One entry of `hymes/keypoints`: a sighting, or None when it reports the item out of view.
+fn reported(name: &str, value: &Value, key: &str) -> Result<Option<Sighting>, BadRequest> {
+    let is_entry = match value {
+        Value::Map(pairs) => pairs
+            .iter()
+            .all(|(k, _)| matches!(k.as_str(), Some("position" | "visible" | "confidence"))),
+        _ => false,
+    };
+    if !is_entry {
+        let p = floats(&array(value, key)?, key, &[3])?;
+        return Ok(Some(Sighting::new(name, [p[0], p[1], p[2]])));
+    }
+    let visible = match codec::get(value, "visible") {
+        None => true,
+        Some(Value::Boolean(b)) => *b,
+        Some(other) => {
+            return Err(invalid(
+                &format!("{key}.visible"),
+                format!("a {}, not a bool", describe(other)),
+            ));
+        }
+    };
+    let confidence = match codec::get(value, "confidence") {
+        None => None,
+        Some(v) => {
+            let c = v
+                .as_f64()
+                .filter(|c| c.is_finite() && (0.0..=1.0).contains(c));
+            Some(c.ok_or_else(|| {
+                invalid(
+                    &format!("{key}.confidence"),
+                    format!("{v} is not a number in 0..1"),
+                )
+            })? as f32)
+        }
+    };
+    if !visible {
+        return Ok(None);
+    }
+    let pkey = format!("{key}.position");
+    let position = codec::get(value, "position")
+        .ok_or_else(|| invalid(&pkey, "missing: a visible keypoint needs its position"))?;
+    let p = floats(&array(position, &pkey)?, &pkey, &[3])?;
+    Ok(Some(Sighting {
+        name: name.to_string(),
+        position_m: [p[0], p[1], p[2]],
+        confidence,
+    }))
 }
 
 /// An ndarray as openpi's msgpack-numpy writes it: a map with bin keys. A map with str keys is
@@ -311,6 +380,9 @@ pub struct Request {
     pub state: Vec<f64>,
     /// The program's view (its step and time are the session's to set).
     pub observation: Observation,
+    /// What the detector reports in view (the session's tracker makes the program's keypoints
+    /// of it).
+    pub view: CameraView,
     /// What the policy reads.
     pub vector: Vec<f32>,
     pub frames: Vec<RgbFrame>,
@@ -399,7 +471,7 @@ pub fn read(
         Some(Value::Boolean(b)) => *b,
         Some(other) => return Err(invalid(RESET, format!("a {}, not a bool", describe(other)))),
     };
-    let keypoints = perception.keypoints(&value)?;
+    let view = perception.view(&value)?;
     Ok(Request {
         prompt,
         adapter: space.adapter(&proprio),
@@ -408,10 +480,11 @@ pub fn read(
             step: 0,
             time_s: 0.0,
             proprio,
-            keypoints,
+            keypoints: Vec::new(),
             cue: None,
         },
         state,
+        view,
         vector,
         frames,
         reset,

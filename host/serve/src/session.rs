@@ -9,6 +9,7 @@
 use std::sync::Arc;
 use std::time::Instant;
 
+use hymes_env::{Perception as _, SimulatedDetector};
 use hymes_loop::record::{EpisodeMeta, EpisodeOutcome, Failure, Mode, StepRecord};
 use hymes_loop::{ServedEpisode, ServedError, ServedStep, TraceWriter};
 use hymes_policy::PolicyObservation;
@@ -34,6 +35,8 @@ pub(crate) struct Session {
     pub(crate) id: u64,
     engine: Arc<Engine>,
     episode: Option<ServedEpisode>,
+    /// The current episode's tracker: what the program sees of the client's reports.
+    tracker: SimulatedDetector,
     /// Episodes started, the current one's number (from 1).
     episodes: u32,
     /// The current episode has ended: the next request starts another.
@@ -73,6 +76,7 @@ impl Session {
         });
         Session {
             id,
+            tracker: SimulatedDetector::new(engine.detector, 0),
             engine,
             episode: None,
             episodes: 0,
@@ -105,9 +109,7 @@ impl Session {
         };
         if new_episode {
             self.end_episode(if self.ended { "ended" } else { "new episode" });
-            if let Err(e) = self.start_episode(&request) {
-                return Outcome::Fatal(format!("hymes: session {} ended: {e}", self.id));
-            }
+            self.begin_episode();
         } else if let Some(n) = engine.episode_requests
             && self.served >= n
         {
@@ -119,6 +121,15 @@ impl Session {
         }
         request.observation.step = self.rows;
         request.observation.time_s = f64::from(self.rows) / engine.space.control_hz();
+        let percept = self.tracker.perceive(self.rows, &request.view);
+        request.observation.keypoints = percept
+            .keypoints
+            .iter()
+            .map(hymes_loop::convert::keypoint)
+            .collect();
+        if new_episode && let Err(e) = self.start_episode(&request) {
+            return Outcome::Fatal(format!("hymes: session {} ended: {e}", self.id));
+        }
         let Some(episode) = self.episode.as_mut() else {
             return Outcome::Fatal("hymes: internal error: no episode".into());
         };
@@ -169,11 +180,18 @@ impl Session {
         }
     }
 
-    fn start_episode(&mut self, request: &Request) -> Result<(), ServedError> {
+    /// A new episode's counters and tracker (nothing reported yet exists for it).
+    fn begin_episode(&mut self) {
         self.episodes += 1;
         self.ended = false;
         self.served = 0;
         self.rows = 0;
+        let seed = episode_seed(self.engine.seed, self.id, self.episodes);
+        self.tracker = SimulatedDetector::new(self.engine.detector, seed ^ TRACKER_STREAM);
+    }
+
+    /// The episode's program instance, started on the first request's observation.
+    fn start_episode(&mut self, request: &Request) -> Result<(), ServedError> {
         let instance = self
             .engine
             .program
@@ -333,6 +351,7 @@ impl Session {
             stage: memory.active,
             plan_done: step.plan_done,
             steered: step.lambda.is_some(),
+            keypoints: request.observation.keypoints.clone(),
             memory: Arc::clone(memory),
             actions: step.actions.clone(),
         };
@@ -341,6 +360,9 @@ impl Session {
         }
     }
 }
+
+/// Sets the tracker's error stream apart from the episode's noise stream (same episode seed).
+const TRACKER_STREAM: u64 = 0x6b65_7970_6f69_6e74;
 
 /// The noise seed of a session's episode.
 fn episode_seed(base: u64, session: u64, episode: u32) -> u64 {

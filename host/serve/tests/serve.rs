@@ -584,3 +584,178 @@ fn a_failing_program_ends_its_session_with_the_reason_and_no_other() {
         }
     }
 }
+
+/// A LIBERO-shaped request (no images) with `hymes/keypoints` set to `keypoints` (and
+/// `hymes/reset` when asked).
+fn with_keypoints(keypoints: Option<Value>, reset: bool) -> Vec<u8> {
+    let f64s: Vec<u8> = START.iter().flat_map(|x| x.to_le_bytes()).collect();
+    let mut pairs = vec![
+        (
+            "observation/state",
+            state_array(codec::Dtype::F64, vec![8], f64s),
+        ),
+        ("prompt", Value::from("lift")),
+    ];
+    if let Some(k) = keypoints {
+        pairs.push(("hymes/keypoints", k));
+    }
+    if reset {
+        pairs.push(("hymes/reset", Value::from(true)));
+    }
+    codec::to_bytes(&codec::message(pairs))
+}
+
+fn position(p: [f64; 3]) -> Value {
+    Array {
+        dtype: codec::Dtype::F64,
+        shape: vec![3],
+        data: p.iter().flat_map(|x| x.to_le_bytes()).collect(),
+    }
+    .to_value()
+}
+
+fn entry(fields: Vec<(&str, Value)>) -> Value {
+    codec::message(fields)
+}
+
+/// What the program saw of the objects at each request, from the server's events.
+fn seen_keypoints(events: &mpsc::Receiver<ServeEvent>) -> Vec<Vec<hymes_runtime::types::Keypoint>> {
+    events
+        .try_iter()
+        .map(|ServeEvent::Request { keypoints, .. }| keypoints)
+        .collect()
+}
+
+#[test]
+fn a_served_program_sees_reported_objects_through_the_tracker() {
+    let (server, events) = start(|_| {});
+    let mut ws = connect(&server);
+    metadata(&mut ws);
+    let bowl = [0.10, 0.20, 0.05];
+    let requests = [
+        // The bowl in view (a bare ndarray); the plate reported out of view, never seen.
+        Some(codec::message(vec![
+            ("bowl", position(bowl)),
+            ("plate", entry(vec![("visible", Value::from(false))])),
+        ])),
+        // Nothing reported: the bowl stays where it was last seen, not visible.
+        None,
+        // The bowl again with the detector's own confidence.
+        Some(codec::message(vec![(
+            "bowl",
+            entry(vec![
+                ("position", position([0.11, 0.20, 0.05])),
+                ("visible", Value::from(true)),
+                ("confidence", Value::from(0.3)),
+            ]),
+        )])),
+    ];
+    for k in requests {
+        ask(&mut ws, with_keypoints(k, false)).expect("a reply");
+    }
+    // A new episode: nothing reported in it yet exists for its program.
+    ask(&mut ws, with_keypoints(None, true)).expect("a reply");
+    let seen = seen_keypoints(&events);
+    assert_eq!(seen.len(), 4);
+    let names =
+        |k: &[hymes_runtime::types::Keypoint]| k.iter().map(|k| k.name.clone()).collect::<Vec<_>>();
+    assert_eq!(
+        names(&seen[0]),
+        ["bowl"],
+        "the never-seen plate does not exist"
+    );
+    let at = |k: &hymes_runtime::types::Keypoint| [k.position.x, k.position.y, k.position.z];
+    assert_eq!(at(&seen[0][0]), bowl);
+    assert!(seen[0][0].visible);
+    assert_eq!(names(&seen[1]), ["bowl"]);
+    assert!(!seen[1][0].visible, "not reported: out of view");
+    assert_eq!(at(&seen[1][0]), bowl, "kept where it was last seen");
+    assert!(seen[1][0].confidence < seen[0][0].confidence);
+    assert!(seen[2][0].visible);
+    assert_eq!(at(&seen[2][0]), [0.11, 0.20, 0.05]);
+    assert!((seen[2][0].confidence - 0.3).abs() < 1e-6);
+    assert!(
+        seen[3].is_empty(),
+        "a new episode starts with nothing seen: {:?}",
+        seen[3]
+    );
+}
+
+#[test]
+fn a_simulated_detector_errs_on_the_clients_true_positions() {
+    let (server, events) = start(|c| c.detector = hymes_env::PerceptionConfig::with_noise(0.005));
+    let mut ws = connect(&server);
+    metadata(&mut ws);
+    let bowl = [0.10, 0.20, 0.05];
+    for _ in 0..5 {
+        let k = codec::message(vec![("bowl", position(bowl))]);
+        ask(&mut ws, with_keypoints(Some(k), false)).expect("a reply");
+    }
+    let seen = seen_keypoints(&events);
+    let off: Vec<f64> = seen
+        .iter()
+        .filter_map(|k| k.first())
+        .map(|k| (k.position.x - bowl[0]).abs() + (k.position.y - bowl[1]).abs())
+        .collect();
+    assert!(!off.is_empty());
+    assert!(
+        off.iter().all(|d| *d > 0.0),
+        "a biased detector is off: {off:?}"
+    );
+}
+
+#[test]
+fn malformed_keypoints_get_a_text_frame_naming_the_entry() {
+    let (server, _events) = start(|_| {});
+    let cases: Vec<(&str, Value, &str)> = vec![
+        ("not a map", Value::from(3), "`hymes/keypoints`: not a map"),
+        (
+            "visible not a bool",
+            codec::message(vec![("bowl", entry(vec![("visible", Value::from("yes"))]))]),
+            "`hymes/keypoints.bowl.visible`: a str, not a bool",
+        ),
+        (
+            "confidence out of range",
+            codec::message(vec![(
+                "bowl",
+                entry(vec![
+                    ("position", position([0.0; 3])),
+                    ("confidence", Value::from(2.0)),
+                ]),
+            )]),
+            "`hymes/keypoints.bowl.confidence`: 2 is not a number in 0..1",
+        ),
+        (
+            "visible without a position",
+            codec::message(vec![("bowl", entry(vec![("visible", Value::from(true))]))]),
+            "`hymes/keypoints.bowl.position`: missing",
+        ),
+        (
+            "a position of two numbers",
+            codec::message(vec![(
+                "bowl",
+                Array {
+                    dtype: codec::Dtype::F64,
+                    shape: vec![2],
+                    data: [0.0f64, 0.0].iter().flat_map(|x| x.to_le_bytes()).collect(),
+                }
+                .to_value(),
+            )]),
+            "shape [2], expected [3]",
+        ),
+        (
+            "an empty name",
+            codec::message(vec![("", position([0.0; 3]))]),
+            "an empty name",
+        ),
+    ];
+    for (what, keypoints, expect) in cases {
+        let mut ws = connect(&server);
+        metadata(&mut ws);
+        let text = ask(&mut ws, with_keypoints(Some(keypoints), false)).expect_err(what);
+        assert!(
+            text.starts_with("hymes: bad request") && text.contains(expect),
+            "{what}: {text}"
+        );
+    }
+}

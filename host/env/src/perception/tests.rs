@@ -3,13 +3,7 @@ use crate::Sighting;
 
 fn view(items: &[(&str, [f64; 3])]) -> CameraView {
     CameraView {
-        in_view: items
-            .iter()
-            .map(|(n, p)| Sighting {
-                name: (*n).into(),
-                position_m: *p,
-            })
-            .collect(),
+        in_view: items.iter().map(|(n, p)| Sighting::new(*n, *p)).collect(),
         text: None,
     }
 }
@@ -295,4 +289,24 @@ fn settings_without_the_newer_fields_read_as_what_those_runs_had() {
         serde_json::from_str(&serde_json::to_string(&PerceptionConfig::default()).expect("json"))
             .expect("reads back");
     assert_eq!(back, PerceptionConfig::default());
+}
+
+#[test]
+fn a_sighting_with_its_own_confidence_keeps_it_while_in_view() {
+    let mut d = SimulatedDetector::new(PerceptionConfig::exact(), 3);
+    let mut seen = view(&[("cup", TRUTH)]);
+    seen.in_view[0].confidence = Some(0.4);
+    let p = d.perceive(0, &seen);
+    assert_eq!(p.keypoints[0].confidence, 0.4);
+    assert_eq!(p.keypoints[0].position_m, TRUTH);
+    // Out of view, the track's confidence is the tracker's, decaying from `hidden_confidence`.
+    let p = d.perceive(1, &view(&[]));
+    assert!(!p.keypoints[0].visible);
+    assert!(p.keypoints[0].confidence <= PerceptionConfig::exact().hidden_confidence);
+    // Without one, an item in view gets `visible_confidence`.
+    let p = d.perceive(2, &view(&[("cup", TRUTH)]));
+    assert_eq!(
+        p.keypoints[0].confidence,
+        PerceptionConfig::exact().visible_confidence
+    );
 }
