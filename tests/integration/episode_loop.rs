@@ -29,8 +29,12 @@ fn setup<'a>(
 ) -> RunSetup<'a> {
     RunSetup {
         simulator,
-        policy: POLICY
-            .get_or_init(|| hymes_policy::PolicySource::Folder(hymes_policy::arena_policy_dir())),
+        backends: hymes_loop::Backends::standard(
+            POLICY.get_or_init(|| {
+                hymes_policy::PolicySource::Folder(hymes_policy::arena_policy_dir())
+            }),
+            config,
+        ),
         program,
         mode,
         actor,
@@ -153,9 +157,10 @@ fn a_missing_policy_is_a_clear_error() {
     let task = short(transfer(), 40);
     let sim = ArenaSimulator::new(vec![task.clone()]);
     let jobs = jobs(&[task.spec()], Some(1), 0);
+    let missing = hymes_policy::PolicySource::Folder("no/such/policy".into());
     let setup = RunSetup {
         simulator: &sim,
-        policy: &hymes_policy::PolicySource::Folder("no/such/policy".into()),
+        backends: hymes_loop::Backends::standard(&missing, &config),
         program: None,
         mode: Mode::Baseline,
         actor: Actor::Policy,

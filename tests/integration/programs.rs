@@ -435,7 +435,7 @@ pub(crate) fn expert_episodes(
     let policy = hymes_policy::PolicySource::Folder(hymes_policy::arena_policy_dir());
     let setup = RunSetup {
         simulator,
-        policy: &policy,
+        backends: hymes_loop::Backends::standard(&policy, config),
         program: Some(program),
         mode: Mode::Hymes,
         actor: Actor::Expert,

@@ -54,7 +54,7 @@ fn run_arm(
     let program = hymes.then(|| crate::programs::load("transfer", false));
     let setup = RunSetup {
         simulator: &simulator,
-        policy,
+        backends: hymes_loop::Backends::standard(policy, &config),
         program: program.as_ref(),
         mode: if hymes { Mode::Hymes } else { Mode::Baseline },
         actor: Actor::Policy,

@@ -17,7 +17,9 @@ use hymes_arena::Task;
 use hymes_feetech::control_table::{MODEL_NUMBER, STS3215_MODEL};
 use hymes_feetech::{Bus, BusConfig, open_serial};
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
-use hymes_loop::{Actor, Arm, LoopConfig, PaceConfig, RunSetup, Sources, VlmBackend, jobs};
+use hymes_loop::{
+    Actor, Arm, Backends, LoopConfig, PaceConfig, RunSetup, Sources, VlmBackend, jobs,
+};
 use hymes_robot::{
     Calibration, Calibrator, Guard, KeypointSource, MOTOR_NAMES, NoKeypoints, RobotConfig,
     RobotSimulator, RobotStats, SharedArm, So101, SocketKeypoints, lock,
@@ -558,7 +560,7 @@ fn run_robot(args: RunArgs) -> Result<ExitCode> {
     let jobs = jobs(&[task.spec()], Some(args.episodes.max(1)), 0);
     let setup = RunSetup {
         simulator: &simulator,
-        policy: &policy_source,
+        backends: Backends::standard(&policy_source, &config),
         program: loaded.as_ref().map(|l| &l.program),
         mode,
         actor: Actor::Policy,

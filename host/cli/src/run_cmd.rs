@@ -20,7 +20,8 @@ use hymes_eval::bench_table::{self, AblationRow, BenchReport, score};
 use hymes_eval::{BenchPrograms, BenchSetup, Candidate, Variant};
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
 use hymes_loop::{
-    Actor, Arm, LoopConfig, PaceConfig, PhysicsVariation, RunSetup, Sources, VlmBackend, jobs,
+    Actor, Arm, Backends, LoopConfig, PaceConfig, PhysicsVariation, RunSetup, Sources, VlmBackend,
+    jobs,
 };
 use hymes_policy::AdaptiveSchedule;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -423,7 +424,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     let bar = progress(jobs.len(), args.common.quiet, arm.as_str());
     let setup = RunSetup {
         simulator: &simulator,
-        policy: &policy_dir,
+        backends: Backends::standard(&policy_dir, &config),
         program: loaded.as_ref().map(|l| &l.program),
         mode,
         actor: if args.common.expert {

@@ -5,7 +5,9 @@
 use hymes_arena::{ArenaSimulator, Task};
 use hymes_artifact::TrustPolicy;
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode};
-use hymes_loop::{Actor, Arm, LoopConfig, Protocol, RunSetup, Sources, TaskProtocol, jobs};
+use hymes_loop::{
+    Actor, Arm, Backends, LoopConfig, Protocol, RunSetup, Sources, TaskProtocol, jobs,
+};
 use hymes_policy::PolicySource;
 
 use crate::EvalError;
@@ -227,7 +229,7 @@ pub fn run_arm(
     for (program, jobs) in &groups {
         let run = RunSetup {
             simulator: &simulator,
-            policy: setup.policy,
+            backends: Backends::standard(setup.policy, &config),
             program: program.map(|i| &setup.programs.loaded[i].program),
             mode,
             actor: setup.actor,

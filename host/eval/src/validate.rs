@@ -13,7 +13,7 @@ use hymes_arena::{ArenaSimulator, Task};
 use hymes_artifact::TrustPolicy;
 use hymes_loop::record::{EpisodeOutcome, Identity, Mode, RunMeta};
 use hymes_loop::{
-    Actor, Job, LoopConfig, PhysicsVariation, RunSetup, TraceWriter, VlmBackend, jobs,
+    Actor, Backends, Job, LoopConfig, PhysicsVariation, RunSetup, TraceWriter, VlmBackend, jobs,
 };
 use hymes_policy::PolicySource;
 use hymes_runtime::Program;
@@ -189,13 +189,14 @@ pub fn validate(spec: &ValidateSpec) -> Result<Report, EvalError> {
             Some(path) => Some(trace_writer(path, &recording, &policy, &program_identity)?),
             None => None,
         };
+        let config = if writer.is_some() { &recording } else { &base };
         let setup = RunSetup {
             simulator: &simulator,
-            policy: &spec.policy,
+            backends: Backends::standard(&spec.policy, config),
             program: Some(program),
             mode: Mode::Hymes,
             actor: spec.actor,
-            config: if writer.is_some() { &recording } else { &base },
+            config,
         };
         let mut write_error = None;
         let mut outcomes = hymes_loop::run(setup, jobs, |finished| {

@@ -19,13 +19,13 @@
 
 use std::collections::VecDeque;
 
-use hymes_env::{ActionSpace, Environment, Perception, Scorer, SimulatedDetector, VlmTruth};
+use hymes_env::{ActionSpace, Environment, Perception, Scorer, VlmTruth};
 use hymes_policy::{ActionAdapter, CameraNeed, PolicySpec, RgbFrame, SafetyEnvelope, Verdict};
 use hymes_runtime::types::{self as wit, Evidence, Observation};
 use hymes_runtime::{Program, ProgramError};
 use sha2::{Digest, Sha256};
 
-use crate::config::{Actor, StageChoice, VlmBackend};
+use crate::config::{Actor, StageChoice};
 use crate::job::{Finished, Job, LoopError, RunSetup};
 use crate::oracle::StageJudge;
 use crate::record::{EpisodeMeta, EpisodeOutcome, Failure, Mode, StepRecord};
@@ -135,10 +135,10 @@ impl Slot {
                 })?;
         let mut world = World {
             env: parts.environment,
-            perception: Box::new(SimulatedDetector::new(
-                config.perception,
-                stream_seed(job, "perception"),
-            )),
+            perception: setup
+                .backends
+                .perception
+                .start(stream_seed(job, "perception")),
             scorer: parts.scorer,
         };
         let observation = world.observe();
@@ -146,7 +146,7 @@ impl Slot {
         // one stage, and the chooser keeps nothing from one step to the next.
         let vlm: Option<Box<dyn Vlm>> = match (setup.mode, config.stage_choice) {
             (Mode::Baseline, _) | (_, StageChoice::Memoryless) => None,
-            (Mode::Hymes, StageChoice::Memory) => config.vlm.start(stream_seed(job, "vlm")),
+            (Mode::Hymes, StageChoice::Memory) => setup.backends.vlm.start(stream_seed(job, "vlm")),
         };
         let meta = EpisodeMeta {
             index: job.index,
@@ -446,21 +446,22 @@ impl Slot {
             && step.is_multiple_of(setup.config.vlm_every.max(1))
         {
             // The simulated VLM's answer comes from what a camera could see of this stage now.
-            let truth = match &setup.config.vlm {
-                VlmBackend::Simulated(_) => self.world.scorer.vlm_truth(&stage.name),
-                _ => VlmTruth::Unknown,
+            let shown = setup.backends.vlm.shown();
+            let truth = if shown.camera_truth {
+                self.world.scorer.vlm_truth(&stage.name)
+            } else {
+                VlmTruth::Unknown
             };
-            let frames = match &setup.config.vlm {
-                VlmBackend::OpenAi(_) => {
-                    if let Some(png) = self.world.env.frame_png() {
-                        traffic.frames.push_back(png);
-                    }
-                    while traffic.frames.len() > 5 {
-                        traffic.frames.pop_front();
-                    }
-                    traffic.frames.iter().cloned().collect()
+            let frames = if shown.frames {
+                if let Some(png) = self.world.env.frame_png() {
+                    traffic.frames.push_back(png);
                 }
-                _ => Vec::new(),
+                while traffic.frames.len() > 5 {
+                    traffic.frames.pop_front();
+                }
+                traffic.frames.iter().cloned().collect()
+            } else {
+                Vec::new()
             };
             vlm.ask(VlmQuery {
                 step,

@@ -6,6 +6,7 @@
 use hymes_env::{Simulator, TaskSpec};
 use hymes_runtime::Program;
 
+use crate::backends::Backends;
 use crate::config::{Actor, LoopConfig};
 use crate::record::{EpisodeMeta, EpisodeOutcome, Mode, StepRecord};
 
@@ -73,8 +74,8 @@ pub enum LoopError {
 pub struct RunSetup<'a> {
     /// Starts each episode's environment and scorer.
     pub simulator: &'a dyn Simulator,
-    /// The motor policy: a local folder, a remote folder or a server's address.
-    pub policy: &'a hymes_policy::PolicySource,
+    /// The policy sessions, each episode's perception and VLM, as the caller composed them.
+    pub backends: Backends<'a>,
     /// The loaded program (each episode runs in its own fresh instance of it).
     pub program: Option<&'a Program>,
     pub mode: Mode,
@@ -85,7 +86,7 @@ pub struct RunSetup<'a> {
 impl std::fmt::Debug for RunSetup<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("RunSetup")
-            .field("policy", &self.policy)
+            .field("backends", &self.backends)
             .field("mode", &self.mode)
             .field("actor", &self.actor)
             .finish_non_exhaustive()

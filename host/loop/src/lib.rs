@@ -21,6 +21,8 @@
 //!   (one episode in a worker's lockstep batch, which `run` ([`run()`]) spreads over worker
 //!   threads; `hymes robot` runs through it too) and [`ServedEpisode`] (a client executes the
 //!   rows: `hymes serve`). `job` holds what they exchange (a [`Job`], [`RunSetup`], [`Finished`]).
+//! - [`backends`]: the composition root's seams. The caller hands a run its policy sessions,
+//!   each episode's perception and its VLM as factories ([`Backends`]); the loop builds none.
 //! - [`oracle`]: the oracle-memory judge, the motor ceiling (EVALUATION.md rule 3): the scorer's
 //!   truth decides a program's stage events instead of PACE ([`StageJudge`]); [`Arm`] names the
 //!   bench's arms (baseline, hymes, oracle).
@@ -34,6 +36,7 @@
 //!   constraint as the policy crate's numeric one (keypoints resolved to positions).
 
 mod arm;
+pub mod backends;
 mod choice;
 mod config;
 pub mod convert;
@@ -56,6 +59,7 @@ mod vlm;
 mod worker;
 
 pub use arm::{Arm, ArmError};
+pub use backends::{Backends, PerceptionFactory, PolicyFactory, VlmFactory};
 pub use choice::{VLM_API_KEY_VAR, VLM_MODEL_VAR, VlmChoiceError, VlmEnv};
 pub use config::{Actor, LoopConfig, Prompt, StageChoice, VlmBackend};
 pub use ground::{GroundError, ground};

@@ -5,8 +5,8 @@ use std::sync::mpsc;
 
 use hymes_env::ActionSpace;
 use hymes_policy::{
-    ActionAdapter, FieldError, GuidedSampler, MotorPolicy, PolicyObservation, PolicySource,
-    PolicySpec, RgbFrame, SafetyEnvelope, SampleError, so101_adapter,
+    ActionAdapter, FieldError, GuidedSampler, MotorPolicy, PolicyObservation, PolicySpec, RgbFrame,
+    SafetyEnvelope, SampleError, so101_adapter,
 };
 use hymes_runtime::Program;
 
@@ -20,24 +20,6 @@ fn action_space_parts(space: ActionSpace) -> (ActionAdapter, SafetyEnvelope) {
     match space {
         ActionSpace::So101JointPositions => (so101_adapter(), SafetyEnvelope::so101()),
     }
-}
-
-/// Opens the policy `source` names: its spec, and a session unless the expert acts (a local
-/// expert run needs no ONNX Runtime beyond the manifest check; a remote one asks the server for
-/// its shapes).
-pub(crate) fn open_policy(
-    source: &PolicySource,
-    actor: Actor,
-) -> Result<(PolicySpec, Option<Box<dyn MotorPolicy>>), LoopError> {
-    let failed = |e: hymes_remote::OpenError| LoopError::Policy {
-        policy: e.policy,
-        message: e.message,
-    };
-    if actor == Actor::Expert {
-        return Ok((hymes_remote::policy_spec(source).map_err(failed)?, None));
-    }
-    let policy = hymes_remote::open_policy(source).map_err(failed)?;
-    Ok((policy.spec().clone(), Some(policy)))
 }
 
 /// What one live episode shows the policy this control step.
@@ -58,14 +40,22 @@ pub(crate) struct Worker<'a> {
 
 impl<'a> Worker<'a> {
     pub(crate) fn new(setup: RunSetup<'a>) -> Result<Worker<'a>, LoopError> {
-        let (spec, policy) = open_policy(setup.policy, setup.actor)?;
+        let factory = setup.backends.policy;
+        // The expert acts: shapes only (no ONNX Runtime session, no server connection kept).
+        let (spec, policy) = match setup.actor {
+            Actor::Expert => (factory.spec()?, None),
+            Actor::Policy => {
+                let p = factory.open()?;
+                (p.spec().clone(), Some(p))
+            }
+        };
         if !spec.fixed_batch
             && let Some(p) = &policy
             && let Some(max) = p.max_batch()
             && setup.config.batch > max
         {
             return Err(LoopError::Policy {
-                policy: setup.policy.to_string(),
+                policy: factory.describe(),
                 message: format!(
                     "the loop runs {} episodes a batch, the server takes at most {max} (use --batch {max})",
                     setup.config.batch

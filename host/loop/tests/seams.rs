@@ -240,7 +240,7 @@ fn expert<'a>(
 ) -> RunSetup<'a> {
     RunSetup {
         simulator,
-        policy,
+        backends: hymes_loop::Backends::standard(policy, config),
         program,
         mode: if program.is_some() {
             Mode::Hymes
@@ -684,5 +684,101 @@ fn the_hierarchical_arm_chooses_each_stage_from_that_steps_observation_alone() {
         chosen.outcome.transitions.len() >= 2,
         "{:?}",
         chosen.outcome.transitions
+    );
+}
+
+/// A perception that never reports anything: the program is blind.
+struct Blind;
+
+impl hymes_loop::Perception for Blind {
+    fn perceive(&mut self, _step: u32, _view: &CameraView) -> hymes_loop::Percept {
+        hymes_loop::Percept::default()
+    }
+}
+
+struct BlindFactory {
+    started: AtomicUsize,
+}
+
+impl hymes_loop::PerceptionFactory for BlindFactory {
+    fn start(&self, _seed: u64) -> Box<dyn hymes_loop::Perception> {
+        self.started.fetch_add(1, Ordering::SeqCst);
+        Box::new(Blind)
+    }
+}
+
+/// The arena policy's folder, counting what the loop asks of it.
+struct CountingPolicy {
+    source: hymes_policy::PolicySource,
+    specs: AtomicUsize,
+    opened: AtomicUsize,
+}
+
+impl hymes_loop::PolicyFactory for CountingPolicy {
+    fn spec(&self) -> Result<hymes_policy::PolicySpec, hymes_loop::LoopError> {
+        self.specs.fetch_add(1, Ordering::SeqCst);
+        self.source.spec()
+    }
+    fn open(&self) -> Result<Box<dyn hymes_policy::MotorPolicy>, hymes_loop::LoopError> {
+        self.opened.fetch_add(1, Ordering::SeqCst);
+        self.source.open()
+    }
+    fn describe(&self) -> String {
+        format!("counting {}", self.source)
+    }
+}
+
+#[test]
+fn a_run_uses_the_backends_its_caller_composed() {
+    let config = LoopConfig {
+        record_steps: true,
+        workers: 1,
+        ..LoopConfig::default()
+    };
+    let policy = CountingPolicy {
+        source: hymes_policy::PolicySource::Folder(hymes_policy::arena_policy_dir()),
+        specs: AtomicUsize::new(0),
+        opened: AtomicUsize::new(0),
+    };
+    let perception = BlindFactory {
+        started: AtomicUsize::new(0),
+    };
+    let setup = RunSetup {
+        simulator: &ToySimulator,
+        backends: hymes_loop::Backends {
+            policy: &policy,
+            perception: &perception,
+            vlm: &config.vlm,
+        },
+        program: None,
+        mode: Mode::Baseline,
+        actor: Actor::Expert,
+        config: &config,
+    };
+    let mut finished = Vec::new();
+    run(setup, &jobs(&[toy("toy")], None, 0), |f| {
+        finished.push(f.clone())
+    })
+    .expect("runs");
+    assert_eq!(finished.len(), 2);
+    // The cup comes into view at step 6 (the first test), but this perception reports nothing.
+    for f in &finished {
+        assert!(f.steps.iter().any(|s| s.arena_step >= CUP_AT));
+        assert!(f.steps.iter().all(|s| s.observation.keypoints.is_empty()));
+    }
+    assert_eq!(
+        perception.started.load(Ordering::SeqCst),
+        2,
+        "one per episode"
+    );
+    assert_eq!(
+        policy.specs.load(Ordering::SeqCst),
+        1,
+        "one worker asked once"
+    );
+    assert_eq!(
+        policy.opened.load(Ordering::SeqCst),
+        0,
+        "the expert acts: no session"
     );
 }
