@@ -17,13 +17,21 @@
 //! Deserializing compiled code is `unsafe` in wasmtime (it is machine code run as is), so this
 //! cache deserializes only what it wrote itself, and checks that first:
 //! - the directory is the user's alone: created 0700, and refused (the caller compiles without
-//!   it) when it is group- or world-writable or owned by someone else;
+//!   it) when it is group- or world-writable or owned by someone else, and so is a directory with
+//!   a parent another user could write to or owned by someone but root or this user (as ssh's
+//!   `StrictModes` checks a key's path; a parent with the sticky bit, like `/tmp`, is allowed:
+//!   others cannot rename or remove what is this user's in it). Whoever can write a parent can
+//!   put another directory in the cache's place;
 //! - an entry is written to a temporary file in the directory and renamed into place, so a reader
 //!   sees a whole entry or none, and an entry is never written in place (a process that mapped
 //!   it keeps the file it mapped);
 //! - an entry names its own key and carries a digest of its key and code: a truncated, corrupted
 //!   or misplaced entry is detected before anything is deserialized, removed and compiled anew,
-//!   and so is one that wasmtime itself refuses (another build's code).
+//!   and so is one that wasmtime itself refuses (another build's code);
+//! - the entry is checked through an open file, and the code deserialized is that same file
+//!   ([`Entry`]: on Linux wasmtime maps it through `/proc/self/fd`, elsewhere the bytes checked
+//!   are read through the handle), so a file swapped in at the path after the check is never
+//!   the one loaded.
 //!
 //! The key covers everything compiled code depends on: the component's bytes, the engine's
 //! target, compiler flags, tunables and wasm features (wasmtime's hash, which also names its own
@@ -213,14 +221,14 @@ impl CodeCache {
         self.dir.join(format!("{key}.cwasm"))
     }
 
-    /// The file of `key`'s entry if there is one and it is whole (its digest holds); a damaged
-    /// entry is removed. Counts a miss when there is none; the caller counts the hit
+    /// `key`'s entry, open, if there is one and it is whole (its digest holds); a damaged entry
+    /// is removed. Counts a miss when there is none; the caller counts the hit
     /// ([`CodeCache::hit`]) once wasmtime accepted the code.
-    pub(crate) fn get(&self, key: &CacheKey) -> Option<PathBuf> {
+    pub(crate) fn get(&self, key: &CacheKey) -> Option<Entry> {
         let path = self.entry_path(key);
         match check_entry(&path, key) {
-            Ok(true) => return Some(path),
-            Ok(false) => {}
+            Ok(Some(file)) => return Some(Entry { file }),
+            Ok(None) => {}
             Err(why) => self.discard(key, &why),
         }
         self.miss(key);
@@ -352,6 +360,51 @@ pub fn default_dir() -> Option<PathBuf> {
         .map(|d| d.join("hymes"))
 }
 
+/// An entry whose contents were checked, held open: what is deserialized is this file, whatever
+/// has happened at its path since.
+#[derive(Debug)]
+pub(crate) struct Entry {
+    file: std::fs::File,
+}
+
+impl Entry {
+    /// Everything in the checked file, read through the handle.
+    fn bytes(&self) -> std::io::Result<Vec<u8>> {
+        use std::io::{Read, Seek, SeekFrom};
+        let mut file = &self.file;
+        file.seek(SeekFrom::Start(0))?;
+        let mut bytes = Vec::new();
+        file.read_to_end(&mut bytes)?;
+        Ok(bytes)
+    }
+
+    /// The compiled component in the checked file.
+    ///
+    /// # Safety
+    ///
+    /// As [`wasmtime::component::Component::deserialize_file`]: the file must hold code that
+    /// wasmtime serialized. The cache checked it is whole and its own (see the module docs).
+    #[allow(unsafe_code)]
+    pub(crate) unsafe fn deserialize(
+        &self,
+        engine: &Engine,
+    ) -> wasmtime::Result<wasmtime::component::Component> {
+        #[cfg(target_os = "linux")]
+        {
+            use std::os::fd::AsRawFd;
+            // The open file itself, not whatever the path names now: mapped, not copied.
+            let fd = PathBuf::from(format!("/proc/self/fd/{}", self.file.as_raw_fd()));
+            if fd.exists() {
+                // SAFETY: the caller's contract; `fd` is the very file that was checked.
+                return unsafe { wasmtime::component::Component::deserialize_file(engine, &fd) };
+            }
+        }
+        let bytes = self.bytes()?;
+        // SAFETY: the caller's contract; these are the checked file's bytes.
+        unsafe { wasmtime::component::Component::deserialize(engine, &bytes) }
+    }
+}
+
 /// sha256 of an entry's key and code.
 fn digest(key: &CacheKey, code: &[u8]) -> [u8; 32] {
     let mut h = Sha256::new();
@@ -360,15 +413,15 @@ fn digest(key: &CacheKey, code: &[u8]) -> [u8; 32] {
     h.finalize().into()
 }
 
-/// Whether `path` is a whole entry of `key`: `Ok(false)` when there is none, `Err(why)` when it
-/// is not whole. The code is hashed as it streams past (a Python program's is some 40 MiB: no copy
-/// of it is kept; wasmtime maps the file).
-fn check_entry(path: &Path, key: &CacheKey) -> Result<bool, String> {
+/// `path`'s file, open, when it is a whole entry of `key`: `Ok(None)` when there is none,
+/// `Err(why)` when it is not whole. The code is hashed as it streams past (a Python program's is
+/// some 40 MiB: no copy of it is kept; wasmtime maps the file).
+fn check_entry(path: &Path, key: &CacheKey) -> Result<Option<std::fs::File>, String> {
     use std::io::{Read, Seek, SeekFrom};
     let cannot = |e: std::io::Error| format!("cannot read it: {e}");
     let mut file = match std::fs::File::open(path) {
         Ok(file) => file,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(false),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(cannot(e)),
     };
     let meta = file.metadata().map_err(cannot)?;
@@ -406,7 +459,7 @@ fn check_entry(path: &Path, key: &CacheKey) -> Result<bool, String> {
     let mut hash = Sha256::new();
     hash.update(key.0);
     file.seek(SeekFrom::Start(0)).map_err(cannot)?;
-    let mut code = file.take(code_len);
+    let mut code = (&file).take(code_len);
     let mut buffer = vec![0u8; 1 << 20];
     let mut read = 0u64;
     loop {
@@ -425,7 +478,7 @@ fn check_entry(path: &Path, key: &CacheKey) -> Result<bool, String> {
     if stored_digest != hash.finalize().as_slice() {
         return Err("its digest does not match its contents".into());
     }
-    Ok(true)
+    Ok(Some(file))
 }
 
 /// Create `dir` (and missing parents) readable and writable by its owner only.
@@ -472,6 +525,37 @@ fn check_private(dir: &Path) -> Result<(), CacheError> {
                  {CACHE_DIR_ENV})"
             )));
         }
+        check_parents(dir, me).map_err(unsafe_dir)?;
+    }
+    Ok(())
+}
+
+/// Refuse a directory with a parent someone else could write to or own (ssh's `StrictModes`):
+/// each parent of its real path must be owned by root or `me`, and writable by no one else
+/// unless its sticky bit keeps others from renaming or removing what is not theirs.
+#[cfg(unix)]
+fn check_parents(dir: &Path, me: u32) -> Result<(), String> {
+    use std::os::unix::fs::MetadataExt;
+    let real = std::fs::canonicalize(dir).map_err(|e| format!("cannot resolve its path: {e}"))?;
+    for parent in real.ancestors().skip(1) {
+        let meta = std::fs::metadata(parent)
+            .map_err(|e| format!("cannot read its parent {}: {e}", parent.display()))?;
+        let (owner, mode) = (meta.uid(), meta.mode() & 0o7777);
+        if owner != 0 && owner != me {
+            return Err(format!(
+                "its parent {} is owned by user {owner}, not by root or this user ({me}); \
+                 choose another with {CACHE_DIR_ENV}",
+                parent.display()
+            ));
+        }
+        if mode & 0o022 != 0 && mode & 0o1000 == 0 {
+            return Err(format!(
+                "its parent {} has mode {mode:04o}: others can write to it and put another \
+                 directory in the cache's place (chmod go-w it, or choose another with \
+                 {CACHE_DIR_ENV})",
+                parent.display()
+            ));
+        }
     }
     Ok(())
 }
@@ -494,7 +578,7 @@ mod tests {
 
     /// The code of `key`'s entry, if the cache serves it.
     fn code(cache: &CodeCache, key: &CacheKey) -> Option<Vec<u8>> {
-        let bytes = std::fs::read(cache.get(key)?).unwrap();
+        let bytes = cache.get(key)?.bytes().unwrap();
         Some(bytes[..bytes.len() - TRAILER_BYTES].to_vec())
     }
 
@@ -590,14 +674,72 @@ mod tests {
             let mut bytes = std::fs::read(&path).unwrap();
             spoil(&mut bytes);
             std::fs::write(&path, bytes).unwrap();
-            assert_eq!(cache.get(&key(2)), None, "{what}");
+            assert!(cache.get(&key(2)).is_none(), "{what}");
             assert!(!path.exists(), "{what}: the entry is removed");
             assert_eq!(cache.stats().discarded, i as u64 + 1, "{what}");
         }
         // An entry moved under another key's name is not that key's code.
         cache.put(&key(3), &code).unwrap();
         std::fs::rename(cache.entry_path(&key(3)), &path).unwrap();
-        assert_eq!(cache.get(&key(2)), None);
+        assert!(cache.get(&key(2)).is_none());
+    }
+
+    #[test]
+    fn an_entry_swapped_after_its_check_is_not_what_is_read() {
+        let cache = CodeCache::open(scratch("swapped")).unwrap();
+        cache.put(&key(5), b"the checked code").unwrap();
+        let entry = cache.get(&key(5)).expect("a whole entry");
+        // Another file renamed into the entry's place after the check (what a writer of the
+        // directory could do between a check by path and a load by path).
+        let other = cache.dir().join("other");
+        std::fs::write(&other, b"someone else's code, not checked").unwrap();
+        std::fs::rename(&other, cache.entry_path(&key(5))).unwrap();
+        let bytes = entry.bytes().unwrap();
+        assert_eq!(&bytes[..bytes.len() - TRAILER_BYTES], b"the checked code");
+        #[cfg(target_os = "linux")]
+        {
+            use std::os::fd::AsRawFd;
+            let through_fd =
+                std::fs::read(format!("/proc/self/fd/{}", entry.file.as_raw_fd())).unwrap();
+            assert_eq!(through_fd, bytes, "what wasmtime maps is the checked file");
+        }
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_directory_under_a_parent_others_can_write_is_refused() {
+        use std::os::unix::fs::PermissionsExt;
+        let parent = scratch("open-parent");
+        std::fs::create_dir_all(&parent).unwrap();
+        let dir = parent.join("cache");
+        for (mode, refused) in [
+            (0o777, true),
+            (0o775, true),
+            (0o1777, false),
+            (0o755, false),
+        ] {
+            std::fs::set_permissions(&parent, std::fs::Permissions::from_mode(mode)).unwrap();
+            let opened = CodeCache::open(&dir);
+            match (refused, opened) {
+                (true, Err(e)) => assert!(
+                    e.to_string().contains(&format!(
+                        "its parent {} has mode {mode:04o}: others can write to it",
+                        std::fs::canonicalize(&parent).unwrap().display()
+                    )),
+                    "{e}"
+                ),
+                (false, Ok(_)) => {}
+                (true, Ok(_)) => panic!("a cache under a {mode:04o} parent was accepted"),
+                (false, Err(e)) => panic!("a cache under a {mode:04o} parent was refused: {e}"),
+            }
+        }
+        // Through a symbolic link the real parents are checked.
+        std::fs::set_permissions(&parent, std::fs::Permissions::from_mode(0o777)).unwrap();
+        let link = scratch("link-to-open");
+        std::fs::create_dir_all(link.parent().unwrap()).unwrap();
+        std::os::unix::fs::symlink(&dir, &link).unwrap();
+        assert!(CodeCache::open(&link).is_err());
+        std::fs::set_permissions(&parent, std::fs::Permissions::from_mode(0o755)).unwrap();
     }
 
     #[cfg(unix)]

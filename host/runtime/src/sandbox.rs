@@ -143,10 +143,11 @@ impl Sandbox {
         // engine of the same configuration (both are in the key), and its digest was checked
         // just now, so it is whole. Entries are replaced by renaming a new file into place and
         // never written in place, so the file wasmtime maps stays as it was read (a
-        // replacement between the check and the map is another whole entry of the same key).
+        // replacement between the check and the map is another whole entry of the same key); and
+        // what is mapped is the file that was checked, held open since, not the path.
         // wasmtime checks its own version and the engine's settings again before using it.
         #[allow(unsafe_code)]
-        let component = unsafe { Component::deserialize_file(&self.engine, &entry) };
+        let component = unsafe { entry.deserialize(&self.engine) };
         match component {
             Ok(component) => {
                 cache.hit(key);
