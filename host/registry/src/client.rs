@@ -10,7 +10,10 @@
 //! | list tags (lineage) | `GET /v2/<repo>/tags/list` |
 //!
 //! A `401` with `WWW-Authenticate: Bearer realm=...` is answered the usual way (a token from the
-//! realm, with the credentials if any, then the request once more); `Basic` with the credentials.
+//! realm, then the request once more); `Basic` with the credentials. Credentials go only over
+//! HTTPS and only to the registry's own host and port: a realm elsewhere (or over plain HTTP) is
+//! asked for an anonymous token, a registry over plain HTTP that wants them is an error, and a
+//! token goes only to the registry's own origin (an upload `Location` elsewhere gets none).
 //! Every body read is capped (manifests at [`MAX_MANIFEST_BYTES`], blobs at their descriptor's
 //! size) and every blob is hashed against its digest before anything else sees it.
 
@@ -346,6 +349,21 @@ impl Client {
         Ok(tags)
     }
 
+    /// Whether `url` is on the registry's own origin (scheme, host and port of [`Client::base`]).
+    fn own_origin(&self, url: &str) -> bool {
+        url == self.base
+            || url
+                .strip_prefix(self.base.as_str())
+                .is_some_and(|rest| rest.starts_with('/') || rest.starts_with('?'))
+    }
+
+    /// The credentials, where they may go to `url`: over HTTPS, to the registry's own host.
+    fn credentials_for(&self, url: &str) -> Option<&Credentials> {
+        self.credentials
+            .as_ref()
+            .filter(|_| url.starts_with("https://") && self.own_origin(url))
+    }
+
     /// One request, answering an auth challenge once.
     fn send(
         &self,
@@ -359,8 +377,9 @@ impl Client {
         let mut retried = false;
         loop {
             let auth = match self.token.lock().ok().and_then(|t| t.clone()) {
-                Some(token) => Some(format!("Bearer {token}")),
-                None if retried => self.credentials.as_ref().map(Credentials::basic),
+                Some(token) if self.own_origin(url) => Some(format!("Bearer {token}")),
+                Some(_) => None,
+                None if retried => self.credentials_for(url).map(Credentials::basic),
                 None => None,
             };
             let mut builder = http::Request::builder().method(method).uri(url);
@@ -398,13 +417,24 @@ impl Client {
                 if let Ok(mut slot) = self.token.lock() {
                     *slot = Some(token);
                 }
+            } else if self.credentials.is_some() && self.credentials_for(url).is_none() {
+                return Err(RegistryError::Auth {
+                    registry: self.registry.clone(),
+                    status: 401,
+                    what: what.into(),
+                    reason: format!(
+                        "the registry wants credentials at {url}; hymes sends them only over \
+                         HTTPS to the registry's own host"
+                    ),
+                });
             } else if self.credentials.is_none() {
                 return Err(RegistryError::Auth {
                     registry: self.registry.clone(),
                     status: 401,
                     what: what.into(),
-                    reason: "the registry wants credentials and none were found (docker login, \
-                             or HYMES_REGISTRY_USERNAME and HYMES_REGISTRY_PASSWORD)"
+                    reason: "the registry wants credentials and none were found for it (docker \
+                             login, a credential helper, or HYMES_REGISTRY_USERNAME and \
+                             HYMES_REGISTRY_PASSWORD with HYMES_REGISTRY_HOST naming it)"
                         .into(),
                 });
             }
@@ -432,7 +462,10 @@ impl Client {
         let mut builder = http::Request::builder()
             .method("GET")
             .uri(url.trim_end_matches(['?', '&']));
-        if let Some(creds) = &self.credentials {
+        // Basic credentials only to a realm on the registry's own host over HTTPS; anywhere
+        // else the token is asked for anonymously.
+        let url = url.trim_end_matches(['?', '&']).to_string();
+        if let Some(creds) = self.credentials_for(&url) {
             builder = builder.header("Authorization", creds.basic());
         }
         let request = builder
@@ -643,6 +676,38 @@ mod tests {
             client("oci://10.0.0.7:5000/p:1", true),
             "http://10.0.0.7:5000"
         );
+        // Credentials over HTTPS to the registry's own host and port only.
+        let with_creds = |text: &str, insecure: bool| {
+            let reference: Reference = text.parse().unwrap();
+            let options = Options {
+                insecure,
+                credentials: Some(Credentials::new("u", "p")),
+                ..Options::default()
+            };
+            Client::new(&reference, &options).unwrap()
+        };
+        let ghcr = with_creds("oci://ghcr.io/lab/p:1", false);
+        for (url, sent) in [
+            ("https://ghcr.io/v2/lab/p/manifests/1", true),
+            ("https://ghcr.io/token?service=ghcr.io", true),
+            ("https://ghcr.io", true),
+            ("https://auth.ghcr.io/token", false),
+            ("https://ghcr.io.evil.example/token", false),
+            ("https://ghcr.io:8443/token", false),
+            ("https://ghcr.io@evil.example/token", false),
+            ("http://ghcr.io/token", false),
+        ] {
+            assert_eq!(ghcr.credentials_for(url).is_some(), sent, "{url}");
+        }
+        assert!(!ghcr.own_origin("https://storage.example/upload?part=1"));
+        let insecure = with_creds("oci://10.0.0.7:5000/p:1", true);
+        assert!(
+            insecure
+                .credentials_for("http://10.0.0.7:5000/v2/")
+                .is_none()
+        );
+        let local = with_creds("oci://127.0.0.1:5000/p:1", false);
+        assert!(local.credentials_for("http://127.0.0.1:5000/v2/").is_none());
         // The secret never shows in what a client prints about itself.
         let reference: Reference = "oci://ghcr.io/lab/p:1".parse().unwrap();
         let options = Options {

@@ -279,6 +279,75 @@ fn fake(answer: &'static str, count: usize) -> String {
     address
 }
 
+/// A server answering its requests with `answers` in turn, keeping each request's head.
+fn recording(answers: Vec<String>) -> (String, std::sync::Arc<std::sync::Mutex<Vec<String>>>) {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let address = listener.local_addr().unwrap().to_string();
+    let heads = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let seen = std::sync::Arc::clone(&heads);
+    std::thread::spawn(move || {
+        for (stream, answer) in listener.incoming().zip(answers) {
+            let mut stream = stream.unwrap();
+            let mut buf = [0u8; 8192];
+            let n = stream.read(&mut buf).unwrap_or(0);
+            seen.lock()
+                .unwrap()
+                .push(String::from_utf8_lossy(&buf[..n]).into_owned());
+            let _ = stream.write_all(answer.as_bytes());
+        }
+    });
+    (address, heads)
+}
+
+#[test]
+fn credentials_never_go_over_plain_http_or_to_a_token_service_elsewhere() {
+    let options = Options {
+        credentials: Some(hymes_registry::Credentials::new("lab-a", "s3cret")),
+        ..Options::default()
+    };
+    let sent_secret = |heads: &[String]| {
+        heads
+            .iter()
+            .any(|h| h.to_ascii_lowercase().contains("authorization: basic"))
+    };
+    // A registry on plain HTTP that asks for Basic credentials: refused, nothing sent.
+    let basic = "HTTP/1.1 401 Unauthorized\r\nWWW-Authenticate: Basic realm=\"r\"\r\nContent-Length: 0\r\nConnection: close\r\n\r\n".to_string();
+    let (registry, heads) = recording(vec![basic.clone(), basic]);
+    let at: Reference = format!("oci://{registry}/lab/p:1").parse().unwrap();
+    let e = pull(&at, &options, None).unwrap_err();
+    assert!(e.to_string().contains("sends them only over HTTPS"), "{e}");
+    assert!(
+        !sent_secret(&heads.lock().unwrap()),
+        "{:?}",
+        heads.lock().unwrap()
+    );
+    // A token service on another host (here another port): asked anonymously; the registry then
+    // gets the token, and nothing else gets the secret.
+    let (realm, realm_heads) = recording(vec![
+        "HTTP/1.1 200 OK\r\nContent-Length: 15\r\nConnection: close\r\n\r\n{\"token\":\"t0k\"}"
+            .to_string(),
+    ]);
+    let bearer = format!(
+        "HTTP/1.1 401 Unauthorized\r\nWWW-Authenticate: Bearer realm=\"http://{realm}/token\",service=\"x\"\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
+    );
+    let missing =
+        "HTTP/1.1 404 Not Found\r\nContent-Length: 0\r\nConnection: close\r\n\r\n".to_string();
+    let (registry, heads) = recording(vec![bearer, missing]);
+    let at: Reference = format!("oci://{registry}/lab/p:1").parse().unwrap();
+    let _ = pull(&at, &options, None);
+    let realm_heads = realm_heads.lock().unwrap();
+    assert_eq!(realm_heads.len(), 1, "the token was asked for");
+    assert!(!sent_secret(&realm_heads), "{realm_heads:?}");
+    let heads = heads.lock().unwrap();
+    assert!(!sent_secret(&heads), "{heads:?}");
+    assert!(
+        heads
+            .iter()
+            .any(|h| h.to_ascii_lowercase().contains("authorization: bearer t0k")),
+        "the registry's own token goes back to it: {heads:?}"
+    );
+}
+
 #[test]
 fn a_registry_answering_garbage_or_errors_is_a_clear_error() {
     let garbage = fake(
