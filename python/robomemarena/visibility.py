@@ -28,9 +28,13 @@ _SHRINK = 0.5
 _CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
 
 
-def raw(model_or_data):
-    """The mujoco object under robosuite's wrappers (`sim.model._model`), or the object itself."""
-    return getattr(model_or_data, "_model", getattr(model_or_data, "_data", model_or_data))
+def raw(sim) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The mujoco model and data under robosuite's `MjSim` (`sim.model._model`, `sim.data._data`)."""
+    model = getattr(sim.model, "_model", sim.model)
+    data = getattr(sim.data, "_data", sim.data)
+    if not isinstance(model, mujoco.MjModel) or not isinstance(data, mujoco.MjData):
+        raise TypeError(f"{type(sim).__name__} holds no mujoco.MjModel and MjData ({type(model)}, {type(data)})")
+    return model, data
 
 
 def subtree_geoms(model: mujoco.MjModel, body: int, groups: np.ndarray = RENDERED_GROUPS) -> list[int]:
