@@ -30,7 +30,8 @@ of view are `hymes serve`'s tracker's job. Formats (`keypoints=`):
 
 The adapter needs the environment the harness steps: `fork.without_cameras()` (called by
 run_harness.py before the harness builds it) keeps it. Optional `log`: a JSON-lines file with one
-line per request (episode, request, which objects were in view), for tests.
+line per request (episode, request, each object's position and whether it was in view, the
+stage `hymes serve` answered with), for tests.
 """
 
 from __future__ import annotations
@@ -207,9 +208,10 @@ class HymesAdapter(BasePolicyAdapter):
         if actions.ndim != 2 or actions.shape[1] != 7:
             raise ValueError(f"{self.server} answered actions of shape {actions.shape}, not (chunk, 7) EE deltas")
         if self.log is not None:
-            visible = {}
-            if keypoints is not None:
-                visible = {n: (v["visible"] if isinstance(v, dict) else True) for n, v in keypoints.items()}
+            visible, positions = {}, {}
+            for n, v in (keypoints or {}).items():
+                visible[n] = v["visible"] if isinstance(v, dict) else True
+                positions[n] = (v["position"] if isinstance(v, dict) else v).round(6).tolist()
             hymes = reply.get("hymes") or {}
             self.log.write(
                 json.dumps(
@@ -218,6 +220,7 @@ class HymesAdapter(BasePolicyAdapter):
                         "request": self.request,
                         "keypoints": self.format,
                         "visible": visible,
+                        "position": positions,
                         "stage": hymes.get("stage_name"),
                         "rows": int(actions.shape[0]),
                     }
