@@ -39,10 +39,17 @@ def main() -> int:
     parser.add_argument("--dir", required=True, help="the folder scripts/setup-robomemarena made")
     parser.add_argument("--tasks", default=",".join(str(t) for ids in PAPER_TASKS.values() for t in ids))
     parser.add_argument("--steps", type=int, default=20)
-    parser.add_argument("--cameras", action="store_true", help="render the harness's 256x256 cameras")
+    parser.add_argument(
+        "--cameras",
+        nargs="?",
+        const="256x256",
+        help="render the two cameras, HEIGHTxWIDTH (256x256 when bare: the harness's constructor; its "
+        "__main__ patches 480x640)",
+    )
     args = parser.parse_args()
     arena = os.path.realpath(os.path.join(args.dir, "outside"))
     fork.prepare(args.dir, arena)
+    from hymes_adapter import Detector  # after prepare: it imports the harness's policy_adapter
     _, _, bddl_dir = fork.paths(args.dir, arena)
     try:
         tasks = [int(t) for t in args.tasks.split(",") if t]
@@ -52,10 +59,16 @@ def main() -> int:
     if args.steps < 1:
         print("smoke: --steps must be at least 1", file=sys.stderr)
         return 2
+    height = width = 256
     if args.cameras:
         from libero.libero.envs import OffScreenRenderEnv
 
-        mode = "with the harness's two 256x256 cameras"
+        try:
+            height, width = (int(v) for v in args.cameras.split("x"))
+        except ValueError:
+            print(f"smoke: --cameras {args.cameras!r} is not HEIGHTxWIDTH", file=sys.stderr)
+            return 2
+        mode = f"with two {height}x{width} cameras (agentview, eye in hand)"
     else:
         OffScreenRenderEnv = fork.without_cameras()
         mode = "without camera observations"
@@ -72,8 +85,8 @@ def main() -> int:
             t0 = time.perf_counter()
             env = OffScreenRenderEnv(
                 bddl_file_name=bddl,
-                camera_heights=256,
-                camera_widths=256,
+                camera_heights=height,
+                camera_widths=width,
                 ignore_done=True,
                 reward_shaping=True,
                 control_freq=20,
@@ -88,16 +101,23 @@ def main() -> int:
                 obs, _, _, _ = env.step(NOOP)
             stepped = time.perf_counter() - t1
             images = sorted(k for k in obs if k.endswith("_image"))
-            if args.cameras != bool(images):
+            if bool(args.cameras) != bool(images):
                 raise AssertionError(f"camera observations {images} with --cameras {args.cameras}")
             objects = sorted(env.env.objects_dict)
+            detector = Detector(env)
+            t2 = time.perf_counter()
+            for _ in range(5):
+                sightings = detector.sightings()
+            detect_ms = 1000.0 * (time.perf_counter() - t2) / 5
+            in_view = sorted(n for n, (_, seen) in sightings.items() if seen)
             env.close()
             ms = 1000.0 * stepped / args.steps
             costs.append(ms)
             print(
                 f"smoke: task {task} ({category(task)}, {os.path.basename(bddl)}): built in {built:.1f} s, "
                 f"stepped {args.steps} in {stepped:.2f} s ({ms:.0f} ms a step, {1000.0 / ms:.0f} steps/s); "
-                f"end effector at {start.round(3).tolist()}; objects {', '.join(objects)}",
+                f"end effector at {start.round(3).tolist()}; objects {', '.join(objects)}; "
+                f"the adapter's detector: {detect_ms:.1f} ms a request, in view {', '.join(in_view) or 'nothing'}",
                 flush=True,
             )
         except Exception as exc:  # one task's failure is reported, the others still run
