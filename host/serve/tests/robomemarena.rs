@@ -4,8 +4,8 @@
 //! with the `libero-hold` ONNX policy and the `lift` program. Asserted: the harness's CSR/TSR
 //! lines, read back and parsed, and on the server side that every request came with the
 //! adapter's `hymes/keypoints` map and that the program saw the task's objects through the
-//! tracker (the simulated detector's errors on). Also the adapter's ray-cast visibility unit
-//! tests (pytest) and the smoke over the paper's 12 tasks. These need `HYMES_ROBOMEMARENA=1`
+//! tracker (the simulated detector's errors on). Also the adapter's unit tests (pytest: the ray-cast
+//! visibility, the state it sends) and the smoke over the paper's 12 tasks. These need `HYMES_ROBOMEMARENA=1`
 //! (scripts/test sets it once `scripts/setup-robomemarena` has laid the fork; `0` skips them, and
 //! each says why it skipped). The bad-input tests need nothing.
 
@@ -308,9 +308,11 @@ fn robomemarenas_harness_scores_a_task_through_the_adapter_and_hymes_serve() {
     );
 }
 
+/// python/robomemarena/tests: visibility.py's ray casts on a small scene, the adapter's state
+/// and its bad arguments.
 #[test]
-fn the_adapters_visibility_unit_tests() {
-    if !enabled("the adapter's visibility tests") {
+fn the_adapters_unit_tests() {
+    if !enabled("the adapter's unit tests") {
         return;
     }
     let dir = text(
@@ -323,12 +325,22 @@ fn the_adapters_visibility_unit_tests() {
     let mut command = Command::new(dir.join("python"));
     command
         .current_dir(root().join("python/robomemarena"))
-        .args(["-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"]);
+        .env("HYMES_ROBOMEMARENA_DIR", &dir)
+        .args([
+            "-m",
+            "pytest",
+            "-q",
+            "-rs",
+            "-p",
+            "no:cacheprovider",
+            "tests",
+        ]);
     let output = run(command, Duration::from_secs(120));
     let out = text(&output.stdout);
     eprintln!("{out}{}", text(&output.stderr));
     assert!(output.status.success(), "pytest failed:\n{out}");
     assert!(out.contains(" passed"), "no test ran:\n{out}");
+    assert!(!out.contains("skipped"), "a test module skipped:\n{out}");
 }
 
 /// The paper's 12 tasks (../shared/facts/robomemarena.md), as RoboMemArena numbers them.
