@@ -32,19 +32,20 @@ PROTOCOL = (
 _ENVS: list[Any] = []
 
 
-def paths(dir: str, arena: str) -> tuple[str, str, str]:
+def paths(folder: str, arena: str) -> tuple[str, str, str]:
     """The laid fork's root, the harness's scripts folder and its bddl folder."""
     bench = os.path.join(arena, "evaluation_benchmark")
     return (
-        os.path.join(dir, "libero_fork"),
+        os.path.join(folder, "libero_fork"),
         os.path.join(bench, "scripts"),
         os.path.join(bench, "bddl"),
     )
 
 
-def prepare(dir: str, arena: str) -> None:
-    """Puts the laid fork and the harness's scripts on `sys.path` and fills `libero.libero`."""
-    fork_root, scripts, _ = paths(dir, arena)
+def prepare(folder: str, arena: str) -> None:
+    """Puts the laid fork (`folder`: what scripts/setup-robomemarena printed) and the harness's
+    scripts on `sys.path` and fills `libero.libero`."""
+    fork_root, scripts, _ = paths(folder, arena)
     for p in (scripts, fork_root):
         if not os.path.isdir(p):
             raise FileNotFoundError(f"{p} is not a folder (run scripts/setup-robomemarena)")
