@@ -542,6 +542,12 @@ impl Learner<'_> {
         if record.changed.is_empty() {
             return finish(record, "the agent changed nothing".into());
         }
+        if let Some(why) = crate::confine::refusal(&ws, language, &record.changed) {
+            return finish(
+                record,
+                format!("the candidate reaches outside its workspace: {why}"),
+            );
+        }
         (self.progress)(&format!(
             "round {round}/{}: building the candidate ({} changed)",
             self.settings.rounds,
@@ -657,6 +663,7 @@ pub const BUILD_LOG_BYTES: usize = 4096;
 /// The end of `text`: at most [`BUILD_LOG_LINES`] lines and [`BUILD_LOG_BYTES`] bytes, cut at a
 /// line (or a character) boundary.
 fn build_log(text: &str) -> String {
+    let text = escaped(text);
     let lines: Vec<&str> = text.trim_end().lines().collect();
     let mut kept = lines[lines.len().saturating_sub(BUILD_LOG_LINES)..].join("\n");
     if kept.len() > BUILD_LOG_BYTES {
@@ -671,9 +678,34 @@ fn build_log(text: &str) -> String {
     kept
 }
 
+/// `text` with every control character but newlines and tabs, and the invisible characters that
+/// reorder text, as `\u{..}` escapes (a compiler quotes the source it read; the agent and the
+/// terminal get the log).
+fn escaped(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        let invisible = matches!(c, '\u{200b}'..='\u{200f}' | '\u{202a}'..='\u{202e}' | '\u{2066}'..='\u{2069}' | '\u{feff}');
+        if (c.is_control() && c != '\n' && c != '\t') || invisible {
+            out.push_str(&format!("\\u{{{:x}}}", u32::from(c)));
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_build_log_is_escaped() {
+        let log = build_log("error: \u{1b}]0;owned\u{7}here\r\nnext \u{202e}txt\nend");
+        assert!(!log.chars().any(|c| c.is_control() && c != '\n'), "{log:?}");
+        assert!(log.contains("\\u{1b}]0;owned\\u{7}here\\u{d}"), "{log}");
+        assert!(log.contains("\\u{202e}txt"), "{log}");
+        assert_eq!(log.lines().count(), 3);
+    }
 
     #[test]
     fn a_build_log_keeps_the_end_within_its_bounds() {

@@ -25,6 +25,7 @@
 
 mod agent;
 mod chat;
+mod confine;
 mod digest;
 mod error;
 mod learner;
