@@ -78,3 +78,47 @@ fn cargo_wasm(root: &Path, args: &[&str], target: &Path) {
          (`rustup target add wasm32-wasip2`)"
     );
 }
+
+/// A local TLS server's side for the HTTPS clients' tests: the test CA in `tests/tls` signed a
+/// certificate for `localhost` and `127.0.0.1`.
+pub mod tls {
+    use std::net::TcpStream;
+    use std::path::PathBuf;
+    use std::sync::Arc;
+
+    use rustls::pki_types::pem::PemObject;
+    use rustls::pki_types::{CertificateDer, PrivateKeyDer};
+
+    /// The test CA's certificate (PEM): what a client trusts to reach the test server.
+    pub fn ca_file() -> PathBuf {
+        super::workspace_root().join("tests/tls/ca.pem")
+    }
+
+    /// The server's configuration: its certificate for localhost and 127.0.0.1.
+    pub fn server_config() -> Arc<rustls::ServerConfig> {
+        #[allow(deprecated)]
+        let _ = rustls::crypto::ring::default_provider().install_default();
+        let dir = super::workspace_root().join("tests/tls");
+        let certs: Vec<CertificateDer<'static>> =
+            CertificateDer::pem_file_iter(dir.join("localhost.pem"))
+                .expect("the test certificate")
+                .collect::<Result<_, _>>()
+                .expect("the test certificate parses");
+        let key = PrivateKeyDer::from_pem_file(dir.join("localhost.key")).expect("the test key");
+        #[allow(deprecated)]
+        let builder = rustls::ServerConfig::builder();
+        Arc::new(
+            builder
+                .with_no_client_auth()
+                .with_single_cert(certs, key)
+                .expect("a server configuration"),
+        )
+    }
+
+    /// `stream` as the TLS server's end (the handshake runs on the first read or write).
+    pub fn accept(stream: TcpStream) -> rustls::StreamOwned<rustls::ServerConnection, TcpStream> {
+        let connection =
+            rustls::ServerConnection::new(server_config()).expect("a server connection");
+        rustls::StreamOwned::new(connection, stream)
+    }
+}

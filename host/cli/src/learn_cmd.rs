@@ -148,6 +148,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
         api_key: std::env::var(hymes_learn::API_KEY_VAR)
             .ok()
             .filter(|k| !k.is_empty()),
+        ca_file: std::env::var_os(hymes_loop::https::CA_FILE_VAR)
+            .filter(|f| !f.is_empty())
+            .map(std::path::PathBuf::from),
         ..ChatConfig::default()
     };
     let agent = Agent::parse(&args.agent, chat, args.agent_env.clone())?;

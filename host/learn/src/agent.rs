@@ -80,15 +80,20 @@ impl Agent {
             });
         }
         if let Some(url) = spec.strip_prefix("openai:") {
-            // No TLS stack is built in (as for `--vlm openai:`): put a TLS-terminating proxy in
-            // front of a remote https:// server.
-            if !url.starts_with("http://") {
+            // https:// anywhere, plain http:// on this machine only (the key and the program's
+            // sources travel in the request), as for `--vlm openai:`.
+            if let Err(e) = hymes_loop::https::check_url(url) {
                 return Err(LearnError::Setting {
                     flag: "--agent",
-                    reason: format!(
-                        "openai:{url}: the url must start with http:// (plain HTTP only; put a \
-                         TLS-terminating proxy in front of an https:// server)"
-                    ),
+                    reason: format!("openai:{url}: {e}"),
+                });
+            }
+            if let Some(path) = &chat.ca_file
+                && let Err(e) = hymes_loop::https::load_roots(path)
+            {
+                return Err(LearnError::Setting {
+                    flag: "--agent",
+                    reason: e.to_string(),
                 });
             }
             return Ok(Agent::Chat(ChatConfig {
@@ -403,8 +408,8 @@ mod tests {
                 .to_string()
         };
         assert!(err("  ", vec![]).contains("empty"));
-        assert!(err("openai:localhost:8000", vec![]).contains("http://"));
-        assert!(err("openai:https://api.example.org/v1", vec![]).contains("proxy"));
+        assert!(err("openai:localhost:8000", vec![]).contains("is not http(s)://"));
+        assert!(err("openai:http://api.example.org/v1", vec![]).contains("another machine"));
         assert!(err("claude -p", vec!["A-B".into()]).contains("not a variable name"));
         assert_eq!(command("sh tests/learn/agent.sh fix").editor(), "agent:sh");
     }

@@ -1,5 +1,5 @@
 //! `--agent openai:<url>`: an OpenAI-compatible chat-completions server (vLLM, llama.cpp server,
-//! Ollama, a hosted API behind a TLS-terminating proxy: plain `http://` only, as for `--vlm`) as
+//! Ollama, a hosted API; `https://`, or plain `http://` on this machine only, as for `--vlm`) as
 //! the agent. `<url>` is the API base, e.g. `http://127.0.0.1:8000/v1`; `/chat/completions` is
 //! appended, as `--vlm openai:<url>` does. One request a round: the
 //! workspace's prompt (`PROMPT.md`: the task, the failure digest, the SDK's docs) followed by
@@ -35,6 +35,8 @@ pub struct ChatConfig {
     pub api_key: Option<String>,
     /// Largest reply read, bytes.
     pub max_reply_bytes: u64,
+    /// A PEM file of roots to trust instead of Mozilla's (`HYMES_CA_FILE`).
+    pub ca_file: Option<std::path::PathBuf>,
 }
 
 impl std::fmt::Debug for ChatConfig {
@@ -54,6 +56,7 @@ impl Default for ChatConfig {
             model: "default".into(),
             api_key: None,
             max_reply_bytes: 4 << 20,
+            ca_file: None,
         }
     }
 }
@@ -236,18 +239,30 @@ pub(crate) fn edit(
     };
     let body = request_body(config, language, &prompt, &sources(workspace, language)?);
     let url = format!("{}/chat/completions", config.base_url.trim_end_matches('/'));
-    let agent = ureq::Agent::config_builder()
-        .timeout_global(Some(timeout))
-        .http_status_as_error(false)
-        .build()
-        .new_agent();
+    // A CA file that cannot be read fails the turn, saying why, before anything is sent.
+    let roots = config
+        .ca_file
+        .as_deref()
+        .map(hymes_loop::https::load_roots)
+        .transpose();
+    let agent = match &roots {
+        Ok(r) => hymes_loop::https::agent(timeout, r.as_deref()),
+        Err(_) => hymes_loop::https::agent(timeout, None),
+    };
     let mut request = agent.post(&url).header("content-type", "application/json");
     if let Some(key) = &config.api_key {
         request = request.header("authorization", &format!("Bearer {key}"));
     }
     let mut text = format!("POST {url} (model {})\n", config.model);
-    let outcome = match request.send(body.to_string().as_bytes()) {
-        Ok(mut response) => {
+    let sent = match roots {
+        Ok(_) => Some(request.send(body.to_string().as_bytes())),
+        Err(_) => None,
+    };
+    let outcome = match sent {
+        None => AgentOutcome::Failed {
+            reason: roots.err().map(|e| e.to_string()).unwrap_or_default(),
+        },
+        Some(Ok(mut response)) => {
             let status = response.status().as_u16();
             let read = response
                 .body_mut()
@@ -276,10 +291,10 @@ pub(crate) fn edit(
                 },
             }
         }
-        Err(ureq::Error::Timeout(_)) => AgentOutcome::TimedOut {
+        Some(Err(ureq::Error::Timeout(_))) => AgentOutcome::TimedOut {
             after_s: timeout.as_secs_f64(),
         },
-        Err(e) => AgentOutcome::Failed {
+        Some(Err(e)) => AgentOutcome::Failed {
             reason: format!("cannot reach {url}: {e}"),
         },
     };
@@ -298,6 +313,102 @@ pub(crate) fn edit(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A TLS chat server (the test CA's certificate) answering one request with `content` as
+    /// the model's message; whether a request arrived.
+    fn tls_chat(content: &str) -> (String, std::sync::mpsc::Receiver<bool>) {
+        use std::io::{BufRead, Read, Write};
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let url = format!("https://{}/v1", listener.local_addr().unwrap());
+        let body = serde_json::json!({"choices": [{"message": {"content": content}}]}).to_string();
+        let (seen, arrived) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let Ok((stream, _)) = listener.accept() else {
+                return;
+            };
+            stream
+                .set_read_timeout(Some(Duration::from_secs(5)))
+                .unwrap();
+            let mut reader = std::io::BufReader::new(hymes_tests::tls::accept(stream));
+            let mut length = 0;
+            loop {
+                let mut line = String::new();
+                match reader.read_line(&mut line) {
+                    Ok(n) if n > 0 && line != "\r\n" => {
+                        if let Some(v) = line.to_ascii_lowercase().strip_prefix("content-length:") {
+                            length = v.trim().parse().unwrap_or(0);
+                        }
+                    }
+                    Ok(n) if n > 0 => break,
+                    _ => {
+                        let _ = seen.send(false);
+                        return;
+                    }
+                }
+            }
+            let mut request = vec![0; length];
+            let _ = reader.read_exact(&mut request);
+            let _ = seen.send(true);
+            let mut stream = reader.into_inner();
+            let _ = write!(
+                stream,
+                "HTTP/1.1 200 OK\r\ncontent-type: application/json\r\ncontent-length: {}\r\nconnection: close\r\n\r\n{body}",
+                body.len()
+            );
+            stream.conn.send_close_notify();
+            let _ = stream.flush();
+        });
+        (url, arrived)
+    }
+
+    fn chat_workspace(name: &str) -> std::path::PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("hymes-chat-tls-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("src")).unwrap();
+        std::fs::write(dir.join("src/lib.rs"), "fn a() {}\n").unwrap();
+        std::fs::write(dir.join(crate::workspace::PROMPT_FILE), "fix it").unwrap();
+        dir
+    }
+
+    #[test]
+    fn the_chat_agent_speaks_https_trusting_the_ca_it_names() {
+        let (url, arrived) = tls_chat("```rust\nfn b() {}\nexport_program!(P);\n```");
+        let dir = chat_workspace("trusted");
+        let config = ChatConfig {
+            base_url: url,
+            ca_file: Some(hymes_tests::tls::ca_file()),
+            ..ChatConfig::default()
+        };
+        let run = edit(&config, &dir, Duration::from_secs(20), &dir).unwrap();
+        assert!(
+            matches!(run.outcome, AgentOutcome::Exited { code: Some(0) }),
+            "{:?}",
+            run.outcome
+        );
+        assert!(arrived.recv().unwrap());
+        assert_eq!(
+            std::fs::read_to_string(dir.join("src/lib.rs")).unwrap(),
+            "fn b() {}\nexport_program!(P);\n"
+        );
+        // Without the CA, Mozilla's roots do not vouch for the server: nothing is sent.
+        let (url, arrived) = tls_chat("```rust\nfn c() {}\nexport_program!(P);\n```");
+        let config = ChatConfig {
+            base_url: url,
+            ..ChatConfig::default()
+        };
+        let run = edit(&config, &dir, Duration::from_secs(20), &dir).unwrap();
+        let AgentOutcome::Failed { reason } = &run.outcome else {
+            panic!("an untrusted server was asked: {:?}", run.outcome);
+        };
+        assert!(reason.contains("cannot reach"), "{reason}");
+        assert!(!arrived.recv().unwrap(), "the request was not sent");
+        assert_eq!(
+            std::fs::read_to_string(dir.join("src/lib.rs")).unwrap(),
+            "fn b() {}\nexport_program!(P);\n"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn debug_never_shows_the_key() {

@@ -3,7 +3,9 @@
 //! `openai:<url>` asks an OpenAI-compatible chat-completions server at `<url>` (e.g.
 //! `openai:http://127.0.0.1:8080/v1`); the model name and the API key come from the environment
 //! (`HYMES_VLM_MODEL`, `HYMES_VLM_API_KEY`), read through [`VlmEnv`] so callers and tests can pass
-//! their own. The client has no TLS stack: only `http://` URLs are accepted.
+//! their own. `https://` anywhere; plain `http://` only to this machine (the key and the frames
+//! would travel readable); `HYMES_CA_FILE` names a PEM file of roots to trust instead of
+//! Mozilla's (a lab's own CA).
 
 use std::str::FromStr;
 
@@ -23,6 +25,8 @@ pub struct VlmEnv {
     pub model: Option<String>,
     /// Sent as `Authorization: Bearer <key>` when set.
     pub api_key: Option<String>,
+    /// Roots to trust instead of Mozilla's (`HYMES_CA_FILE`).
+    pub ca_file: Option<std::path::PathBuf>,
 }
 
 impl VlmEnv {
@@ -37,6 +41,7 @@ impl VlmEnv {
         VlmEnv {
             model: var(VLM_MODEL_VAR),
             api_key: var(VLM_API_KEY_VAR),
+            ca_file: var(crate::https::CA_FILE_VAR).map(Into::into),
         }
     }
 }
@@ -49,13 +54,8 @@ pub enum VlmChoiceError {
          openai:http://127.0.0.1:8080/v1)"
     )]
     Unknown(String),
-    #[error(
-        "VLM URL {url:?} uses {scheme}://: the client speaks plain http:// only (no TLS); put a \
-         TLS-terminating proxy in front of the server"
-    )]
-    Scheme { url: String, scheme: String },
-    #[error("VLM URL {0:?} is not http://host[:port][/path]")]
-    Url(String),
+    #[error("VLM URL {0}")]
+    Https(#[from] crate::https::HttpsError),
 }
 
 impl VlmBackend {
@@ -72,24 +72,16 @@ impl VlmBackend {
             return Err(VlmChoiceError::Unknown(text.into()));
         };
         let url = url.trim();
-        let Some((scheme, rest)) = url.split_once("://") else {
-            return Err(VlmChoiceError::Url(url.into()));
-        };
-        if !scheme.eq_ignore_ascii_case("http") {
-            return Err(VlmChoiceError::Scheme {
-                url: url.into(),
-                scheme: scheme.into(),
-            });
-        }
-        let host = rest.split('/').next().unwrap_or("");
-        if host.is_empty() || host.contains(char::is_whitespace) {
-            return Err(VlmChoiceError::Url(url.into()));
+        crate::https::check_url(url)?;
+        if let Some(path) = &env.ca_file {
+            crate::https::load_roots(path)?;
         }
         let defaults = OpenAiConfig::default();
         Ok(VlmBackend::OpenAi(OpenAiConfig {
             base_url: url.into(),
             model: env.model.clone().unwrap_or(defaults.model.clone()),
             api_key: env.api_key.clone(),
+            ca_file: env.ca_file.clone(),
             ..defaults
         }))
     }
@@ -134,6 +126,7 @@ mod tests {
         VlmEnv {
             model: Some("qwen".into()),
             api_key: Some("sekret".into()),
+            ca_file: None,
         }
     }
 
@@ -155,7 +148,7 @@ mod tests {
         assert_eq!(c.timeout, OpenAiConfig::default().timeout);
         // Without the environment: the default model, no key.
         let Ok(VlmBackend::OpenAi(c)) =
-            VlmBackend::parse("openai:http://gpu-box/v1", &VlmEnv::default())
+            VlmBackend::parse("openai:https://gpu-box/v1", &VlmEnv::default())
         else {
             panic!("not an openai backend");
         };
@@ -184,26 +177,32 @@ mod tests {
             "openai:http:///v1",
         ] {
             assert!(
-                matches!(VlmBackend::parse(text, &env()), Err(VlmChoiceError::Url(_))),
+                matches!(
+                    VlmBackend::parse(text, &env()),
+                    Err(VlmChoiceError::Https(crate::https::HttpsError::Url { .. }))
+                ),
                 "{text}"
             );
         }
     }
 
     #[test]
-    fn a_non_http_scheme_is_refused_naming_it() {
-        for (text, scheme) in [
-            ("openai:https://api.example.com/v1", "https"),
-            ("openai:ftp://host/v1", "ftp"),
+    fn plain_http_to_another_machine_and_other_schemes_are_refused() {
+        for (text, says) in [
+            ("openai:http://gpu-box:8000/v1", "another machine"),
+            ("openai:ftp://host/v1", "uses ftp://"),
         ] {
-            let e = VlmBackend::parse(text, &env()).unwrap_err();
-            assert!(matches!(&e, VlmChoiceError::Scheme { scheme: s, .. } if s == scheme));
-            let m = e.to_string();
-            assert!(
-                m.contains(&format!("{scheme}://")) && m.contains("TLS"),
-                "{m}"
-            );
+            let m = VlmBackend::parse(text, &env()).unwrap_err().to_string();
+            assert!(m.starts_with("VLM URL ") && m.contains(says), "{m}");
         }
+        let bad_ca = VlmEnv {
+            ca_file: Some("no/such/ca.pem".into()),
+            ..env()
+        };
+        let m = VlmBackend::parse("openai:https://gpu-box/v1", &bad_ca)
+            .unwrap_err()
+            .to_string();
+        assert!(m.contains("the CA file no/such/ca.pem"), "{m}");
     }
 
     #[test]

@@ -42,6 +42,7 @@ mod config;
 pub mod convert;
 mod episode;
 mod ground;
+pub mod https;
 mod job;
 mod openai;
 pub mod oracle;

@@ -5,8 +5,8 @@
 //! Queries never block the control loop: `ask` hands the query to a worker thread through a
 //! bounded queue and returns at once; `poll` collects whatever answers have arrived. When the
 //! server is slow, down or answers garbage, the answer says so (`done: None` and a note) and PACE
-//! goes on with proprioception. Plain `http://` endpoints only (no TLS stack is built in); put a
-//! TLS-terminating proxy in front of a remote `https://` server.
+//! goes on with proprioception. `https://` (rustls), or plain `http://` on this machine only
+//! ([`crate::https`]).
 
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::thread;
@@ -31,6 +31,8 @@ pub struct OpenAiConfig {
     pub retries: u32,
     /// Queries waiting for the worker; a query past this is answered "busy" at once.
     pub max_pending: usize,
+    /// A PEM file of roots to trust instead of Mozilla's.
+    pub ca_file: Option<std::path::PathBuf>,
 }
 
 impl std::fmt::Debug for OpenAiConfig {
@@ -42,6 +44,7 @@ impl std::fmt::Debug for OpenAiConfig {
             .field("timeout", &self.timeout)
             .field("retries", &self.retries)
             .field("max_pending", &self.max_pending)
+            .field("ca_file", &self.ca_file)
             .finish()
     }
 }
@@ -55,6 +58,7 @@ impl Default for OpenAiConfig {
             timeout: Duration::from_secs(5),
             retries: 1,
             max_pending: 4,
+            ca_file: None,
         }
     }
 }
@@ -80,13 +84,17 @@ impl OpenAiVlm {
         let spawned = thread::Builder::new()
             .name("hymes-vlm".into())
             .spawn(move || {
-                let agent = ureq::Agent::config_builder()
-                    .timeout_global(Some(config.timeout))
-                    .http_status_as_error(false)
-                    .build()
-                    .new_agent();
+                let roots = config.ca_file.as_deref().map(crate::https::load_roots);
+                let agent = match &roots {
+                    Some(Ok(r)) => crate::https::agent(config.timeout, Some(r)),
+                    _ => crate::https::agent(config.timeout, None),
+                };
                 for query in inbox {
-                    let verdict = ask_with_retries(&agent, &config, &query);
+                    // A CA file that went bad since `--vlm` was parsed: no answer, saying why.
+                    let verdict = match &roots {
+                        Some(Err(e)) => Err(e.to_string()),
+                        _ => ask_with_retries(&agent, &config, &query),
+                    };
                     if outbox.send((query, verdict)).is_err() {
                         break;
                     }
@@ -191,6 +199,13 @@ fn ask_with_retries(
                     }
                     (_, Err(e)) => return Err(format!("VLM answer unreadable ({status}): {e}")),
                 }
+            }
+            // A certificate the roots do not vouch for will not be vouched for on a retry.
+            Err(e @ (ureq::Error::Rustls(_) | ureq::Error::Tls(_))) => {
+                return Err(format!("VLM server's TLS refused: {e}"));
+            }
+            Err(e) if e.to_string().contains("certificate") => {
+                return Err(format!("VLM server's TLS refused: {e}"));
             }
             Err(e) => last = format!("VLM unreachable: {e}"),
         }

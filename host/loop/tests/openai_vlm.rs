@@ -232,6 +232,7 @@ fn a_backend_parsed_from_openai_url_reaches_the_server_with_the_key_and_model() 
     let env = VlmEnv {
         model: Some("test-model".into()),
         api_key: Some("sekret-key".into()),
+        ca_file: None,
     };
     let backend = VlmBackend::parse(&format!("openai:{url}"), &env).unwrap();
     assert_eq!(backend.to_string(), format!("openai:{url}"));
@@ -260,5 +261,109 @@ fn a_backend_parsed_from_openai_url_reaches_the_server_with_the_key_and_model() 
     assert!(
         !head.to_ascii_lowercase().contains("authorization:"),
         "{head}"
+    );
+}
+
+/// One HTTPS request answered with `body` by a TLS server with the test CA's certificate; the
+/// request's head and body, or why the handshake failed.
+/// A request's head and body, or why the TLS handshake failed.
+type Seen = Result<(String, String), String>;
+
+fn serve_tls(body: String) -> (String, mpsc::Receiver<Seen>) {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!("https://{}/v1", listener.local_addr().unwrap());
+    let (seen, requests) = mpsc::channel();
+    thread::spawn(move || {
+        let Ok((stream, _)) = listener.accept() else {
+            return;
+        };
+        stream
+            .set_read_timeout(Some(Duration::from_secs(5)))
+            .unwrap();
+        let mut reader = BufReader::new(hymes_tests::tls::accept(stream));
+        let mut head = String::new();
+        let mut length = 0;
+        loop {
+            let mut line = String::new();
+            match reader.read_line(&mut line) {
+                Ok(0) => break,
+                Ok(_) if line == "\r\n" => break,
+                Ok(_) => {}
+                Err(e) => {
+                    let _ = seen.send(Err(e.to_string()));
+                    return;
+                }
+            }
+            if let Some(v) = line.to_ascii_lowercase().strip_prefix("content-length:") {
+                length = v.trim().parse().unwrap_or(0);
+            }
+            head.push_str(&line);
+        }
+        let mut request = vec![0; length];
+        let _ = reader.read_exact(&mut request);
+        let _ = seen.send(Ok((head, String::from_utf8_lossy(&request).into_owned())));
+        let mut stream = reader.into_inner();
+        let reply = format!(
+            "HTTP/1.1 200 OK\r\ncontent-type: application/json\r\ncontent-length: {}\r\nconnection: close\r\n\r\n{body}",
+            body.len()
+        );
+        let _ = stream.write_all(reply.as_bytes());
+        let _ = stream.flush();
+        stream.conn.send_close_notify();
+        let _ = stream.flush();
+    });
+    (url, requests)
+}
+
+#[test]
+fn an_https_server_is_asked_over_tls_trusting_the_ca_it_names() {
+    let (url, requests) = serve_tls(chat(r#"{"done": true, "confidence": 0.8}"#));
+    let env = VlmEnv {
+        model: Some("m".into()),
+        api_key: Some("sekret-key".into()),
+        ca_file: Some(hymes_tests::tls::ca_file()),
+    };
+    let mut vlm = VlmBackend::parse(&format!("openai:{url}"), &env)
+        .unwrap()
+        .start(0)
+        .unwrap();
+    vlm.ask(query(2));
+    let a = wait(vlm.as_mut());
+    assert_eq!(a.done, Some(true), "{}", a.note);
+    let (head, _) = requests.recv().unwrap().expect("a request over TLS");
+    assert!(
+        head.to_ascii_lowercase()
+            .contains("authorization: bearer sekret-key"),
+        "{head}"
+    );
+}
+
+#[test]
+fn an_https_server_whose_certificate_is_not_trusted_gets_no_request() {
+    let (url, requests) = serve_tls(chat(r#"{"done": true, "confidence": 0.8}"#));
+    // Mozilla's roots: the test CA is not among them.
+    let env = VlmEnv {
+        api_key: Some("sekret-key".into()),
+        ..VlmEnv::default()
+    };
+    let mut vlm = VlmBackend::parse(&format!("openai:{url}"), &env)
+        .unwrap()
+        .start(0)
+        .unwrap();
+    vlm.ask(query(2));
+    let a = wait(vlm.as_mut());
+    assert_eq!(a.done, None);
+    assert!(
+        a.note.to_ascii_lowercase().contains("certificate")
+            || a.note.to_ascii_lowercase().contains("issuer"),
+        "{}",
+        a.note
+    );
+    // The server saw the handshake fail, never a request.
+    assert!(
+        requests
+            .recv_timeout(Duration::from_secs(5))
+            .is_ok_and(|r| r.is_err()),
+        "no request reached the server"
     );
 }
