@@ -269,16 +269,7 @@ fn run_helper(
     let out = stdout.join().unwrap_or_default();
     let err = stderr.join().unwrap_or_default();
     // What a helper says goes to a terminal: its first line, without control characters.
-    let text = |b: &[u8]| -> String {
-        String::from_utf8_lossy(b)
-            .lines()
-            .next()
-            .unwrap_or("")
-            .chars()
-            .filter(|c| !c.is_control())
-            .take(200)
-            .collect()
-    };
+    let text = |b: &[u8]| crate::error::first_line(&String::from_utf8_lossy(b));
     if !status.success() {
         // docker's helpers say this when they hold nothing for the host.
         if String::from_utf8_lossy(&out).contains("credentials not found")

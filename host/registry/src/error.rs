@@ -96,15 +96,20 @@ pub enum RegistryError {
     },
 }
 
-fn body_line(body: &str) -> String {
-    let line: String = body
-        .lines()
+/// The first line of what a peer (a registry, a credential helper) said, without control
+/// characters, at most 200 of them: safe to print.
+pub(crate) fn first_line(text: &str) -> String {
+    text.lines()
         .next()
         .unwrap_or("")
         .chars()
         .filter(|c| !c.is_control())
         .take(200)
-        .collect();
+        .collect()
+}
+
+fn body_line(body: &str) -> String {
+    let line = first_line(body);
     if line.is_empty() {
         String::new()
     } else {
