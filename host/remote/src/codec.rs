@@ -215,11 +215,117 @@ pub fn to_bytes(value: &Value) -> Vec<u8> {
     out
 }
 
-/// The value of msgpack bytes, which must be one map and nothing after it.
+/// The most values one message may hold (every map key, map value, array element and scalar
+/// counts one; a string or a binary is one value whatever its length): openpi's requests hold
+/// dozens, a velocity reply a handful. Decoded, a value costs some 40 bytes besides its payload,
+/// so a message's memory is at most about 2.6 MB plus its own bytes, however it is made.
+pub const MAX_VALUES: usize = 1 << 16;
+/// The deepest nesting of maps and arrays one message may have.
+pub const MAX_DEPTH: usize = 64;
+
+/// Walks msgpack `bytes` without building anything: Ok when they are one complete value of at
+/// most `max_values` values nested at most `max_depth` deep, with nothing after it.
+pub fn check_budget(bytes: &[u8], max_values: usize, max_depth: usize) -> Result<(), CodecError> {
+    let bad = |reason: String| CodecError::Msgpack(reason);
+    let mut at = 0usize;
+    // Children still to read at each open level.
+    let mut open: Vec<u64> = Vec::new();
+    let mut values = 0usize;
+    let take = |at: &mut usize, n: usize| -> Result<&[u8], CodecError> {
+        let end = at
+            .checked_add(n)
+            .filter(|e| *e <= bytes.len())
+            .ok_or_else(|| bad(format!("truncated at byte {at}")))?;
+        let out = &bytes[*at..end];
+        *at = end;
+        Ok(out)
+    };
+    let length = |at: &mut usize, width: usize| -> Result<u64, CodecError> {
+        let raw = take(at, width)?;
+        Ok(raw.iter().fold(0u64, |acc, b| (acc << 8) | u64::from(*b)))
+    };
+    loop {
+        values += 1;
+        if values > max_values {
+            return Err(bad(format!("more than {max_values} values in one message")));
+        }
+        let marker = take(&mut at, 1)?[0];
+        // (children of a container, bytes of payload to skip)
+        let (children, skip): (u64, u64) = match marker {
+            0x00..=0x7f | 0xe0..=0xff | 0xc0 | 0xc2 | 0xc3 => (0, 0),
+            0x80..=0x8f => (2 * u64::from(marker & 0x0f), 0),
+            0x90..=0x9f => (u64::from(marker & 0x0f), 0),
+            0xa0..=0xbf => (0, u64::from(marker & 0x1f)),
+            0xc4 | 0xd9 => (0, length(&mut at, 1)?),
+            0xc5 | 0xda => (0, length(&mut at, 2)?),
+            0xc6 | 0xdb => (0, length(&mut at, 4)?),
+            0xc7 => (0, length(&mut at, 1)? + 1),
+            0xc8 => (0, length(&mut at, 2)? + 1),
+            0xc9 => (0, length(&mut at, 4)? + 1),
+            0xca => (0, 4),
+            0xcb => (0, 8),
+            0xcc | 0xd0 => (0, 1),
+            0xcd | 0xd1 => (0, 2),
+            0xce | 0xd2 => (0, 4),
+            0xcf | 0xd3 => (0, 8),
+            0xd4 => (0, 2),
+            0xd5 => (0, 3),
+            0xd6 => (0, 5),
+            0xd7 => (0, 9),
+            0xd8 => (0, 17),
+            0xdc => (length(&mut at, 2)?, 0),
+            0xdd => (length(&mut at, 4)?, 0),
+            0xde => (2 * length(&mut at, 2)?, 0),
+            0xdf => (2 * length(&mut at, 4)?, 0),
+            0xc1 => return Err(bad(format!("byte {} is the reserved marker 0xc1", at - 1))),
+        };
+        take(&mut at, usize::try_from(skip).unwrap_or(usize::MAX))?;
+        if matches!(marker, 0x80..=0x9f | 0xdc..=0xdf) {
+            // A container: its children come next (an empty one is a leaf).
+            if children > 0 {
+                if open.len() >= max_depth {
+                    return Err(bad(format!("nested deeper than {max_depth}")));
+                }
+                // More children than bytes left is a lie the walk would find anyway; say so now.
+                if children > (bytes.len() - at) as u64 {
+                    return Err(bad(format!(
+                        "a container of {children} entries in {} bytes",
+                        bytes.len() - at
+                    )));
+                }
+                open.push(children);
+                continue;
+            }
+        }
+        // A leaf ended: close every level it completes.
+        loop {
+            match open.last_mut() {
+                None => {
+                    return if at == bytes.len() {
+                        Ok(())
+                    } else {
+                        Err(bad(format!("{} bytes after the message", bytes.len() - at)))
+                    };
+                }
+                Some(left) => {
+                    *left -= 1;
+                    if *left > 0 {
+                        break;
+                    }
+                    open.pop();
+                }
+            }
+        }
+    }
+}
+
+/// The value of msgpack bytes, which must be one map and nothing after it, within
+/// [`MAX_VALUES`] values and [`MAX_DEPTH`] levels (checked before anything is built).
 pub fn from_bytes(bytes: &[u8]) -> Result<Value, CodecError> {
+    check_budget(bytes, MAX_VALUES, MAX_DEPTH)?;
     let mut cursor = bytes;
     // Bounded nesting: a hostile peer cannot exhaust the stack with deep arrays.
-    let value = rmpv::decode::read_value_with_max_depth(&mut cursor, 64)
+    let value = rmpv::decode::read_value_with_max_depth(&mut cursor, MAX_DEPTH + 1)
         .map_err(|e| CodecError::Msgpack(e.to_string()))?;
     if !cursor.is_empty() {
         return Err(CodecError::Msgpack(format!(
@@ -272,6 +378,103 @@ pub fn get_array(map: &Value, key: &str) -> Result<Array, CodecError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every kind of value msgpack has, nested.
+    fn every_kind() -> Value {
+        message(vec![
+            ("nil", Value::Nil),
+            (
+                "bools",
+                Value::Array(vec![Value::from(true), Value::from(false)]),
+            ),
+            (
+                "ints",
+                Value::Array(
+                    [
+                        0i64,
+                        1,
+                        127,
+                        128,
+                        255,
+                        256,
+                        65535,
+                        65536,
+                        1 << 33,
+                        -1,
+                        -32,
+                        -33,
+                        -129,
+                        -40000,
+                        i64::MIN,
+                    ]
+                    .into_iter()
+                    .map(Value::from)
+                    .collect(),
+                ),
+            ),
+            ("u64", Value::from(u64::MAX)),
+            ("f32", Value::F32(1.5)),
+            ("f64", Value::F64(-2.25)),
+            ("str", Value::from("x".repeat(40))),
+            ("long str", Value::from("y".repeat(70_000))),
+            ("bin", Value::Binary(vec![7; 300])),
+            ("ext", Value::Ext(3, vec![1, 2, 3, 4])),
+            ("fixext", Value::Ext(1, vec![9; 16])),
+            ("empty", Value::Array(vec![])),
+            ("empty map", Value::Map(vec![])),
+            (
+                "array",
+                Array::f32(vec![2, 2], &[1.0, 2.0, 3.0, 4.0]).to_value(),
+            ),
+            (
+                "deep",
+                (0..20).fold(Value::from(1), |v, _| Value::Array(vec![v, Value::Nil])),
+            ),
+        ])
+    }
+
+    #[test]
+    fn the_budget_walk_reads_what_rmpv_writes() {
+        let bytes = to_bytes(&every_kind());
+        check_budget(&bytes, MAX_VALUES, MAX_DEPTH).expect("a whole message");
+        assert_eq!(from_bytes(&bytes).unwrap(), every_kind());
+        // Cut anywhere, it is not whole; with a byte after it, not one message.
+        for cut in (0..bytes.len()).step_by(97).chain([bytes.len() - 1]) {
+            assert!(
+                check_budget(&bytes[..cut], MAX_VALUES, MAX_DEPTH).is_err(),
+                "cut at {cut}"
+            );
+        }
+        let mut longer = bytes.clone();
+        longer.push(0xc0);
+        let e = check_budget(&longer, MAX_VALUES, MAX_DEPTH).unwrap_err();
+        assert!(e.to_string().contains("1 bytes after the message"), "{e}");
+        let e = check_budget(&[0x91, 0xc1], MAX_VALUES, MAX_DEPTH).unwrap_err();
+        assert!(e.to_string().contains("reserved marker"), "{e}");
+    }
+
+    #[test]
+    fn an_amplifying_message_is_refused_before_anything_is_built() {
+        // A map of 8 million `"" -> nil` entries: 16 MiB that rmpv would build into some 1.3 GB.
+        let n: u32 = 8_000_000;
+        let mut bytes = vec![0xdf];
+        bytes.extend_from_slice(&n.to_be_bytes());
+        for _ in 0..n {
+            bytes.extend_from_slice(&[0xa0, 0xc0]);
+        }
+        let started = std::time::Instant::now();
+        let e = from_bytes(&bytes).unwrap_err();
+        assert!(e.to_string().contains("more than 65536 values"), "{e}");
+        // A container claiming more entries than bytes remain is refused at once.
+        let e = from_bytes(&[0xdf, 0xff, 0xff, 0xff, 0xff, 0xa0]).unwrap_err();
+        assert!(e.to_string().contains("entries in 1 bytes"), "{e}");
+        // Nesting past the bound.
+        let mut deep = vec![0x91; MAX_DEPTH + 1];
+        deep.push(0xc0);
+        let e = from_bytes(&deep).unwrap_err();
+        assert!(e.to_string().contains("nested deeper than 64"), "{e}");
+        eprintln!("refused in {:?}", started.elapsed());
+    }
 
     #[test]
     fn arrays_round_trip_with_bin_keys() {

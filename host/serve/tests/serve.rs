@@ -759,3 +759,26 @@ fn malformed_keypoints_get_a_text_frame_naming_the_entry() {
         );
     }
 }
+
+#[test]
+fn an_amplifying_frame_is_refused_and_others_are_served_meanwhile() {
+    let (server, _events) = start(|_| {});
+    // 16 MB (under the frame bound) of a map of 8 million `"" -> nil` entries: decoded whole it
+    // would take the server over a gigabyte.
+    let n: u32 = 8_000_000;
+    let mut bytes = vec![0xdf];
+    bytes.extend_from_slice(&n.to_be_bytes());
+    for _ in 0..n {
+        bytes.extend_from_slice(&[0xa0, 0xc0]);
+    }
+    let mut hostile = connect(&server);
+    metadata(&mut hostile);
+    let mut good = connect(&server);
+    metadata(&mut good);
+    let text = ask(&mut hostile, bytes).expect_err("refused");
+    assert!(
+        text.starts_with("hymes: bad request") && text.contains("more than 65536 values"),
+        "{text}"
+    );
+    ask(&mut good, libero_request(&START, "lift")).expect("the good client is served");
+}
