@@ -1,5 +1,7 @@
 //! `hymes serve`: an openpi-compatible policy server whose sessions a program steers
-//! (crate hymes-serve).
+//! (crate hymes-serve). The composition root of serving: `--policy` is opened with
+//! `hymes_remote::open_policy` (one session per pool worker), the program is loaded and trusted
+//! here, and both are handed to the server as values.
 
 use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
@@ -8,19 +10,27 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use hymes_policy::PolicySource;
-use hymes_serve::{ServeConfig, Server};
+use hymes_serve::{ServeConfig, ServedProgram, Server};
 
-use crate::run_cmd::{load_program, policy_identity};
+use crate::run_cmd::{load_program, policy_for, policy_identity};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The policy folder (a local ONNX policy: `ee-delta` for LIBERO's clients, `joint-positions`
-    /// for an SO-101's).
+    /// The motor policy: a policy folder (ONNX graphs, or a `[remote]` manifest naming a
+    /// velocity server) or a velocity server's address, ws://HOST:PORT (LeRobot's pi0, pi0.5,
+    /// SmolVLA through python/hymes-vla). `ee-delta` serves LIBERO's clients (a server must
+    /// send `delta_scale_m` and `gripper` in its metadata), `joint-positions` an SO-101's.
     #[arg(long)]
     policy: PathBuf,
-    /// The program component (or signed artifact) that steers every session.
-    #[arg(long)]
-    program: PathBuf,
+    /// The program component (or signed artifact) that steers every session (required unless
+    /// --baseline).
+    #[arg(long, required_unless_present = "baseline")]
+    program: Option<PathBuf>,
+    /// Serve the same policy unsteered, with no program (no memory, no constraint, lambda
+    /// none): the baseline a steered run is compared with. The metadata, every reply
+    /// (`hymes.mode`) and the trace say `baseline`; --program is refused with it.
+    #[arg(long, conflicts_with_all = ["program", "trust", "prompt"])]
+    baseline: bool,
     /// Refuse a program that is not an intact artifact signed by a key in this folder.
     #[arg(long)]
     trust: Option<PathBuf>,
@@ -43,10 +53,10 @@ pub struct Args {
     /// Rows of each chunk sent back (openpi's LIBERO client executes 5 and needs at least 5).
     #[arg(long, default_value_t = 5)]
     rows: usize,
-    /// What the policy is told: task (the client's prompt at every step: the paper's protocol)
-    /// or stage (the active stage's sub-instruction where the program gives one).
-    #[arg(long, default_value_t = hymes_loop::Prompt::Task)]
-    prompt: hymes_loop::Prompt,
+    /// What the policy is told: task (the client's prompt at every step: the paper's protocol;
+    /// the default) or stage (the active stage's sub-instruction where the program gives one).
+    #[arg(long)]
+    prompt: Option<hymes_loop::Prompt>,
     /// Require `Authorization: Api-Key <key>`, the key read from this environment variable
     /// (off by default).
     #[arg(long)]
@@ -89,21 +99,25 @@ pub fn run(args: Args) -> Result<ExitCode> {
             Some(key)
         }
     };
-    let source = PolicySource::Folder(args.policy.clone());
+    let source: PolicySource = policy_for(Some(&args.policy));
     let policy_identity = policy_identity(&source)?;
-    let loaded = load_program(&args.program, args.trust.as_deref())?;
-    let mut config = ServeConfig::new(
-        args.policy.clone(),
-        policy_identity,
-        loaded.program,
-        loaded.identity,
-    );
+    let program = match &args.program {
+        None => None,
+        Some(path) => {
+            let loaded = load_program(path, args.trust.as_deref())?;
+            Some(ServedProgram {
+                program: loaded.program,
+                identity: loaded.identity,
+            })
+        }
+    };
+    let mut config = ServeConfig::new(source.clone(), policy_identity, program);
     config.addr = SocketAddr::new(args.host, args.port);
     config.max_sessions = args.max_sessions.max(1);
     config.idle_timeout = Duration::from_secs_f64(args.idle_timeout_s);
     config.episode_requests = args.episode_requests;
     config.served.rows = args.rows.max(1);
-    config.served.prompt = args.prompt;
+    config.served.prompt = args.prompt.unwrap_or(hymes_loop::Prompt::Task);
     config.api_key = api_key;
     config.record = args.record.clone();
     config.seed = args.seed;
@@ -111,10 +125,12 @@ pub fn run(args: Args) -> Result<ExitCode> {
     config.policies = args.policies;
     let server = Server::start(config)?;
     println!("hymes serve: listening on ws://{}", server.addr());
+    let program = match &args.program {
+        Some(p) => format!("program {}", p.display()),
+        None => "baseline (no program, unsteered)".into(),
+    };
     eprintln!(
-        "hymes serve: policy {}, program {}; GET http://{}/healthz; Ctrl-C stops",
-        args.policy.display(),
-        args.program.display(),
+        "hymes serve: policy {source}, {program}; GET http://{}/healthz; Ctrl-C stops",
         server.addr()
     );
     server.wait_for_ctrl_c();

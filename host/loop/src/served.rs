@@ -69,6 +69,10 @@ pub enum ServedError {
     Ground(String),
     #[error("the policy failed: {0}")]
     Policy(String),
+    /// The velocity server behind a remote policy failed (closed, timed out, answered an
+    /// error): the episode ends; the policy reconnects on its next call.
+    #[error("the policy server failed: {0}")]
+    PolicyServer(String),
 }
 
 impl ServedError {
@@ -143,9 +147,10 @@ impl std::fmt::Debug for ServedEpisode {
 
 impl ServedEpisode {
     /// s_1 = Init(l, o_1) in `program` (a fresh instance), for a policy of `spec`; `seed` starts
-    /// the noise stream.
+    /// the noise stream. Without a program the episode is the baseline: the policy samples
+    /// alone, nothing steers, the memory stays empty.
     pub fn start(
-        program: Program,
+        program: Option<Program>,
         instruction: &str,
         first: Observation,
         spec: &PolicySpec,
@@ -153,7 +158,7 @@ impl ServedEpisode {
         config: ServedConfig,
     ) -> Result<ServedEpisode, ServedError> {
         let mut steering = Steering::new(
-            Some(program),
+            program,
             instruction,
             seed,
             Rules {
@@ -163,13 +168,19 @@ impl ServedEpisode {
                 prompt: config.prompt,
             },
         );
+        // Init returns no memory only without a program: the baseline's memory is empty.
         let initial_memory = steering
             .init(&first)
             .map_err(|e| ServedError::program(&e))?
-            .ok_or_else(|| ServedError::Program {
-                kind: "init".into(),
-                message: "no program to initialise".into(),
-            })?;
+            .unwrap_or_else(|| {
+                Arc::new(Memory {
+                    plan: Vec::new(),
+                    active: 0,
+                    bindings: Vec::new(),
+                    counters: Vec::new(),
+                    latches: Vec::new(),
+                })
+            });
         Ok(ServedEpisode {
             steering,
             initial_memory,
@@ -325,7 +336,10 @@ impl ServedEpisode {
         adapter: &ActionAdapter,
         hold: &[f64],
     ) -> Result<Sampled, ServedError> {
-        let failed = |e: hymes_policy::FieldError| ServedError::Policy(e.to_string());
+        let failed = |e: hymes_policy::FieldError| match e {
+            hymes_policy::FieldError::Remote(m) => ServedError::PolicyServer(m),
+            e => ServedError::Policy(e.to_string()),
+        };
         let context = policy.condition(&[shown]).map_err(failed)?;
         let mut guide = self.steering.guide(hold, adapter, spec);
         let lambda = guide.lambda;

@@ -10,6 +10,7 @@
 
 use std::path::PathBuf;
 
+use crate::adapter::GripperChannel;
 use crate::field::{FieldError, TimeConvention, VelocityField};
 use crate::normalization::Normalization;
 use crate::policy::{ActionSpace, Policy};
@@ -78,6 +79,13 @@ pub struct PolicySpec {
     /// The model-space map over all `field_dim` columns (padding columns: identity).
     pub normalization: Normalization,
     pub space: ActionSpace,
+    /// Metres per action unit of an `ee-delta` space's position columns (a local manifest's
+    /// `[actions] delta_scale_m`, 0.01 when it gives none; a velocity server's metadata
+    /// `delta_scale_m`, None when it sends none).
+    pub delta_scale_m: Option<f64>,
+    /// Which action column is the gripper and which values mean closed and open (a manifest's
+    /// `[actions.gripper]`, a server's metadata `gripper`), when the policy has one.
+    pub gripper: Option<GripperChannel>,
     pub needs: Needs,
     /// Every call must have the loop's full batch of rows (ONNX Runtime picks kernels by batch
     /// size, so a varying batch would make an episode depend on its neighbours); otherwise one
@@ -203,6 +211,15 @@ impl LocalPolicy {
             convention: m.sampling.time_convention,
             normalization: m.action_normalization(),
             space: m.actions.space,
+            delta_scale_m: match m.actions.space {
+                ActionSpace::EeDelta => Some(m.actions.delta_scale_m.unwrap_or(0.01)),
+                _ => m.actions.delta_scale_m,
+            },
+            gripper: m.actions.gripper.map(|g| GripperChannel {
+                index: g.index,
+                closed: g.closed,
+                open: g.open,
+            }),
             needs: Needs {
                 vector: Some(m.observation.dim),
                 state: None,

@@ -4,8 +4,8 @@
 use std::time::Duration;
 
 use futures_util::{SinkExt, StreamExt};
-use hymes_policy::TimeConvention;
 use hymes_policy::motor::CameraNeed;
+use hymes_policy::{GripperChannel, TimeConvention};
 use rmpv::Value;
 use tokio::net::TcpStream;
 use tokio_tungstenite::tungstenite::Message;
@@ -93,6 +93,74 @@ pub struct Metadata {
     pub prompt: Prompt,
     pub max_batch: usize,
     pub max_prefixes: usize,
+    /// Metres per action unit of an `ee-delta` server's position columns (optional: `None`
+    /// when the server sends none).
+    pub delta_scale_m: Option<f64>,
+    /// The gripper column and its closed and open values (optional).
+    pub gripper: Option<GripperChannel>,
+}
+
+/// A number of a metadata map, integer or float.
+fn number(value: &Value) -> Option<f64> {
+    match value {
+        Value::F32(v) => Some(f64::from(*v)),
+        Value::F64(v) => Some(*v),
+        Value::Integer(i) => i.as_f64(),
+        _ => None,
+    }
+}
+
+/// The optional `delta_scale_m`: finite, positive, at most 1 m per unit.
+fn delta_scale(map: &Value) -> Result<Option<f64>, RemoteError> {
+    let Some(value) = codec::get(map, "delta_scale_m").filter(|v| !v.is_nil()) else {
+        return Ok(None);
+    };
+    match number(value) {
+        Some(s) if s.is_finite() && s > 0.0 && s <= 1.0 => Ok(Some(s)),
+        Some(s) => Err(RemoteError::Metadata(format!(
+            "`delta_scale_m` is {s}, expected metres per action unit in (0, 1]"
+        ))),
+        None => Err(RemoteError::Metadata(format!(
+            "`delta_scale_m` is {value}, not a number"
+        ))),
+    }
+}
+
+/// The optional `gripper`: `{"index": i < action_dim, "closed": c, "open": o}`, c and o finite
+/// and different.
+fn gripper(map: &Value, action_dim: usize) -> Result<Option<GripperChannel>, RemoteError> {
+    let Some(value) = codec::get(map, "gripper").filter(|v| !v.is_nil()) else {
+        return Ok(None);
+    };
+    let bad = |s: String| RemoteError::Metadata(s);
+    if !value.is_map() {
+        return Err(bad("`gripper` is not a map of index, closed, open".into()));
+    }
+    let index = codec::get_u64(value, "index").map_err(|e| bad(format!("gripper: {e}")))?;
+    if index >= action_dim as u64 {
+        return Err(bad(format!(
+            "`gripper.index` is {index}, outside the {action_dim} action columns"
+        )));
+    }
+    let end = |key: &str| -> Result<f64, RemoteError> {
+        match codec::get(value, key).map(|v| (v, number(v))) {
+            Some((_, Some(x))) if x.is_finite() => Ok(x),
+            Some((_, Some(x))) => Err(bad(format!("`gripper.{key}` is {x}, not finite"))),
+            Some((v, None)) => Err(bad(format!("`gripper.{key}` is {v}, not a number"))),
+            None => Err(bad(format!("`gripper.{key}` is missing"))),
+        }
+    };
+    let (closed, open) = (end("closed")?, end("open")?);
+    if closed == open {
+        return Err(bad(format!(
+            "`gripper.closed` and `gripper.open` are both {open}: they must differ"
+        )));
+    }
+    Ok(Some(GripperChannel {
+        index: index as usize,
+        closed,
+        open,
+    }))
 }
 
 impl Metadata {
@@ -194,6 +262,8 @@ impl Metadata {
             prompt,
             max_batch: size("max_batch", 1 << 16)?,
             max_prefixes: size("max_prefixes", 1 << 16)?,
+            delta_scale_m: delta_scale(map)?,
+            gripper: gripper(map, action_dim)?,
         })
     }
 }
@@ -522,6 +592,111 @@ mod tests {
         let m = Metadata::parse(&metadata_with("model", Value::from("x"))).expect("parses");
         assert_eq!((m.chunk, m.action_dim, m.padded_dim), (50, 6, 32));
         assert_eq!(m.time, TimeConvention::NoiseAtOne);
+        assert_eq!((m.delta_scale_m, m.gripper), (None, None), "both optional");
+    }
+
+    /// LIBERO's convention: 1 cm a unit, column 6 the gripper, +1 closed, -1 open.
+    fn libero_gripper() -> Value {
+        codec::message(vec![
+            ("index", Value::from(6u64)),
+            ("closed", Value::F64(1.0)),
+            ("open", Value::from(-1i64)),
+        ])
+    }
+
+    #[test]
+    fn the_ee_delta_convention_parses() {
+        let mut map = metadata_with("action_dim", Value::from(7u64));
+        if let Value::Map(pairs) = &mut map {
+            pairs.push((Value::from("delta_scale_m"), Value::F64(0.01)));
+            pairs.push((Value::from("gripper"), libero_gripper()));
+        }
+        let map = {
+            let mut m = map;
+            if let Value::Map(pairs) = &mut m {
+                for (k, v) in pairs.iter_mut() {
+                    if k.as_str() == Some("normalization") {
+                        *v = codec::message(vec![
+                            ("mean", Array::f32(vec![7], &[0.0; 7]).to_value()),
+                            ("std", Array::f32(vec![7], &[1.0; 7]).to_value()),
+                        ]);
+                    }
+                }
+            }
+            m
+        };
+        let m = Metadata::parse(&map).expect("parses");
+        assert_eq!(m.delta_scale_m, Some(0.01));
+        assert_eq!(
+            m.gripper,
+            Some(GripperChannel {
+                index: 6,
+                closed: 1.0,
+                open: -1.0
+            })
+        );
+    }
+
+    #[test]
+    fn a_bad_ee_delta_convention_is_refused_naming_the_field() {
+        let gripper = |index: u64, closed: Value, open: Value| {
+            codec::message(vec![
+                ("index", Value::from(index)),
+                ("closed", closed),
+                ("open", open),
+            ])
+        };
+        for (key, value, says) in [
+            ("delta_scale_m", Value::F64(0.0), "`delta_scale_m` is 0"),
+            (
+                "delta_scale_m",
+                Value::F64(-0.01),
+                "`delta_scale_m` is -0.01",
+            ),
+            (
+                "delta_scale_m",
+                Value::F64(f64::NAN),
+                "`delta_scale_m` is NaN",
+            ),
+            ("delta_scale_m", Value::F64(2.0), "in (0, 1]"),
+            ("delta_scale_m", Value::from("1cm"), "not a number"),
+            ("gripper", Value::from(6u64), "`gripper` is not a map"),
+            (
+                "gripper",
+                gripper(6, Value::F64(1.0), Value::F64(-1.0)),
+                "`gripper.index` is 6, outside the 6 action columns",
+            ),
+            (
+                "gripper",
+                gripper(5, Value::F64(f64::INFINITY), Value::F64(-1.0)),
+                "`gripper.closed` is inf",
+            ),
+            (
+                "gripper",
+                gripper(5, Value::F64(1.0), Value::from("open")),
+                "`gripper.open`",
+            ),
+            (
+                "gripper",
+                gripper(5, Value::F64(1.0), Value::F64(1.0)),
+                "must differ",
+            ),
+            (
+                "gripper",
+                codec::message(vec![
+                    ("index", Value::from(5u64)),
+                    ("open", Value::F64(1.0)),
+                ]),
+                "`gripper.closed` is missing",
+            ),
+        ] {
+            let mut map = metadata_with("model", Value::from("x"));
+            if let Value::Map(pairs) = &mut map {
+                pairs.push((Value::from(key), value));
+            }
+            let e = Metadata::parse(&map).expect_err(says);
+            assert!(e.to_string().contains(says), "{key}: {e}");
+        }
     }
 
     #[test]

@@ -206,6 +206,8 @@ fn spec_of(m: &Metadata) -> Result<PolicySpec, RemoteError> {
         convention: m.time,
         normalization,
         space,
+        delta_scale_m: m.delta_scale_m,
+        gripper: m.gripper,
         needs: Needs {
             vector: None,
             state: (m.state_dim > 0).then_some(m.state_dim),

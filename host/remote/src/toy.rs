@@ -6,7 +6,8 @@
 //! the chunk's columns (padding 0) and repeated over the chunk's rows: under `noise-at-one`
 //! u(x, t) = (x - c) / t, under `noise-at-zero` v(x, tau) = (c - x) / (1 - tau). Euler
 //! integration from any noise lands on c exactly, so an unsteered chunk holds the arm where it
-//! is.
+//! is. An `ee-delta` toy (LIBERO's shapes, [`ToyConfig::libero`]) flows to c = 0 instead: no
+//! motion, the arm held by deltas of zero.
 
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -61,6 +62,37 @@ pub struct ToyConfig {
     pub max_batch: usize,
     pub max_prefixes: usize,
     pub fault: Option<Fault>,
+    /// `joint-positions` (the data point is the state) or `ee-delta` (the data point is 0).
+    pub action_space: String,
+    /// Sent in the metadata when set (an `ee-delta` server's convention).
+    pub delta_scale_m: Option<f64>,
+    pub gripper: Option<hymes_policy::GripperChannel>,
+}
+
+impl ToyConfig {
+    /// LIBERO's shapes as a LeRobot LIBERO policy has them (what openpi's LIBERO client sends
+    /// and executes): 7 `ee-delta` columns of 32 (xyz, rotation, gripper at 6, +1 closed, -1
+    /// open), 1 cm a unit, the 8-number state, no camera; chunk 10.
+    pub fn libero() -> Self {
+        Self {
+            chunk: 10,
+            action_dim: 7,
+            state_dim: 8,
+            cameras: Vec::new(),
+            action_space: "ee-delta".into(),
+            delta_scale_m: Some(0.01),
+            gripper: Some(hymes_policy::GripperChannel {
+                index: 6,
+                closed: 1.0,
+                open: -1.0,
+            }),
+            ..Self::default()
+        }
+    }
+
+    fn holds_still(&self) -> bool {
+        self.action_space == "ee-delta"
+    }
 }
 
 impl Default for ToyConfig {
@@ -81,6 +113,9 @@ impl Default for ToyConfig {
             max_batch: 8,
             max_prefixes: 4,
             fault: None,
+            action_space: "joint-positions".into(),
+            delta_scale_m: None,
+            gripper: None,
         }
     }
 }
@@ -123,7 +158,12 @@ impl std::fmt::Debug for Shared {
 impl ToyServer {
     /// Starts a server on a free port of 127.0.0.1.
     pub fn start(config: ToyConfig) -> std::io::Result<Self> {
-        let std_listener = std::net::TcpListener::bind("127.0.0.1:0")?;
+        Self::start_at(config, SocketAddr::from(([127, 0, 0, 1], 0)))
+    }
+
+    /// Starts a server on `addr` (a server back on the port of one that was killed).
+    pub fn start_at(config: ToyConfig, addr: SocketAddr) -> std::io::Result<Self> {
+        let std_listener = std::net::TcpListener::bind(addr)?;
         std_listener.set_nonblocking(true)?;
         let addr: SocketAddr = std_listener.local_addr()?;
         let shared = Arc::new(Shared {
@@ -183,7 +223,8 @@ impl ToyServer {
     /// The prefix's exact data row for `state` (what an unsteered chunk converges to).
     pub fn data_row(&self, state: &[f64]) -> Vec<f64> {
         let c = &self.shared.config;
-        let mut row: Vec<f64> = state.iter().take(c.action_dim).copied().collect();
+        let take = if c.holds_still() { 0 } else { c.action_dim };
+        let mut row: Vec<f64> = state.iter().take(take).copied().collect();
         row.resize(c.padded_dim, 0.0);
         row
     }
@@ -262,7 +303,7 @@ fn metadata(c: &ToyConfig) -> Value {
         TimeConvention::NoiseAtOne => "noise-at-one",
         TimeConvention::NoiseAtZero => "noise-at-zero",
     };
-    codec::message(vec![
+    let mut pairs = vec![
         ("type", Value::from("metadata")),
         ("protocol", Value::from(crate::client::PROTOCOL)),
         ("version", Value::from(crate::client::VERSION)),
@@ -275,7 +316,7 @@ fn metadata(c: &ToyConfig) -> Value {
         ("padded_dim", Value::from(c.padded_dim as u64)),
         ("steps", Value::from(c.steps as u64)),
         ("time", Value::from(time)),
-        ("action_space", Value::from("joint-positions")),
+        ("action_space", Value::from(c.action_space.as_str())),
         (
             "normalization",
             codec::message(vec![
@@ -308,7 +349,21 @@ fn metadata(c: &ToyConfig) -> Value {
         ("prompt", Value::from("text")),
         ("max_batch", Value::from(c.max_batch as u64)),
         ("max_prefixes", Value::from(c.max_prefixes as u64)),
-    ])
+    ];
+    if let Some(s) = c.delta_scale_m {
+        pairs.push(("delta_scale_m", Value::F64(s)));
+    }
+    if let Some(g) = c.gripper {
+        pairs.push((
+            "gripper",
+            codec::message(vec![
+                ("index", Value::from(g.index as u64)),
+                ("closed", Value::F64(g.closed)),
+                ("open", Value::F64(g.open)),
+            ]),
+        ));
+    }
+    codec::message(pairs)
 }
 
 fn error(seq: Option<u64>, code: &str, message: String) -> Value {
@@ -415,9 +470,14 @@ fn answer(
             };
             let values = state.to_f32().unwrap_or_default();
             let mut data = vec![0.0f32; batch * n];
+            let copied = if c.holds_still() {
+                0
+            } else {
+                c.action_dim.min(c.state_dim)
+            };
             for b in 0..batch {
                 for t in 0..c.chunk {
-                    for k in 0..c.action_dim.min(c.state_dim) {
+                    for k in 0..copied {
                         data[b * n + t * c.padded_dim + k] = values[b * c.state_dim + k];
                     }
                 }

@@ -19,7 +19,7 @@ use hymes_policy::{LocalPolicy, Manifest, MotorPolicy, Policy, PolicyObservation
 use hymes_remote::codec::{self, Array};
 use hymes_runtime::types::{Observation, Proprio, Vec3};
 use hymes_runtime::{Limits, Sandbox};
-use hymes_serve::{ServeConfig, Server, Space};
+use hymes_serve::{ServeConfig, ServedProgram, Server, Space};
 use rmpv::Value;
 use tokio_tungstenite::tungstenite::{self, Message};
 
@@ -65,7 +65,7 @@ fn main() {
         .unwrap_or_else(hymes_policy::arena_policy_dir);
     let requests: usize = arg("--requests").and_then(|n| n.parse().ok()).unwrap_or(40);
     let manifest = Manifest::load(&policy_dir).expect("the policy's manifest");
-    let space = Space::of(&manifest).expect("a space hymes serve adapts");
+    let space = Space::of(&LocalPolicy::spec_of(&manifest)).expect("a space hymes serve adapts");
     let vector_dim = manifest.observation.dim;
     let state: Vec<f64> = match space {
         Space::So101Joints => {
@@ -112,7 +112,7 @@ fn main() {
     // The state never moves (nothing executes the rows), so the lift never finishes: every
     // request samples a steered chunk, here and through the server.
     let mut episode = ServedEpisode::start(
-        program.instance(),
+        Some(program.instance()),
         PROMPT,
         observation.clone(),
         &spec,
@@ -164,10 +164,12 @@ fn main() {
         digest: "0".repeat(64),
     };
     let mut config = ServeConfig::new(
-        policy_dir.clone(),
+        hymes_policy::PolicySource::Folder(policy_dir.clone()),
         identity(&manifest.name),
-        program,
-        identity("lift.wasm"),
+        Some(ServedProgram {
+            program,
+            identity: identity("lift.wasm"),
+        }),
     );
     config.addr = "127.0.0.1:0".parse().expect("addr");
     config.max_sessions = 128;

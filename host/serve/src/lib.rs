@@ -15,9 +15,18 @@
 //! are untouched. Past `max_sessions`, a connection gets a text frame saying so and is closed;
 //! an idle session times out.
 //!
-//! Program and policy calls are synchronous (wasmtime, ONNX Runtime): each request runs on
-//! tokio's blocking pool, and the policy sessions are a pool of their own ([`PolicyPool`]), one
-//! per worker, so requests of different sessions run side by side.
+//! Program and policy calls are synchronous (wasmtime, ONNX Runtime, a velocity server's
+//! websocket): each request runs on tokio's blocking pool, and the policy sessions are a pool of
+//! their own ([`PolicyPool`]), one per worker, each opened by the caller's [`PolicyOpener`] (the
+//! CLI composes it from `hymes_remote::open_policy`: a local ONNX folder, a `[remote]` folder or
+//! a `ws://` velocity server), so requests of different sessions run side by side.
+//!
+//! A remote policy's server failing mid-episode (closed, a timeout, an `error` reply) ends that
+//! episode with a text frame starting `hymes: policy-server: ` ([`POLICY_SERVER`]); the session
+//! stays open, and its next request starts a new episode, served once the server is back (the
+//! remote policy reconnects on its next call). Without a program ([`ServeConfig::program`]
+//! None, `hymes serve --baseline`) the same policy is served unsteered: the metadata, every
+//! reply and the trace say `baseline`.
 
 mod http;
 pub mod observation;
@@ -32,7 +41,7 @@ use std::time::Duration;
 use futures_util::{SinkExt, StreamExt};
 use hymes_loop::record::{Identity, RunMeta};
 use hymes_loop::{LoopConfig, LoopSettings, ServedConfig, StageJudge};
-use hymes_policy::{LocalPolicy, Manifest, MotorPolicy, Policy, PolicySpec, SafetyEnvelope};
+use hymes_policy::{MotorPolicy, PolicySource, PolicySpec, SafetyEnvelope};
 use hymes_remote::codec;
 use hymes_runtime::Program;
 use hymes_runtime::types::Memory;
@@ -44,15 +53,43 @@ use tokio_tungstenite::tungstenite::{self, Message};
 
 pub use observation::{BadRequest, Perception, RequestKeypoints, Space};
 
+/// How the text frame that ends an episode whose policy server failed starts.
+pub const POLICY_SERVER: &str = "hymes: policy-server: ";
+
+/// Opens one session of the served policy; the pool calls it once per worker at start.
+pub type PolicyOpener = Box<dyn Fn() -> Result<Box<dyn MotorPolicy>, String> + Send + Sync>;
+
+/// The opener of what a `--policy` argument names (a local ONNX folder, a `[remote]` folder, a
+/// `ws://` velocity server): [`hymes_remote::open_policy`].
+pub fn opener(source: PolicySource) -> PolicyOpener {
+    Box::new(move || hymes_remote::open_policy(&source).map_err(|e| e.to_string()))
+}
+
+/// The program that steers every session, with its identity.
+pub struct ServedProgram {
+    /// Every episode runs in a fresh instance of it.
+    pub program: Program,
+    pub identity: Identity,
+}
+
+impl std::fmt::Debug for ServedProgram {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ServedProgram")
+            .field("identity", &self.identity)
+            .finish_non_exhaustive()
+    }
+}
+
 /// Everything `hymes serve` is started with.
 pub struct ServeConfig {
-    /// The policy folder (a local ONNX policy).
-    pub policy: PathBuf,
+    /// The policy as the user named it (a folder, a `ws://` address), for messages.
+    pub policy: String,
+    /// Opens the policy's sessions.
+    pub open_policy: PolicyOpener,
     /// Its identity (name, digest) for the metadata and traces.
     pub policy_identity: Identity,
-    /// The loaded program; every episode runs in a fresh instance of it.
-    pub program: Program,
-    pub program_identity: Identity,
+    /// The program that steers; None serves the policy unsteered (the baseline).
+    pub program: Option<ServedProgram>,
     /// Where to listen (`127.0.0.1:8000` by default; port 0 takes any free port).
     pub addr: SocketAddr,
     /// Sessions served at once; a connection past it is refused with a text frame.
@@ -90,18 +127,18 @@ impl std::fmt::Debug for ServeConfig {
 }
 
 impl ServeConfig {
-    /// The defaults for a policy folder and a loaded program.
+    /// The defaults for the policy `source` names (opened with [`opener`]) and a program (None:
+    /// the baseline).
     pub fn new(
-        policy: PathBuf,
+        source: PolicySource,
         policy_identity: Identity,
-        program: Program,
-        program_identity: Identity,
+        program: Option<ServedProgram>,
     ) -> ServeConfig {
         ServeConfig {
-            policy,
+            policy: source.to_string(),
+            open_policy: opener(source),
             policy_identity,
             program,
-            program_identity,
             addr: SocketAddr::from(([127, 0, 0, 1], 8000)),
             max_sessions: 64,
             idle_timeout: Duration::from_secs(300),
@@ -139,8 +176,11 @@ pub enum ServeEvent {
         /// The active stage after this request's update, and whether the plan is done.
         stage: u32,
         plan_done: bool,
-        /// Whether a constraint steered this request's chunk.
+        /// Whether a constraint steered this request's chunk, and eq. 9's lambda it had.
         steered: bool,
+        lambda: Option<f64>,
+        /// Served without a program (`--baseline`).
+        baseline: bool,
         memory: Arc<Memory>,
         /// The rows sent.
         actions: Vec<f64>,
@@ -150,8 +190,11 @@ pub enum ServeEvent {
 /// Why the server could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum ServeError {
-    #[error("cannot load the policy {path}: {message}")]
-    Policy { path: PathBuf, message: String },
+    /// The policy could not be opened (the opener's message).
+    #[error("{0}")]
+    Open(String),
+    #[error("the policy {policy} cannot be served: {message}")]
+    Policy { policy: String, message: String },
     #[error("cannot listen on {addr}: {source}")]
     Bind {
         addr: SocketAddr,
@@ -234,7 +277,8 @@ impl PolicyPool {
 
 /// What every session shares.
 pub(crate) struct Engine {
-    pub(crate) program: Mutex<Program>,
+    /// None: the baseline.
+    pub(crate) program: Option<Mutex<Program>>,
     pub(crate) spec: PolicySpec,
     pub(crate) space: Space,
     pub(crate) envelope: SafetyEnvelope,
@@ -247,7 +291,7 @@ pub(crate) struct Engine {
     pub(crate) run_meta: RunMeta,
     pub(crate) events: Option<Mutex<std::sync::mpsc::Sender<ServeEvent>>>,
     policy_identity: Identity,
-    program_identity: Identity,
+    program_identity: Option<Identity>,
     max_sessions: usize,
     idle_timeout: Duration,
     api_key: Option<String>,
@@ -257,6 +301,14 @@ pub(crate) struct Engine {
 }
 
 impl Engine {
+    /// `baseline` (no program, unsteered) or `hymes`.
+    pub(crate) fn mode(&self) -> hymes_loop::record::Mode {
+        match self.program {
+            None => hymes_loop::record::Mode::Baseline,
+            Some(_) => hymes_loop::record::Mode::Hymes,
+        }
+    }
+
     /// The metadata frame a session gets on connect.
     fn metadata(&self, session: u64) -> Vec<u8> {
         codec::to_bytes(&codec::message(vec![
@@ -272,11 +324,14 @@ impl Engine {
             ),
             (
                 "program",
-                codec::message(vec![
-                    ("name", Value::from(self.program_identity.name.as_str())),
-                    ("digest", Value::from(self.program_identity.digest.as_str())),
-                ]),
+                self.program_identity.as_ref().map_or(Value::Nil, |p| {
+                    codec::message(vec![
+                        ("name", Value::from(p.name.as_str())),
+                        ("digest", Value::from(p.digest.as_str())),
+                    ])
+                }),
             ),
+            ("mode", Value::from(self.mode().as_str())),
             ("action_space", Value::from(self.space.name())),
             ("action_dim", Value::from(self.space.action_dim() as u64)),
             ("state_dim", Value::from(self.space.state_dim() as u64)),
@@ -302,31 +357,37 @@ pub struct Server {
 }
 
 impl Server {
-    /// Loads the policy, binds `config.addr` and starts serving on a thread of its own.
+    /// Opens the policy's sessions, binds `config.addr` and starts serving on a thread of its
+    /// own.
     pub fn start(config: ServeConfig) -> Result<Server, ServeError> {
         let failed = |message: String| ServeError::Policy {
-            path: config.policy.clone(),
+            policy: config.policy.clone(),
             message,
         };
-        let manifest = Manifest::load(&config.policy).map_err(|e| failed(e.to_string()))?;
-        let space = Space::of(&manifest).map_err(failed)?;
         let workers = match config.policies {
             0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
             n => n,
         };
-        let mut policies: Vec<Box<dyn MotorPolicy>> = Vec::with_capacity(workers);
-        for _ in 0..workers {
-            let p = Policy::load(&config.policy).map_err(|e| failed(e.to_string()))?;
-            policies.push(Box::new(LocalPolicy::new(p)));
-        }
-        let spec = policies[0].spec().clone();
-        if spec.action_dim != space.action_dim() {
+        let first = (config.open_policy)().map_err(ServeError::Open)?;
+        let spec = first.spec().clone();
+        let space = Space::of(&spec).map_err(failed)?;
+        if let Some(n) = spec.needs.state
+            && n != space.state_dim()
+        {
             return Err(failed(format!(
-                "its actions have {} numbers, the {} space {}",
-                spec.action_dim,
+                "it reads a state of {n} numbers, the {} clients send {}",
                 space.name(),
-                space.action_dim()
+                space.state_dim()
             )));
+        }
+        let mut policies: Vec<Box<dyn MotorPolicy>> = Vec::with_capacity(workers);
+        policies.push(first);
+        for _ in 1..workers {
+            let p = (config.open_policy)().map_err(ServeError::Open)?;
+            if *p.spec() != spec {
+                return Err(failed("its sessions serve different specs".into()));
+            }
+            policies.push(p);
         }
         if let Some(dir) = &config.record {
             std::fs::create_dir_all(dir).map_err(|source| ServeError::Record {
@@ -351,8 +412,16 @@ impl Server {
             vlm: hymes_loop::VlmBackend::None,
             ..LoopConfig::default()
         };
+        let (program, program_identity) = match config.program {
+            Some(p) => (Some(Mutex::new(p.program)), Some(p.identity)),
+            None => (None, None),
+        };
+        let mode = match program {
+            None => hymes_loop::record::Mode::Baseline,
+            Some(_) => hymes_loop::record::Mode::Hymes,
+        };
         let engine = Arc::new(Engine {
-            program: Mutex::new(config.program),
+            program,
             envelope: space.envelope(),
             spec,
             space,
@@ -364,15 +433,15 @@ impl Server {
             record: config.record,
             run_meta: RunMeta {
                 hymes_version: env!("CARGO_PKG_VERSION").into(),
-                mode: hymes_loop::record::Mode::Hymes,
+                mode,
                 judge: StageJudge::Pace,
                 policy: config.policy_identity.clone(),
-                program: Some(config.program_identity.clone()),
+                program: program_identity.clone(),
                 settings: LoopSettings::of(&loop_config),
             },
             events: config.events.map(Mutex::new),
             policy_identity: config.policy_identity,
-            program_identity: config.program_identity,
+            program_identity,
             max_sessions: config.max_sessions.max(1),
             idle_timeout: config.idle_timeout,
             api_key: config.api_key,

@@ -14,7 +14,7 @@
 //! proprioception and the prompt.
 
 use hymes_policy::adapter::{EeDelta, GripperChannel};
-use hymes_policy::{ActionAdapter, CameraNeed, Manifest, Needs, RgbFrame, SafetyEnvelope};
+use hymes_policy::{ActionAdapter, CameraNeed, Needs, PolicySpec, RgbFrame, SafetyEnvelope};
 use hymes_remote::codec::{self, Array, Dtype};
 use hymes_runtime::types::{Keypoint, Observation, Proprio, Vec3};
 use nalgebra::Vector3;
@@ -142,7 +142,7 @@ fn floats(a: &Array, key: &str, shape: &[usize]) -> Result<Vec<f64>, BadRequest>
 pub enum Space {
     /// LIBERO's end-effector deltas (openpi's LIBERO runtime, RoboMemArena).
     EeDelta {
-        /// Metres per action unit (the manifest's `delta_scale_m`).
+        /// Metres per action unit (the policy's `delta_scale_m`).
         scale: f64,
         gripper: GripperChannel,
         /// Numbers a row (7).
@@ -163,28 +163,34 @@ const LIBERO_HZ: f64 = 20.0;
 const SO101_HZ: f64 = 30.0;
 
 impl Space {
-    /// The space of a policy folder's manifest.
-    pub fn of(manifest: &Manifest) -> Result<Space, String> {
+    /// The space of a policy of `spec` (a local folder's manifest or a velocity server's
+    /// metadata, [`PolicySpec::delta_scale_m`] and [`PolicySpec::gripper`] included). An
+    /// `ee-delta` policy must say both: what a bare `ws://` address cannot.
+    pub fn of(spec: &PolicySpec) -> Result<Space, String> {
         use hymes_policy::policy::ActionSpace as A;
-        match manifest.actions.space {
+        match spec.space {
             A::EeDelta => {
-                let gripper = manifest.actions.gripper.ok_or(
-                    "an ee-delta policy served to LIBERO clients needs [actions] gripper (index, closed, open)",
-                )?;
-                if manifest.actions.dim < 7 || gripper.index >= manifest.actions.dim {
+                let missing = |field: &str, what: &str| {
+                    format!(
+                        "an ee-delta policy served to LIBERO clients needs {what} (`{field}`: a velocity server sends it in its metadata, a policy folder in [actions]); this one has none"
+                    )
+                };
+                let gripper = spec.gripper.ok_or_else(|| {
+                    missing("gripper", "the gripper's convention (index, closed, open)")
+                })?;
+                let scale = spec.delta_scale_m.ok_or_else(|| {
+                    missing("delta_scale_m", "its EE-delta scale in metres per unit")
+                })?;
+                if spec.action_dim < 7 || gripper.index >= spec.action_dim {
                     return Err(format!(
                         "an ee-delta policy for LIBERO has 7 action columns (xyz, rotation, gripper); this one has {} with the gripper at {}",
-                        manifest.actions.dim, gripper.index
+                        spec.action_dim, gripper.index
                     ));
                 }
                 Ok(Space::EeDelta {
-                    scale: manifest.actions.delta_scale_m.unwrap_or(0.01),
-                    gripper: GripperChannel {
-                        index: gripper.index,
-                        closed: gripper.closed,
-                        open: gripper.open,
-                    },
-                    dim: manifest.actions.dim,
+                    scale,
+                    gripper,
+                    dim: spec.action_dim,
                 })
             }
             A::JointPositions => Ok(Space::So101Joints),

@@ -9,7 +9,7 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use hymes_loop::record::{EpisodeMeta, EpisodeOutcome, Failure, Mode, StepRecord};
+use hymes_loop::record::{EpisodeMeta, EpisodeOutcome, Failure, StepRecord};
 use hymes_loop::{ServedEpisode, ServedError, ServedStep, TraceWriter};
 use hymes_policy::PolicyObservation;
 use hymes_remote::codec::{self, Array};
@@ -17,7 +17,7 @@ use rmpv::Value;
 use sha2::{Digest, Sha256};
 
 use crate::observation::{self, Request};
-use crate::{Engine, ServeEvent};
+use crate::{Engine, POLICY_SERVER, ServeEvent};
 
 /// What a request comes to.
 #[derive(Debug)]
@@ -155,6 +155,7 @@ impl Session {
                     ServedError::Program { kind, .. } => kind.clone(),
                     ServedError::Ground(_) => "ground".into(),
                     ServedError::Policy(_) => "policy".into(),
+                    ServedError::PolicyServer(_) => "policy-server".into(),
                 };
                 if let Some(t) = self.trace.as_mut() {
                     t.failure = Some(Failure {
@@ -162,6 +163,17 @@ impl Session {
                         kind,
                         message: e.to_string(),
                     });
+                }
+                if let ServedError::PolicyServer(why) = &e {
+                    // The server behind the policy failed, not this session: the episode ends,
+                    // the session goes on, and its next request is a new episode (the remote
+                    // policy reconnects on its next call).
+                    self.end_episode("policy-server");
+                    self.ended = true;
+                    return Outcome::EpisodeEnded(format!(
+                        "{POLICY_SERVER}{why}; episode {} of session {} ended and this request's observation got no actions (hold the arm); the session stays open: the next request starts a new episode, served once the policy server is back",
+                        self.episodes, self.id
+                    ));
                 }
                 self.end_episode("failure");
                 Outcome::Fatal(format!("hymes: session {} ended: {e}", self.id))
@@ -174,12 +186,11 @@ impl Session {
         self.ended = false;
         self.served = 0;
         self.rows = 0;
-        let instance = self
-            .engine
-            .program
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .instance();
+        let instance = self.engine.program.as_ref().map(|p| {
+            p.lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .instance()
+        });
         let seed = episode_seed(self.engine.seed, self.id, self.episodes);
         let episode = ServedEpisode::start(
             instance,
@@ -196,7 +207,7 @@ impl Session {
                 category: "served".into(),
                 instruction: request.prompt.clone(),
                 seed,
-                mode: Mode::Hymes,
+                mode: self.engine.mode(),
                 stages: Vec::new(),
                 first_observation: episode.first_observation().clone(),
                 initial_memory: Some(Arc::clone(episode.initial_memory())),
@@ -240,7 +251,7 @@ impl Session {
             task: "served".into(),
             category: "served".into(),
             seed: episode_seed(self.engine.seed, self.id, self.episodes),
-            mode: Mode::Hymes,
+            mode: self.engine.mode(),
             // A served episode has no scorer: nothing here says whether the task succeeded.
             csr: 0.0,
             tsr: 0.0,
@@ -287,6 +298,7 @@ impl Session {
         );
         let hymes = codec::message(vec![
             ("session", Value::from(self.id)),
+            ("mode", Value::from(self.engine.mode().as_str())),
             ("episode", Value::from(self.episodes)),
             ("request", Value::from(self.served)),
             ("stage", Value::from(memory.active)),
@@ -333,6 +345,8 @@ impl Session {
             stage: memory.active,
             plan_done: step.plan_done,
             steered: step.lambda.is_some(),
+            lambda: step.lambda,
+            baseline: self.engine.program.is_none(),
             memory: Arc::clone(memory),
             actions: step.actions.clone(),
         };

@@ -16,8 +16,9 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use hymes_loop::record::Identity;
+use hymes_policy::PolicySource;
 use hymes_runtime::{Limits, Sandbox};
-use hymes_serve::{ServeConfig, ServeEvent, Server};
+use hymes_serve::{ServeConfig, ServeEvent, ServedProgram, Server};
 
 fn root() -> PathBuf {
     hymes_tests::workspace_root()
@@ -33,10 +34,12 @@ fn start(configure: impl FnOnce(&mut ServeConfig)) -> (Server, mpsc::Receiver<Se
         digest: "0".repeat(64),
     };
     let mut config = ServeConfig::new(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/libero-hold"),
+        PolicySource::Folder(Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/libero-hold")),
         identity("libero-hold"),
-        program,
-        identity("lift.wasm"),
+        Some(ServedProgram {
+            program,
+            identity: identity("lift.wasm"),
+        }),
     );
     config.addr = "127.0.0.1:0".parse().expect("addr");
     let (tx, rx) = mpsc::channel();

@@ -10,9 +10,10 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use hymes_loop::record::Identity;
+use hymes_policy::PolicySource;
 use hymes_remote::codec::{self, Array};
 use hymes_runtime::{Limits, Sandbox};
-use hymes_serve::{ServeConfig, ServeEvent, Server};
+use hymes_serve::{ServeConfig, ServeEvent, ServedProgram, Server};
 use rmpv::Value;
 use tokio_tungstenite::tungstenite::{self, Message, WebSocket};
 
@@ -42,10 +43,12 @@ fn start_with(
         digest: "0".repeat(64),
     };
     let mut config = ServeConfig::new(
-        policy_dir(),
+        PolicySource::Folder(policy_dir()),
         identity("libero-hold"),
-        program,
-        identity(&format!("{fixture}.wasm")),
+        Some(ServedProgram {
+            program,
+            identity: identity(&format!("{fixture}.wasm")),
+        }),
     );
     config.addr = "127.0.0.1:0".parse().expect("addr");
     config.policies = 2;

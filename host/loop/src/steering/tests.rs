@@ -43,6 +43,8 @@ fn spec() -> PolicySpec {
         convention: TimeConvention::NoiseAtOne,
         normalization: Normalization::identity(6),
         space: PolicyActions::JointPositions,
+        delta_scale_m: None,
+        gripper: None,
         needs: Needs::default(),
         fixed_batch: false,
     }
