@@ -121,3 +121,152 @@ fn a_remote_folder_is_read_and_a_bad_one_is_a_clear_error() {
         "{stderr}"
     );
 }
+
+/// A `hymes serve` child process, killed when dropped.
+struct Serving(std::process::Child);
+
+impl Drop for Serving {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts `hymes serve ARGS --port 0` and reads the address from its first line.
+fn serve(args: &[&str]) -> (Serving, String) {
+    use std::io::BufRead;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hymes"))
+        .arg("serve")
+        .args(args)
+        .args(["--port", "0", "--policies", "1"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("runs hymes serve");
+    let stdout = child.stdout.take().expect("stdout");
+    let mut line = String::new();
+    std::io::BufReader::new(stdout)
+        .read_line(&mut line)
+        .expect("the first line");
+    let serving = Serving(child);
+    let url = line
+        .trim()
+        .strip_prefix("hymes serve: listening on ")
+        .unwrap_or_else(|| panic!("the first line names the address: {line:?}"))
+        .to_string();
+    (serving, url)
+}
+
+/// One LIBERO-shaped request to `url`: the metadata and the reply's `hymes` map.
+fn one_request(url: &str) -> (rmpv::Value, rmpv::Value) {
+    use hymes_remote::codec::{self, Array};
+    use tokio_tungstenite::tungstenite::{self, Message};
+    let stream = std::net::TcpStream::connect(url.trim_start_matches("ws://")).expect("tcp");
+    stream
+        .set_read_timeout(Some(std::time::Duration::from_secs(30)))
+        .expect("timeout");
+    let (mut ws, _) = tungstenite::client(format!("{url}/"), stream).expect("handshake");
+    let metadata = match ws.read().expect("metadata") {
+        Message::Binary(b) => codec::from_bytes(&b).expect("a map"),
+        other => panic!("{other:?}"),
+    };
+    let state: Vec<u8> = [-0.05f64, 0.02, 1.17, 3.1, 0.0, 0.1, 0.039, -0.039]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let request = codec::message(vec![
+        (
+            "observation/state",
+            Array {
+                dtype: codec::Dtype::F64,
+                shape: vec![8],
+                data: state,
+            }
+            .to_value(),
+        ),
+        ("prompt", rmpv::Value::from("lift the bowl")),
+    ]);
+    ws.send(Message::binary(codec::to_bytes(&request)))
+        .expect("send");
+    let reply = match ws.read().expect("a reply") {
+        Message::Binary(b) => codec::from_bytes(&b).expect("a map"),
+        other => panic!("expected a reply, got {other:?}"),
+    };
+    let hymes = codec::get(&reply, "hymes").expect("hymes").clone();
+    (metadata, hymes)
+}
+
+#[test]
+fn hymes_serve_steers_a_velocity_server_and_serves_it_unsteered_with_baseline() {
+    let toy = ToyServer::start(ToyConfig::libero()).expect("toy server");
+    let lift = hymes_tests::fixtures().path("lift");
+    let lift = lift.to_str().expect("utf-8 path");
+    let (_serving, url) = serve(&["--policy", &toy.url, "--program", lift]);
+    let (metadata, hymes) = one_request(&url);
+    assert_eq!(
+        hymes_remote::codec::get_str(&metadata, "action_space"),
+        Ok("ee-delta")
+    );
+    assert_eq!(hymes_remote::codec::get_str(&metadata, "mode"), Ok("hymes"));
+    let lambda = hymes_remote::codec::get(&hymes, "lambda").and_then(rmpv::Value::as_f64);
+    assert!(
+        lambda.is_some_and(|l| l > 0.0),
+        "steered: lambda {lambda:?}"
+    );
+    assert_eq!(
+        toy.stats().velocities,
+        10,
+        "one velocity call per Euler step"
+    );
+
+    let (_baseline, url) = serve(&["--policy", &toy.url, "--baseline"]);
+    let (metadata, hymes) = one_request(&url);
+    assert_eq!(
+        hymes_remote::codec::get_str(&metadata, "mode"),
+        Ok("baseline")
+    );
+    assert_eq!(
+        hymes_remote::codec::get(&hymes, "lambda"),
+        Some(&rmpv::Value::Nil),
+        "nothing steers the baseline"
+    );
+}
+
+#[test]
+fn hymes_serve_arguments_and_an_unreachable_server_are_clear_errors() {
+    let lift = hymes_tests::fixtures().path("lift");
+    let lift = lift.to_str().expect("utf-8 path");
+    for (args, says) in [
+        (
+            vec![
+                "serve",
+                "--policy",
+                "ws://127.0.0.1:9",
+                "--baseline",
+                "--program",
+                lift,
+            ],
+            "cannot be used with",
+        ),
+        (
+            vec!["serve", "--policy", "ws://127.0.0.1:9"],
+            "--program <PROGRAM>",
+        ),
+        (
+            vec![
+                "serve",
+                "--policy",
+                "ws://127.0.0.1:9",
+                "--baseline",
+                "--port",
+                "0",
+            ],
+            "cannot open the policy ws://127.0.0.1:9: cannot connect",
+        ),
+    ] {
+        let out = hymes(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} must fail");
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+    }
+}

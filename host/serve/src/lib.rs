@@ -277,6 +277,8 @@ impl PolicyPool {
 
 /// What every session shares.
 pub(crate) struct Engine {
+    /// The policy as the user named it.
+    pub(crate) policy: String,
     /// None: the baseline.
     pub(crate) program: Option<Mutex<Program>>,
     pub(crate) spec: PolicySpec,
@@ -421,6 +423,7 @@ impl Server {
             Some(_) => hymes_loop::record::Mode::Hymes,
         };
         let engine = Arc::new(Engine {
+            policy: config.policy.clone(),
             program,
             envelope: space.envelope(),
             spec,

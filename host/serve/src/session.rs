@@ -171,8 +171,8 @@ impl Session {
                     self.end_episode("policy-server");
                     self.ended = true;
                     return Outcome::EpisodeEnded(format!(
-                        "{POLICY_SERVER}{why}; episode {} of session {} ended and this request's observation got no actions (hold the arm); the session stays open: the next request starts a new episode, served once the policy server is back",
-                        self.episodes, self.id
+                        "{POLICY_SERVER}{}: {why}; episode {} of session {} ended and this request's observation got no actions (hold the arm); the session stays open: the next request starts a new episode, served once the policy server is back",
+                        engine.policy, self.episodes, self.id
                     ));
                 }
                 self.end_episode("failure");
