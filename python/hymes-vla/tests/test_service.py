@@ -1,6 +1,7 @@
 """What does not need a real model: `internal` errors, and the command line's first line."""
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -152,3 +153,61 @@ def test_delayed_replies():
         client.close()
     finally:
         server.shutdown()
+
+
+def test_the_ee_delta_convention_is_in_the_metadata_only_when_given():
+    from hymes_vla.server import Gripper
+
+    plain = VelocityService(BrokenAdapter()).metadata()
+    assert "delta_scale_m" not in plain and "gripper" not in plain
+    meta = VelocityService(BrokenAdapter(), action_space="ee-delta", delta_scale_m=0.01,
+                           gripper=Gripper.parse("1:1:-1")).metadata()
+    assert meta["action_space"] == "ee-delta" and meta["delta_scale_m"] == 0.01
+    assert meta["gripper"] == {"index": 1, "closed": 1.0, "open": -1.0}
+    # It goes over the wire as the Rust client reads it.
+    assert p.unpack(p.pack(meta))["gripper"] == {"index": 1, "closed": 1.0, "open": -1.0}
+
+
+@pytest.mark.parametrize("delta, gripper, says", [
+    (0.0, None, "delta_scale_m 0.0"),
+    (float("nan"), None, "delta_scale_m nan"),
+    (2.0, None, "in (0, 1]"),
+    (None, "2:1:-1", "gripper index 2 is outside the 2 action columns"),
+    (None, "1:1:1", "must be finite and differ"),
+    (None, "1:inf:-1", "must be finite and differ"),
+])
+def test_a_bad_convention_is_refused_naming_it(delta, gripper, says):
+    from hymes_vla.server import Gripper
+
+    with pytest.raises(ValueError, match=re.escape(says)):
+        VelocityService(BrokenAdapter(), delta_scale_m=delta,
+                        gripper=Gripper.parse(gripper) if gripper else None)
+
+
+@pytest.mark.parametrize("text", ["6:1", "six:1:-1", "6:1:-1:0", ""])
+def test_a_malformed_gripper_is_refused(text):
+    from hymes_vla.server import Gripper
+
+    with pytest.raises(ValueError, match="expected INDEX:CLOSED:OPEN"):
+        Gripper.parse(text)
+
+
+def test_libero_preset_sends_lerobots_libero_shapes_and_convention():
+    env = dict(os.environ, HF_HUB_OFFLINE="1", PYTHONPATH=str(Path(__file__).parents[1] / "src"))
+    child = subprocess.Popen(
+        [sys.executable, "-m", "hymes_vla", "--model", "smolvla", "--tiny", "--port", "0", "--libero"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, text=True,
+    )
+    try:
+        line = child.stdout.readline().strip()
+        assert line.startswith("listening on ws://127.0.0.1:"), line
+        client = Client(line.removeprefix("listening on "))
+        meta = client.metadata
+        assert meta["action_space"] == "ee-delta" and meta["action_dim"] == 7 and meta["state_dim"] == 8
+        assert [c["name"] for c in meta["images"]] == ["observation.images.image", "observation.images.image2"]
+        assert meta["delta_scale_m"] == 0.01
+        assert meta["gripper"] == {"index": 6, "closed": 1.0, "open": -1.0}
+        client.close()
+    finally:
+        child.kill()
+        child.wait()

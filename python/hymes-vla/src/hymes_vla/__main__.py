@@ -50,8 +50,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=8765, help="0 picks a free port")
     parser.add_argument("--time", default="noise-at-one", choices=["noise-at-one", "noise-at-zero"])
-    parser.add_argument("--action-dim", type=int, default=6, help="random models: real action columns")
-    parser.add_argument("--state-dim", type=int, default=6, help="random models: state numbers")
+    parser.add_argument("--action-dim", type=int, default=None,
+                        help="random models: real action columns (6; 7 under --libero)")
+    parser.add_argument("--state-dim", type=int, default=None,
+                        help="random models: state numbers (6; 8 under --libero)")
     parser.add_argument(
         "--camera",
         action="append",
@@ -59,8 +61,19 @@ def main(argv: list[str] | None = None) -> int:
         metavar="NAME[:HxW]",
         help="random models: a camera (repeatable; default observation.images.base:224x224)",
     )
-    parser.add_argument("--action-space", default="joint-positions",
-                        choices=["joint-positions", "ee-delta", "ee-absolute"])
+    parser.add_argument("--action-space", default=None,
+                        choices=["joint-positions", "ee-delta", "ee-absolute"],
+                        help="what the action columns are (joint-positions; ee-delta under --libero)")
+    parser.add_argument("--delta-scale-m", type=float, default=None, metavar="M",
+                        help="ee-delta: metres per action unit, sent in the metadata (hymes serve needs it)")
+    parser.add_argument("--gripper", default=None, metavar="INDEX:CLOSED:OPEN",
+                        help="the gripper column and its values, sent in the metadata (hymes serve needs it "
+                             "for ee-delta), e.g. 6:1:-1")
+    parser.add_argument("--libero", action="store_true",
+                        help="LIBERO's convention, as LeRobot's LIBERO env and policies have it: ee-delta, "
+                             "7 actions (xyz, axis-angle, gripper at 6: +1 closed, -1 open), 0.01 m a unit, "
+                             "and for random models state 8 and the cameras observation.images.image and "
+                             "observation.images.image2 (agentview, wrist); explicit options win")
     parser.add_argument("--max-batch", type=int, default=16)
     parser.add_argument("--max-prefixes", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0, help="random models: the initialisation seed")
@@ -73,6 +86,22 @@ def main(argv: list[str] | None = None) -> int:
     testing.add_argument("--fault-after", type=int, default=0, metavar="N",
                          help="good velocity replies per connection before the fault")
     args = parser.parse_args(argv)
+    from .server import Gripper
+
+    if args.libero:
+        defaults = {"action_space": "ee-delta", "delta_scale_m": 0.01, "gripper": "6:1:-1",
+                    "action_dim": 7, "state_dim": 8}
+        if args.camera is None and not args.checkpoint:
+            args.camera = [parse_camera("observation.images.image"), parse_camera("observation.images.image2")]
+    else:
+        defaults = {"action_space": "joint-positions", "action_dim": 6, "state_dim": 6}
+    for key, value in defaults.items():
+        if getattr(args, key) is None:
+            setattr(args, key, value)
+    try:
+        gripper = Gripper.parse(args.gripper) if args.gripper else None
+    except ValueError as err:
+        parser.error(str(err))
     if not args.checkpoint:
         # Random models are built from configuration alone; never reach for the hub.
         os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -86,14 +115,19 @@ def main(argv: list[str] | None = None) -> int:
     # LeRobot prints while it builds; keep stdout's first line for the address.
     with contextlib.redirect_stdout(sys.stderr):
         adapter = _build(args, models)
-    service = VelocityService(
-        adapter,
-        time=args.time,
-        action_space=args.action_space,
-        max_batch=args.max_batch,
-        max_prefixes=args.max_prefixes,
-        faults=Faults(args.fault, args.fault_after, args.delay_ms / 1000.0),
-    )
+    try:
+        service = VelocityService(
+            adapter,
+            time=args.time,
+            action_space=args.action_space,
+            max_batch=args.max_batch,
+            max_prefixes=args.max_prefixes,
+            faults=Faults(args.fault, args.fault_after, args.delay_ms / 1000.0),
+            delta_scale_m=args.delta_scale_m,
+            gripper=gripper,
+        )
+    except ValueError as err:
+        parser.error(str(err))
     server = make_server(service, args.host, args.port)
     host, port = server.socket.getsockname()[:2]
     print(f"listening on ws://{host}:{port}", flush=True)

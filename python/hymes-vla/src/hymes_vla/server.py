@@ -4,6 +4,7 @@ oldest)."""
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
@@ -27,6 +28,36 @@ TIMES = (NOISE_AT_ONE, NOISE_AT_ZERO)
 READ_LIMIT = 2 * p.MAX_FRAME
 
 
+@dataclass(frozen=True)
+class Gripper:
+    """Which action column is the gripper, and its closed and open values (LIBERO: 6, +1, -1)."""
+
+    index: int
+    closed: float
+    open: float
+
+    @staticmethod
+    def parse(text: str) -> "Gripper":
+        """`INDEX:CLOSED:OPEN`, e.g. `6:1:-1`."""
+        parts = text.split(":")
+        try:
+            index, closed, open_ = int(parts[0]), float(parts[1]), float(parts[2])
+        except (ValueError, IndexError):
+            raise ValueError(f"gripper {text!r}: expected INDEX:CLOSED:OPEN, e.g. 6:1:-1") from None
+        if len(parts) != 3:
+            raise ValueError(f"gripper {text!r}: expected INDEX:CLOSED:OPEN, e.g. 6:1:-1")
+        return Gripper(index, closed, open_)
+
+    def check(self, action_dim: int) -> None:
+        if not 0 <= self.index < action_dim:
+            raise ValueError(f"gripper index {self.index} is outside the {action_dim} action columns")
+        if not (math.isfinite(self.closed) and math.isfinite(self.open)) or self.closed == self.open:
+            raise ValueError(f"gripper closed {self.closed} and open {self.open} must be finite and differ")
+
+    def metadata(self) -> dict[str, Any]:
+        return {"index": self.index, "closed": float(self.closed), "open": float(self.open)}
+
+
 class VelocityService:
     """The protocol's logic over one adapter, independent of the transport (one per server)."""
 
@@ -39,9 +70,17 @@ class VelocityService:
         max_prefixes: int = 8,
         lock: threading.Lock | None = None,
         faults: "Faults | None" = None,
+        delta_scale_m: float | None = None,
+        gripper: "Gripper | None" = None,
     ):
         if time not in TIMES:
             raise ValueError(f"time must be one of {TIMES}")
+        if delta_scale_m is not None and not (math.isfinite(delta_scale_m) and 0.0 < delta_scale_m <= 1.0):
+            raise ValueError(f"delta_scale_m {delta_scale_m} is not metres per action unit in (0, 1]")
+        if gripper is not None:
+            gripper.check(adapter.action_dim)
+        self.delta_scale_m = delta_scale_m
+        self.gripper = gripper
         self.faults = faults or Faults()
         self.adapter = adapter
         self.time = time
@@ -61,6 +100,12 @@ class VelocityService:
                 "max_prefixes": self.max_prefixes,
             }
         )
+        # The EE-delta convention (optional keys): what a bare ws:// address cannot tell
+        # `hymes serve`'s LIBERO adapter.
+        if self.delta_scale_m is not None:
+            meta["delta_scale_m"] = float(self.delta_scale_m)
+        if self.gripper is not None:
+            meta["gripper"] = self.gripper.metadata()
         return meta
 
     def session(self) -> "Session":
