@@ -147,7 +147,7 @@ pub(crate) fn parse_rate(text: &str) -> Result<f64, String> {
 }
 
 /// Eq. 9's `lambda0,beta,p_mid`: lambda0 and beta finite and at least 0, p_mid within 0..=1.
-fn parse_guidance(text: &str) -> Result<AdaptiveSchedule, String> {
+pub(crate) fn parse_guidance(text: &str) -> Result<AdaptiveSchedule, String> {
     let bad = || {
         format!(
             "{text:?} is not a guidance schedule: expected lambda0,beta,p_mid (e.g. 700,15,0.7; \

@@ -29,7 +29,7 @@ pub struct Args {
     /// Serve the same policy unsteered, with no program (no memory, no constraint, lambda
     /// none): the baseline a steered run is compared with. The metadata, every reply
     /// (`hymes.mode`) and the trace say `baseline`; --program is refused with it.
-    #[arg(long, conflicts_with_all = ["program", "trust", "prompt"])]
+    #[arg(long, conflicts_with_all = ["program", "trust", "prompt", "guidance"])]
     baseline: bool,
     /// Refuse a program that is not an intact artifact signed by a key in this folder.
     #[arg(long)]
@@ -57,6 +57,11 @@ pub struct Args {
     /// the default) or stage (the active stage's sub-instruction where the program gives one).
     #[arg(long)]
     prompt: Option<hymes_loop::Prompt>,
+    /// Eq. 9's guidance schedule as `lambda0,beta,p_mid` (default: the loop's, 700,15,0.7, tuned
+    /// on the arena's ONNX policy; another policy, a lab's VLA, may want its own: a random-weight
+    /// tiny SmolVLA is steered with 100,15,0.7 in the tests).
+    #[arg(long, value_parser = crate::run_cmd::parse_guidance, allow_hyphen_values = true)]
+    guidance: Option<hymes_policy::AdaptiveSchedule>,
     /// Require `Authorization: Api-Key <key>`, the key read from this environment variable
     /// (off by default).
     #[arg(long)]
@@ -118,6 +123,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
     config.episode_requests = args.episode_requests;
     config.served.rows = args.rows.max(1);
     config.served.prompt = args.prompt.unwrap_or(hymes_loop::Prompt::Task);
+    if let Some(schedule) = args.guidance {
+        config.served.schedule = schedule;
+    }
     config.api_key = api_key;
     config.record = args.record.clone();
     config.seed = args.seed;

@@ -461,6 +461,9 @@ impl Server {
         let thread = std::thread::Builder::new()
             .name("hymes-serve".into())
             .spawn(move || {
+                // The engine is dropped last, outside the runtime: a remote policy's connection
+                // holds a runtime of its own, which tokio refuses to drop in an async context.
+                let engine_kept = Arc::clone(&engine);
                 runtime.block_on(async move {
                     let listener = match TcpListener::from_std(listener) {
                         Ok(l) => l,
@@ -475,6 +478,7 @@ impl Server {
                     }
                 });
                 runtime.shutdown_timeout(Duration::from_secs(2));
+                drop(engine_kept);
             })
             .map_err(ServeError::Runtime)?;
         Ok(Server {

@@ -177,16 +177,9 @@ struct Served {
 /// steps after main.py's 10 no-op steps).
 const EPISODE_REQUESTS: u32 = 6;
 
-#[test]
-fn openpi_libero_client_drives_real_libero_steered_by_the_program() {
-    if std::env::var("HYMES_LIBERO").as_deref() != Ok("1") {
-        eprintln!(
-            "skipped: HYMES_LIBERO is not 1 (scripts/test sets it after scripts/setup-libero)"
-        );
-        return;
-    }
-    let (server, events) = start(|c| c.episode_requests = Some(EPISODE_REQUESTS));
-    let started = Instant::now();
+/// Runs openpi's unmodified LIBERO `main.py` (one libero_spatial trial per task) against
+/// `server`; its exit status and the last 30 lines of its log.
+fn libero_client(server: &Server) -> (std::process::ExitStatus, String) {
     let mut child = Command::new(root().join("scripts/libero-client"))
         .args([
             "--args.host",
@@ -223,6 +216,20 @@ fn openpi_libero_client_drives_real_libero_steered_by_the_program() {
     };
     let lines = log.join().unwrap_or_default();
     let tail = lines[lines.len().saturating_sub(30)..].join("\n");
+    (status, tail)
+}
+
+#[test]
+fn openpi_libero_client_drives_real_libero_steered_by_the_program() {
+    if std::env::var("HYMES_LIBERO").as_deref() != Ok("1") {
+        eprintln!(
+            "skipped: HYMES_LIBERO is not 1 (scripts/test sets it after scripts/setup-libero)"
+        );
+        return;
+    }
+    let (server, events) = start(|c| c.episode_requests = Some(EPISODE_REQUESTS));
+    let started = Instant::now();
+    let (status, tail) = libero_client(&server);
     assert!(status.success(), "main.py failed ({status}):\n{tail}");
     let seen: Vec<ServeEvent> = events.try_iter().collect();
     eprintln!(
@@ -300,4 +307,176 @@ fn openpi_libero_client_drives_real_libero_steered_by_the_program() {
             "episode {i}: the end effector rose {rise:.3} m toward the program's +0.10 m target"
         );
     }
+}
+
+/// `scripts/serve-vla ARGS --port 0`, killed when dropped.
+struct Vla(std::process::Child);
+
+impl Drop for Vla {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts LeRobot's VLA behind the velocity protocol and reads its address.
+fn serve_vla(args: &[&str]) -> (Vla, String) {
+    let mut child = Command::new(root().join("scripts/serve-vla"))
+        .args(args)
+        .args(["--port", "0"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("scripts/serve-vla starts");
+    let stdout = child.stdout.take().expect("stdout");
+    let vla = Vla(child);
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let mut line = String::new();
+        let _ = BufReader::new(stdout).read_line(&mut line);
+        let _ = tx.send(line);
+    });
+    let line = rx
+        .recv_timeout(Duration::from_secs(180))
+        .expect("the VLA server says where it listens within 3 minutes");
+    let url = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+        .to_string();
+    (vla, url)
+}
+
+/// Eq. 9's lambda0 for the random-weight VLA (`hymes serve --guidance 100,15,0.7`). The
+/// default, 700, was tuned on the arena's ONNX policy; on tiny SmolVLA's random field it drives the
+/// sample to saturation the other way (every z row at -1 of the envelope: the random network's
+/// response to a perturbation that large is not the flow's contraction), while lambda0 100 lifts
+/// the end effector 3 to 6 cm in six requests through the LIBERO stand-in where the unsteered
+/// VLA sinks 11 to 14 cm (measured once here, 3 episodes each).
+const VLA_LAMBDA0: f64 = 100.0;
+
+/// One main.py run against `hymes serve --policy <url>` (the lift program, or `--baseline`):
+/// per episode, the end effector's rise over its requests and whether every chunk was steered
+/// with lambda > 0.
+fn libero_through_vla(url: &str, steered: bool) -> Vec<(f64, bool)> {
+    let program = steered.then(|| ServedProgram {
+        program: Sandbox::new(Limits::default())
+            .expect("sandbox")
+            .load(&hymes_tests::fixtures().bytes("lift"))
+            .expect("the lift program loads"),
+        identity: Identity {
+            name: "lift.wasm".into(),
+            digest: "0".repeat(64),
+        },
+    });
+    let mut config = ServeConfig::new(
+        PolicySource::parse(url),
+        Identity {
+            name: format!("remote {url}"),
+            digest: "0".repeat(64),
+        },
+        program,
+    );
+    config.addr = "127.0.0.1:0".parse().expect("addr");
+    config.episode_requests = Some(EPISODE_REQUESTS);
+    config.served.schedule.lambda0 = VLA_LAMBDA0;
+    let (tx, events) = mpsc::channel();
+    config.events = Some(tx);
+    let server = Server::start(config).expect("hymes serve --policy ws://... starts");
+    let started = Instant::now();
+    let (status, tail) = libero_client(&server);
+    assert!(status.success(), "main.py failed ({status}):\n{tail}");
+    // Per request: the end effector's height, lambda, served as the baseline, the plan done.
+    type Seen = (f64, Option<f64>, bool, bool);
+    let mut episodes: std::collections::BTreeMap<(u64, u32), Vec<Seen>> = Default::default();
+    for ServeEvent::Request {
+        session,
+        episode,
+        schema,
+        ee_position,
+        lambda,
+        baseline,
+        plan_done,
+        ..
+    } in events.try_iter()
+    {
+        let keys: Vec<(&str, &str)> = schema
+            .iter()
+            .map(|(k, v)| (k.as_str(), v.as_str()))
+            .collect();
+        assert_eq!(keys, LIBERO_SCHEMA, "LIBERO's schema");
+        episodes.entry((session, episode)).or_default().push((
+            ee_position[2],
+            lambda,
+            baseline,
+            plan_done,
+        ));
+    }
+    eprintln!(
+        "LIBERO through SmolVLA ({}): main.py ran in {:.0} s, {} episodes",
+        if steered { "steered" } else { "baseline" },
+        started.elapsed().as_secs_f64(),
+        episodes.len()
+    );
+    assert_eq!(
+        episodes.len(),
+        10,
+        "one episode per libero_spatial task:\n{tail}"
+    );
+    episodes
+        .values()
+        .map(|requests| {
+            assert_eq!(requests.len(), EPISODE_REQUESTS as usize, "{requests:?}");
+            assert!(requests.iter().all(|r| r.2 != steered), "the mode");
+            let rise = requests.last().map_or(0.0, |r| r.0) - requests[0].0;
+            // Every chunk sampled while the program's stage was open was steered.
+            let lambdas = requests
+                .iter()
+                .filter(|r| !r.3)
+                .all(|r| r.1.is_some_and(|l| l > 0.0));
+            (rise, lambdas)
+        })
+        .collect()
+}
+
+/// openpi's unmodified LIBERO client -> `hymes serve --policy ws://...` -> LeRobot's tiny
+/// SmolVLA (random weights) behind python/hymes-vla in LIBERO's convention (`--libero`): the
+/// lift program steers the VLA's field per Euler step (lambda > 0 on every request while its
+/// plan is not done) and the end effector rises well above what the same VLA does unsteered
+/// (`--baseline`), on the same ten tasks. Needs HYMES_LIBERO=1 and HYMES_VLA=1.
+#[test]
+fn openpi_libero_client_through_hymes_serve_steers_lerobots_smolvla() {
+    if std::env::var("HYMES_LIBERO").as_deref() != Ok("1") {
+        eprintln!(
+            "skipped: HYMES_LIBERO is not 1 (scripts/test sets it after scripts/setup-libero)"
+        );
+        return;
+    }
+    if std::env::var("HYMES_VLA").as_deref() != Ok("1") {
+        eprintln!("skipped: HYMES_VLA is not 1 (scripts/test sets it after scripts/setup-vla)");
+        return;
+    }
+    let (_vla, url) = serve_vla(&["--model", "smolvla", "--tiny", "--libero"]);
+    // Both runs at once: each main.py is one thread, and the VLA's lock serialises its model.
+    let baseline = {
+        let url = url.clone();
+        std::thread::spawn(move || libero_through_vla(&url, false))
+    };
+    let steered = libero_through_vla(&url, true);
+    let baseline = baseline.join().expect("the baseline run");
+    let mean = |runs: &[(f64, bool)]| runs.iter().map(|r| r.0).sum::<f64>() / runs.len() as f64;
+    let (up, still) = (mean(&steered), mean(&baseline));
+    eprintln!(
+        "LIBERO through SmolVLA: mean end-effector rise over {EPISODE_REQUESTS} requests: steered {up:.3} m, baseline {still:.3} m; per episode steered {:.3?}, baseline {:.3?}",
+        steered.iter().map(|r| r.0).collect::<Vec<_>>(),
+        baseline.iter().map(|r| r.0).collect::<Vec<_>>()
+    );
+    assert!(
+        steered.iter().all(|r| r.1),
+        "every steered request had lambda > 0: {steered:?}"
+    );
+    assert!(
+        up > still + 0.03,
+        "steered, the end effector rose {up:.3} m on average, unsteered {still:.3} m: the program's +0.10 m target"
+    );
 }
