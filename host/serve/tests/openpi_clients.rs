@@ -354,11 +354,14 @@ fn serve_vla(args: &[&str]) -> (Vla, String) {
 /// the end effector 3 to 6 cm in six requests through the LIBERO stand-in where the unsteered
 /// VLA sinks 11 to 14 cm (measured once here, 3 episodes each).
 const VLA_LAMBDA0: f64 = 100.0;
+/// How far the lift program lifts the end effector (plugins/lift's LIFT_M).
+const LIFT_M: f64 = 0.10;
 
 /// One main.py run against `hymes serve --policy <url>` (the lift program, or `--baseline`):
-/// per episode, the end effector's rise over its requests and whether every chunk was steered
-/// with lambda > 0.
-fn libero_through_vla(url: &str, steered: bool) -> Vec<(f64, bool)> {
+/// per episode, the end effector's rise over its requests, whether every chunk was steered with
+/// lambda > 0, and its closest approach to the lift program's target height (the episode's first
+/// height + 0.10 m), metres.
+fn libero_through_vla(url: &str, steered: bool) -> Vec<(f64, bool, f64)> {
     let program = steered.then(|| ServedProgram {
         program: Sandbox::new(Limits::default())
             .expect("sandbox")
@@ -434,7 +437,12 @@ fn libero_through_vla(url: &str, steered: bool) -> Vec<(f64, bool)> {
                 .iter()
                 .filter(|r| !r.3)
                 .all(|r| r.1.is_some_and(|l| l > 0.0));
-            (rise, lambdas)
+            let target = requests[0].0 + LIFT_M;
+            let closest = requests
+                .iter()
+                .map(|r| (r.0 - target).abs())
+                .fold(f64::INFINITY, f64::min);
+            (rise, lambdas, closest)
         })
         .collect()
 }
@@ -442,8 +450,11 @@ fn libero_through_vla(url: &str, steered: bool) -> Vec<(f64, bool)> {
 /// openpi's unmodified LIBERO client -> `hymes serve --policy ws://...` -> LeRobot's tiny
 /// SmolVLA (random weights) behind python/hymes-vla in LIBERO's convention (`--libero`): the
 /// lift program steers the VLA's field per Euler step (lambda > 0 on every request while its
-/// plan is not done) and the end effector rises well above what the same VLA does unsteered
-/// (`--baseline`), on the same ten tasks. Needs HYMES_LIBERO=1 and HYMES_VLA=1.
+/// plan is not done), and against the same VLA unsteered (`--baseline`) on the same ten tasks the
+/// end effector rises more and comes closer to the program's target height. Measured here: mean
+/// rise over six requests 0.216 m steered, 0.081 m unsteered (the random field, once steered,
+/// keeps rising past the target: the lift stage holds only once PACE's 3-of-5 vote verified it).
+/// Needs HYMES_LIBERO=1 and HYMES_VLA=1.
 #[test]
 fn openpi_libero_client_through_hymes_serve_steers_lerobots_smolvla() {
     if std::env::var("HYMES_LIBERO").as_deref() != Ok("1") {
@@ -464,10 +475,13 @@ fn openpi_libero_client_through_hymes_serve_steers_lerobots_smolvla() {
     };
     let steered = libero_through_vla(&url, true);
     let baseline = baseline.join().expect("the baseline run");
-    let mean = |runs: &[(f64, bool)]| runs.iter().map(|r| r.0).sum::<f64>() / runs.len() as f64;
-    let (up, still) = (mean(&steered), mean(&baseline));
+    let mean = |runs: &[(f64, bool, f64)], f: fn(&(f64, bool, f64)) -> f64| {
+        runs.iter().map(f).sum::<f64>() / runs.len() as f64
+    };
+    let (up, still) = (mean(&steered, |r| r.0), mean(&baseline, |r| r.0));
+    let (near, far) = (mean(&steered, |r| r.2), mean(&baseline, |r| r.2));
     eprintln!(
-        "LIBERO through SmolVLA: mean end-effector rise over {EPISODE_REQUESTS} requests: steered {up:.3} m, baseline {still:.3} m; per episode steered {:.3?}, baseline {:.3?}",
+        "LIBERO through SmolVLA: mean end-effector rise over {EPISODE_REQUESTS} requests: steered {up:.3} m, baseline {still:.3} m; closest approach to the target height: steered {near:.3} m, baseline {far:.3} m; per episode rise steered {:.3?}, baseline {:.3?}",
         steered.iter().map(|r| r.0).collect::<Vec<_>>(),
         baseline.iter().map(|r| r.0).collect::<Vec<_>>()
     );
@@ -478,5 +492,9 @@ fn openpi_libero_client_through_hymes_serve_steers_lerobots_smolvla() {
     assert!(
         up > still + 0.03,
         "steered, the end effector rose {up:.3} m on average, unsteered {still:.3} m: the program's +0.10 m target"
+    );
+    assert!(
+        near < far,
+        "steered, the end effector came within {near:.3} m of the target height on average, unsteered within {far:.3} m"
     );
 }
