@@ -8,7 +8,7 @@
 //!
 //! Options: `--policy` (a folder or `ws://HOST:PORT`; the committed `libero-hold` by default),
 //! `--requests N` (measured, after 2 of warm-up; 50 by default), `--baseline` (no program: the
-//! policy unsteered). The lift program steers; the state sent never moves, so its stage never
+//! policy unsteered), `--timeout-s S` (a velocity server's reply timeout, 120 by default). The lift program steers; the state sent never moves, so its stage never
 //! verifies and every request samples a steered chunk: the policy's prefix (one `condition`)
 //! and one velocity call per Euler step.
 //!
@@ -162,8 +162,27 @@ fn main() {
     let spent = Arc::new(Mutex::new(Duration::ZERO));
     let mut config = ServeConfig::new(source.clone(), identity(&policy), program);
     let opened = Arc::clone(&spent);
+    let timeout = Duration::from_secs_f64(
+        arg("--timeout-s")
+            .and_then(|t| t.parse().ok())
+            .unwrap_or(120.0),
+    );
     config.open_policy = Box::new(move || {
-        let inner = hymes_remote::open_policy(&source).map_err(|e| e.to_string())?;
+        // A full-size VLA on a CPU answers a prefix in seconds: a server's address is opened with
+        // `--timeout-s` (120 by default), not the client's 10 s.
+        let inner: Box<dyn MotorPolicy> = match &source {
+            PolicySource::Url(url) => Box::new(
+                hymes_remote::RemotePolicy::open(
+                    url,
+                    hymes_remote::Timeouts {
+                        connect: Duration::from_secs(10),
+                        request: timeout,
+                    },
+                )
+                .map_err(|e| e.to_string())?,
+            ),
+            other => hymes_remote::open_policy(other).map_err(|e| e.to_string())?,
+        };
         Ok(Box::new(Timed {
             inner,
             spent: Arc::clone(&opened),
