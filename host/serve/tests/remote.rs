@@ -34,6 +34,15 @@ fn identity(name: &str) -> Identity {
 /// `hymes serve --policy <url>` with the lift program (or none: `--baseline`), one policy
 /// session, on a free port.
 fn serve(url: &str, steered: bool) -> Result<(Server, mpsc::Receiver<ServeEvent>), ServeError> {
+    serve_with(url, steered, |_| {})
+}
+
+/// The same, `configure`d.
+fn serve_with(
+    url: &str,
+    steered: bool,
+    configure: impl FnOnce(&mut ServeConfig),
+) -> Result<(Server, mpsc::Receiver<ServeEvent>), ServeError> {
     let program = steered.then(|| ServedProgram {
         program: Sandbox::new(Limits::default())
             .expect("sandbox")
@@ -46,6 +55,7 @@ fn serve(url: &str, steered: bool) -> Result<(Server, mpsc::Receiver<ServeEvent>
     config.policies = 1;
     let (tx, rx) = mpsc::channel();
     config.events = Some(tx);
+    configure(&mut config);
     Server::start(config).map(|s| (s, rx))
 }
 
@@ -387,4 +397,35 @@ fn an_ee_delta_server_without_its_convention_is_refused_naming_the_field() {
             .starts_with("cannot open the policy ws://127.0.0.1:9: cannot connect"),
         "{e}"
     );
+}
+
+/// A baseline session's trace says so: the run and its episode are `baseline`, no program.
+#[test]
+fn a_baseline_session_is_recorded_as_the_baseline() {
+    use hymes_loop::record::Mode;
+    let toy = ToyServer::start(libero_toy()).expect("toy server");
+    let dir = std::env::temp_dir().join(format!("hymes-serve-baseline-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (server, _) =
+        serve_with(&toy.url, false, |c| c.record = Some(dir.clone())).expect("serves the toy");
+    let mut ws = connect(&server);
+    for _ in 0..3 {
+        ask(&mut ws, &START).expect("served");
+    }
+    ws.close(None).expect("close");
+    let _ = ws.read();
+    let path = dir.join("session-1.mcap");
+    let trace = (0..100)
+        .find_map(|_| {
+            std::thread::sleep(Duration::from_millis(50));
+            hymes_loop::TraceReader::open(&path).ok()
+        })
+        .expect("the session's trace reads back");
+    assert_eq!(trace.run.mode, Mode::Baseline);
+    assert_eq!(trace.run.program, None);
+    assert_eq!(trace.episodes.len(), 1);
+    assert_eq!(trace.episodes[0].meta.mode, Mode::Baseline);
+    assert_eq!(trace.episodes[0].steps.len(), 2, "3 requests close 2 steps");
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
 }
