@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 
 use hymes_loop::record::Identity;
 use hymes_runtime::{Limits, Sandbox};
-use hymes_serve::{ServeConfig, ServeEvent, Server};
+use hymes_serve::{ServeConfig, ServeEvent, ServedProgram, Server};
 
 fn root() -> PathBuf {
     hymes_tests::workspace_root()
@@ -99,10 +99,14 @@ fn start_server() -> (Server, mpsc::Receiver<ServeEvent>) {
         digest: "0".repeat(64),
     };
     let mut config = ServeConfig::new(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/libero-hold"),
+        hymes_policy::PolicySource::Folder(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/libero-hold"),
+        ),
         identity("libero-hold"),
-        program,
-        identity("lift.wasm"),
+        Some(ServedProgram {
+            program,
+            identity: identity("lift.wasm"),
+        }),
     );
     config.addr = "127.0.0.1:0".parse().expect("addr");
     // The simulated detector's errors (bias, correlated noise, misses, false sightings) are the
