@@ -15,6 +15,7 @@ pub mod build_python;
 pub mod chart;
 pub mod check;
 pub mod compile_child;
+pub mod detector_args;
 pub mod learn_cmd;
 pub mod registry_cmd;
 pub mod replay_cmd;

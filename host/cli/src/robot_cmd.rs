@@ -175,20 +175,8 @@ struct RunArgs {
     /// it nothing is ever in view.
     #[arg(long)]
     keypoints: Option<PathBuf>,
-    /// Extra error added to the detector's keypoints, metres: a per-object bias and a
-    /// time-correlated noise of this standard deviation per axis (a real detector has its own).
-    #[arg(long, default_value_t = 0.0)]
-    keypoint_noise: f64,
-    /// Extra missed detections: share of in-view keypoints a step dropped (0..1; default 0, a
-    /// real detector misses on its own).
-    #[arg(long, default_value_t = 0.0, value_parser = crate::run_cmd::parse_rate,
-          allow_hyphen_values = true)]
-    detection_miss_rate: f64,
-    /// Extra false sightings: share of steps a tracked keypoint out of view is reported visible at
-    /// a wrong position (0..1; default 0).
-    #[arg(long, default_value_t = 0.0, value_parser = crate::run_cmd::parse_rate,
-          allow_hyphen_values = true)]
-    false_sighting_rate: f64,
+    #[command(flatten)]
+    detector: crate::detector_args::ExtraDetectorErrors,
     /// Rows a second.
     #[arg(long, default_value_t = 30.0)]
     control_hz: f64,
@@ -489,12 +477,7 @@ fn run_robot(args: RunArgs) -> Result<ExitCode> {
     if !(guard.max_relative_rad > 0.0 && guard.refuse_above_rad >= guard.max_relative_rad) {
         bail!("--max-relative-target must be > 0 and at most --refuse-jump");
     }
-    if !(args.keypoint_noise.is_finite() && (0.0..1.0).contains(&args.keypoint_noise)) {
-        bail!(
-            "--keypoint-noise {} is not a noise level in metres",
-            args.keypoint_noise
-        );
-    }
+    let perception = args.detector.config()?;
     let policy_source = policy_for(args.policy.as_deref());
     let policy = policy_identity(&policy_source)?;
     let arm_kind = if args.baseline {
@@ -535,11 +518,7 @@ fn run_robot(args: RunArgs) -> Result<ExitCode> {
             sources: args.pace,
             ..PaceConfig::default()
         },
-        perception: hymes_loop::PerceptionConfig {
-            miss_rate: args.detection_miss_rate,
-            false_sighting_rate: args.false_sighting_rate,
-            ..hymes_loop::PerceptionConfig::with_noise(args.keypoint_noise)
-        },
+        perception,
         vlm: args.vlm.clone(),
         // One arm: one episode at a time.
         workers: 1,

@@ -63,9 +63,20 @@ pub struct Args {
     #[arg(long, value_parser = crate::run_cmd::parse_guidance, allow_hyphen_values = true)]
     guidance: Option<hymes_policy::AdaptiveSchedule>,
     /// Require `Authorization: Api-Key <key>`, the key read from this environment variable
-    /// (off by default).
+    /// (off by default; required with a --host other than loopback).
     #[arg(long)]
     api_key_env: Option<String>,
+    /// Serve on a --host other than loopback without an api key, on purpose (anyone who can
+    /// reach the port can drive the robot's policy).
+    #[arg(long)]
+    insecure_public: bool,
+    /// An origin (`https://lab.example:8443`) whose web pages may connect; a handshake with any
+    /// other `Origin` header (a browser's) is refused. Repeatable; none by default.
+    #[arg(long = "allow-origin", value_name = "ORIGIN")]
+    allow_origins: Vec<String>,
+    /// The longest prompt a request may carry, bytes.
+    #[arg(long, default_value_t = hymes_serve::DEFAULT_MAX_PROMPT_BYTES)]
+    max_prompt_bytes: usize,
     /// Write a trace per session (session-<id>.mcap) into this folder.
     #[arg(long)]
     record: Option<PathBuf>,
@@ -78,21 +89,8 @@ pub struct Args {
     /// Policy sessions sampling at once (default: one per core).
     #[arg(long, default_value_t = 0)]
     policies: usize,
-    /// Error the tracker adds to the client's keypoints, metres: a per-episode, per-object bias
-    /// and a time-correlated noise of this standard deviation per axis. 0 by default (a lab's
-    /// detector errs on its own); a client reporting a simulator's true positions wants the
-    /// simulated detector's 0.005.
-    #[arg(long, default_value_t = 0.0)]
-    keypoint_noise: f64,
-    /// Extra missed detections: share of in-view keypoints a step dropped (0..1; default 0).
-    #[arg(long, default_value_t = 0.0, value_parser = crate::run_cmd::parse_rate,
-          allow_hyphen_values = true)]
-    detection_miss_rate: f64,
-    /// Extra false sightings: share of steps a tracked keypoint out of view is reported visible at
-    /// a wrong position (0..1; default 0).
-    #[arg(long, default_value_t = 0.0, value_parser = crate::run_cmd::parse_rate,
-          allow_hyphen_values = true)]
-    false_sighting_rate: f64,
+    #[command(flatten)]
+    detector: crate::detector_args::ExtraDetectorErrors,
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
@@ -108,12 +106,6 @@ pub fn run(args: Args) -> Result<ExitCode> {
             args.max_frame_mib
         );
     }
-    if !(args.keypoint_noise.is_finite() && (0.0..1.0).contains(&args.keypoint_noise)) {
-        bail!(
-            "--keypoint-noise {} is not a noise level in metres",
-            args.keypoint_noise
-        );
-    }
     let api_key = match &args.api_key_env {
         None => None,
         Some(var) => {
@@ -125,6 +117,16 @@ pub fn run(args: Args) -> Result<ExitCode> {
             Some(key)
         }
     };
+    if !args.host.is_loopback() && api_key.is_none() && !args.insecure_public {
+        bail!(
+            "--host {} is not loopback and no --api-key-env is set: anyone who can reach the port \
+             could drive the policy; set --api-key-env VAR (or pass --insecure-public on purpose)",
+            args.host
+        );
+    }
+    if args.max_prompt_bytes == 0 {
+        bail!("--max-prompt-bytes must be at least 1");
+    }
     let source: PolicySource = policy_for(Some(&args.policy));
     let policy_identity = policy_identity(&source)?;
     let program = match &args.program {
@@ -148,15 +150,17 @@ pub fn run(args: Args) -> Result<ExitCode> {
         config.served.schedule = schedule;
     }
     config.api_key = api_key;
+    config.allowed_origins = args
+        .allow_origins
+        .iter()
+        .map(|o| o.trim().trim_end_matches('/').to_string())
+        .collect();
+    config.max_prompt_bytes = args.max_prompt_bytes;
     config.record = args.record.clone();
     config.seed = args.seed;
     config.max_frame_bytes = args.max_frame_mib << 20;
     config.policies = args.policies;
-    config.detector = hymes_env::PerceptionConfig {
-        miss_rate: args.detection_miss_rate,
-        false_sighting_rate: args.false_sighting_rate,
-        ..hymes_env::PerceptionConfig::with_noise(args.keypoint_noise)
-    };
+    config.detector = args.detector.config()?;
     let server = Server::start(config)?;
     println!("hymes serve: listening on ws://{}", server.addr());
     let program = match &args.program {

@@ -263,6 +263,19 @@ fn hymes_serve_arguments_and_an_unreachable_server_are_clear_errors() {
             ],
             "cannot open the policy ws://127.0.0.1:9: cannot connect",
         ),
+        (
+            vec![
+                "serve",
+                "--policy",
+                "ws://127.0.0.1:9",
+                "--baseline",
+                "--host",
+                "0.0.0.0",
+                "--port",
+                "0",
+            ],
+            "--host 0.0.0.0 is not loopback and no --api-key-env is set",
+        ),
     ] {
         let out = hymes(&args);
         let stderr = String::from_utf8_lossy(&out.stderr);

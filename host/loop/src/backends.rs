@@ -12,7 +12,7 @@ use hymes_env::{Perception, PerceptionConfig, SimulatedDetector};
 use hymes_policy::{MotorPolicy, PolicySource, PolicySpec};
 
 use crate::config::{LoopConfig, VlmBackend};
-use crate::job::LoopError;
+use crate::error::LoopError;
 use crate::vlm::Vlm;
 
 /// Opens policy sessions: each worker thread opens its own.

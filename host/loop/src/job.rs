@@ -8,6 +8,7 @@ use hymes_runtime::Program;
 
 use crate::backends::Backends;
 use crate::config::{Actor, LoopConfig};
+pub use crate::error::LoopError;
 use crate::record::{EpisodeMeta, EpisodeOutcome, Mode, StepRecord};
 
 /// One episode to run.
@@ -42,31 +43,6 @@ pub struct Finished {
     /// Every control step, when [`LoopConfig::record_steps`]; else empty.
     pub steps: Vec<StepRecord>,
     pub outcome: EpisodeOutcome,
-}
-
-/// Why a run could not run (an episode's own failure is in its outcome instead).
-#[derive(Debug, thiserror::Error)]
-pub enum LoopError {
-    #[error("cannot open the policy {policy}: {message}")]
-    Policy { policy: String, message: String },
-    #[error(
-        "the policy's actions ({dim} numbers a row) do not fit the environment's {space} ({expected})"
-    )]
-    ActionSpace {
-        dim: usize,
-        space: String,
-        expected: usize,
-    },
-    #[error("HyMeS mode needs a program")]
-    NoProgram,
-    #[error("policy inference failed: {0}")]
-    Sampling(String),
-    #[error("cannot start an episode of {task} (seed {seed}): {message}")]
-    Environment {
-        task: String,
-        seed: u64,
-        message: String,
-    },
 }
 
 /// What a run needs besides its jobs.

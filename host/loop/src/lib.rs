@@ -41,6 +41,7 @@ mod choice;
 mod config;
 pub mod convert;
 mod episode;
+mod error;
 mod ground;
 pub mod https;
 mod job;

@@ -101,6 +101,12 @@ pub struct ServeConfig {
     pub episode_requests: Option<u32>,
     /// Clients must send `Authorization: Api-Key <key>` when set.
     pub api_key: Option<String>,
+    /// Origins (`scheme://host[:port]`) whose pages may connect: a handshake with any other
+    /// `Origin` header (what a browser sends, never openpi's or a robot's client) is refused, so
+    /// a web page the operator visits cannot reach a server on their machine.
+    pub allowed_origins: Vec<String>,
+    /// The longest prompt a request may carry, bytes.
+    pub max_prompt_bytes: usize,
     /// A trace per session (`session-<id>.mcap`) in this folder.
     pub record: Option<PathBuf>,
     pub served: ServedConfig,
@@ -148,6 +154,8 @@ impl ServeConfig {
             idle_timeout: Duration::from_secs(300),
             episode_requests: None,
             api_key: None,
+            allowed_origins: Vec::new(),
+            max_prompt_bytes: DEFAULT_MAX_PROMPT_BYTES,
             record: None,
             served: ServedConfig {
                 rows: 5,
@@ -162,6 +170,9 @@ impl ServeConfig {
         }
     }
 }
+
+/// The longest prompt a request may carry by default, bytes (a task's words are a few dozen).
+pub const DEFAULT_MAX_PROMPT_BYTES: usize = 4096;
 
 /// One served request, as the server saw it.
 #[derive(Debug, Clone)]
@@ -305,6 +316,8 @@ pub(crate) struct Engine {
     max_sessions: usize,
     idle_timeout: Duration,
     api_key: Option<String>,
+    allowed_origins: Vec<String>,
+    pub(crate) max_prompt_bytes: usize,
     max_frame_bytes: usize,
     live: AtomicUsize,
     next_session: AtomicU64,
@@ -457,6 +470,8 @@ impl Server {
             max_sessions: config.max_sessions.max(1),
             idle_timeout: config.idle_timeout,
             api_key: config.api_key,
+            allowed_origins: config.allowed_origins,
+            max_prompt_bytes: config.max_prompt_bytes,
             max_frame_bytes: config.max_frame_bytes,
             live: AtomicUsize::new(0),
             next_session: AtomicU64::new(1),
@@ -582,8 +597,29 @@ async fn connection(mut stream: TcpStream, peer: SocketAddr, engine: Arc<Engine>
         http::Head::Websocket => {}
     }
     let key = engine.api_key.clone();
+    let origins = engine.allowed_origins.clone();
     let check = move |request: &tungstenite::handshake::server::Request,
                       response: tungstenite::handshake::server::Response| {
+        if let Some(origin) = request.headers().get("origin") {
+            let origin = String::from_utf8_lossy(origin.as_bytes()).into_owned();
+            if !origins
+                .iter()
+                .any(|o| o.eq_ignore_ascii_case(origin.trim()))
+            {
+                let shown: String = origin
+                    .chars()
+                    .filter(|c| !c.is_control())
+                    .take(200)
+                    .collect();
+                let mut refused =
+                    tungstenite::handshake::server::ErrorResponse::new(Some(format!(
+                        "hymes: a handshake from the web page {shown:?} is refused (--allow-origin \
+                     names the origins that may connect)"
+                    )));
+                *refused.status_mut() = tungstenite::http::StatusCode::FORBIDDEN;
+                return Err(refused);
+            }
+        }
         match &key {
             Some(key)
                 if !http::authorized(

@@ -73,6 +73,11 @@ pub trait Perception: Send + Sync + std::fmt::Debug {
     fn view(&self, request: &Value) -> Result<CameraView, BadRequest>;
 }
 
+/// The most entries `hymes/keypoints` may hold (a scene's objects are a few dozen).
+pub const MAX_KEYPOINTS: usize = 256;
+/// The longest keypoint name, bytes.
+pub const MAX_KEYPOINT_NAME_BYTES: usize = 128;
+
 /// Keypoints the client sends itself under `hymes/keypoints` (a client with its own detector,
 /// or a simulator's gated by line of sight): a map from a name to either
 /// - a float ndarray (3,): in view at that position, or
@@ -94,6 +99,12 @@ impl Perception for RequestKeypoints {
         let Value::Map(pairs) = value else {
             return Err(invalid(KEYPOINTS, "not a map of name -> position"));
         };
+        if pairs.len() > MAX_KEYPOINTS {
+            return Err(invalid(
+                KEYPOINTS,
+                format!("{} entries, more than {MAX_KEYPOINTS}", pairs.len()),
+            ));
+        }
         let mut in_view = Vec::with_capacity(pairs.len());
         for (k, v) in pairs {
             let name = match k {
@@ -101,6 +112,15 @@ impl Perception for RequestKeypoints {
                 _ => None,
             }
             .ok_or_else(|| invalid(KEYPOINTS, "a name is not a string"))?;
+            if name.len() > MAX_KEYPOINT_NAME_BYTES {
+                return Err(invalid(
+                    KEYPOINTS,
+                    format!(
+                        "a name of {} bytes, more than {MAX_KEYPOINT_NAME_BYTES}",
+                        name.len()
+                    ),
+                ));
+            }
             let key = format!("{KEYPOINTS}.{name}");
             if name.trim().is_empty() {
                 return Err(invalid(&key, "an empty name"));

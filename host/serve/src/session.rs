@@ -103,6 +103,15 @@ impl Session {
                 return Outcome::Fatal(format!("hymes: bad request: {e}"));
             }
         };
+        if request.prompt.len() > engine.max_prompt_bytes {
+            self.end_episode("bad request");
+            return Outcome::Fatal(format!(
+                "hymes: bad request: `prompt`: {} bytes, more than the {} allowed \
+                 (--max-prompt-bytes)",
+                request.prompt.len(),
+                engine.max_prompt_bytes
+            ));
+        }
         let new_episode = match &self.episode {
             None => true,
             Some(e) => self.ended || request.reset || e.instruction() != request.prompt,

@@ -785,3 +785,72 @@ fn an_amplifying_frame_is_refused_and_others_are_served_meanwhile() {
     );
     ask(&mut good, libero_request(&START, "lift")).expect("the good client is served");
 }
+
+/// A handshake carrying `Origin: origin`, as a browser's page makes it.
+fn connect_from(server: &Server, origin: &str) -> Result<Socket, tungstenite::Error> {
+    let stream = TcpStream::connect(server.addr()).expect("tcp");
+    stream
+        .set_read_timeout(Some(Duration::from_secs(30)))
+        .expect("timeout");
+    let mut request = tungstenite::client::IntoClientRequest::into_client_request(format!(
+        "ws://{}/",
+        server.addr()
+    ))?;
+    request
+        .headers_mut()
+        .insert("origin", origin.parse().expect("header"));
+    tungstenite::client(request, stream)
+        .map(|(ws, _)| ws)
+        .map_err(|e| match e {
+            tungstenite::HandshakeError::Failure(e) => e,
+            tungstenite::HandshakeError::Interrupted(_) => {
+                tungstenite::Error::Io(std::io::ErrorKind::WouldBlock.into())
+            }
+        })
+}
+
+#[test]
+fn a_web_page_cannot_connect_unless_its_origin_is_allowed() {
+    let (server, _events) = start(|c| c.allowed_origins = vec!["https://lab.example".into()]);
+    match connect_from(&server, "http://evil.example") {
+        Err(tungstenite::Error::Http(response)) => assert_eq!(response.status().as_u16(), 403),
+        other => panic!("a cross-origin page connected: {:?}", other.map(|_| ())),
+    }
+    let mut ws = connect_from(&server, "https://lab.example").expect("an allowed origin");
+    metadata(&mut ws);
+    ask(&mut ws, libero_request(&START, "lift")).expect("served");
+    // Clients that are not browsers send no Origin and are served as before.
+    let mut plain = connect(&server);
+    metadata(&mut plain);
+    ask(&mut plain, libero_request(&START, "lift")).expect("served");
+}
+
+#[test]
+fn a_huge_prompt_or_keypoint_map_is_refused() {
+    let (server, _events) = start(|_| {});
+    let mut ws = connect(&server);
+    metadata(&mut ws);
+    let long = "x".repeat(10 << 20);
+    let text = ask(&mut ws, libero_request(&START, &long)).expect_err("refused");
+    assert!(
+        text.contains("`prompt`: 10485760 bytes, more than the 4096 allowed"),
+        "{text}"
+    );
+    let many = Value::Map(
+        (0..300)
+            .map(|i| (Value::from(format!("k{i}")), position([0.0; 3])))
+            .collect(),
+    );
+    let mut ws = connect(&server);
+    metadata(&mut ws);
+    let text = ask(&mut ws, with_keypoints(Some(many), false)).expect_err("refused");
+    assert!(text.contains("300 entries, more than 256"), "{text}");
+    let long_name = codec::message(vec![(&*"n".repeat(200), position([0.0; 3]))]);
+    let mut ws = connect(&server);
+    metadata(&mut ws);
+    let text = ask(&mut ws, with_keypoints(Some(long_name), false)).expect_err("refused");
+    assert!(
+        text.contains("a name of 200 bytes, more than 128"),
+        "{text}"
+    );
+}
