@@ -43,9 +43,16 @@ pub struct Args {
     /// Sessions served at once; a connection past it gets a text frame saying so.
     #[arg(long, default_value_t = 64)]
     max_sessions: usize,
-    /// Close a session after this many seconds without a request.
+    /// Sessions served at once from one address (default: --max-sessions).
+    #[arg(long)]
+    max_sessions_per_peer: Option<usize>,
+    /// Close a session after this many seconds without a request (pings do not count).
     #[arg(long, default_value_t = 300.0)]
     idle_timeout_s: f64,
+    /// Close a session whose first request has not come this many seconds after it connected
+    /// (openpi's LIBERO client builds its environment in between).
+    #[arg(long, default_value_t = 120.0)]
+    first_request_timeout_s: f64,
     /// End an episode after this many requests (a text frame; the client's next request starts
     /// a new episode). Unbounded by default.
     #[arg(long)]
@@ -94,11 +101,16 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
-    if !(args.idle_timeout_s.is_finite() && args.idle_timeout_s > 0.0) {
-        bail!(
-            "--idle-timeout-s {} is not a positive number of seconds",
-            args.idle_timeout_s
-        );
+    for (flag, s) in [
+        ("--idle-timeout-s", args.idle_timeout_s),
+        ("--first-request-timeout-s", args.first_request_timeout_s),
+    ] {
+        if !(s.is_finite() && s > 0.0 && s < 1e9) {
+            bail!("{flag} {s} is not a positive number of seconds");
+        }
+    }
+    if args.max_sessions_per_peer == Some(0) {
+        bail!("--max-sessions-per-peer must be at least 1");
     }
     if args.max_frame_mib == 0 || args.max_frame_mib > 1024 {
         bail!(
@@ -143,6 +155,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     config.addr = SocketAddr::new(args.host, args.port);
     config.max_sessions = args.max_sessions.max(1);
     config.idle_timeout = Duration::from_secs_f64(args.idle_timeout_s);
+    config.first_request_timeout = Duration::from_secs_f64(args.first_request_timeout_s);
+    config.max_sessions_per_peer = args.max_sessions_per_peer.unwrap_or(0);
     config.episode_requests = args.episode_requests;
     config.served.rows = args.rows.max(1);
     config.served.prompt = args.prompt.unwrap_or(hymes_loop::Prompt::Task);

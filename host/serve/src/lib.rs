@@ -94,8 +94,13 @@ pub struct ServeConfig {
     pub addr: SocketAddr,
     /// Sessions served at once; a connection past it is refused with a text frame.
     pub max_sessions: usize,
-    /// A session with no request for this long is closed.
+    /// A session with no request for this long is closed (pings do not count).
     pub idle_timeout: Duration,
+    /// A session whose first request has not come this long after its handshake is closed
+    /// (openpi's LIBERO client builds its environment in between).
+    pub first_request_timeout: Duration,
+    /// Sessions served at once from one address; 0: `max_sessions`.
+    pub max_sessions_per_peer: usize,
     /// Requests an episode is served before it ends (a text frame; the next request starts a
     /// new episode). None: no bound.
     pub episode_requests: Option<u32>,
@@ -152,6 +157,8 @@ impl ServeConfig {
             addr: SocketAddr::from(([127, 0, 0, 1], 8000)),
             max_sessions: 64,
             idle_timeout: Duration::from_secs(300),
+            first_request_timeout: Duration::from_secs(120),
+            max_sessions_per_peer: 0,
             episode_requests: None,
             api_key: None,
             allowed_origins: Vec::new(),
@@ -170,6 +177,12 @@ impl ServeConfig {
         }
     }
 }
+
+/// A connection's HTTP head and websocket handshake must be done within this.
+pub const UPGRADE_TIMEOUT: Duration = Duration::from_secs(5);
+/// A frame to a client (a reply, a reason, a close) must be taken within this, or the session is
+/// dropped: a client that stops reading holds no slot.
+pub const SEND_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// The longest prompt a request may carry by default, bytes (a task's words are a few dozen).
 pub const DEFAULT_MAX_PROMPT_BYTES: usize = 4096;
@@ -314,7 +327,10 @@ pub(crate) struct Engine {
     policy_identity: Identity,
     program_identity: Option<Identity>,
     max_sessions: usize,
+    max_sessions_per_peer: usize,
+    peers: Mutex<std::collections::HashMap<std::net::IpAddr, usize>>,
     idle_timeout: Duration,
+    first_request_timeout: Duration,
     api_key: Option<String>,
     allowed_origins: Vec<String>,
     pub(crate) max_prompt_bytes: usize,
@@ -468,7 +484,13 @@ impl Server {
             policy_identity: config.policy_identity,
             program_identity,
             max_sessions: config.max_sessions.max(1),
+            max_sessions_per_peer: match config.max_sessions_per_peer {
+                0 => config.max_sessions.max(1),
+                n => n,
+            },
+            peers: Mutex::new(std::collections::HashMap::new()),
             idle_timeout: config.idle_timeout,
+            first_request_timeout: config.first_request_timeout,
             api_key: config.api_key,
             allowed_origins: config.allowed_origins,
             max_prompt_bytes: config.max_prompt_bytes,
@@ -569,8 +591,40 @@ impl Drop for Live<'_> {
     }
 }
 
+/// Counts a live session from one address and uncounts it when dropped.
+struct FromPeer<'a> {
+    peers: &'a Mutex<std::collections::HashMap<std::net::IpAddr, usize>>,
+    ip: std::net::IpAddr,
+}
+
+impl Drop for FromPeer<'_> {
+    fn drop(&mut self) {
+        let mut peers = self
+            .peers
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(n) = peers.get_mut(&self.ip) {
+            *n -= 1;
+            if *n == 0 {
+                peers.remove(&self.ip);
+            }
+        }
+    }
+}
+
+type Socket = tokio_tungstenite::WebSocketStream<TcpStream>;
+
+/// Sends `message` within [`SEND_TIMEOUT`]; false when the client did not take it.
+async fn send(ws: &mut Socket, message: Message) -> bool {
+    matches!(
+        tokio::time::timeout(SEND_TIMEOUT, ws.send(message)).await,
+        Ok(Ok(()))
+    )
+}
+
 async fn connection(mut stream: TcpStream, peer: SocketAddr, engine: Arc<Engine>) {
-    let head = match http::peek_head(&stream, Duration::from_secs(10)).await {
+    let upgrade_by = tokio::time::Instant::now() + UPGRADE_TIMEOUT;
+    let head = match http::peek_head(&stream, UPGRADE_TIMEOUT).await {
         Ok(h) => h,
         Err(e) => {
             tracing::debug!(%peer, "no request: {e}");
@@ -579,11 +633,17 @@ async fn connection(mut stream: TcpStream, peer: SocketAddr, engine: Arc<Engine>
     };
     match head {
         http::Head::Health => {
-            let body = format!(
-                "{{\"status\":\"ok\",\"sessions\":{},\"max_sessions\":{}}}",
-                engine.live.load(Ordering::SeqCst),
-                engine.max_sessions
-            );
+            // Without the key (when one is set) liveness only: how busy the server is is for
+            // its operator.
+            let body = if engine.api_key.is_some() {
+                "{\"status\":\"ok\"}".to_string()
+            } else {
+                format!(
+                    "{{\"status\":\"ok\",\"sessions\":{},\"max_sessions\":{}}}",
+                    engine.live.load(Ordering::SeqCst),
+                    engine.max_sessions
+                )
+            };
             let _ = http::respond(&mut stream, "200 OK", "application/json", &body).await;
             return;
         }
@@ -639,44 +699,95 @@ async fn connection(mut stream: TcpStream, peer: SocketAddr, engine: Arc<Engine>
     let config = WebSocketConfig::default()
         .max_message_size(Some(engine.max_frame_bytes))
         .max_frame_size(Some(engine.max_frame_bytes));
-    let mut ws =
-        match tokio_tungstenite::accept_hdr_async_with_config(stream, check, Some(config)).await {
-            Ok(ws) => ws,
-            Err(e) => {
-                tracing::debug!(%peer, "handshake: {e}");
-                return;
-            }
-        };
+    let handshake = tokio_tungstenite::accept_hdr_async_with_config(stream, check, Some(config));
+    let mut ws = match tokio::time::timeout_at(upgrade_by, handshake).await {
+        Ok(Ok(ws)) => ws,
+        Ok(Err(e)) => {
+            tracing::debug!(%peer, "handshake: {e}");
+            return;
+        }
+        Err(_) => {
+            tracing::debug!(%peer, "no websocket handshake within {UPGRADE_TIMEOUT:?}");
+            return;
+        }
+    };
     // The bound on sessions.
     let now = engine.live.fetch_add(1, Ordering::SeqCst) + 1;
     let _live = Live(&engine.live);
     if now > engine.max_sessions {
-        let _ = ws
-            .send(Message::text(format!(
+        send(
+            &mut ws,
+            Message::text(format!(
                 "hymes: too many sessions: {} are being served ({} at most); try again later",
                 now - 1,
                 engine.max_sessions
-            )))
-            .await;
-        let _ = ws.close(None).await;
+            )),
+        )
+        .await;
+        let _ = tokio::time::timeout(SEND_TIMEOUT, ws.close(None)).await;
+        return;
+    }
+    // The bound on sessions from one address.
+    let ip = peer.ip();
+    let from_peer = {
+        let mut peers = engine
+            .peers
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let n = peers.entry(ip).or_insert(0);
+        *n += 1;
+        *n
+    };
+    let _from_peer = FromPeer {
+        peers: &engine.peers,
+        ip,
+    };
+    if from_peer > engine.max_sessions_per_peer {
+        send(
+            &mut ws,
+            Message::text(format!(
+                "hymes: too many sessions from {ip}: {} are being served ({} at most from one \
+                 address); try again later",
+                from_peer - 1,
+                engine.max_sessions_per_peer
+            )),
+        )
+        .await;
+        let _ = tokio::time::timeout(SEND_TIMEOUT, ws.close(None)).await;
         return;
     }
     let id = engine.next_session.fetch_add(1, Ordering::SeqCst);
-    if ws.send(Message::binary(engine.metadata(id))).await.is_err() {
+    if !send(&mut ws, Message::binary(engine.metadata(id))).await {
         return;
     }
     tracing::info!(%peer, session = id, "session started");
     let mut session = Some(session::Session::new(id, Arc::clone(&engine)));
+    // The deadline moves on a request only: pings and pongs do not keep a session alive.
+    let mut deadline = tokio::time::Instant::now() + engine.first_request_timeout;
+    let mut requests = 0u64;
     let why = loop {
-        let next = tokio::time::timeout(engine.idle_timeout, ws.next()).await;
+        let next = tokio::time::timeout_at(deadline, ws.next()).await;
         let message = match next {
+            Err(_) if requests == 0 => {
+                send(
+                    &mut ws,
+                    Message::text(format!(
+                        "hymes: session {id}: no request within {} s of connecting: closed",
+                        engine.first_request_timeout.as_secs_f64()
+                    )),
+                )
+                .await;
+                break "no first request";
+            }
             Err(_) => {
-                let _ = ws
-                    .send(Message::text(format!(
-                        "hymes: session {id} idle for {} s: closed",
+                send(
+                    &mut ws,
+                    Message::text(format!(
+                        "hymes: session {id} idle for {} s (no request): closed",
                         engine.idle_timeout.as_secs_f64()
-                    )))
-                    .await;
+                    )),
+                )
+                .await;
                 break "idle";
             }
             Ok(None) => break "client closed",
@@ -685,13 +796,15 @@ async fn connection(mut stream: TcpStream, peer: SocketAddr, engine: Arc<Engine>
                     tungstenite::error::CapacityError::MessageTooLong { size, .. } => size,
                     _ => 0,
                 };
-                let _ = ws
-                    .send(Message::text(format!(
+                send(
+                    &mut ws,
+                    Message::text(format!(
                         "hymes: bad request: frame too large ({e}); the limit is {} bytes",
                         engine.max_frame_bytes
-                    )))
-                    .await;
-                let _ = ws.flush().await;
+                    )),
+                )
+                .await;
+                let _ = tokio::time::timeout(SEND_TIMEOUT, ws.flush()).await;
                 drain(ws.get_mut(), size).await;
                 break "frame too large";
             }
@@ -704,17 +817,20 @@ async fn connection(mut stream: TcpStream, peer: SocketAddr, engine: Arc<Engine>
         let bytes = match message {
             Message::Binary(b) => b,
             Message::Text(_) => {
-                let _ = ws
-                    .send(Message::text(
+                send(
+                    &mut ws,
+                    Message::text(
                         "hymes: bad request: a text frame; requests are binary msgpack frames",
-                    ))
-                    .await;
+                    ),
+                )
+                .await;
                 break "text frame";
             }
             Message::Close(_) => break "client closed",
-            // Pings are answered by the websocket layer.
+            // Pings are answered by the websocket layer; they do not move the deadline.
             _ => continue,
         };
+        requests += 1;
         let Some(mut s) = session.take() else {
             break "internal error";
         };
@@ -724,33 +840,34 @@ async fn connection(mut stream: TcpStream, peer: SocketAddr, engine: Arc<Engine>
         })
         .await;
         let Ok((s, outcome)) = worked else {
-            let _ = ws
-                .send(Message::text(format!(
-                    "hymes: session {id} ended: internal error"
-                )))
-                .await;
+            send(
+                &mut ws,
+                Message::text(format!("hymes: session {id} ended: internal error")),
+            )
+            .await;
             break "internal error";
         };
         session = Some(s);
+        deadline = tokio::time::Instant::now() + engine.idle_timeout;
         match outcome {
             session::Outcome::Reply(reply) => {
-                if ws.send(Message::binary(reply)).await.is_err() {
-                    break "client gone";
+                if !send(&mut ws, Message::binary(reply)).await {
+                    break "client gone or not reading";
                 }
             }
             session::Outcome::EpisodeEnded(text) => {
-                if ws.send(Message::text(text)).await.is_err() {
-                    break "client gone";
+                if !send(&mut ws, Message::text(text)).await {
+                    break "client gone or not reading";
                 }
             }
             session::Outcome::Fatal(text) => {
                 tracing::info!(session = id, "{text}");
-                let _ = ws.send(Message::text(text)).await;
+                send(&mut ws, Message::text(text)).await;
                 break "ended";
             }
         }
     };
-    let _ = ws.close(None).await;
+    let _ = tokio::time::timeout(SEND_TIMEOUT, ws.close(None)).await;
     tracing::info!(session = id, "session closed: {why}");
     if let Some(s) = session {
         let _ = tokio::task::spawn_blocking(move || s.close(why)).await;

@@ -854,3 +854,212 @@ fn a_huge_prompt_or_keypoint_map_is_refused() {
         "{text}"
     );
 }
+
+#[test]
+fn a_connection_that_never_upgrades_is_dropped() {
+    let (server, _events) = start(|_| {});
+    let mut silent = TcpStream::connect(server.addr()).expect("tcp");
+    silent
+        .set_read_timeout(Some(Duration::from_secs(20)))
+        .expect("timeout");
+    let started = std::time::Instant::now();
+    let mut buf = [0u8; 16];
+    let n = silent.read(&mut buf).unwrap_or(0);
+    assert_eq!(n, 0, "the server closed the silent connection");
+    let waited = started.elapsed();
+    assert!(
+        waited >= Duration::from_secs(4) && waited < Duration::from_secs(8),
+        "dropped after {waited:?} (the bound is hymes_serve::UPGRADE_TIMEOUT)"
+    );
+}
+
+/// Sends a ping every 100 ms until the server sends a text frame (its reason) or `within` passes.
+fn ping_until_text(ws: &mut Socket, within: Duration) -> Option<String> {
+    ws.get_mut()
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .expect("timeout");
+    let started = std::time::Instant::now();
+    while started.elapsed() < within {
+        let _ = ws.send(Message::Ping(vec![1].into()));
+        match ws.read() {
+            Ok(Message::Text(t)) => return Some(t.to_string()),
+            Ok(_) => {}
+            Err(tungstenite::Error::Io(e))
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(_) => return None,
+        }
+    }
+    None
+}
+
+#[test]
+fn pings_do_not_keep_a_session_alive() {
+    let (server, _events) = start(|c| {
+        c.first_request_timeout = Duration::from_secs(1);
+        c.idle_timeout = Duration::from_secs(1);
+    });
+    // Only pings from the start: dropped at the first-request bound.
+    let mut ws = connect(&server);
+    metadata(&mut ws);
+    let text = ping_until_text(&mut ws, Duration::from_secs(10)).expect("a reason");
+    assert!(
+        text.contains("no request within 1 s of connecting"),
+        "{text}"
+    );
+    // One request, then only pings: dropped at the idle bound.
+    let mut ws = connect(&server);
+    metadata(&mut ws);
+    ask(&mut ws, libero_request(&START, "lift")).expect("served");
+    let text = ping_until_text(&mut ws, Duration::from_secs(10)).expect("a reason");
+    assert!(text.contains("idle for 1 s (no request)"), "{text}");
+    // The slots are free again.
+    let mut again = connect(&server);
+    metadata(&mut again);
+    ask(&mut again, libero_request(&START, "lift")).expect("served");
+}
+
+/// A websocket to `server` from the local address `from` (127.0.0.x).
+fn connect_from_address(server: &Server, from: &str) -> Socket {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("a runtime");
+    let stream = runtime.block_on(async {
+        let socket = tokio::net::TcpSocket::new_v4().expect("socket");
+        socket
+            .bind(format!("{from}:0").parse().expect("addr"))
+            .expect("bind");
+        socket.connect(server.addr()).await.expect("connect")
+    });
+    let stream = stream.into_std().expect("std");
+    stream.set_nonblocking(false).expect("blocking");
+    stream
+        .set_read_timeout(Some(Duration::from_secs(30)))
+        .expect("timeout");
+    let request = tungstenite::client::IntoClientRequest::into_client_request(format!(
+        "ws://{}/",
+        server.addr()
+    ))
+    .expect("request");
+    tungstenite::client(request, stream)
+        .map(|(ws, _)| ws)
+        .unwrap_or_else(|e| panic!("handshake: {e}"))
+}
+
+#[test]
+fn one_address_cannot_take_every_session() {
+    let (server, _events) = start(|c| c.max_sessions_per_peer = 2);
+    let mut held = Vec::new();
+    for _ in 0..2 {
+        let mut ws = connect_from_address(&server, "127.0.0.1");
+        metadata(&mut ws);
+        held.push(ws);
+    }
+    let mut third = connect_from_address(&server, "127.0.0.1");
+    match third.read() {
+        Ok(Message::Text(t)) => assert!(
+            t.contains(
+                "too many sessions from 127.0.0.1: 2 are being served (2 at most from one address)"
+            ),
+            "{t}"
+        ),
+        other => panic!("the third session from one address was served: {other:?}"),
+    }
+    // Another address is served meanwhile.
+    let mut other = connect_from_address(&server, "127.0.0.2");
+    metadata(&mut other);
+    ask(&mut other, libero_request(&START, "lift")).expect("served");
+    // A slot freed is a slot again.
+    drop(held.pop());
+    std::thread::sleep(Duration::from_millis(300));
+    let mut again = connect_from_address(&server, "127.0.0.1");
+    metadata(&mut again);
+}
+
+#[test]
+fn healthz_without_the_key_says_only_that_it_lives() {
+    let (server, _events) = start(|c| c.api_key = Some("k3y".into()));
+    let ok = http_get(&server, "/healthz");
+    assert!(ok.starts_with("HTTP/1.1 200 OK"), "{ok}");
+    assert!(ok.ends_with("{\"status\":\"ok\"}"), "{ok}");
+}
+
+#[test]
+fn a_client_that_stops_reading_loses_its_session() {
+    // One session at a time: the stalled client's slot is the only one.
+    let (server, _events) = start(|c| c.max_sessions = 1);
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("a runtime");
+    let stream = runtime.block_on(async {
+        let socket = tokio::net::TcpSocket::new_v4().expect("socket");
+        // A small receive window: the replies it never reads fill it soon.
+        socket.set_recv_buffer_size(4096).expect("buffer");
+        socket.connect(server.addr()).await.expect("connect")
+    });
+    let stream = stream.into_std().expect("std");
+    stream.set_nonblocking(false).expect("blocking");
+    stream
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .expect("timeout");
+    let request = tungstenite::client::IntoClientRequest::into_client_request(format!(
+        "ws://{}/",
+        server.addr()
+    ))
+    .expect("request");
+    let (mut stalled, _) = tungstenite::client(request, stream).expect("handshake");
+    metadata(&mut stalled);
+    stalled
+        .get_mut()
+        .set_write_timeout(Some(Duration::from_millis(200)))
+        .expect("timeout");
+    // Ask and never read, until the server has stopped taking requests for 2 s: it is blocked
+    // on a reply the client does not take (a send that fails leaves its frame buffered; the next
+    // flush goes on with it).
+    let asked = std::time::Instant::now();
+    let bytes = with_keypoints(None, false);
+    let mut sent = 0;
+    let mut stuck_since: Option<std::time::Instant> = None;
+    while asked.elapsed() < Duration::from_secs(60) {
+        let went = match stuck_since {
+            None => stalled.send(Message::binary(bytes.clone())).is_ok(),
+            Some(_) => stalled.flush().is_ok(),
+        };
+        if went {
+            sent += 1;
+            stuck_since = None;
+        } else if stuck_since
+            .get_or_insert_with(std::time::Instant::now)
+            .elapsed()
+            > Duration::from_secs(2)
+        {
+            break;
+        }
+    }
+    assert!(sent > 0);
+    // Meanwhile its slot is taken; within the send bound (10 s) and some, the server drops it.
+    let started = std::time::Instant::now();
+    loop {
+        let mut ws = connect(&server);
+        match ws.read() {
+            Ok(Message::Binary(_)) => break,
+            Ok(Message::Text(t)) => assert!(t.contains("too many sessions"), "{t}"),
+            other => panic!("unexpected {other:?}"),
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(90),
+            "the stalled session still holds its slot after {:?} ({sent} requests sent)",
+            started.elapsed()
+        );
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    eprintln!(
+        "{sent} requests sent unread; the slot was free again {:?} after the client stalled",
+        started.elapsed()
+    );
+    drop(stalled);
+}

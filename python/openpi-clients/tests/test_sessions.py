@@ -7,6 +7,7 @@ import time
 
 import pytest
 import websockets
+from openpi_client import msgpack_numpy
 
 from clients import (
     RECV_TIMEOUT_S,
@@ -145,8 +146,9 @@ def test_episode_end_then_same_prompt_starts_next_episode(server):
 
 
 def test_idle_session_times_out_and_others_served(server):
-    """A session with no request for --idle-timeout-s gets a "hymes: " text frame and is closed;
-    a session that keeps asking is not."""
+    """A session with no request for --idle-timeout-s after its last one gets a "hymes: " text
+    frame and is closed; a session that keeps asking is not. (Before its first request a session
+    has --first-request-timeout-s instead: openpi's LIBERO client builds its environment then.)"""
     idle_s = server.idle_timeout_s
     if not idle_s:
         pytest.skip("no --idle-timeout-s given (start the server with a short one, e.g. 2, and pass it)")
@@ -154,6 +156,8 @@ def test_idle_session_times_out_and_others_served(server):
         pytest.skip(f"--idle-timeout-s {idle_s} is too long to wait for in a test")
     with raw(server) as idle, session(server) as busy:
         metadata(idle)
+        idle.send(msgpack_numpy.packb(libero_observation("one request, then silence")))
+        assert isinstance(idle.recv(timeout=RECV_TIMEOUT_S), bytes), "the first request is served"
         meta = busy.get_server_metadata()
         started = time.monotonic()
         asked = 0
