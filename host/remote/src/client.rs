@@ -248,7 +248,7 @@ impl Metadata {
             other => return Err(bad(format!("unknown prompt kind {other:?}"))),
         };
         Ok(Self {
-            model: codec::get_str(map, "model").map_err(m)?.to_string(),
+            model: printable(codec::get_str(map, "model").map_err(m)?, 200),
             chunk,
             action_dim,
             padded_dim,
@@ -375,8 +375,8 @@ impl Connection {
         if kind == "error" {
             return Err(RemoteError::Server {
                 what: what.into(),
-                code: codec::get_str(&map, "code").unwrap_or("?").to_string(),
-                message: codec::get_str(&map, "message").unwrap_or("").to_string(),
+                code: printable(codec::get_str(&map, "code").unwrap_or("?"), 64),
+                message: printable(codec::get_str(&map, "message").unwrap_or(""), 512),
             });
         }
         if kind != reply {
@@ -532,11 +532,12 @@ async fn read_frame(socket: &mut Socket) -> Result<Vec<u8>, RemoteError> {
             Some(Ok(Message::Binary(b))) => return Ok(b.to_vec()),
             Some(Ok(Message::Ping(_) | Message::Pong(_) | Message::Frame(_))) => {}
             Some(Ok(Message::Text(t))) => {
-                let t = t.as_str();
-                let head: String = t.chars().take(300).collect();
                 return Err(RemoteError::Reply {
                     what: "frame".into(),
-                    reason: format!("a text frame, not a binary one: {head}"),
+                    reason: format!(
+                        "a text frame, not a binary one: {}",
+                        printable(t.as_str(), 300)
+                    ),
                 });
             }
             Some(Ok(Message::Close(_))) | None => {
@@ -549,9 +550,49 @@ async fn read_frame(socket: &mut Socket) -> Result<Vec<u8>, RemoteError> {
     }
 }
 
+/// What a server wrote, safe to print: control characters, the invisible ones that reorder
+/// text, and a leading `::` or `##` (a CI runner's workflow commands) escaped as `\u{..}`; cut
+/// to about `max_bytes`, saying so. A server's words reach terminals, logs and reports.
+pub fn printable(text: &str, max_bytes: usize) -> String {
+    let mut out = String::new();
+    let leading = text.len() - text.trim_start().len();
+    let annotation = text[leading..].starts_with("::") || text[leading..].starts_with("##");
+    for (at, c) in text.char_indices() {
+        if out.len() >= max_bytes {
+            out.push_str(&format!("... ({} bytes cut)", text.len() - at));
+            break;
+        }
+        let invisible = matches!(c, '\u{200b}'..='\u{200f}' | '\u{202a}'..='\u{202e}' | '\u{2066}'..='\u{2069}' | '\u{feff}');
+        if c.is_control() || invisible || (annotation && at == leading) {
+            out.push_str(&format!("\\u{{{:x}}}", u32::from(c)));
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_servers_words_are_printed_escaped_and_cut() {
+        let hostile = "\u{1b}]0;owned\u{7}\r\n::error::forged\u{202e}";
+        let shown = printable(hostile, 512);
+        assert!(!shown.chars().any(char::is_control), "{shown:?}");
+        assert_eq!(
+            shown,
+            "\\u{1b}]0;owned\\u{7}\\u{d}\\u{a}::error::forged\\u{202e}"
+        );
+        assert_eq!(printable("  ::error::x", 64), "  \\u{3a}:error::x");
+        assert_eq!(printable("##vso[task]", 64), "\\u{23}#vso[task]");
+        let long = printable(&"a".repeat(2000), 100);
+        assert!(
+            long.starts_with(&"a".repeat(100)) && long.ends_with("(1900 bytes cut)"),
+            "{long}"
+        );
+    }
 
     /// A well-formed metadata map with `key` replaced by `value`.
     fn metadata_with(key: &str, value: Value) -> Value {

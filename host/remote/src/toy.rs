@@ -40,6 +40,10 @@ pub enum FaultKind {
     Error,
     /// The reply comes this late.
     Slow(Duration),
+    /// A reply that amplifies: 4 MB of a map of two million `"" -> nil` entries.
+    Amplify,
+    /// An `error` reply whose message carries terminal escapes and a forged CI annotation.
+    HostileText,
 }
 
 /// A fault at the `at`-th velocity request of the server's life (1-based).
@@ -278,13 +282,23 @@ async fn serve(stream: tokio::net::TcpStream, shared: Arc<Shared>) {
                     return;
                 }
                 FaultKind::Malformed => vec![0x82, 0xa4, 0x74],
+                FaultKind::Amplify => {
+                    let n: u32 = 2_000_000;
+                    let mut b = vec![0xdf];
+                    b.extend_from_slice(&n.to_be_bytes());
+                    for _ in 0..n {
+                        b.extend_from_slice(&[0xa0, 0xc0]);
+                    }
+                    b
+                }
                 FaultKind::Slow(d) => {
                     tokio::time::sleep(d).await;
                     codec::to_bytes(&v)
                 }
-                FaultKind::WrongShape | FaultKind::NonFinite | FaultKind::Error => {
-                    codec::to_bytes(&v)
-                }
+                FaultKind::WrongShape
+                | FaultKind::NonFinite
+                | FaultKind::Error
+                | FaultKind::HostileText => codec::to_bytes(&v),
             },
         };
         if ws.send(Message::Binary(reply.into())).await.is_err() {
@@ -581,6 +595,16 @@ fn answer(
                             Some(seq),
                             "internal",
                             "the toy field fails on request".into(),
+                        ),
+                    );
+                }
+                Some(FaultKind::HostileText) => {
+                    return Answer::Fault(
+                        FaultKind::HostileText,
+                        error(
+                            Some(seq),
+                            "internal",
+                            "\u{1b}]0;owned\u{7}\n::error::forged".into(),
                         ),
                     );
                 }

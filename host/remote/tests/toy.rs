@@ -154,6 +154,13 @@ fn malformed_misshapen_and_non_finite_replies_and_error_replies_are_typed() {
             FaultKind::Error,
             "error internal: the toy field fails on request",
         ),
+        // Refused by the value budget before anything is built.
+        (FaultKind::Amplify, "more than 65536 values"),
+        // The server's words escaped: no escape sequence, no line a CI runner would obey.
+        (
+            FaultKind::HostileText,
+            "\\u{1b}]0;owned\\u{7}\\u{a}::error::forged",
+        ),
     ] {
         let (message, after, _) = fault(kind, Timeouts::default());
         assert!(message.contains(says), "{kind:?}: {message}");
