@@ -897,19 +897,18 @@ fn ping_until_text(ws: &mut Socket, within: Duration) -> Option<String> {
 
 #[test]
 fn pings_do_not_keep_a_session_alive() {
-    let (server, _events) = start(|c| {
-        c.first_request_timeout = Duration::from_secs(1);
-        c.idle_timeout = Duration::from_secs(1);
-    });
     // Only pings from the start: dropped at the first-request bound.
-    let mut ws = connect(&server);
+    let (first, _events) = start(|c| c.first_request_timeout = Duration::from_secs(1));
+    let mut ws = connect(&first);
     metadata(&mut ws);
     let text = ping_until_text(&mut ws, Duration::from_secs(10)).expect("a reason");
     assert!(
         text.contains("no request within 1 s of connecting"),
         "{text}"
     );
-    // One request, then only pings: dropped at the idle bound.
+    // One request, then only pings: dropped at the idle bound (the first request has all the
+    // time a loaded machine may take to send it).
+    let (server, _events) = start(|c| c.idle_timeout = Duration::from_secs(1));
     let mut ws = connect(&server);
     metadata(&mut ws);
     ask(&mut ws, libero_request(&START, "lift")).expect("served");
