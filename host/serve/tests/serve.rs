@@ -920,8 +920,9 @@ fn pings_do_not_keep_a_session_alive() {
     ask(&mut again, libero_request(&START, "lift")).expect("served");
 }
 
-/// A websocket to `server` from the local address `from` (127.0.0.x).
-fn connect_from_address(server: &Server, from: &str) -> Socket {
+/// A websocket to `server` from the local address `from` (127.0.0.x), its socket's receive
+/// buffer `recv_buffer` bytes when given.
+fn connect_socket(server: &Server, from: &str, recv_buffer: Option<u32>) -> Socket {
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -931,6 +932,9 @@ fn connect_from_address(server: &Server, from: &str) -> Socket {
         socket
             .bind(format!("{from}:0").parse().expect("addr"))
             .expect("bind");
+        if let Some(bytes) = recv_buffer {
+            socket.set_recv_buffer_size(bytes).expect("buffer");
+        }
         socket.connect(server.addr()).await.expect("connect")
     });
     let stream = stream.into_std().expect("std");
@@ -946,6 +950,10 @@ fn connect_from_address(server: &Server, from: &str) -> Socket {
     tungstenite::client(request, stream)
         .map(|(ws, _)| ws)
         .unwrap_or_else(|e| panic!("handshake: {e}"))
+}
+
+fn connect_from_address(server: &Server, from: &str) -> Socket {
+    connect_socket(server, from, None)
 }
 
 #[test]
@@ -990,27 +998,8 @@ fn healthz_without_the_key_says_only_that_it_lives() {
 fn a_client_that_stops_reading_loses_its_session() {
     // One session at a time: the stalled client's slot is the only one.
     let (server, _events) = start(|c| c.max_sessions = 1);
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .expect("a runtime");
-    let stream = runtime.block_on(async {
-        let socket = tokio::net::TcpSocket::new_v4().expect("socket");
-        // A small receive window: the replies it never reads fill it soon.
-        socket.set_recv_buffer_size(4096).expect("buffer");
-        socket.connect(server.addr()).await.expect("connect")
-    });
-    let stream = stream.into_std().expect("std");
-    stream.set_nonblocking(false).expect("blocking");
-    stream
-        .set_read_timeout(Some(Duration::from_secs(10)))
-        .expect("timeout");
-    let request = tungstenite::client::IntoClientRequest::into_client_request(format!(
-        "ws://{}/",
-        server.addr()
-    ))
-    .expect("request");
-    let (mut stalled, _) = tungstenite::client(request, stream).expect("handshake");
+    // A small receive window: the replies it never reads fill it soon.
+    let mut stalled = connect_socket(&server, "127.0.0.1", Some(4096));
     metadata(&mut stalled);
     stalled
         .get_mut()
