@@ -276,6 +276,50 @@ fn hymes_serve_arguments_and_an_unreachable_server_are_clear_errors() {
             ],
             "--host 0.0.0.0 is not loopback and no --api-key-env is set",
         ),
+        (
+            vec![
+                "serve",
+                "--policy",
+                "ws://127.0.0.1:9",
+                "--baseline",
+                "--first-request-timeout-s",
+                "0",
+            ],
+            "--first-request-timeout-s 0 is not a positive number of seconds",
+        ),
+        (
+            vec![
+                "serve",
+                "--policy",
+                "ws://127.0.0.1:9",
+                "--baseline",
+                "--max-sessions-per-peer",
+                "0",
+            ],
+            "--max-sessions-per-peer must be at least 1",
+        ),
+        (
+            vec![
+                "serve",
+                "--policy",
+                "ws://127.0.0.1:9",
+                "--baseline",
+                "--max-prompt-bytes",
+                "0",
+            ],
+            "--max-prompt-bytes must be at least 1",
+        ),
+        (
+            vec![
+                "serve",
+                "--policy",
+                "ws://127.0.0.1:9",
+                "--baseline",
+                "--keypoint-noise",
+                "2",
+            ],
+            "--keypoint-noise 2 is not a noise level in metres",
+        ),
     ] {
         let out = hymes(&args);
         let stderr = String::from_utf8_lossy(&out.stderr);
