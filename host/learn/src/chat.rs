@@ -239,30 +239,56 @@ pub(crate) fn edit(
     };
     let body = request_body(config, language, &prompt, &sources(workspace, language)?);
     let url = format!("{}/chat/completions", config.base_url.trim_end_matches('/'));
+    let mut text = format!("POST {url} (model {})\n", config.model);
     // A CA file that cannot be read fails the turn, saying why, before anything is sent.
-    let roots = config
+    let outcome = match config
         .ca_file
         .as_deref()
         .map(hymes_loop::https::load_roots)
-        .transpose();
-    let agent = match &roots {
-        Ok(r) => hymes_loop::https::agent(timeout, r.as_deref()),
-        Err(_) => hymes_loop::https::agent(timeout, None),
+        .transpose()
+    {
+        Err(e) => AgentOutcome::Failed {
+            reason: e.to_string(),
+        },
+        Ok(roots) => ask(
+            config,
+            &url,
+            &body,
+            roots.as_deref(),
+            timeout,
+            workspace,
+            &mut text,
+        ),
     };
-    let mut request = agent.post(&url).header("content-type", "application/json");
+    if let AgentOutcome::Failed { reason } = &outcome {
+        text.push_str(&format!("failed: {reason}\n"));
+    }
+    crate::error::write(&log, &text)?;
+    Ok(AgentRun {
+        outcome,
+        seconds: started.elapsed().as_secs_f64(),
+        log,
+        tail: tail(&text, 2000),
+    })
+}
+
+/// The one chat request of a turn, its reply applied to `workspace`; what it said goes to `text`.
+fn ask(
+    config: &ChatConfig,
+    url: &str,
+    body: &serde_json::Value,
+    roots: Option<&[ureq::tls::Certificate<'static>]>,
+    timeout: Duration,
+    workspace: &Path,
+    text: &mut String,
+) -> AgentOutcome {
+    let agent = hymes_loop::https::agent(timeout, roots);
+    let mut request = agent.post(url).header("content-type", "application/json");
     if let Some(key) = &config.api_key {
         request = request.header("authorization", &format!("Bearer {key}"));
     }
-    let mut text = format!("POST {url} (model {})\n", config.model);
-    let sent = match roots {
-        Ok(_) => Some(request.send(body.to_string().as_bytes())),
-        Err(_) => None,
-    };
-    let outcome = match sent {
-        None => AgentOutcome::Failed {
-            reason: roots.err().map(|e| e.to_string()).unwrap_or_default(),
-        },
-        Some(Ok(mut response)) => {
+    match request.send(body.to_string().as_bytes()) {
+        Ok(mut response) => {
             let status = response.status().as_u16();
             let read = response
                 .body_mut()
@@ -291,23 +317,13 @@ pub(crate) fn edit(
                 },
             }
         }
-        Some(Err(ureq::Error::Timeout(_))) => AgentOutcome::TimedOut {
+        Err(ureq::Error::Timeout(_)) => AgentOutcome::TimedOut {
             after_s: timeout.as_secs_f64(),
         },
-        Some(Err(e)) => AgentOutcome::Failed {
+        Err(e) => AgentOutcome::Failed {
             reason: format!("cannot reach {url}: {e}"),
         },
-    };
-    if let AgentOutcome::Failed { reason } = &outcome {
-        text.push_str(&format!("failed: {reason}\n"));
     }
-    crate::error::write(&log, &text)?;
-    Ok(AgentRun {
-        outcome,
-        seconds: started.elapsed().as_secs_f64(),
-        log,
-        tail: tail(&text, 2000),
-    })
 }
 
 #[cfg(test)]
