@@ -122,3 +122,73 @@ pub mod tls {
         rustls::StreamOwned::new(connection, stream)
     }
 }
+
+/// `scripts/serve-vla ARGS --port 0` (LeRobot's VLA behind the velocity protocol), killed when
+/// dropped; `url` is the address its first line names.
+#[derive(Debug)]
+pub struct VlaServer {
+    child: std::process::Child,
+    pub url: String,
+}
+
+impl VlaServer {
+    /// Starts it and waits (3 minutes at most: a first start loads torch) for its address.
+    pub fn start(args: &[&str]) -> VlaServer {
+        use std::io::BufRead;
+        let mut child = Command::new(workspace_root().join("scripts/serve-vla"))
+            .args(args)
+            .args(["--port", "0"])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("scripts/serve-vla starts");
+        let stdout = child.stdout.take().expect("stdout");
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let mut line = String::new();
+            let _ = std::io::BufReader::new(stdout).read_line(&mut line);
+            let _ = tx.send(line);
+        });
+        // Killed on the way out whatever happens next.
+        let mut server = VlaServer {
+            child,
+            url: String::new(),
+        };
+        let line = rx
+            .recv_timeout(std::time::Duration::from_secs(180))
+            .expect("the VLA server says where it listens within 3 minutes");
+        server.url = line
+            .trim()
+            .strip_prefix("listening on ")
+            .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+            .to_string();
+        server
+    }
+}
+
+impl Drop for VlaServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Waits for `child` at most `limit`; past it, kills it and panics naming `what`.
+pub fn wait_within(
+    child: &mut std::process::Child,
+    limit: std::time::Duration,
+    what: &str,
+) -> std::process::ExitStatus {
+    let deadline = std::time::Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().expect("wait") {
+            return status;
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what} ran over {limit:?}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+}

@@ -10,61 +10,21 @@
 
 mod support;
 
-use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
 use std::time::Duration;
 
 use hymes_policy::{FieldError, MotorPolicy, RgbFrame, TimeConvention};
 use hymes_remote::{RemotePolicy, Timeouts};
 use support::integrate;
 
-/// A server process, killed when dropped.
-struct Served {
-    child: Child,
-    url: String,
-}
-
-impl Drop for Served {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
 /// Starts `scripts/serve-vla ARGS --port 0` and reads its address, or says why not.
-fn serve(args: &[&str]) -> Option<Served> {
+fn serve(args: &[&str]) -> Option<hymes_tests::VlaServer> {
     if std::env::var("HYMES_VLA").as_deref() != Ok("1") {
         eprintln!(
             "skipped: HYMES_VLA is not 1 (scripts/test sets it once scripts/setup-vla has made the venv)"
         );
         return None;
     }
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let mut child = Command::new(root.join("scripts/serve-vla"))
-        .args(args)
-        .args(["--port", "0"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("scripts/serve-vla starts");
-    let stdout = child.stdout.take().expect("stdout");
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        let mut line = String::new();
-        let _ = BufReader::new(stdout).read_line(&mut line);
-        let _ = tx.send(line);
-    });
-    let line = rx
-        .recv_timeout(Duration::from_secs(180))
-        .expect("the server says where it listens within 3 minutes");
-    let url = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-        .to_string();
-    Some(Served { child, url })
+    Some(hymes_tests::VlaServer::start(args))
 }
 
 fn frame() -> RgbFrame {

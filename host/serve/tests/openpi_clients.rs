@@ -203,17 +203,11 @@ fn libero_client(server: &Server) -> (std::process::ExitStatus, String) {
             .map_while(Result::ok)
             .collect::<Vec<String>>()
     });
-    let deadline = Instant::now() + Duration::from_secs(20 * 60);
-    let status = loop {
-        if let Some(s) = child.try_wait().expect("wait") {
-            break s;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("the LIBERO client ran over 20 minutes");
-        }
-        std::thread::sleep(Duration::from_millis(200));
-    };
+    let status = hymes_tests::wait_within(
+        &mut child,
+        Duration::from_secs(20 * 60),
+        "the LIBERO client",
+    );
     let lines = log.join().unwrap_or_default();
     let tail = lines[lines.len().saturating_sub(30)..].join("\n");
     (status, tail)
@@ -310,43 +304,6 @@ fn openpi_libero_client_drives_real_libero_steered_by_the_program() {
 }
 
 /// `scripts/serve-vla ARGS --port 0`, killed when dropped.
-struct Vla(std::process::Child);
-
-impl Drop for Vla {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// Starts LeRobot's VLA behind the velocity protocol and reads its address.
-fn serve_vla(args: &[&str]) -> (Vla, String) {
-    let mut child = Command::new(root().join("scripts/serve-vla"))
-        .args(args)
-        .args(["--port", "0"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("scripts/serve-vla starts");
-    let stdout = child.stdout.take().expect("stdout");
-    let vla = Vla(child);
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        let mut line = String::new();
-        let _ = BufReader::new(stdout).read_line(&mut line);
-        let _ = tx.send(line);
-    });
-    let line = rx
-        .recv_timeout(Duration::from_secs(180))
-        .expect("the VLA server says where it listens within 3 minutes");
-    let url = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-        .to_string();
-    (vla, url)
-}
-
 /// Eq. 9's lambda0 for the random-weight VLA (`hymes serve --guidance 100,15,0.7`). The
 /// default, 700, was tuned on the arena's ONNX policy; on tiny SmolVLA's random field it drives the
 /// sample to saturation the other way (every z row at -1 of the envelope: the random network's
@@ -467,7 +424,8 @@ fn openpi_libero_client_through_hymes_serve_steers_lerobots_smolvla() {
         eprintln!("skipped: HYMES_VLA is not 1 (scripts/test sets it after scripts/setup-vla)");
         return;
     }
-    let (_vla, url) = serve_vla(&["--model", "smolvla", "--tiny", "--libero"]);
+    let vla = hymes_tests::VlaServer::start(&["--model", "smolvla", "--tiny", "--libero"]);
+    let url = vla.url.clone();
     // Both runs at once: each main.py is one thread, and the VLA's lock serialises its model.
     let baseline = {
         let url = url.clone();

@@ -60,17 +60,7 @@ fn run(mut command: Command, limit: Duration) -> Output {
         let _ = err.read_to_end(&mut s);
         s
     });
-    let deadline = Instant::now() + limit;
-    let status = loop {
-        if let Some(s) = child.try_wait().expect("wait") {
-            break s;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("{command:?} ran over {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(200));
-    };
+    let status = hymes_tests::wait_within(&mut child, limit, &format!("{command:?}"));
     Output {
         status,
         stdout: out.join().unwrap_or_default(),
